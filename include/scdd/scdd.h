@@ -1,0 +1,114 @@
+/* scdd: real-time dynamics of elastic parallel robots. The hand-written core API.
+ *
+ * Scalar type, error codes, and the small fixed-size dense linear algebra, integrator and
+ * Baumgarte helpers that the generated robot code calls. Everything works on caller-owned
+ * memory: no heap, no stdio, no global mutable state. Matrices are row-major.
+ */
+#ifndef SCDD_SCDD_H
+#define SCDD_SCDD_H
+
+#include <math.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#ifdef SCDD_USE_FLOAT
+typedef float scdd_real;
+#define SCDD_SIN(x) sinf(x)
+#define SCDD_COS(x) cosf(x)
+#define SCDD_SQRT(x) sqrtf(x)
+#define SCDD_FABS(x) fabsf(x)
+/* relative pivot below which a factorization reports SCDD_ERR_SINGULAR */
+#define SCDD_SINGULAR_TOL ((scdd_real)1e-6)
+#define SCDD_EPS ((scdd_real)1.1920929e-07)
+#else
+typedef double scdd_real;
+#define SCDD_SIN(x) sin(x)
+#define SCDD_COS(x) cos(x)
+#define SCDD_SQRT(x) sqrt(x)
+#define SCDD_FABS(x) fabs(x)
+#define SCDD_SINGULAR_TOL ((scdd_real)1e-12)
+#define SCDD_EPS ((scdd_real)2.220446049250313e-16)
+#endif
+/* a literal in the scalar type */
+#define SCDD_C(x) ((scdd_real)(x))
+
+/* Error codes: 0 is success, every failure is a negative code with a message. */
+typedef enum {
+    SCDD_OK = 0,
+    SCDD_ERR_NULL = -1,              /* a required pointer argument is NULL */
+    SCDD_ERR_NONFINITE_INPUT = -2,   /* NaN or infinity in q, qd, tau or a parameter */
+    SCDD_ERR_NOT_POSITIVE_DEFINITE = -3, /* an inertia matrix is not positive definite */
+    SCDD_ERR_SINGULAR = -4,          /* singular configuration: a closure or coupling matrix */
+    SCDD_ERR_CLOSURE = -5,           /* the closure cannot be satisfied: Newton did not converge */
+    SCDD_ERR_BAD_ARGUMENT = -6,      /* unknown method, step size <= 0, bad size or count */
+    SCDD_ERR_NONFINITE_RESULT = -7   /* the result overflowed to NaN or infinity */
+} scdd_status;
+#define SCDD_ERROR_COUNT 8
+
+/* warning bits recorded in a robot's data struct by the hot loop (never fatal) */
+#define SCDD_WARN_PASSIVE_SINGULAR 1u /* passive-joint closure Jacobian singular (rigid mode lost) */
+#define SCDD_WARN_PAPER_NOT_CONVERGED 2u /* chapter loop: last sweep still changed the result */
+
+/* Methods of direct dynamics and integrators (same numbering in every generated robot). */
+typedef enum {
+    SCDD_METHOD_SCDD = 0,       /* SCDD, exact per-chain form (default) */
+    SCDD_METHOD_SCDD_PAPER = 1, /* SCDD, the chapter's loop with k sweeps */
+    SCDD_METHOD_LDA = 2,        /* Lagrange-D'Alembert dense reference (26) */
+    SCDD_METHOD_KKT = 3         /* Lagrange equations of the first type, one KKT solve */
+} scdd_method;
+#define SCDD_METHOD_COUNT 4
+
+typedef enum {
+    SCDD_INTEGRATOR_RK4 = 0,            /* classical explicit Runge-Kutta, 4th order */
+    SCDD_INTEGRATOR_SEMI_IMPLICIT_EULER = 1 /* symplectic Euler: qd += h qdd(q, qd); q += h qd */
+} scdd_integrator;
+
+/* Message for an error code (a static string; unknown codes get a generic message). */
+const char *scdd_error_message(int code);
+
+/* 1 if all n entries of x are finite, else 0. */
+int scdd_all_finite(const scdd_real *x, int n);
+
+/* Cholesky A = L L^T of the n x n symmetric matrix A (lower triangle read); L lower, upper set 0.
+ * Returns SCDD_ERR_NOT_POSITIVE_DEFINITE if a pivot is <= SCDD_SINGULAR_TOL * max diag. */
+int scdd_chol(scdd_real *L, const scdd_real *A, int n);
+
+/* Solve L L^T x = b in place for m right-hand sides stored as the columns of B (n x m). */
+void scdd_chol_solve(const scdd_real *L, int n, scdd_real *B, int m);
+
+/* LDL^T A = L D L^T (unit lower L, diagonal d), for SPD A without square roots. */
+int scdd_ldlt(scdd_real *L, scdd_real *d, const scdd_real *A, int n);
+
+/* Solve L D L^T x = b in place for m right-hand sides (columns of B, n x m). */
+void scdd_ldlt_solve(const scdd_real *L, const scdd_real *d, int n, scdd_real *B, int m);
+
+/* LU with partial pivoting of the n x n matrix A, in place. piv[k] is the row swapped with row k
+ * at step k (LAPACK convention). Returns SCDD_ERR_SINGULAR if a pivot is
+ * <= SCDD_SINGULAR_TOL * max abs(A). */
+int scdd_lu(scdd_real *A, int *piv, int n);
+
+/* Solve A x = b in place after scdd_lu, for m right-hand sides (columns of B, n x m). */
+void scdd_lu_solve(const scdd_real *LU, const int *piv, int n, scdd_real *B, int m);
+
+/* Solve A^T x = b in place after scdd_lu (one right-hand side). */
+void scdd_lu_solve_transposed(const scdd_real *LU, const int *piv, int n, scdd_real *b);
+
+/* y[n] += a * x[n] */
+void scdd_axpy(scdd_real *y, scdd_real a, const scdd_real *x, int n);
+
+/* Baumgarte closure target at acceleration level: gamma = -2 alpha edot - beta^2 e. */
+void scdd_baumgarte_target(scdd_real *gamma, const scdd_real *e, const scdd_real *edot,
+                           scdd_real alpha, scdd_real beta, int n);
+
+/* Default Baumgarte gains for a step h: critically damped closure error, alpha = beta = w,
+ * w = SCDD_BAUMGARTE_WH / h, so that the closure error decays by e in 1 / SCDD_BAUMGARTE_WH
+ * steps while w h stays far inside the stability region of RK4 and semi-implicit Euler. */
+#define SCDD_BAUMGARTE_WH ((scdd_real)0.05)
+void scdd_baumgarte_default_gains(scdd_real h, scdd_real *alpha, scdd_real *beta);
+
+#ifdef __cplusplus
+}
+#endif
+#endif

@@ -1,0 +1,59 @@
+"""Generate a robot's C and compile it into a shared library for the Python side (cached)."""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+from . import codegen
+from .description import Description
+
+REPO = Path(__file__).resolve().parents[2]
+INCLUDE = REPO / "include"
+LIB_SOURCES = sorted((REPO / "lib").glob("*.c"))
+# the flags of the embedded rules (DESIGN.md section 4); -O2 for the host library
+WARN_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wvla", "-Wshadow"]
+
+
+class BuildError(RuntimeError):
+    """The generated code did not compile (a generator bug: please report it with the robot file)."""
+
+
+def build_root() -> Path:
+    return Path(os.environ.get("SCDD_BUILD_DIR", REPO / "build" / "py"))
+
+
+def _key(desc: Description) -> str:
+    h = hashlib.sha256()
+    h.update(repr(desc).encode())
+    h.update(codegen.generator_fingerprint().encode())
+    for f in LIB_SOURCES + sorted(INCLUDE.rglob("*.h")):
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def build(desc: Description, root: Path | None = None) -> tuple[Path, Path]:
+    """Return (shared library, generated folder) for this description, building if needed."""
+    root = Path(root) if root else build_root()
+    out = root / f"{desc.name}-{_key(desc)}"
+    so = out / f"libscdd_{desc.name}.so"
+    gen = out / "gen"
+    if so.is_file():
+        return so, gen
+    tmp = out.with_name(out.name + f".tmp{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    codegen.generate(desc, tmp / "gen")
+    cc = os.environ.get("CC", "cc")
+    srcs = [str(p) for p in sorted((tmp / "gen").glob("*.c"))] + [str(p) for p in LIB_SOURCES]
+    cmd = [cc, *WARN_FLAGS, "-O2", "-fPIC", "-shared", f"-I{INCLUDE}", f"-I{tmp / 'gen'}", *srcs,
+           "-o", str(tmp / so.name), "-lm"]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise BuildError(f"compiling the generated code of {desc.source} failed:\n{r.stderr[-4000:]}")
+    try:
+        tmp.rename(out)
+    except OSError:  # built concurrently by another process: use theirs
+        shutil.rmtree(tmp, ignore_errors=True)
+    return so, gen

@@ -1,0 +1,429 @@
+"""Robot description files (TOML): loading, validation, and the rigid variant.
+
+A description is chains of joints from a fixed base to a tip, and a closure that says how the tips
+are joined. Every error names the file, the field and what is allowed.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+ROBOTS_DIR = Path(__file__).resolve().parents[2] / "robots"
+
+JOINT_TYPES = ("revolute", "prismatic")
+ROLES = ("active", "passive", "elastic")
+CLOSURE_TYPES = ("point2d",)  # point3d and platforms are reserved for the spatial robots
+PLANES = {"xy": (0, 1), "yz": (1, 2), "xz": (0, 2)}
+
+
+class DescriptionError(ValueError):
+    """A robot description that cannot be used. The message names file, field and what is allowed."""
+
+
+@dataclass(frozen=True)
+class Link:
+    mass: float
+    com: tuple  # (3,) in the link frame, m
+    inertia: tuple  # (ixx, iyy, izz, ixy, ixz, iyz) about the com, link frame, kg m^2
+
+
+@dataclass(frozen=True)
+class Joint:
+    name: str
+    type: str
+    role: str
+    xyz: tuple  # joint frame origin in the parent link frame
+    rpy: tuple  # joint frame orientation in the parent link frame (roll, pitch, yaw), rad
+    axis: tuple  # unit axis in the joint frame
+    link: Link | None  # the body moved by this joint; None = massless connector
+    rotor_inertia: float = 0.0
+    stiffness: float = 0.0
+    damping: float = 0.0
+    coulomb: float = 0.0
+    viscous: float = 0.0
+
+
+@dataclass(frozen=True)
+class Chain:
+    name: str
+    base_xyz: tuple
+    base_rpy: tuple
+    tip: tuple  # tip point in the last link frame
+    tip_mass: float
+    joints: tuple
+
+
+@dataclass(frozen=True)
+class Closure:
+    type: str
+    chains: tuple  # chain indices; the first is the reference chain
+    plane: str = "xy"
+
+    @property
+    def dims(self):
+        return PLANES[self.plane]
+
+
+@dataclass(frozen=True)
+class Description:
+    name: str
+    source: str
+    gravity: tuple
+    chains: tuple
+    closure: Closure
+    home: tuple  # tree configuration used to start the closure Newton solve
+    summary: str = ""
+
+    # ---- index bookkeeping (tree order: chain by chain, joints in chain order) ----
+    @property
+    def joints(self):
+        return [j for c in self.chains for j in c.joints]
+
+    @property
+    def n_t(self):
+        return len(self.joints)
+
+    def chain_slices(self):
+        out, k = [], 0
+        for c in self.chains:
+            out.append(slice(k, k + len(c.joints)))
+            k += len(c.joints)
+        return out
+
+    def indices(self, *roles):
+        return [k for k, j in enumerate(self.joints) if j.role in roles]
+
+    @property
+    def idx_a(self):
+        return self.indices("active")
+
+    @property
+    def idx_e(self):
+        return self.indices("elastic")
+
+    @property
+    def idx_p(self):
+        return self.indices("passive")
+
+    @property
+    def idx_ae(self):
+        return self.indices("active", "elastic")
+
+    @property
+    def n_c(self):
+        return (len(self.closure.chains) - 1) * len(self.closure.dims)
+
+    @property
+    def n_x(self):
+        return len(self.closure.dims)
+
+    def rigid(self) -> "Description":
+        """The same robot with every elastic joint locked at zero (the rigid model).
+
+        A locked joint is the identity: its link merges into the link before it, and its placement
+        is composed into the next joint's placement (or the tip, or the base).
+        """
+        chains = []
+        for c in self.chains:
+            final = []
+            pend_p, pend_R = np.zeros(3), np.eye(3)
+            base_p, base_R = np.array(c.base_xyz), rpy_matrix(c.base_rpy)
+            for j in c.joints:
+                p = pend_p + pend_R @ np.array(j.xyz)
+                R = pend_R @ rpy_matrix(j.rpy)
+                if j.role == "elastic":
+                    if final:
+                        final[-1] = replace(final[-1], link=_merge_links(final[-1].link, j.link, p, R))
+                    pend_p, pend_R = p, R
+                    continue
+                if final:
+                    j = replace(j, xyz=_floats(p), rpy=_floats(matrix_rpy(R)))
+                else:
+                    base_p, base_R = base_p + base_R @ p, base_R @ R
+                    j = replace(j, xyz=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0))
+                final.append(j)
+                pend_p, pend_R = np.zeros(3), np.eye(3)
+            tip = pend_p + pend_R @ np.array(c.tip)
+            chains.append(replace(c, joints=tuple(final), tip=_floats(tip), base_xyz=_floats(base_p),
+                                  base_rpy=_floats(matrix_rpy(base_R))))
+        keep = [k for k, j in enumerate(self.joints) if j.role != "elastic"]
+        return replace(self, name=self.name + "_rigid", chains=tuple(chains),
+                       home=tuple(self.home[k] for k in keep))
+
+
+def rpy_matrix(rpy):
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def matrix_rpy(R):
+    p = -math.asin(max(-1.0, min(1.0, R[2, 0])))
+    r = math.atan2(R[2, 1], R[2, 2])
+    y = math.atan2(R[1, 0], R[0, 0])
+    return np.array([r, p, y])
+
+
+def inertia_matrix(i6):
+    ixx, iyy, izz, ixy, ixz, iyz = i6
+    return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+
+
+def _merge_links(a: Link | None, b: Link | None, p, R):
+    """Link b, placed at (p, R) in a's frame, merged into a."""
+    if b is None:
+        return a
+    cb = p + R @ np.array(b.com)
+    Ib = R @ inertia_matrix(b.inertia) @ R.T
+    if a is None:
+        return Link(b.mass, _floats(cb), _i6(Ib))
+    m = a.mass + b.mass
+    ca = np.array(a.com)
+    c = (a.mass * ca + b.mass * cb) / m
+
+    def shift(mass, r):
+        return mass * (r @ r * np.eye(3) - np.outer(r, r))
+
+    I = inertia_matrix(a.inertia) + shift(a.mass, ca - c) + Ib + shift(b.mass, cb - c)
+    return Link(m, _floats(c), _i6(I))
+
+
+def _i6(I):
+    return _floats((I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]))
+
+
+def _floats(v):
+    # exact zeros stay zeros (they are structural in the generated code)
+    return tuple(0.0 if abs(float(x)) < 1e-15 else float(x) for x in v)
+
+
+# ------------------------------------------------------------------------------------------
+# loading and validation
+
+
+class _Ctx:
+    def __init__(self, source):
+        self.source = source
+
+    def fail(self, fld, msg):
+        raise DescriptionError(f"{self.source}: {fld}: {msg}")
+
+    def table(self, d, fld, allowed, required=()):
+        if not isinstance(d, dict):
+            self.fail(fld, f"must be a table, got {type(d).__name__}")
+        for k in d:
+            if k not in allowed:
+                self.fail(f"{fld}.{k}" if fld else k,
+                          f"unknown field; allowed: {', '.join(sorted(allowed))}")
+        for k in required:
+            if k not in d:
+                self.fail(f"{fld}.{k}" if fld else k, "missing required field")
+        return d
+
+    def number(self, d, key, fld, default=None, minimum=None, strict=False):
+        f = f"{fld}.{key}" if fld else key
+        if key not in d:
+            if default is None:
+                self.fail(f, "missing required field (a number)")
+            return float(default)
+        v = d[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.fail(f, f"must be a number, got {type(v).__name__} {v!r}")
+        v = float(v)
+        if not math.isfinite(v):
+            self.fail(f, f"must be finite, got {v}")
+        if minimum is not None:
+            if strict and not v > minimum:
+                self.fail(f, f"must be > {minimum:g}, got {v:g}")
+            if not strict and not v >= minimum:
+                self.fail(f, f"must be >= {minimum:g}, got {v:g}")
+        return v
+
+    def vector(self, d, key, fld, n, default=None):
+        f = f"{fld}.{key}" if fld else key
+        if key not in d:
+            if default is None:
+                self.fail(f, f"missing required field (a list of {n} numbers)")
+            return tuple(float(x) for x in default)
+        v = d[key]
+        if not isinstance(v, list) or len(v) != n:
+            self.fail(f, f"must be a list of {n} numbers, got {v!r}")
+        out = []
+        for k, x in enumerate(v):
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                self.fail(f"{f}[{k}]", f"must be a finite number, got {x!r}")
+            out.append(float(x))
+        return tuple(out)
+
+    def string(self, d, key, fld, choices=None, default=None):
+        f = f"{fld}.{key}" if fld else key
+        if key not in d:
+            if default is None:
+                self.fail(f, "missing required field" + (f" (one of: {', '.join(choices)})" if choices else ""))
+            return default
+        v = d[key]
+        if not isinstance(v, str):
+            self.fail(f, f"must be a string, got {type(v).__name__} {v!r}")
+        if choices is not None and v not in choices:
+            self.fail(f, f"{v!r} is not allowed; allowed: {', '.join(choices)}")
+        return v
+
+
+_JOINT_KEYS = {"name", "type", "role", "xyz", "rpy", "axis", "link", "rotor_inertia", "stiffness",
+               "damping", "coulomb", "viscous"}
+
+
+def _link(ctx, d, fld):
+    ctx.table(d, fld, {"mass", "com", "inertia"}, ("mass", "com", "inertia"))
+    mass = ctx.number(d, "mass", fld)
+    if not mass > 0:
+        ctx.fail(f"{fld}.mass", f"must be > 0, got {mass:g} (omit the link table for a massless connector)")
+    com = ctx.vector(d, "com", fld, 3)
+    inertia = ctx.vector(d, "inertia", fld, 6)
+    I = inertia_matrix(inertia)
+    ev = np.linalg.eigvalsh(I)
+    scale = max(1e-300, float(np.max(np.abs(ev))))
+    if ev[0] < -1e-9 * scale:
+        ctx.fail(f"{fld}.inertia", "must be positive semi-definite ([ixx, iyy, izz, ixy, ixz, iyz] about the "
+                 f"centre of mass); its eigenvalues are {', '.join(f'{e:.6g}' for e in ev)}")
+    e = sorted(ev)
+    if e[0] + e[1] < e[2] - 1e-9 * scale:
+        ctx.fail(f"{fld}.inertia", "principal moments violate the triangle inequality "
+                 f"({e[0]:.6g} + {e[1]:.6g} < {e[2]:.6g}): no real body has this inertia")
+    return Link(mass, com, inertia)
+
+
+def _joint(ctx, d, fld):
+    ctx.table(d, fld, _JOINT_KEYS, ("name", "type", "role", "axis"))
+    name = ctx.string(d, "name", fld)
+    jtype = ctx.string(d, "type", fld, JOINT_TYPES)
+    role = ctx.string(d, "role", fld, ROLES)
+    xyz = ctx.vector(d, "xyz", fld, 3, (0, 0, 0))
+    rpy = ctx.vector(d, "rpy", fld, 3, (0, 0, 0))
+    axis = ctx.vector(d, "axis", fld, 3)
+    nrm = math.sqrt(sum(a * a for a in axis))
+    if abs(nrm - 1.0) > 1e-9:
+        ctx.fail(f"{fld}.axis", f"must be a unit vector, got norm {nrm:.12g}")
+    link = _link(ctx, d["link"], f"{fld}.link") if "link" in d else None
+    kw = dict(rotor_inertia=ctx.number(d, "rotor_inertia", fld, 0.0, 0.0),
+              coulomb=ctx.number(d, "coulomb", fld, 0.0, 0.0),
+              viscous=ctx.number(d, "viscous", fld, 0.0, 0.0))
+    if role == "elastic":
+        kw["stiffness"] = ctx.number(d, "stiffness", fld, None, 0.0, strict=True)
+        kw["damping"] = ctx.number(d, "damping", fld, 0.0, 0.0)
+    else:
+        for k in ("stiffness", "damping"):
+            if k in d:
+                ctx.fail(f"{fld}.{k}", f"only an elastic joint has {k}; this joint's role is {role!r}")
+    return Joint(name, jtype, role, xyz, rpy, axis, link, **kw)
+
+
+def _chain(ctx, d, fld):
+    ctx.table(d, fld, {"name", "base", "tip", "tip_mass", "joint"}, ("name", "joint"))
+    name = ctx.string(d, "name", fld)
+    base = d.get("base", {})
+    ctx.table(base, f"{fld}.base", {"xyz", "rpy"})
+    bxyz = ctx.vector(base, "xyz", f"{fld}.base", 3, (0, 0, 0))
+    brpy = ctx.vector(base, "rpy", f"{fld}.base", 3, (0, 0, 0))
+    tip = ctx.vector(d, "tip", fld, 3, (0, 0, 0))
+    tip_mass = ctx.number(d, "tip_mass", fld, 0.0, 0.0)
+    js = d["joint"]
+    if not isinstance(js, list) or not js:
+        ctx.fail(f"{fld}.joint", "must be a non-empty array of tables ([[chain.joint]])")
+    joints = tuple(_joint(ctx, j, f"{fld}.joint[{k}]") for k, j in enumerate(js))
+    names = [j.name for j in joints]
+    if not any(j.role == "active" for j in joints):
+        ctx.fail(f"{fld}.joint", f"chain {name!r} has no active joint (roles: {', '.join(j.role for j in joints)})")
+    if joints[-1].link is None and tip_mass == 0:
+        ctx.fail(f"{fld}.joint[{len(joints) - 1}].link", "the last joint of a chain must move a body")
+    del names
+    return Chain(name, bxyz, brpy, tip, tip_mass, joints)
+
+
+def parse(data: dict, source: str = "<string>") -> Description:
+    """Build a validated :class:`Description` from a parsed TOML document."""
+    ctx = _Ctx(source)
+    ctx.table(data, "", {"robot", "chain", "closure", "home"}, ("robot", "chain", "closure"))
+    robot = ctx.table(data["robot"], "robot", {"name", "summary", "gravity"}, ("name",))
+    name = ctx.string(robot, "name", "robot")
+    if not name.isidentifier() or not name.isascii():
+        ctx.fail("robot.name", f"must be a C identifier (letters, digits, '_'), got {name!r}")
+    gravity = ctx.vector(robot, "gravity", "robot", 3, (0, 0, -9.81))
+    summary = robot.get("summary", "")
+    chains_d = data["chain"]
+    if not isinstance(chains_d, list) or len(chains_d) < 2:
+        ctx.fail("chain", "must be an array of at least two chains ([[chain]]): a parallel robot closes loops")
+    chains = tuple(_chain(ctx, c, f"chain[{k}]") for k, c in enumerate(chains_d))
+    seen = {}
+    for k, c in enumerate(chains):
+        if c.name in seen:
+            ctx.fail(f"chain[{k}].name", f"duplicate chain name {c.name!r} (also chain[{seen[c.name]}])")
+        seen[c.name] = k
+    jseen = {}
+    for k, c in enumerate(chains):
+        for m, j in enumerate(c.joints):
+            if j.name in jseen:
+                ctx.fail(f"chain[{k}].joint[{m}].name", f"duplicate joint name {j.name!r}")
+            jseen[j.name] = (k, m)
+
+    cl = ctx.table(data["closure"], "closure", {"type", "chains", "plane"}, ("type", "chains"))
+    ctype = ctx.string(cl, "type", "closure", CLOSURE_TYPES)
+    plane = ctx.string(cl, "plane", "closure", tuple(PLANES), "xy")
+    names = cl["chains"]
+    if not isinstance(names, list) or len(names) < 2 or not all(isinstance(n, str) for n in names):
+        ctx.fail("closure.chains", f"must be a list of at least two chain names, got {names!r}")
+    idx = []
+    for k, n in enumerate(names):
+        if n not in seen:
+            ctx.fail(f"closure.chains[{k}]", f"no chain named {n!r}; chains: {', '.join(seen)}")
+        if seen[n] in idx:
+            ctx.fail(f"closure.chains[{k}]", f"chain {n!r} listed twice")
+        idx.append(seen[n])
+    if sorted(idx) != list(range(len(chains))):
+        missing = [c.name for k, c in enumerate(chains) if k not in idx]
+        ctx.fail("closure.chains", f"every chain must end in the closure; missing: {', '.join(missing)}")
+    closure = Closure(ctype, tuple(idx), plane)
+    desc = Description(name, source, gravity, chains, closure, (), summary)
+    n_p = len(desc.idx_p)
+    if n_p != desc.n_c:
+        ctx.fail("closure", f"the closure has {desc.n_c} constraint equations but the chains have {n_p} passive "
+                 "joints; they must be equal so that the passive joints follow from the others")
+    for k, c in enumerate(chains):
+        nap = sum(1 for j in c.joints if j.role in ("active", "passive"))
+        if nap != desc.n_x:
+            ctx.fail(f"chain[{k}].joint", f"chain {c.name!r} has {nap} active + passive joints; a {ctype} "
+                     f"closure needs {desc.n_x} so that its tip Jacobian of them is square (39)")
+    home = data.get("home", {})
+    ctx.table(home, "home", {"q"})
+    q = ctx.vector(home, "q", "home", desc.n_t, [0.0] * desc.n_t)
+    return replace(desc, home=q)
+
+
+def resolve(robot) -> Path:
+    """A robot name in ``robots/`` or a path to a ``.toml`` file."""
+    p = Path(robot)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise DescriptionError(f"{p}: no such robot description file")
+        return p
+    cand = ROBOTS_DIR / f"{robot}.toml"
+    if not cand.is_file():
+        have = ", ".join(sorted(x.stem for x in ROBOTS_DIR.glob("*.toml")))
+        raise DescriptionError(f"{robot}: no robot of that name in robots/ (have: {have}) and no such file")
+    return cand
+
+
+def load(robot) -> Description:
+    """Load and validate a description by name or path."""
+    path = resolve(robot)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise DescriptionError(f"{path}: not valid TOML: {e}") from None
+    return parse(data, str(path))

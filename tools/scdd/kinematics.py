@@ -1,0 +1,445 @@
+"""Kinematics and dynamics of one serial chain, written once over a generic scalar.
+
+Run with plain floats (``NumParams``) it evaluates; run with :class:`scdd.sym.Sym` inputs
+(``SymParams``) it records the straight-line code the generator emits. World frame throughout.
+
+Per chain (19, 33): ``M q'' + bias(q, q') = tau - J^T f`` with
+``bias = C q' + eta + K q + D q' + friction``.
+"""
+from __future__ import annotations
+
+from . import sym
+from .description import Chain, Description, rpy_matrix
+
+# folded: a zero in the description is structural (not a runtime parameter)
+FOLDED = ("joint_xyz", "com", "tip", "inertia_products")
+
+
+class NumParams:
+    """Parameter values straight from the description (floats)."""
+
+    def __init__(self, desc: Description):
+        self.desc = desc
+        self.joints = desc.joints
+        self.gravity = list(desc.gravity)
+
+    def joint_xyz(self, g, c):
+        return self.joints[g].xyz[c]
+
+    def mass(self, g):
+        return self.joints[g].link.mass
+
+    def com(self, g, c):
+        return self.joints[g].link.com[c]
+
+    def inertia(self, g, c):
+        return self.joints[g].link.inertia[c]
+
+    def rotor(self, g):
+        return self.joints[g].rotor_inertia
+
+    def stiffness(self, g):
+        return self.joints[g].stiffness
+
+    def damping(self, g):
+        return self.joints[g].damping
+
+    def coulomb(self, g):
+        return self.joints[g].coulomb
+
+    def viscous(self, g):
+        return self.joints[g].viscous
+
+    def friction_eps(self):
+        return 1e-3
+
+    def tip(self, i, c):
+        return self.desc.chains[i].tip[c]
+
+    def tip_mass(self, i):
+        return self.desc.chains[i].tip_mass
+
+    def grav(self, c):
+        return self.gravity[c]
+
+
+class SymParams(NumParams):
+    """Runtime parameters read from the ``params`` struct; structural zeros folded."""
+
+    def __init__(self, desc: Description, tape: sym.Tape, ptr="p"):
+        super().__init__(desc)
+        self.t = tape
+        self.ptr = ptr
+
+    def _in(self, text):
+        return self.t.input(f"{self.ptr}->{text}")
+
+    def joint_xyz(self, g, c):
+        v = super().joint_xyz(g, c)
+        return 0.0 if v == 0 else self._in(f"joint_xyz[{g}][{c}]")
+
+    def mass(self, g):
+        return self._in(f"mass[{g}]")
+
+    def com(self, g, c):
+        v = super().com(g, c)
+        return 0.0 if v == 0 else self._in(f"com[{g}][{c}]")
+
+    def inertia(self, g, c):
+        v = super().inertia(g, c)
+        if c >= 3 and v == 0:
+            return 0.0
+        return self._in(f"inertia[{g}][{c}]")
+
+    def rotor(self, g):
+        return self._in(f"rotor_inertia[{g}]")
+
+    def stiffness(self, g):
+        return self._in(f"stiffness[{g}]") if self.joints[g].role == "elastic" else 0.0
+
+    def damping(self, g):
+        return self._in(f"damping[{g}]") if self.joints[g].role == "elastic" else 0.0
+
+    def coulomb(self, g):
+        return self._in(f"coulomb[{g}]")
+
+    def viscous(self, g):
+        return self._in(f"viscous[{g}]")
+
+    def friction_eps(self):
+        return self._in("friction_eps")
+
+    def tip(self, i, c):
+        v = super().tip(i, c)
+        return 0.0 if v == 0 else self._in(f"tip[{i}][{c}]")
+
+    def tip_mass(self, i):
+        return self._in(f"tip_mass[{i}]")
+
+    def grav(self, c):
+        return self._in(f"gravity[{c}]")
+
+
+# --- 3-vectors and 3x3 matrices as lists -------------------------------------------------
+
+def vadd(a, b):
+    return [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+
+
+def vsub(a, b):
+    return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+
+
+def vscale(a, s):
+    return [a[0] * s, a[1] * s, a[2] * s]
+
+
+def dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def cross(a, b):
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def mv(R, v):
+    return [R[r][0] * v[0] + R[r][1] * v[1] + R[r][2] * v[2] for r in range(3)]
+
+
+def mm(A, B):
+    return [[A[r][0] * B[0][c] + A[r][1] * B[1][c] + A[r][2] * B[2][c] for c in range(3)] for r in range(3)]
+
+
+def mmT(A, B):
+    """A B^T"""
+    return [[A[r][0] * B[c][0] + A[r][1] * B[c][1] + A[r][2] * B[c][2] for c in range(3)] for r in range(3)]
+
+
+def rot_axis(axis, q):
+    """Rotation by angle q about a constant unit axis (Rodrigues), folded for coordinate axes."""
+    c, s = sym.cos(q), sym.sin(q)
+    ax = [float(a) for a in axis]
+    for i in range(3):
+        if abs(abs(ax[i]) - 1.0) < 1e-15:
+            sg = 1.0 if ax[i] > 0 else -1.0
+            j, k = (i + 1) % 3, (i + 2) % 3
+            R = [[0.0] * 3 for _ in range(3)]
+            R[i][i] = 1.0
+            R[j][j] = c
+            R[k][k] = c
+            R[k][j] = s * sg
+            R[j][k] = -(s * sg)
+            return R
+    x, y, z = ax
+    C = 1 - c
+    return [[c + x * x * C, x * y * C - z * s, x * z * C + y * s],
+            [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
+            [z * x * C - y * s, z * y * C + x * s, c + z * z * C]]
+
+
+def _const_mat(R):
+    return [[float(R[r][c]) for c in range(3)] for r in range(3)]
+
+
+class ChainModel:
+    """Chain ``i`` of a description; ``g0`` its first global joint index."""
+
+    def __init__(self, desc: Description, i: int, P):
+        self.desc = desc
+        self.i = i
+        self.chain: Chain = desc.chains[i]
+        self.n = len(self.chain.joints)
+        self.g0 = desc.chain_slices()[i].start
+        self.P = P
+
+    # --- positions ---
+    def fk(self, q):
+        """Joint origins o, axes a (world), link rotations R, link origins ol, coms c, tip."""
+        ch, P = self.chain, self.P
+        R = _const_mat(rpy_matrix(ch.base_rpy))
+        ol = [float(x) for x in ch.base_xyz]
+        out = dict(o=[], a=[], R=[], ol=[], c=[])
+        for k, j in enumerate(ch.joints):
+            g = self.g0 + k
+            xyz = [P.joint_xyz(g, c) for c in range(3)]
+            o = vadd(ol, mv(R, xyz))
+            Rj = mm(R, _const_mat(rpy_matrix(j.rpy))) if any(j.rpy) else R
+            a = mv(Rj, list(j.axis))
+            if j.type == "revolute":
+                R = mm(Rj, rot_axis(j.axis, q[k]))
+                ol = o
+            else:
+                R = Rj
+                ol = vadd(o, vscale(a, q[k]))
+            out["o"].append(o)
+            out["a"].append(a)
+            out["R"].append(R)
+            out["ol"].append(ol)
+            if j.link is not None:
+                out["c"].append(vadd(ol, mv(R, [P.com(g, c) for c in range(3)])))
+            else:
+                out["c"].append(None)
+        out["tip"] = vadd(ol, mv(R, [P.tip(self.i, c) for c in range(3)]))
+        return out
+
+    def jac_point(self, fk, point, upto):
+        """Jv (3 x n) and Jw (3 x n) of a point fixed to link ``upto``."""
+        Jv = [[0.0] * self.n for _ in range(3)]
+        Jw = [[0.0] * self.n for _ in range(3)]
+        for k in range(upto + 1):
+            a = fk["a"][k]
+            if self.chain.joints[k].type == "revolute":
+                col = cross(a, vsub(point, fk["o"][k]))
+                for r in range(3):
+                    Jv[r][k] = col[r]
+                    Jw[r][k] = a[r]
+            else:
+                for r in range(3):
+                    Jv[r][k] = a[r]
+        return Jv, Jw
+
+    def inertia_world(self, fk, k):
+        g, P = self.g0 + k, self.P
+        ixx, iyy, izz, ixy, ixz, iyz = (P.inertia(g, c) for c in range(6))
+        I = [[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]
+        R = fk["R"][k]
+        return mmT(mm(R, I), R)
+
+    # --- mass matrix (Jacobian form) ---
+    def mass_matrix(self, q, fk=None):
+        fk = fk or self.fk(q)
+        n, P = self.n, self.P
+        M = [[0.0] * n for _ in range(n)]
+
+        def add_body(m, Jv, Jw, Iw):
+            for r in range(n):
+                for c in range(r + 1):
+                    v = 0.0
+                    for x in range(3):
+                        v = v + Jv[x][r] * Jv[x][c]
+                    v = v * m
+                    if Iw is not None:
+                        for x in range(3):
+                            for y in range(3):
+                                v = v + Jw[x][r] * Iw[x][y] * Jw[y][c]
+                    M[r][c] = M[r][c] + v
+
+        for k, j in enumerate(self.chain.joints):
+            if j.link is None:
+                continue
+            Jv, Jw = self.jac_point(fk, fk["c"][k], k)
+            add_body(P.mass(self.g0 + k), Jv, Jw, self.inertia_world(fk, k))
+        Jv, _ = self.jac_point(fk, fk["tip"], n - 1)
+        add_body(P.tip_mass(self.i), Jv, None, None)
+        for k in range(n):
+            M[k][k] = M[k][k] + P.rotor(self.g0 + k)
+        for r in range(n):
+            for c in range(r + 1, n):
+                M[r][c] = M[c][r]
+        return M
+
+    # --- recursive Newton-Euler: accelerations forward, forces backward ---
+    def rnea(self, q, qd, qdd, gravity=True, fk=None, elastic=True):
+        """Joint forces for (q, q', q''): M q'' + bias. Also the tip acceleration."""
+        fk = fk or self.fk(q)
+        P, ch, n = self.P, self.chain, self.n
+        w = [0.0, 0.0, 0.0]
+        al = [0.0, 0.0, 0.0]
+        acc_o = [0.0, 0.0, 0.0]  # acceleration of the current link origin
+        prev_ol = fk["o"][0]
+        v_o = [0.0, 0.0, 0.0]
+        g = [P.grav(c) for c in range(3)] if gravity else [0.0, 0.0, 0.0]
+        F, N, ws = [], [], []
+        for k, j in enumerate(ch.joints):
+            a = fk["a"][k]
+            r = vsub(fk["o"][k], prev_ol)
+            # joint origin k moves with the previous link
+            v_j = vadd(v_o, cross(w, r))
+            acc_j = vadd(vadd(acc_o, cross(al, r)), cross(w, cross(w, r)))
+            if j.type == "revolute":
+                w_new = vadd(w, vscale(a, qd[k]))
+                al = vadd(vadd(al, cross(w, vscale(a, qd[k]))), vscale(a, qdd[k]))
+                w = w_new
+                v_o, acc_o = v_j, acc_j
+            else:
+                rel_v = vscale(a, qd[k])
+                v_o = vadd(vadd(v_j, rel_v), cross(w, vscale(a, q[k])))
+                # the offset a q is fixed in the previous link... except its length changes
+                acc_o = vadd(vadd(vadd(acc_j, vscale(a, qdd[k])), vscale(cross(w, rel_v), 2.0)),
+                             vadd(cross(al, vscale(a, q[k])), cross(w, cross(w, vscale(a, q[k])))))
+            prev_ol = fk["ol"][k]
+            ws.append(w)
+            if j.link is None:
+                F.append(None)
+                N.append(None)
+                continue
+            rc = vsub(fk["c"][k], fk["ol"][k])
+            acc_c = vadd(vadd(acc_o, cross(al, rc)), cross(w, cross(w, rc)))
+            m = P.mass(self.g0 + k)
+            F.append(vscale(vsub(acc_c, g), m))
+            Iw = self.inertia_world(fk, k)
+            N.append(vadd(mv(Iw, al), cross(w, mv(Iw, w))))
+        rt = vsub(fk["tip"], fk["ol"][n - 1])
+        acc_tip = vadd(vadd(acc_o, cross(al, rt)), cross(w, cross(w, rt)))
+        mt = P.tip_mass(self.i)
+        Ft = vscale(vsub(acc_tip, g), mt)
+        # backward: resultant force and moment about joint origin k of everything beyond joint k
+        Fs = Ft
+        Ms = cross(vsub(fk["tip"], fk["o"][n - 1]), Ft)
+        tau = [0.0] * n
+        for k in range(n - 1, -1, -1):
+            if k < n - 1:
+                Ms = vadd(Ms, cross(vsub(fk["o"][k + 1], fk["o"][k]), Fs))
+            if F[k] is not None:
+                Fs = vadd(Fs, F[k])
+                Ms = vadd(Ms, vadd(N[k], cross(vsub(fk["c"][k], fk["o"][k]), F[k])))
+            j = ch.joints[k]
+            if j.type == "revolute":
+                t = dot(fk["a"][k], Ms)
+            else:
+                t = dot(fk["a"][k], Fs)
+            gk = self.g0 + k
+            t = t + P.rotor(gk) * qdd[k]
+            if elastic:
+                t = t + P.stiffness(gk) * q[k] + P.damping(gk) * qd[k]
+            t = t + P.viscous(gk) * qd[k] + P.coulomb(gk) * qd[k] / sym.sqrt(qd[k] * qd[k] + P.friction_eps() * P.friction_eps())
+            tau[k] = t
+        return tau, acc_tip
+
+    def bias(self, q, qd, fk=None):
+        tau, acc_tip = self.rnea(q, qd, [0.0] * self.n, fk=fk)
+        return tau, acc_tip  # acc_tip with q''=0 is Jdot q'
+
+    # --- Coriolis matrix with M' - 2C skew-symmetric (for the property check) ---
+    def coriolis(self, q, qd):
+        fk = self.fk(q)
+        n, P = self.n, self.P
+        vel = self._velocities(fk, qd)
+        C = [[0.0] * n for _ in range(n)]
+
+        def jdot(point, pvel, upto):
+            Jv = [[0.0] * n for _ in range(3)]
+            Jw = [[0.0] * n for _ in range(3)]
+            for k in range(upto + 1):
+                a = fk["a"][k]
+                adot = cross(vel["w_frame"][k], a)
+                if self.chain.joints[k].type == "revolute":
+                    col = vadd(cross(adot, vsub(point, fk["o"][k])), cross(a, vsub(pvel, vel["v_o"][k])))
+                    for r in range(3):
+                        Jv[r][k] = col[r]
+                        Jw[r][k] = adot[r]
+                else:
+                    for r in range(3):
+                        Jv[r][k] = adot[r]
+            return Jv, Jw
+
+        def add(m, Jv, Jw, Jvd, Jwd, Iw, w):
+            for r in range(n):
+                for c in range(n):
+                    v = 0.0
+                    for x in range(3):
+                        v = v + Jv[x][r] * Jvd[x][c]
+                    v = v * m
+                    if Iw is not None:
+                        SI = [[0.0] * 3 for _ in range(3)]
+                        wx = [[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]]
+                        SI = mm(wx, Iw)
+                        for x in range(3):
+                            for y in range(3):
+                                v = v + Jw[x][r] * Iw[x][y] * Jwd[y][c] + Jw[x][r] * SI[x][y] * Jw[y][c]
+                    C[r][c] = C[r][c] + v
+
+        for k, j in enumerate(self.chain.joints):
+            if j.link is None:
+                continue
+            Jv, Jw = self.jac_point(fk, fk["c"][k], k)
+            pv = [sum(Jv[r][c] * qd[c] for c in range(n)) for r in range(3)]
+            Jvd, Jwd = jdot(fk["c"][k], pv, k)
+            add(P.mass(self.g0 + k), Jv, Jw, Jvd, Jwd, self.inertia_world(fk, k), vel["w"][k])
+        Jv, _ = self.jac_point(fk, fk["tip"], n - 1)
+        pv = [sum(Jv[r][c] * qd[c] for c in range(n)) for r in range(3)]
+        Jvd, _ = jdot(fk["tip"], pv, n - 1)
+        add(P.tip_mass(self.i), Jv, None, Jvd, None, None, None)
+        return C
+
+    def _velocities(self, fk, qd):
+        """Angular velocity of each link, of the frame carrying each joint axis, and the velocity
+        of each joint origin."""
+        n = self.n
+        w = [0.0, 0.0, 0.0]
+        out = dict(w=[], w_frame=[], v_o=[])
+        for k in range(n):
+            J, Jw = self.jac_point(fk, fk["o"][k], k - 1) if k > 0 else ([[0.0] * n] * 3, None)
+            out["v_o"].append([sum(J[r][c] * qd[c] for c in range(n)) for r in range(3)])
+            out["w_frame"].append(w)
+            if self.chain.joints[k].type == "revolute":
+                w = vadd(w, vscale(fk["a"][k], qd[k]))
+            out["w"].append(w)
+        return out
+
+    # --- energy ---
+    def energy(self, q, qd):
+        """Kinetic and potential (gravity + springs) energy of the chain."""
+        fk = self.fk(q)
+        n, P = self.n, self.P
+        vel = self._velocities(fk, qd)
+        T, V = 0.0, 0.0
+        g = [P.grav(c) for c in range(3)]
+        for k, j in enumerate(self.chain.joints):
+            gk = self.g0 + k
+            T = T + 0.5 * P.rotor(gk) * qd[k] * qd[k]
+            V = V + 0.5 * P.stiffness(gk) * q[k] * q[k]
+            if j.link is None:
+                continue
+            Jv, _ = self.jac_point(fk, fk["c"][k], k)
+            v = [sum(Jv[r][c] * qd[c] for c in range(n)) for r in range(3)]
+            m = P.mass(gk)
+            w = vel["w"][k]
+            T = T + 0.5 * m * dot(v, v) + 0.5 * dot(w, mv(self.inertia_world(fk, k), w))
+            V = V - m * dot(g, fk["c"][k])
+        Jv, _ = self.jac_point(fk, fk["tip"], n - 1)
+        v = [sum(Jv[r][c] * qd[c] for c in range(n)) for r in range(3)]
+        mt = P.tip_mass(self.i)
+        T = T + 0.5 * mt * dot(v, v)
+        V = V - mt * dot(g, fk["tip"])
+        return T, V

@@ -1,0 +1,248 @@
+"""The generated C of one robot, through cffi, with numpy arrays in and out."""
+from __future__ import annotations
+
+import numpy as np
+from cffi import FFI
+
+from . import build as _build
+from . import description as _description
+
+METHODS = {"scdd": 0, "scdd_paper": 1, "lda": 2, "kkt": 3}
+INTEGRATORS = {"rk4": 0, "semi_implicit_euler": 1}
+WARN_PASSIVE_SINGULAR = 1
+
+
+class ScddError(RuntimeError):
+    """An error code returned by the generated C, with its message."""
+
+    def __init__(self, code: int, message: str, where: str):
+        super().__init__(f"{where}: {message} (scdd error {code})")
+        self.code = code
+        self.where = where
+
+
+# error codes of include/scdd/scdd.h
+ERR_NULL, ERR_NONFINITE_INPUT, ERR_NOT_PD, ERR_SINGULAR, ERR_CLOSURE, ERR_BAD_ARGUMENT, ERR_NONFINITE_RESULT = \
+    -1, -2, -3, -4, -5, -6, -7
+
+
+class Robot:
+    """One robot's generated dynamics. ``params``, ``options`` and ``data`` are the C structs."""
+
+    def __init__(self, desc: _description.Description):
+        self.desc = desc
+        so, gen = _build.build(desc)
+        self.gen_dir = gen
+        self.ffi = FFI()
+        self.ffi.cdef((gen / f"{desc.name}_cdef.h").read_text())
+        self.lib = self.ffi.dlopen(str(so))
+        P = desc.name
+        self._p = P
+        self.params = self.ffi.new(f"{P}_params *")
+        self.options = self.ffi.new(f"{P}_options *")
+        self.data = self.ffi.new(f"{P}_data *")
+        self._fn = lambda name: getattr(self.lib, f"{P}_{name}")
+        self._fn("default_params")(self.params)
+        self._fn("default_options")(self.options, 0.0)
+        self.n_t = desc.n_t
+        self.n_ae = len(desc.idx_ae)
+        self.n_c = desc.n_c
+        self.n_x = desc.n_x
+        self.idx_ae = np.array(desc.idx_ae)
+        self.idx_a = np.array(desc.idx_a)
+        self.idx_e = np.array(desc.idx_e)
+        self.idx_p = np.array(desc.idx_p)
+        self.slices = desc.chain_slices()
+        self.home = np.array(desc.home, dtype=float)
+
+    # ---- helpers ----
+    def _buf(self, a, n=None, what="array"):
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        if n is not None and a.size != n:
+            raise ValueError(f"{what} must have {n} entries, got shape {a.shape}")
+        return a, self.ffi.from_buffer("double[]", a)
+
+    def _check(self, rc, where):
+        if rc != 0:
+            raise ScddError(rc, self.ffi.string(self.lib.scdd_error_message(rc)).decode(), where)
+
+    def _tau(self, tau):
+        tau = np.asarray(tau, dtype=float).ravel()
+        if tau.size == len(self.idx_a) and tau.size != self.n_ae:
+            full = np.zeros(self.n_ae)
+            pos = [list(self.idx_ae).index(k) for k in self.idx_a]
+            full[pos] = tau
+            tau = full
+        return self._buf(tau, self.n_ae, "tau (actuated + elastic inputs)")
+
+    def set_baumgarte(self, gains):
+        """None: off; "default": from the step size h via ``set_baumgarte(("default", h))``;
+        (alpha, beta): explicit gains (1/s)."""
+        if gains is None:
+            a = b = 0.0
+        elif isinstance(gains, tuple) and len(gains) == 2 and gains[0] == "default":
+            tmp = self.ffi.new(f"{self._p}_options *")
+            self._fn("default_options")(tmp, float(gains[1]))
+            a, b = tmp.baumgarte_alpha, tmp.baumgarte_beta
+        else:
+            a, b = (float(x) for x in gains)
+        self.options.baumgarte_alpha = a
+        self.options.baumgarte_beta = b
+
+    @property
+    def warnings(self):
+        return int(self.data.warnings)
+
+    # ---- API ----
+    def forward(self, q, qd, tau, method="scdd", sweeps=None, guess=None):
+        """Tree accelerations (n_t) from a consistent tree state and the inputs. ``tau``: the
+        actuated inputs (n_a) or actuated + elastic (n_ae, tree order)."""
+        m = METHODS.get(method)
+        if m is None:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        q, qb = self._buf(q, self.n_t, "q")
+        qd, qdb = self._buf(qd, self.n_t, "qd")
+        tau, tb = self._tau(tau)
+        if sweeps is not None:
+            self.options.paper_sweeps = int(sweeps)
+        if guess is not None:
+            g = np.asarray(guess, dtype=float).ravel()
+            for k in range(self.n_ae):
+                self.data.qdd_guess[k] = g[k]
+        out = np.zeros(self.n_t)
+        rc = self._fn("forward")(self.params, self.options, m, qb, qdb, tb,
+                                 self.ffi.from_buffer("double[]", out), self.data)
+        self._check(rc, f"forward({method})")
+        return out
+
+    def lambdas(self):
+        return np.array([self.data.lambda_[k] if hasattr(self.data, "lambda_") else self.data.__getattribute__("lambda")[k]
+                         for k in range(self.n_c)])
+
+    def tip_forces(self):
+        return np.array([[getattr(self.data, "f_tip")[i][x] for x in range(self.n_x)]
+                         for i in range(len(self.desc.chains))])
+
+    def inverse(self, q, qd, qdd_ae, form=17):
+        """Inputs (n_ae) that produce the independent accelerations qdd_ae at a consistent state,
+        by (17) (tree torques through W^T) or (20) (compact form)."""
+        q, qb = self._buf(q, self.n_t, "q")
+        qd, qdb = self._buf(qd, self.n_t, "qd")
+        a, ab = self._buf(qdd_ae, self.n_ae, "qdd_ae")
+        out = np.zeros(self.n_ae)
+        rc = self._fn("inverse")(self.params, self.options, int(form), qb, qdb, ab,
+                                 self.ffi.from_buffer("double[]", out), self.data)
+        self._check(rc, f"inverse({form})")
+        return out
+
+    def assemble(self, q_ae, qd_ae=None, guess=None):
+        """Consistent tree (q, qd) from the independent coordinates; Newton from ``guess``
+        (default: the description's home pose)."""
+        y, yb = self._buf(q_ae, self.n_ae, "q_ae")
+        v, vb = self._buf(np.zeros(self.n_ae) if qd_ae is None else qd_ae, self.n_ae, "qd_ae")
+        q = np.array(self.home if guess is None else guess, dtype=float)
+        qd = np.zeros(self.n_t)
+        rc = self._fn("assemble")(self.params, self.options, yb, vb, self.ffi.from_buffer("double[]", q),
+                                  self.ffi.from_buffer("double[]", qd), self.data)
+        self._check(rc, "assemble")
+        return q, qd
+
+    def jacobian(self, q):
+        """(G, GpT): xdot = G qd_ae (n_x x n_ae) and the force map of (31) (n_ae x n_x)."""
+        q, qb = self._buf(q, self.n_t, "q")
+        G = np.zeros((self.n_x, self.n_ae))
+        GpT = np.zeros((self.n_ae, self.n_x))
+        rc = self._fn("jacobian")(self.params, self.options, qb, self.ffi.from_buffer("double[]", G),
+                                  self.ffi.from_buffer("double[]", GpT), self.data)
+        self._check(rc, "jacobian")
+        return G, GpT
+
+    def jacobian_G(self, q):
+        return self.jacobian(q)[0]
+
+    def closure_error(self, q, qd=None):
+        """(h(q), A qd) of the closure."""
+        q, qb = self._buf(q, self.n_t, "q")
+        qd, qdb = self._buf(np.zeros(self.n_t) if qd is None else qd, self.n_t, "qd")
+        e = np.zeros(self.n_c)
+        ed = np.zeros(self.n_c)
+        rc = self._fn("closure")(self.params, qb, qdb, self.ffi.from_buffer("double[]", e),
+                                 self.ffi.from_buffer("double[]", ed), self.data)
+        self._check(rc, "closure")
+        return e, ed
+
+    def energy(self, q, qd):
+        """(kinetic, potential) energy, J."""
+        q, qb = self._buf(q, self.n_t, "q")
+        qd, qdb = self._buf(qd, self.n_t, "qd")
+        e = np.zeros(2)
+        self._check(self._fn("energy")(self.params, qb, qdb, self.ffi.from_buffer("double[]", e)), "energy")
+        return float(e[0]), float(e[1])
+
+    def simulate(self, q0, qd0, tau, h, n_steps, method="scdd", integrator="rk4", stride=1):
+        """Run the C stepping loop. ``tau``: (n_ae,) constant, or (n_steps + 1, n_ae) samples at the
+        step boundaries (linear in between). Returns (t, q, qd) sampled every ``stride`` steps."""
+        m = METHODS.get(method)
+        if m is None:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        it = INTEGRATORS.get(integrator)
+        if it is None:
+            raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
+        tau = np.atleast_2d(np.asarray(tau, dtype=float))
+        if tau.shape[1] == len(self.idx_a) and tau.shape[1] != self.n_ae:
+            full = np.zeros((tau.shape[0], self.n_ae))
+            pos = [list(self.idx_ae).index(k) for k in self.idx_a]
+            full[:, pos] = tau
+            tau = full
+        if tau.shape[1] != self.n_ae or tau.shape[0] not in (1, n_steps + 1):
+            raise ValueError(f"tau must be ({self.n_ae},) or ({n_steps + 1}, {self.n_ae}), got {tau.shape}")
+        tau = np.ascontiguousarray(tau)
+        q = np.array(q0, dtype=float)
+        qd = np.array(qd0, dtype=float)
+        rows = n_steps // stride + 1
+        oq = np.zeros((rows, self.n_t))
+        oqd = np.zeros((rows, self.n_t))
+        done = self.ffi.new("int *")
+        fb = lambda a: self.ffi.from_buffer("double[]", a)  # noqa: E731
+        rc = self._fn("simulate")(self.params, self.options, m, it, float(h), int(n_steps), int(stride),
+                                  fb(tau), tau.shape[0], fb(q), fb(qd), fb(oq), fb(oqd), self.data, done)
+        self._check(rc, f"simulate({method}, {integrator}) at step {done[0]}")
+        t = np.arange(rows) * h * stride
+        return t, oq, oqd
+
+    # ---- per-chain kernels (chain-local coordinates) ----
+    def chain(self, i, kernel, q, qd=None, qdd=None):
+        n = len(self.desc.chains[i].joints)
+        f = self._fn(f"chain{i}_{kernel}")
+        qb = self._buf(q, n, "q")[1]
+        fb = lambda a: self.ffi.from_buffer("double[]", a)  # noqa: E731
+        if kernel == "dynamics":
+            M, b, tip = np.zeros((n, n)), np.zeros(n), np.zeros(3)
+            J, jd = np.zeros((self.n_x, n)), np.zeros(self.n_x)
+            f(self.params, qb, self._buf(qd, n)[1], fb(M), fb(b), fb(tip), fb(J), fb(jd))
+            return dict(M=M, bias=b, tip=tip, J=J, jdqd=jd)
+        if kernel == "kinematics":
+            tip, J, ol = np.zeros(3), np.zeros((self.n_x, n)), np.zeros(3)
+            f(self.params, qb, fb(tip), fb(J), fb(ol))
+            return dict(tip=tip, J=J, o_last=ol)
+        if kernel == "rnea":
+            tau = np.zeros(n)
+            f(self.params, qb, self._buf(qd, n)[1], self._buf(qdd, n)[1], fb(tau))
+            return tau
+        if kernel == "coriolis":
+            C = np.zeros((n, n))
+            f(self.params, qb, self._buf(qd, n)[1], fb(C))
+            return C
+        if kernel == "energy":
+            e = np.zeros(2)
+            f(self.params, qb, self._buf(qd, n)[1], fb(e))
+            return e
+        raise ValueError(f"unknown kernel {kernel!r}")
+
+
+def load(robot="five_bar", rigid=False) -> Robot:
+    """Load a robot by name (``robots/NAME.toml``) or path; ``rigid=True`` locks the elastic joints."""
+    desc = _description.load(robot)
+    if rigid:
+        desc = desc.rigid()
+    return Robot(desc)

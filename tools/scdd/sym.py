@@ -1,0 +1,236 @@
+"""A small expression tape: straight-line code with constant folding and common subexpressions.
+
+The dynamics algorithms in :mod:`scdd.kinematics` are written once over a generic scalar. Run on
+plain floats they give numbers; run on :class:`Sym` values they record a tape from which
+:func:`emit` writes straight-line C. Zeros and ones of the joint axes and placements fold away
+at record time, identical subexpressions are shared (hash-consing), and only what the requested
+outputs need is emitted. The tape also counts the operations by type (Table 2 of the chapter).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+_BINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/"}
+_UNARY = {"neg", "sin", "cos", "sqrt"}
+
+
+@dataclass
+class Tape:
+    """Nodes in creation order (which is a topological order)."""
+
+    nodes: list = field(default_factory=list)  # (op, args) ; args: node ids or C text for 'in'
+    index: dict = field(default_factory=dict)
+
+    def _node(self, op, args):
+        key = (op, args)
+        hit = self.index.get(key)
+        if hit is not None:
+            return Sym(self, hit)
+        self.nodes.append(key)
+        nid = len(self.nodes) - 1
+        self.index[key] = nid
+        return Sym(self, nid)
+
+    def input(self, ctext: str) -> "Sym":
+        """A runtime input, read in C as ``ctext`` (e.g. ``q[2]`` or ``p->mass[0]``)."""
+        return self._node("in", ctext)
+
+
+def _is_const(x):
+    return isinstance(x, (int, float))
+
+
+class Sym:
+    __slots__ = ("tape", "id")
+
+    def __init__(self, tape, nid):
+        self.tape = tape
+        self.id = nid
+
+    # arithmetic with folding of the neutral and absorbing elements
+    def __add__(self, o):
+        return add(self, o)
+
+    def __radd__(self, o):
+        return add(o, self)
+
+    def __sub__(self, o):
+        return sub(self, o)
+
+    def __rsub__(self, o):
+        return sub(o, self)
+
+    def __mul__(self, o):
+        return mul(self, o)
+
+    def __rmul__(self, o):
+        return mul(o, self)
+
+    def __truediv__(self, o):
+        return div(self, o)
+
+    def __rtruediv__(self, o):
+        return div(o, self)
+
+    def __neg__(self):
+        return neg(self)
+
+
+def _tape_of(*xs):
+    for x in xs:
+        if isinstance(x, Sym):
+            return x.tape
+    return None
+
+
+def add(a, b):
+    if _is_const(a) and _is_const(b):
+        return a + b
+    if _is_const(a) and a == 0:
+        return b
+    if _is_const(b) and b == 0:
+        return a
+    t = _tape_of(a, b)
+    if isinstance(b, Sym) and t.nodes[b.id][0] == "neg":
+        return sub(a, Sym(t, t.nodes[b.id][1][0]))
+    if isinstance(a, Sym) and t.nodes[a.id][0] == "neg":
+        return sub(b, Sym(t, t.nodes[a.id][1][0]))
+    ia, ib = _ref(t, a), _ref(t, b)
+    return t._node("add", tuple(sorted((ia, ib), key=str)))
+
+
+def sub(a, b):
+    if _is_const(a) and _is_const(b):
+        return a - b
+    if _is_const(b) and b == 0:
+        return a
+    if _is_const(a) and a == 0:
+        return neg(b)
+    t = _tape_of(a, b)
+    if isinstance(a, Sym) and isinstance(b, Sym) and a.id == b.id:
+        return 0.0
+    if isinstance(b, Sym) and t.nodes[b.id][0] == "neg":
+        return add(a, Sym(t, t.nodes[b.id][1][0]))
+    return t._node("sub", (_ref(t, a), _ref(t, b)))
+
+
+def mul(a, b):
+    if _is_const(a) and _is_const(b):
+        return a * b
+    for x, y in ((a, b), (b, a)):
+        if _is_const(x):
+            if x == 0:
+                return 0.0
+            if x == 1:
+                return y
+            if x == -1:
+                return neg(y)
+    t = _tape_of(a, b)
+    ia, ib = _ref(t, a), _ref(t, b)
+    return t._node("mul", tuple(sorted((ia, ib), key=str)))
+
+
+def div(a, b):
+    if _is_const(a) and _is_const(b):
+        return a / b
+    if _is_const(a) and a == 0:
+        return 0.0
+    if _is_const(b):
+        if b == 1:
+            return a
+        return mul(a, 1.0 / b)
+    t = _tape_of(a, b)
+    return t._node("div", (_ref(t, a), _ref(t, b)))
+
+
+def neg(a):
+    if _is_const(a):
+        return -a
+    t = a.tape
+    op, args = t.nodes[a.id]
+    if op == "neg":
+        return Sym(t, args[0])
+    if op == "sub":
+        return t._node("sub", (args[1], args[0]))
+    return t._node("neg", (a.id,))
+
+
+def _unary(name, fn, a):
+    if _is_const(a):
+        return fn(a)
+    return a.tape._node(name, (a.id,))
+
+
+def sin(a):
+    return _unary("sin", math.sin, a)
+
+
+def cos(a):
+    return _unary("cos", math.cos, a)
+
+
+def sqrt(a):
+    return _unary("sqrt", math.sqrt, a)
+
+
+def _ref(t, x):
+    """Node id for a Sym, ``('c', value)`` for a constant."""
+    if isinstance(x, Sym):
+        return x.id
+    return ("c", float(x))
+
+
+def _ctext_const(v: float) -> str:
+    r = repr(float(v))
+    if "e" not in r and "." not in r and "inf" not in r and "nan" not in r:
+        r += ".0"
+    return f"SCDD_C({r})"
+
+
+def emit(outputs, indent="    ", prefix="t"):
+    """Straight-line C for ``outputs``: a list of ``(lvalue, value)``.
+
+    Returns ``(lines, counts)``: the C statements and the operation counts by type of what was
+    emitted (only what the outputs need).
+    """
+    tape = None
+    for _, v in outputs:
+        if isinstance(v, Sym):
+            tape = v.tape
+            break
+    lines = []
+    counts = {"+": 0, "-": 0, "*": 0, "/": 0, "sqrt": 0, "sin": 0, "cos": 0}
+    if tape is not None:
+        need = set()
+        stack = [v.id for _, v in outputs if isinstance(v, Sym)]
+        while stack:
+            n = stack.pop()
+            if n in need:
+                continue
+            need.add(n)
+            op, args = tape.nodes[n]
+            if op != "in":
+                stack.extend(a for a in args if isinstance(a, int))
+
+        def arg(a):
+            return f"{prefix}{a}" if isinstance(a, int) else _ctext_const(a[1])
+
+        for n in sorted(need):
+            op, args = tape.nodes[n]
+            if op == "in":
+                rhs = args
+            elif op in _BINARY:
+                rhs = f"{arg(args[0])} {_BINARY[op]} {arg(args[1])}"
+                counts[_BINARY[op]] += 1
+            elif op == "neg":
+                rhs = f"-{arg(args[0])}"
+                counts["-"] += 1
+            else:
+                rhs = f"SCDD_{op.upper()}({arg(args[0])})"
+                counts[op] += 1
+            lines.append(f"{indent}const scdd_real {prefix}{n} = {rhs};")
+    for lv, v in outputs:
+        rhs = f"{prefix}{v.id}" if isinstance(v, Sym) else _ctext_const(v)
+        lines.append(f"{indent}{lv} = {rhs};")
+    return lines, counts
