@@ -1,0 +1,161 @@
+"""`scdd reproduce`: the chapter's verification (5.3, Figs. 2-4) on the FIVE-BAR.
+
+A straight line of the tip from p_A to p_E in 0.3 s with a quintic time law; torques from the rigid
+model's inverse dynamics, no feedback; the elastic model simulated to 0.5 s from rest with the
+springs undeflected, by L-D'A, SCDD (exact form, with and without Baumgarte) and the chapter's
+SCDD loop with k = 0 (lagged).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import description as _description
+from .robot import Robot
+from .trajectory import elastic_state_from_rigid, line, rigid_feedforward
+
+MOVES = {"five_bar": dict(pA=(-0.08, 0.38), pE=(0.10, 0.42), T=0.3, t_end=0.5)}
+
+# RK4 step: the arm modes lie near 600 Hz (omega ~ 3.8e3 rad/s); h = 1e-5 s gives omega h ~ 0.04
+H = 1e-5
+SAMPLE = 1e-3
+
+RUNS = (("lda", "lda", None), ("scdd", "scdd", None), ("scdd_baumgarte", "scdd", "default"),
+        ("scdd_paper", "scdd_paper", None))
+
+
+def _segment_distance(P, a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    d = b - a
+    s = np.clip(((P - a) @ d) / (d @ d), 0.0, 1.0)
+    return np.linalg.norm(P - (a + np.outer(s, d)), axis=1)
+
+
+def run(robot_name="five_bar", out="out/five_bar", h=H, quiet=False):
+    desc = _description.load(robot_name)
+    if desc.name not in MOVES:
+        raise SystemExit(f"scdd reproduce: no reference move for robot {desc.name!r} "
+                         f"(have: {', '.join(MOVES)})")
+    mv = MOVES[desc.name]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    elastic = Robot(desc)
+    rigid = Robot(desc.rigid())
+    n_steps = int(round(mv["t_end"] / h))
+    stride = int(round(SAMPLE / h))
+    t = np.arange(n_steps + 1) * h
+    X, Xd, Xdd = line(mv["pA"], mv["pE"], mv["T"], t)
+    t0 = time.perf_counter()
+    tau, states = rigid_feedforward(rigid, X, Xd, Xdd, rigid.home)
+    t_ff = time.perf_counter() - t0
+    q0 = elastic_state_from_rigid(elastic, states[0][0])
+    qd0 = np.zeros(elastic.n_t)
+    results = {}
+    for label, method, bg in RUNS:
+        elastic.set_baumgarte(None if bg is None else ("default", h))
+        elastic.options.paper_sweeps = 0
+        for k in range(elastic.n_ae):
+            elastic.data.qdd_guess[k] = 0.0
+        t1 = time.perf_counter()
+        ts, Q, QD = elastic.simulate(q0, qd0, tau, h, n_steps, method=method, stride=stride)
+        wall = time.perf_counter() - t1
+        results[label] = dict(t=ts, q=Q, qd=QD, wall=wall)
+    elastic.set_baumgarte(None)
+    # outputs
+    stiff = np.array([elastic.params.stiffness[k] for k in elastic.idx_e])
+    rows, summary = [], {}
+    tau_s = tau[::stride]
+    for label, r in results.items():
+        Q = r["q"]
+        tips = np.array([elastic.chain(0, "kinematics", q[elastic.slices[0]])["tip"][:2] for q in Q])
+        F = Q[:, elastic.idx_e] * stiff
+        cerr = np.array([np.linalg.norm(elastic.closure_error(q)[0]) for q in Q])
+        dev = _segment_distance(tips, mv["pA"], mv["pE"])
+        r.update(tips=tips, F=F, cerr=cerr)
+        for k in range(len(Q)):
+            rows.append([f"{r['t'][k]:.6f}", label, f"{tips[k, 0]:.12g}", f"{tips[k, 1]:.12g}",
+                         *(f"{v:.12g}" for v in tau_s[k]), *(f"{v:.12g}" for v in F[k]), f"{cerr[k]:.6e}"])
+        summary[label] = dict(max_line_deviation_m=float(dev.max()),
+                              peak_abs_F_N=[float(v) for v in np.abs(F).max(axis=0)],
+                              max_closure_error_m=float(cerr.max()),
+                              final_closure_error_m=float(cerr[-1]),
+                              sim_wall_s=r["wall"])
+    ref = results["lda"]
+    for label, r in results.items():
+        summary[label]["max_tip_difference_to_lda_m"] = float(np.abs(r["tips"] - ref["tips"]).max())
+        summary[label]["max_F_difference_to_lda_N"] = float(np.abs(r["F"] - ref["F"]).max())
+    meta = dict(robot=desc.name, p_A=mv["pA"], p_E=mv["pE"], T_move_s=mv["T"], t_end_s=mv["t_end"],
+                step_s=h, integrator="rk4", sample_s=SAMPLE, feedforward="rigid model, inverse dynamics (17)",
+                feedforward_wall_s=t_ff, methods=summary)
+    n_a = len(elastic.idx_a)
+    n_e = len(elastic.idx_e)
+    with open(out / "reference_move.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "method", "x", "y", *(f"tau_{k + 1}" for k in range(n_a)),
+                    *(f"F_{k + 1}" for k in range(n_e)), "closure_error"])
+        w.writerows(rows)
+    (out / "summary.json").write_text(json.dumps(meta, indent=1))
+    _plots(out, results, mv)
+    if not quiet:
+        print(f"scdd reproduce {desc.name}: straight line {mv['pA']} -> {mv['pE']} in {mv['T']} s, "
+              f"rigid feedforward, elastic model to {mv['t_end']} s, RK4 h = {h:g} s")
+        print(f"{'method':16s} {'line dev [m]':>13s} {'peak F1 [N]':>12s} {'peak F2 [N]':>12s} "
+              f"{'max closure [m]':>16s} {'tip vs lda [m]':>15s} {'wall [s]':>9s}")
+        for label, s in summary.items():
+            print(f"{label:16s} {s['max_line_deviation_m']:13.3e} {s['peak_abs_F_N'][0]:12.2f} "
+                  f"{s['peak_abs_F_N'][1]:12.2f} {s['max_closure_error_m']:16.3e} "
+                  f"{s['max_tip_difference_to_lda_m']:15.3e} {s['sim_wall_s']:9.3f}")
+        print(f"wrote {out / 'reference_move.csv'}, {out / 'summary.json'} and fig2-4 PNGs in {out}")
+    return meta
+
+
+def _plots(out: Path, results, mv):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    styles = {"lda": ("k", "-"), "scdd": ("tab:blue", "--"), "scdd_baumgarte": ("tab:green", ":"),
+              "scdd_paper": ("tab:red", "-.")}
+    fig, ax = plt.subplots(figsize=(6, 5))
+    for label, r in results.items():
+        c, ls = styles[label]
+        ax.plot(r["tips"][:, 0], r["tips"][:, 1], color=c, ls=ls, label=label)
+    ax.plot(*zip(mv["pA"], mv["pE"]), "o", color="0.5", label="p_A, p_E")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("Fig. 2: tip path, straight line p_A -> p_E (rigid feedforward)")
+    ax.axis("equal")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "fig2_trajectory.png", dpi=110)
+    plt.close(fig)
+
+    fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for k, ax in enumerate(axs):
+        for label, r in results.items():
+            c, ls = styles[label]
+            ax.plot(r["t"], r["F"][:, k], color=c, ls=ls, label=label)
+        ax.set_ylabel(f"F_{k + 1} [N] ({'left' if k == 0 else 'right'} arm)")
+    axs[0].set_title("Fig. 3: spring forces in the upper arms")
+    axs[-1].set_xlabel("t [s]")
+    axs[0].legend(ncol=2)
+    fig.tight_layout()
+    fig.savefig(out / "fig3_forces.png", dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for label, r in results.items():
+        c, ls = styles[label]
+        ax.semilogy(r["t"], np.maximum(r["cerr"], 1e-18), color=c, ls=ls, label=label)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("distance between the chains' tips [m]")
+    ax.set_title("Fig. 4: closure error (numerical drift)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "fig4_closure.png", dpi=110)
+    plt.close(fig)

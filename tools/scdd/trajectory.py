@@ -1,0 +1,82 @@
+"""Reference moves and rigid-model feedforward (the chapter's verification, 5.3)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .robot import Robot
+
+
+def quintic(t, T):
+    """Smooth time law s(t) in [0, 1] with zero velocity and acceleration at both ends; (s, s', s'')."""
+    tau = np.clip(np.asarray(t, dtype=float) / T, 0.0, 1.0)
+    inside = (np.asarray(t) >= 0) & (np.asarray(t) <= T)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    sd = np.where(inside, (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T, 0.0)
+    sdd = np.where(inside, (60 * tau - 180 * tau**2 + 120 * tau**3) / T**2, 0.0)
+    return s, sd, sdd
+
+
+def line(pA, pE, T, t):
+    """Straight line pA -> pE in time T: positions, velocities, accelerations (len(t) x d)."""
+    pA, pE = np.asarray(pA, float), np.asarray(pE, float)
+    s, sd, sdd = quintic(t, T)
+    d = pE - pA
+    return pA + np.outer(s, d), np.outer(sd, d), np.outer(sdd, d)
+
+
+def chain_ik(robot: Robot, x, xd, xdd, q_guess, tol=1e-15, max_iter=50):
+    """Tree state of a robot whose chains' active+passive Jacobians are square (elastic
+    coordinates held at zero): positions by Newton per chain from ``q_guess``, then velocities
+    and accelerations from J q' = x' and J q'' = x'' - Jdot q'."""
+    desc = robot.desc
+    dims = list(desc.closure.dims)
+    q = np.array(q_guess, dtype=float)
+    qd = np.zeros(robot.n_t)
+    qdd = np.zeros(robot.n_t)
+    for i, sl in enumerate(robot.slices):
+        loc = [k for k, j in enumerate(desc.chains[i].joints) if j.role in ("active", "passive")]
+        for k, j in enumerate(desc.chains[i].joints):
+            if j.role == "elastic":
+                q[sl.start + k] = 0.0
+        qi = q[sl].copy()
+        best = np.inf
+        for _ in range(max_iter):
+            kin = robot.chain(i, "kinematics", qi)
+            err = kin["tip"][dims] - x
+            e = np.max(np.abs(err))
+            # converged: at the tolerance, or round-off stops the residual from shrinking
+            if e < tol or (e < 1e-12 and e >= 0.5 * best):
+                break
+            best = min(best, e)
+            qi[loc] -= np.linalg.solve(kin["J"][:, loc], err)
+        else:
+            raise RuntimeError(f"inverse kinematics of chain {i} did not converge at x = {x}")
+        q[sl] = qi
+        J = robot.chain(i, "kinematics", qi)["J"][:, loc]
+        vi = np.zeros(len(qi))
+        vi[loc] = np.linalg.solve(J, xd)
+        jd = robot.chain(i, "dynamics", qi, vi)["jdqd"]
+        ai = np.zeros(len(qi))
+        ai[loc] = np.linalg.solve(J, xdd - jd)
+        qd[sl] = vi
+        qdd[sl] = ai
+    return q, qd, qdd
+
+
+def rigid_feedforward(rigid: Robot, X, Xd, Xdd, q_guess, form=17):
+    """Actuator inputs of the rigid model along a tip path (one row per sample)."""
+    q = np.array(q_guess, dtype=float)
+    taus, states = [], []
+    for x, xd, xdd in zip(X, Xd, Xdd):
+        q, qd, qdd = chain_ik(rigid, x, xd, xdd, q)
+        taus.append(rigid.inverse(q, qd, qdd[rigid.idx_ae], form=form))
+        states.append((q.copy(), qd.copy()))
+    return np.array(taus), states
+
+
+def elastic_state_from_rigid(elastic: Robot, rigid_q):
+    """The elastic robot's tree state with the springs undeflected, from a rigid tree state."""
+    q = np.zeros(elastic.n_t)
+    keep = [k for k, j in enumerate(elastic.desc.joints) if j.role != "elastic"]
+    q[keep] = rigid_q
+    return q
