@@ -115,13 +115,15 @@ class Robot:
         self._check(rc, f"forward({method})")
         return out
 
-    def lambdas(self):
-        return np.array([self.data.lambda_[k] if hasattr(self.data, "lambda_") else self.data.__getattribute__("lambda")[k]
-                         for k in range(self.n_c)])
+    def multipliers(self):
+        """Closure multipliers of the last forward call by SCDD (exact) or KKT."""
+        lam = getattr(self.data, "lambda")  # a Python keyword, so not self.data.lambda
+        return np.array([lam[k] for k in range(self.n_c)])
 
     def tip_forces(self):
-        return np.array([[getattr(self.data, "f_tip")[i][x] for x in range(self.n_x)]
-                         for i in range(len(self.desc.chains))])
+        """Force each chain's tip exerted on the closure in the last forward call (n_ch x n_x)."""
+        f = self.data.f_tip
+        return np.array([[f[i][x] for x in range(self.n_x)] for i in range(len(self.desc.chains))])
 
     def inverse(self, q, qd, qdd_ae, form=17):
         """Inputs (n_ae) that produce the independent accelerations qdd_ae at a consistent state,

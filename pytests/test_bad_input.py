@@ -1,0 +1,122 @@
+"""Bad numbers and bad configurations give defined error codes, never NaN or a crash."""
+import math
+
+import numpy as np
+import pytest
+
+import scdd
+from scdd.robot import ERR_CLOSURE, ERR_NONFINITE_INPUT, ERR_SINGULAR, ERR_BAD_ARGUMENT
+
+from conftest import random_state
+
+METHODS = ["scdd", "scdd_paper", "lda", "kkt"]
+
+
+def _raw_forward(r, method, q, qd, tau):
+    """Call the C entry point directly with an output buffer full of NaN."""
+    out = np.full(r.n_t, np.nan)
+    fb = lambda a: r.ffi.from_buffer("double[]", np.ascontiguousarray(a, dtype=float))  # noqa: E731
+    rc = r.lib.five_bar_forward(r.params, r.options, scdd.METHODS[method], fb(q), fb(qd), fb(tau),
+                                r.ffi.from_buffer("double[]", out), r.data)
+    return rc, out
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_nonfinite_torque(robot, method, bad):
+    q, qd = random_state(robot, np.random.default_rng(40))
+    tau = np.array([0.1, 0.0, bad, 0.0])
+    rc, out = _raw_forward(robot, method, q, qd, tau)
+    assert rc == ERR_NONFINITE_INPUT
+    assert np.all(out == 0.0)  # defined output, no NaN
+    with pytest.raises(scdd.ScddError, match="non-finite input") as e:
+        robot.forward(q, qd, tau, method=method)
+    assert e.value.code == ERR_NONFINITE_INPUT
+
+
+@pytest.mark.parametrize("where", ["q", "qd", "param"])
+def test_nonfinite_state_or_parameter(robot, where):
+    q, qd = random_state(robot, np.random.default_rng(41))
+    if where == "q":
+        q[2] = math.nan
+    elif where == "qd":
+        qd[0] = math.inf
+    else:
+        robot.params.mass[4] = math.nan
+    for m in METHODS:
+        rc, out = _raw_forward(robot, m, q, qd, np.zeros(4))
+        assert rc == ERR_NONFINITE_INPUT and np.all(out == 0.0)
+    with pytest.raises(scdd.ScddError):
+        robot.energy(q, qd)
+
+
+def test_unreachable_closure(robot):
+    # elbows 0.7 m apart with 0.3 m forearms: the tips cannot meet
+    q_ae = np.array([math.pi, 0.0, 0.0, 0.0])
+    with pytest.raises(scdd.ScddError, match="closure cannot be satisfied") as e:
+        robot.assemble(q_ae)
+    assert e.value.code == ERR_CLOSURE
+    q = robot.home.copy()
+    q[robot.idx_ae] = q_ae
+    rc, out = _raw_forward(robot, "lda", q, np.zeros(6), np.zeros(4))
+    assert rc == ERR_CLOSURE and np.all(out == 0.0)
+
+
+def _aligned_forearms():
+    """Forearms collinear (type II singularity): elbows 2 L2 = 0.6 m apart, tip between them."""
+    a = math.acos(0.8)  # 0.1 + 0.25 cos(a) = 0.3
+    q = np.array([math.pi - a, 0.0, -(math.pi - a), a, 0.0, math.pi - a])
+    return q
+
+
+def test_singular_configuration(robot):
+    q = _aligned_forearms()
+    e, _ = robot.closure_error(q)
+    assert np.abs(e).max() < 1e-15  # a consistent state
+    qd = np.zeros(6)
+    tau = np.array([0.2, 0.0, -0.1, 0.0])
+    # parametrizing by q_ae needs the passive closure Jacobian: singular here
+    for m in ("lda", "scdd_paper"):
+        rc, out = _raw_forward(robot, m, q, qd, tau)
+        assert rc == ERR_SINGULAR and np.all(out == 0.0), m
+    with pytest.raises(scdd.ScddError, match="singular"):
+        robot.jacobian(q)
+    assert robot.warnings & 1  # SCDD_WARN_PASSIVE_SINGULAR
+    # the tree forms need only A of full rank, which the elastic arms keep: finite, and they agree
+    a = robot.forward(q, qd, tau, method="scdd")
+    b = robot.forward(q, qd, tau, method="kkt")
+    assert np.all(np.isfinite(a)) and np.linalg.norm(a - b) < 1e-9 * np.linalg.norm(b)
+
+
+def test_bad_method_and_step(robot):
+    q, qd = random_state(robot, np.random.default_rng(42))
+    with pytest.raises(ValueError, match="method must be one of"):
+        robot.forward(q, qd, np.zeros(4), method="euler")
+    rc, out = _raw_forward(robot, "scdd", q, qd, np.zeros(4))
+    assert rc == 0
+    fb = lambda a: robot.ffi.from_buffer("double[]", np.ascontiguousarray(a, dtype=float))  # noqa: E731
+    q2, qd2 = q.copy(), qd.copy()
+    for h in (0.0, -1e-3, math.nan):
+        rc = robot.lib.five_bar_step(robot.params, robot.options, 0, 0, h, fb(np.zeros(4)), fb(np.zeros(4)),
+                                     robot.ffi.from_buffer("double[]", q2), robot.ffi.from_buffer("double[]", qd2),
+                                     robot.data)
+        assert rc == ERR_BAD_ARGUMENT
+    assert np.array_equal(q2, q) and np.array_equal(qd2, qd)  # nothing lost
+    rc = robot.lib.five_bar_forward(robot.params, robot.options, 7, fb(q), fb(qd), fb(np.zeros(4)),
+                                    robot.ffi.from_buffer("double[]", np.zeros(6)), robot.data)
+    assert rc == ERR_BAD_ARGUMENT
+
+
+def test_simulation_error_keeps_the_last_good_state(robot):
+    """A NaN torque in the middle of a run stops it with the state of the last good step."""
+    q, qd = random_state(robot, np.random.default_rng(43))
+    tau = np.zeros((101, 4))
+    tau[60, 0] = math.nan
+    with pytest.raises(scdd.ScddError, match="step 59"):
+        robot.simulate(q, qd, tau, 1e-5, 100)
+
+
+def test_error_messages_cover_every_code(robot):
+    msgs = {robot.ffi.string(robot.lib.scdd_error_message(c)).decode() for c in range(0, -8, -1)}
+    assert len(msgs) == 8
+    assert robot.ffi.string(robot.lib.scdd_error_message(-99)).decode() == "unknown scdd error code"
