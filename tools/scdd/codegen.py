@@ -263,6 +263,13 @@ def _header(desc: Description, P: str, U: str, chain_protos):
     for k, j in enumerate(desc.joints):
         lines.append(f"    {U}_J_{j.name.upper()} = {k}, /* {j.type} {j.role} */")
     lines.append("};")
+    lines.append(f"/* tree indices of the independent coordinates q_ae (actuated and elastic) */")
+    lines.append(f"#define {U}_IDX_AE_INIT {{{', '.join(str(k) for k in desc.idx_ae)}}}")
+    roles = {"active": 0, "elastic": 1, "passive": 2}
+    lines.append(f"/* role of every tree coordinate: 0 active, 1 elastic, 2 passive */")
+    lines.append(f"#define {U}_ROLE_INIT {{{', '.join(str(roles[j.role]) for j in desc.joints)}}}")
+    lines.append(f"/* home pose (start of the closure Newton solve), tree order */")
+    lines.append(f"#define {U}_HOME_Q {{{', '.join(f'SCDD_C({v!r})' for v in desc.home)}}}")
     lines.append(_structs(desc, P, U, numeric=False))
     for docs, proto in _api_protos(P, U, False, s):
         lines.append(f"/* {docs} */")

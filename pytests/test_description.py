@@ -1,0 +1,157 @@
+"""Robot descriptions: the reference file is DESIGN.md's FIVE-BAR, and every malformed file
+gets an error that names the file, the field and what is allowed."""
+import math
+import re
+import tomllib
+
+import pytest
+
+import scdd
+from scdd import description as D
+
+FIVE_BAR = D.ROBOTS_DIR / "five_bar.toml"
+
+
+def test_five_bar_holds_design_values():
+    d = D.load("five_bar")
+    left, right = d.chains
+    assert [c.name for c in d.chains] == ["left", "right"]
+    assert left.base_xyz == (-0.10, 0.0, 0.0) and right.base_xyz == (0.10, 0.0, 0.0)
+    assert [j.role for j in d.joints] == ["active", "elastic", "passive"] * 2
+    for c in d.chains:
+        a, e, p = c.joints
+        assert a.link.mass == 1.0 and math.isclose(a.link.inertia[2], 1.0 * 0.25 ** 2 / 12)
+        assert a.link.com == (0.125, 0.0, 0.0) and a.rotor_inertia == 2e-4
+        assert e.xyz == (0.25, 0.0, 0.0) and e.stiffness == 5.464e6 and e.damping == 40.0
+        assert e.link.mass == 0.2
+        assert p.link.mass == 0.5 and math.isclose(p.link.inertia[2], 0.5 * 0.30 ** 2 / 12)
+        assert c.tip == (0.30, 0.0, 0.0)
+    assert left.tip_mass == 0.3 and right.tip_mass == 0.0
+    assert d.gravity == (0.0, 0.0, -9.81)
+    assert d.closure.type == "point2d" and d.n_c == 2
+
+
+def test_home_pose_is_elbows_out_and_consistent(five_bar):
+    q, _ = five_bar.assemble(five_bar.home[five_bar.idx_ae])
+    assert abs(q - five_bar.home).max() < 1e-9
+    tip = five_bar.chain(0, "kinematics", q[0:3])["tip"][:2]
+    assert abs(tip - [0.01, 0.40]).max() < 1e-9
+    # elbows out: left elbow left of the line base->tip of chain 1, right elbow right of chain 2's
+    for i, (bx, side) in enumerate(((-0.10, 1.0), (0.10, -1.0))):
+        th = q[3 * i]
+        elbow = [bx + 0.25 * math.cos(th), 0.25 * math.sin(th)]
+        cross = (tip[0] - bx) * elbow[1] - tip[1] * (elbow[0] - bx)
+        assert side * cross > 0
+
+
+def _mutate(text, old, new, count=1):
+    assert old in text, old
+    return text.replace(old, new, count)
+
+
+BASE = FIVE_BAR.read_text()
+J0 = 'name = "th_a1"'
+
+MALFORMED = [
+    # (what, mutation, field expected in the message, words of the allowed values)
+    ("missing field", lambda t: _mutate(t, 'type = "revolute"\n  role = "active"', 'role = "active"'),
+     "chain[0].joint[0].type", "missing required field"),
+    ("wrong type", lambda t: _mutate(t, "tip_mass = 0.3", 'tip_mass = "heavy"'),
+     "chain[0].tip_mass", "must be a number"),
+    ("unknown role", lambda t: _mutate(t, 'role = "passive"', 'role = "floating"'),
+     "chain[0].joint[2].role", "allowed: active, passive, elastic"),
+    ("unknown joint type", lambda t: _mutate(t, 'type = "prismatic"', 'type = "helical"'),
+     "chain[0].joint[1].type", "allowed: revolute, prismatic"),
+    ("zero mass", lambda t: _mutate(t, "mass = 0.5,", "mass = 0.0,"),
+     "chain[0].joint[2].link.mass", "must be > 0"),
+    ("inertia not positive semi-definite",
+     lambda t: _mutate(t, "inertia = [0.0, 3.75e-3, 3.75e-3, 0.0, 0.0, 0.0]", "inertia = [1e-3, 3.75e-3, 3.75e-3, 0.0, 0.0, 9e-3]"),
+     "chain[0].joint[2].link.inertia", "positive semi-definite"),
+    ("inertia violating the triangle inequality",
+     lambda t: _mutate(t, "inertia = [0.0, 3.75e-3, 3.75e-3, 0.0, 0.0, 0.0]", "inertia = [0.0, 1e-3, 3.75e-3, 0.0, 0.0, 0.0]"),
+     "chain[0].joint[2].link.inertia", "triangle inequality"),
+    ("non-unit axis", lambda t: _mutate(t, "axis = [1.0, 0.0, 0.0]", "axis = [1.0, 0.1, 0.0]"),
+     "chain[0].joint[1].axis", "unit vector"),
+    ("axis of wrong length", lambda t: _mutate(t, "axis = [1.0, 0.0, 0.0]", "axis = [1.0, 0.0]"),
+     "chain[0].joint[1].axis", "list of 3 numbers"),
+    ("chain without an active joint", lambda t: _mutate(t, 'role = "active"', 'role = "passive"'),
+     "chain[0].joint", "no active joint"),
+    ("closure naming a missing chain", lambda t: _mutate(t, 'chains = ["left", "right"]', 'chains = ["left", "middle"]'),
+     "closure.chains[1]", "no chain named 'middle'"),
+    ("unknown closure type", lambda t: _mutate(t, 'type = "point2d"', 'type = "sphere"'),
+     "closure.type", "allowed: point2d"),
+    ("negative stiffness", lambda t: _mutate(t, "stiffness = 5.464e6", "stiffness = -5.0"),
+     "chain[0].joint[1].stiffness", "must be > 0"),
+    ("stiffness on a rigid joint", lambda t: _mutate(t, "rotor_inertia = 2e-4", "rotor_inertia = 2e-4\n  stiffness = 1.0"),
+     "chain[0].joint[0].stiffness", "only an elastic joint"),
+    ("misspelled field", lambda t: _mutate(t, "rotor_inertia = 2e-4", "rotor_inertai = 2e-4"),
+     "chain[0].joint[0].rotor_inertai", "unknown field; allowed:"),
+    ("duplicate chain name", lambda t: _mutate(t, 'name = "right"', 'name = "left"'),
+     "chain[1].name", "duplicate chain name"),
+    ("passive joints not matching the closure", lambda t: _mutate(_mutate(t, 'role = "passive"', 'role = "active"'),
+                                                                   'role = "passive"', 'role = "active"'),
+     "closure", "must be equal"),
+    ("gravity not a vector", lambda t: _mutate(t, "gravity = [0.0, 0.0, -9.81]", "gravity = -9.81"),
+     "robot.gravity", "list of 3 numbers"),
+    ("non-finite number", lambda t: _mutate(t, "damping = 40.0", "damping = nan"),
+     "chain[0].joint[1].damping", "must be finite"),
+    ("home of the wrong length", lambda t: _mutate(t, "q = [2.101853128183469, 0.0,", "q = ["),
+     "home.q", "list of 6 numbers"),
+]
+
+
+@pytest.mark.parametrize("what,mutate,field,allowed", MALFORMED, ids=[m[0] for m in MALFORMED])
+def test_malformed_description(tmp_path, what, mutate, field, allowed):
+    path = tmp_path / "bad_robot.toml"
+    path.write_text(mutate(BASE))
+    with pytest.raises(D.DescriptionError) as e:
+        D.load(str(path))
+    msg = str(e.value)
+    assert msg.startswith(f"{path}: "), msg  # names the file
+    assert f": {field}: " in msg, msg  # names the field
+    assert allowed in msg, msg  # says what is allowed
+
+
+def test_not_toml(tmp_path):
+    path = tmp_path / "broken.toml"
+    path.write_text("[robot\nname = 1\n")
+    with pytest.raises(D.DescriptionError, match=re.escape(str(path)) + ": not valid TOML"):
+        D.load(str(path))
+
+
+def test_unknown_robot_name():
+    with pytest.raises(D.DescriptionError, match="no robot of that name in robots/ .have: .*five_bar"):
+        D.load("six_bar")
+
+
+def test_cli_reports_the_error_and_exits_2(tmp_path, capsys):
+    from scdd.cli import main
+
+    path = tmp_path / "bad.toml"
+    path.write_text(_mutate(BASE, 'role = "passive"', 'role = "floating"'))
+    assert main(["gen", str(path), "-o", str(tmp_path / "gen")]) == 2
+    err = capsys.readouterr().err
+    assert "chain[0].joint[2].role" in err and "Traceback" not in err
+    assert not (tmp_path / "gen").exists()  # nothing half-written
+
+
+def test_rigid_variant_keeps_mass_and_geometry():
+    d = D.load("five_bar")
+    r = d.rigid()
+    assert r.n_t == 4 and [j.role for j in r.joints] == ["active", "passive"] * 2
+    m_el = sum(j.link.mass for j in d.joints if j.link)
+    m_r = sum(j.link.mass for j in r.joints if j.link)
+    assert math.isclose(m_el, m_r)
+    a = r.chains[0].joints[0].link  # upper arm + elbow housing
+    assert math.isclose(a.com[0], (1.0 * 0.125 + 0.2 * 0.25) / 1.2)
+    assert r.chains[0].joints[1].xyz == (0.25, 0.0, 0.0)
+    # the merged body's inertia about its com: rod + point mass, parallel-axis theorem
+    c = a.com[0]
+    izz = 1.0 * 0.25 ** 2 / 12 + 1.0 * (0.125 - c) ** 2 + 0.2 * (0.25 - c) ** 2
+    assert math.isclose(a.inertia[2], izz)
+
+
+def test_toml_reader_is_the_standard_library():
+    # the format is plain TOML: the file parses with tomllib alone
+    assert "robot" in tomllib.loads(BASE)
+    assert scdd.load_description is D.load

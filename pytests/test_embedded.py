@@ -1,0 +1,104 @@
+"""The embedded rules hold for the C library and the generated code, checked on the objects:
+no heap or stdio symbol, no VLA (-Wvla -Werror), no recursion (call graph), bounded static stack
+frames, and a Cortex-M4F cross build in double and in float from include/, lib/*.c and the
+generated folder alone."""
+import pytest
+
+from scdd import codegen, embedded
+from scdd import description as D
+
+
+@pytest.fixture(scope="module")
+def gen_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("gen") / "five_bar"
+    codegen.generate(D.load("five_bar"), d)
+    return d
+
+
+def _check(out, objs, nm, entries):
+    bad = embedded.forbidden_symbols(objs, nm)
+    assert not bad, f"heap/stdio symbols referenced: {bad}"
+    su = embedded.stack_usage(out)
+    assert su, "no stack usage reported"
+    unbounded = {f: q for f, (_, q) in su.items() if "bounded" not in q and q != "static"}
+    assert not unbounded, unbounded
+    g = embedded.call_graph(out)
+    assert g, "no call graph"
+    cyc = embedded.find_cycle(g)
+    assert cyc is None, f"recursion: {' -> '.join(cyc)}"
+    worst = {e: embedded.worst_stack(g, su, e) for e in entries}
+    return su, worst
+
+
+# what generated code may call: libm's functions of the scalar type and the mem* functions that a
+# compiler emits for block copies and zeroing (freestanding C requires them)
+LIBM_DOUBLE = {"sin", "cos", "sincos", "sqrt"}
+LIBM_FLOAT = {"sinf", "cosf", "sincosf", "sqrtf"}
+MEM = {"memset", "memmove", "memcpy"}
+ENTRIES = ["five_bar_forward", "five_bar_step", "five_bar_simulate", "five_bar_inverse", "five_bar_jacobian"]
+
+
+def test_host_objects_follow_the_rules(gen_dir, tmp_path):
+    objs = embedded.compile_objects(gen_dir, tmp_path)
+    su, worst = _check(tmp_path, objs, "nm", ENTRIES)
+    print("host: worst stack per entry point (bytes):", worst)
+    # what the objects may reference beyond themselves: libm only
+    und = set().union(*embedded.undefined_symbols(objs).values())
+    own = {s for s in und if s.startswith(("scdd_", "five_bar_"))}
+    assert und - own <= LIBM_DOUBLE | MEM | {"__stack_chk_fail"}, und - own
+
+
+@pytest.mark.skipif(not embedded.have_cross(), reason="arm-none-eabi-gcc missing (scripts/setup.sh installs it)")
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_cortex_m4f_cross_build(gen_dir, tmp_path, precision):
+    objs = embedded.compile_objects(gen_dir, tmp_path, cc="arm-none-eabi-gcc", target=embedded.CORTEX_M4F,
+                                    use_float=precision == "float")
+    su, worst = _check(tmp_path, objs, "arm-none-eabi-nm", ENTRIES)
+    assert all(q == "static" for _, q in su.values()), "every Cortex-M4F frame has a static size"
+    size = embedded.code_size(objs, "arm-none-eabi-size")
+    print(f"Cortex-M4F {precision}: code {size['text']} B, data {size['data']} B, bss {size['bss']} B; "
+          f"worst stack {worst}")
+    assert size["data"] == 0 and size["bss"] == 0, "no mutable global state"
+    und = set().union(*embedded.undefined_symbols(objs, "arm-none-eabi-nm").values())
+    ext = {s for s in und if not s.startswith(("scdd_", "five_bar_"))}
+    if precision == "float":
+        # float code calls only the float functions: no hidden double arithmetic (soft-float
+        # __aeabi_d* helpers) on the single-precision FPU
+        assert ext <= LIBM_FLOAT | MEM, ext
+    else:
+        aeabi = {s for s in ext if s.startswith("__aeabi_")}
+        assert ext - aeabi <= LIBM_DOUBLE | MEM, ext
+
+
+def test_heap_check_can_fail(tmp_path):
+    """The symbol check is not vacuous: an object that calls malloc and printf is caught."""
+    src = tmp_path / "bad.c"
+    src.write_text("#include <stdlib.h>\n#include <stdio.h>\nvoid *f(void){printf(\"%d\", 4);return malloc(4);}\n")
+    import subprocess
+
+    subprocess.run(["cc", "-c", str(src), "-o", str(tmp_path / "bad.o")], check=True)
+    bad = embedded.forbidden_symbols([tmp_path / "bad.o"])
+    assert set(bad["bad.o"]) >= {"malloc", "printf"}
+
+
+def test_recursion_check_can_fail():
+    assert embedded.find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert embedded.find_cycle({"a": {"b", "c"}, "b": {"c"}, "c": set()}) is None
+
+
+def test_cmake_build_and_c_tests(tmp_path):
+    """The one CMake build: core, generated reference robots in the build tree, and the C tests."""
+    import subprocess
+    import sys
+
+    from scdd.build import REPO
+
+    b = tmp_path / "cmake"
+    subprocess.run(["cmake", "-S", str(REPO), "-B", str(b), f"-DPython3_EXECUTABLE={sys.executable}"],
+                   check=True, capture_output=True)
+    r = subprocess.run(["cmake", "--build", str(b), "-j2"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert (b / "gen" / "five_bar" / "five_bar.h").is_file()
+    assert not list((REPO / "robots").glob("*.c")), "nothing generated in the source tree"
+    r = subprocess.run(["ctest", "--test-dir", str(b), "--output-on-failure"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-3000:]

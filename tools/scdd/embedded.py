@@ -1,0 +1,124 @@
+"""Embedded-rule checks of the C library and a robot's generated code (DESIGN.md section 4):
+compile every file alone, with the project's warnings as errors, for the host and for a
+Cortex-M4F in double and float; then read the objects (nm), the stack-usage files and the call
+graph. Used by the tests and by `scdd embedded`."""
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+from .build import INCLUDE, LIB_SOURCES, WARN_FLAGS
+
+CORTEX_M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
+# undefined symbols that break the rules: the heap, stdio, process exit
+FORBIDDEN = re.compile(r"^(malloc|calloc|realloc|free|aligned_alloc|posix_memalign|alloca|"
+                       r"printf|fprintf|sprintf|snprintf|vprintf|vfprintf|puts|fputs|putchar|fputc|"
+                       r"fopen|fclose|fwrite|fread|fflush|perror|exit|abort|_exit|stdout|stderr|stdin|"
+                       r"__.*printf.*|_impure_ptr)$")
+
+
+def compile_objects(gen_dir: Path, out: Path, cc="cc", target=(), use_float=False, extra=()):
+    """Compile lib/*.c and the generated folder, one object per file, into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    flags = [*WARN_FLAGS, "-O2", *target, f"-I{INCLUDE}", f"-I{gen_dir}", "-fstack-usage",
+             "-fcallgraph-info=su", *extra]
+    if use_float:
+        flags += ["-DSCDD_USE_FLOAT", "-Wdouble-promotion"]
+    objs = []
+    for src in LIB_SOURCES + sorted(Path(gen_dir).glob("*.c")):
+        obj = out / (src.stem + ".o")
+        r = subprocess.run([cc, *flags, "-c", str(src), "-o", str(obj)], capture_output=True, text=True,
+                           cwd=out)
+        if r.returncode != 0:
+            raise RuntimeError(f"{cc} failed on {src.name}:\n{r.stderr[-3000:]}")
+        objs.append(obj)
+    return objs
+
+
+def undefined_symbols(objs, nm="nm"):
+    out = {}
+    for o in objs:
+        r = subprocess.run([nm, "-u", str(o)], capture_output=True, text=True, check=True)
+        out[o.name] = [ln.split()[-1] for ln in r.stdout.splitlines() if ln.strip()]
+    return out
+
+
+def forbidden_symbols(objs, nm="nm"):
+    return {o: [s for s in syms if FORBIDDEN.match(s)] for o, syms in undefined_symbols(objs, nm).items()
+            if any(FORBIDDEN.match(s) for s in syms)}
+
+
+def stack_usage(out: Path):
+    """{function: (bytes, qualifier)} from the .su files."""
+    res = {}
+    for su in out.glob("*.su"):
+        for ln in su.read_text().splitlines():
+            loc, size, qual = ln.rsplit("\t", 2)
+            res[loc.rsplit(":", 1)[-1]] = (int(size), qual)
+    return res
+
+
+def call_graph(out: Path):
+    """{caller: {callees}} from the .ci files (function names without file prefixes)."""
+    g = {}
+    pat = re.compile(r'edge: \{ sourcename: "([^"]+)" targetname: "([^"]+)"')
+    for ci in out.glob("*.ci"):
+        for a, b in pat.findall(ci.read_text()):
+            g.setdefault(a.rsplit(":", 1)[-1], set()).add(b.rsplit(":", 1)[-1])
+    return g
+
+
+def find_cycle(g):
+    """A call cycle (recursion) as a list of names, or None. Iterative DFS."""
+    color = {}
+    for root in g:
+        if color.get(root):
+            continue
+        stack = [(root, iter(g.get(root, ())))]
+        path = [root]
+        color[root] = 1
+        while stack:
+            node, it = stack[-1]
+            nxt = next(it, None)
+            if nxt is None:
+                stack.pop()
+                path.pop()
+                color[node] = 2
+                continue
+            if color.get(nxt) == 1:
+                return path[path.index(nxt):] + [nxt]
+            if not color.get(nxt):
+                color[nxt] = 1
+                path.append(nxt)
+                stack.append((nxt, iter(g.get(nxt, ()))))
+    return None
+
+
+def worst_stack(g, su, entry):
+    """Deepest stack from ``entry`` through the (acyclic) call graph: own frames summed along the
+    worst path; library functions outside the project (libm) count 0."""
+    memo = {}
+    order = [(entry, False)]
+    while order:
+        f, done = order.pop()
+        if f in memo:
+            continue
+        kids = [k for k in g.get(f, ()) if k not in memo]
+        if not done and kids:
+            order.append((f, True))
+            order.extend((k, False) for k in kids)
+            continue
+        memo[f] = su.get(f, (0, ""))[0] + max((memo.get(k, 0) for k in g.get(f, ())), default=0)
+    return memo[entry]
+
+
+def code_size(objs, size="size"):
+    r = subprocess.run([size, "-t", *map(str, objs)], capture_output=True, text=True, check=True)
+    text, data, bss = (int(x) for x in r.stdout.strip().splitlines()[-1].split()[:3])
+    return dict(text=text, data=data, bss=bss)
+
+
+def have_cross():
+    return shutil.which("arm-none-eabi-gcc") is not None
