@@ -15,6 +15,18 @@ def _gen(a):
         desc = desc.rigid()
     m = codegen.generate(desc, a.out, prefix=a.prefix)
     print(f"scdd gen: {desc.source} -> {a.out} ({', '.join(m['sources'])} and {m['prefix']}.h)")
+    if a.standalone:
+        import shutil
+        from pathlib import Path
+
+        from .build import INCLUDE, LIB_SOURCES
+
+        (Path(a.out) / "scdd").mkdir(exist_ok=True)
+        shutil.copy(INCLUDE / "scdd" / "scdd.h", Path(a.out) / "scdd" / "scdd.h")
+        for src in LIB_SOURCES:
+            shutil.copy(src, Path(a.out) / src.name)
+        print(f"standalone: added scdd/scdd.h and {', '.join(s.name for s in LIB_SOURCES)}; build with "
+              f"cc -std=c99 -I{a.out} {a.out}/*.c -lm")
     print("sizes: " + ", ".join(f"{k}={v}" for k, v in m["sizes"].items()))
 
 
@@ -22,6 +34,38 @@ def _reproduce(a):
     from . import reproduce
 
     reproduce.run(a.robot, a.out, h=a.step)
+
+
+def _timing(a):
+    from . import timing
+
+    timing.run(a.robot, sweeps=a.sweeps, calls=a.calls)
+
+
+def _embedded(a):
+    import tempfile
+    from pathlib import Path
+
+    from . import embedded
+
+    desc = _description.load(a.robot)
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = Path(tmp) / "gen"
+        codegen.generate(desc, gen)
+        print(f"scdd embedded {desc.name}: Cortex-M4F ({' '.join(embedded.CORTEX_M4F)}), -O2")
+        for prec in ("double", "float"):
+            out = Path(tmp) / prec
+            objs = embedded.compile_objects(gen, out, cc="arm-none-eabi-gcc", target=embedded.CORTEX_M4F,
+                                            use_float=prec == "float")
+            bad = embedded.forbidden_symbols(objs, "arm-none-eabi-nm")
+            su = embedded.stack_usage(out)
+            g = embedded.call_graph(out)
+            size = embedded.code_size(objs, "arm-none-eabi-size")
+            print(f"  {prec:6s}: code {size['text']} B, data {size['data']} B, bss {size['bss']} B, "
+                  f"heap/stdio symbols: {bad or 'none'}, recursion: {embedded.find_cycle(g) or 'none'}")
+            for e in ("forward", "step", "simulate", "inverse", "jacobian", "assemble"):
+                f = f"{desc.name}_{e}"
+                print(f"          worst stack {f}: {embedded.worst_stack(g, su, f)} B")
 
 
 def _check(a):
@@ -38,12 +82,22 @@ def main(argv=None):
     g.add_argument("-o", "--out", required=True, help="output folder")
     g.add_argument("--prefix", help="symbol prefix (default: the robot's name)")
     g.add_argument("--rigid", action="store_true", help="lock the elastic joints (rigid model)")
+    g.add_argument("--standalone", action="store_true",
+                   help="also copy the core (scdd/scdd.h, scdd_*.c): a folder to drop into firmware")
     g.set_defaults(fn=_gen)
     r = sub.add_parser("reproduce", help="the chapter's verification move (Figs. 2-4)")
     r.add_argument("robot", nargs="?", default="five_bar")
     r.add_argument("--out", default="out/five_bar")
     r.add_argument("--step", type=float, default=1e-5, help="RK4 step, s")
     r.set_defaults(fn=_reproduce)
+    t = sub.add_parser("timing", help="quick ns per call of each direct-dynamics method")
+    t.add_argument("robot", nargs="?", default="five_bar")
+    t.add_argument("--sweeps", type=int, default=0, help="chapter loop sweeps k")
+    t.add_argument("--calls", type=int, default=20000)
+    t.set_defaults(fn=_timing)
+    e = sub.add_parser("embedded", help="Cortex-M4F code size, stack use and rule checks")
+    e.add_argument("robot", nargs="?", default="five_bar")
+    e.set_defaults(fn=_embedded)
     c = sub.add_parser("check", help="validate a robot description")
     c.add_argument("robot")
     c.set_defaults(fn=_check)

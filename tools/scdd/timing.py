@@ -1,0 +1,101 @@
+"""`scdd timing ROBOT`: a quick ns-per-call figure of each direct-dynamics method, from a small C
+harness compiled against the generated code (-O2, one core). The full benchmark against peers
+is a separate command."""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+from . import codegen
+from . import description as _description
+from .build import INCLUDE, LIB_SOURCES
+
+HARNESS = r"""
+#define _POSIX_C_SOURCE 199309L
+#include "@P@.h"
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+
+static double now_ns(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec * 1e9 + (double)t.tv_nsec;
+}
+
+static int cmp(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+int main(int argc, char **argv)
+{
+    static @P@_params p;
+    static @P@_options o;
+    static @P@_data d;
+    static const scdd_real home[@U@_NT] = @U@_HOME_Q;
+    static const int idx_ae[@U@_NAE] = @U@_IDX_AE_INIT;
+    scdd_real q[@U@_NT], qd[@U@_NT], y[@U@_NAE], v[@U@_NAE], tau[@U@_NAE], qdd[@U@_NT];
+    const char *names[] = {"scdd", "scdd_paper", "lda", "kkt"};
+    int n = argc > 1 ? atoi(argv[1]) : 20000, reps = 15, m, r, i, k;
+    double t[15];
+    @P@_default_params(&p);
+    @P@_default_options(&o, 0);
+    o.paper_sweeps = argc > 2 ? atoi(argv[2]) : 0;
+    for (k = 0; k < @U@_NT; ++k) q[k] = home[k];
+    for (k = 0; k < @U@_NAE; ++k) {
+        y[k] = home[idx_ae[k]] + 0.01;
+        v[k] = 0.1;
+        tau[k] = 0.1;
+    }
+    if (@P@_assemble(&p, &o, y, v, q, qd, &d) != 0) return 1;
+    for (m = 0; m < 4; ++m) {
+        for (r = 0; r < reps; ++r) {
+            double t0 = now_ns();
+            for (i = 0; i < n; ++i) {
+                if (@P@_forward(&p, &o, m, q, qd, tau, qdd, &d) != 0) return 2;
+                tau[0] += (scdd_real)1e-15 * qdd[0];
+            }
+            t[r] = (now_ns() - t0) / n;
+        }
+        qsort(t, reps, sizeof t[0], cmp);
+        printf("%s %.1f %.1f %.1f\n", names[m], t[reps / 2], t[0], t[reps - 1]);
+    }
+    return 0;
+}
+"""
+
+
+def run(robot="five_bar", sweeps=0, calls=20000, quiet=False):
+    desc = _description.load(robot)
+    P, U = desc.name, desc.name.upper()
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        codegen.generate(desc, tmp / "gen")
+        (tmp / "harness.c").write_text(HARNESS.replace("@P@", P).replace("@U@", U))
+        exe = tmp / "harness"
+        srcs = [str(s) for s in sorted((tmp / "gen").glob("*.c"))] + [str(s) for s in LIB_SOURCES]
+        subprocess.run([os.environ.get("CC", "cc"), "-O2", "-std=c99", f"-I{INCLUDE}", f"-I{tmp / 'gen'}",
+                        str(tmp / "harness.c"), *srcs, "-o", str(exe), "-lm"], check=True)
+        cmd = [str(exe), str(calls), str(sweeps)]
+        if shutil.which("taskset"):
+            cmd = ["taskset", "-c", "1", *cmd]
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    res = {}
+    for ln in out.split("\n"):
+        if ln.strip():
+            name, med, lo, hi = ln.split()
+            res[name] = dict(ns_median=float(med), ns_min=float(lo), ns_max=float(hi))
+    if not quiet:
+        print(f"scdd timing {desc.name}: ns per forward call, -O2, one core, {calls} calls x 15 repeats "
+              f"(chapter loop with k = {sweeps})")
+        base = res["lda"]["ns_median"]
+        for name, r in res.items():
+            print(f"  {name:11s} median {r['ns_median']:8.1f}  min {r['ns_min']:8.1f}  max {r['ns_max']:8.1f}"
+                  f"   L-D'A / this = {base / r['ns_median']:.2f}")
+    return res
