@@ -96,3 +96,23 @@ def test_rigid_model_methods_agree(rigid, method):
         ref = rigid.forward(q, qd, tau, method="lda")
         got = rigid.forward(q, qd, tau, method=method, sweeps=200, guess=np.zeros(rigid.n_ae))
         assert rel(got, ref) < REL
+
+
+def test_paper_loop_diverges_where_its_iteration_map_expands(robot):
+    """The chapter's loop is exact at its fixed point but is not a contraction everywhere: with
+    the upper arms turned +0.3 rad (left) and -0.3 rad (right) from home, extra sweeps move it away
+    from the exact solution, while near home they converge. The exact form has no such limit."""
+    def errors(d0, d2):
+        y = robot.home[robot.idx_ae].copy()
+        y[0] += d0
+        y[2] += d2
+        q, qd = robot.assemble(y, [0.2, 0.0, -0.1, 0.0])
+        ref = robot.forward(q, qd, [0.3, -0.2], method="lda")
+        assert np.linalg.norm(robot.forward(q, qd, [0.3, -0.2], method="scdd") - ref) < REL * np.linalg.norm(ref)
+        return [np.linalg.norm(robot.forward(q, qd, [0.3, -0.2], method="scdd_paper", sweeps=k,
+                                             guess=np.zeros(robot.n_ae)) - ref) for k in (10, 20)]
+
+    near, far = errors(0.0, 0.0), errors(0.3, -0.3)
+    print("chapter loop error after 10 and 20 sweeps: near home", near, "at (+0.3, -0.3) rad", far)
+    assert near[1] < 0.05 * near[0]  # contracts by more than 0.74 per sweep
+    assert far[1] > 20 * far[0]  # expands by more than 1.35 per sweep

@@ -287,24 +287,21 @@ class ChainModel:
         al = [0.0, 0.0, 0.0]
         acc_o = [0.0, 0.0, 0.0]  # acceleration of the current link origin
         prev_ol = fk["o"][0]
-        v_o = [0.0, 0.0, 0.0]
         g = [P.grav(c) for c in range(3)] if gravity else [0.0, 0.0, 0.0]
         F, N, ws = [], [], []
         for k, j in enumerate(ch.joints):
             a = fk["a"][k]
             r = vsub(fk["o"][k], prev_ol)
             # joint origin k moves with the previous link
-            v_j = vadd(v_o, cross(w, r))
             acc_j = vadd(vadd(acc_o, cross(al, r)), cross(w, cross(w, r)))
             if j.type == "revolute":
                 w_new = vadd(w, vscale(a, qd[k]))
                 al = vadd(vadd(al, cross(w, vscale(a, qd[k]))), vscale(a, qdd[k]))
                 w = w_new
-                v_o, acc_o = v_j, acc_j
+                acc_o = acc_j
             else:
+                # the offset a q turns with the previous link and changes length at the rate qd
                 rel_v = vscale(a, qd[k])
-                v_o = vadd(vadd(v_j, rel_v), cross(w, vscale(a, q[k])))
-                # the offset a q is fixed in the previous link... except its length changes
                 acc_o = vadd(vadd(vadd(acc_j, vscale(a, qdd[k])), vscale(cross(w, rel_v), 2.0)),
                              vadd(cross(al, vscale(a, q[k])), cross(w, cross(w, vscale(a, q[k])))))
             prev_ol = fk["ol"][k]
@@ -381,7 +378,6 @@ class ChainModel:
                         v = v + Jv[x][r] * Jvd[x][c]
                     v = v * m
                     if Iw is not None:
-                        SI = [[0.0] * 3 for _ in range(3)]
                         wx = [[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]]
                         SI = mm(wx, Iw)
                         for x in range(3):
