@@ -30,9 +30,9 @@ def _banner(desc: Description, what: str) -> str:
 
 def _sizes(desc: Description):
     n = [len(c.joints) for c in desc.chains]
-    return dict(NT=desc.n_t, NA=len(desc.idx_a), NE=len(desc.idx_e), NP=len(desc.idx_p),
-                NAE=len(desc.idx_ae), NC=desc.n_c, NX=desc.n_x, NCH=len(desc.chains), NMAX=max(n),
-                NB=len(desc.closure.chains) - 1)
+    return dict(NT=desc.n_v, NQ=desc.n_q, NJ=desc.n_t, DX=desc.dx, NA=len(desc.idx_a), NEL=len(desc.idx_e),
+                NP=len(desc.idx_p), ND=len(desc.idx_d), NAE=len(desc.idx_ae), NC=desc.n_c, NX=desc.n_x,
+                NE=desc.n_ee, NCH=len(desc.chains), NMAX=max(n), NB=desc.n_c // desc.n_x)
 
 
 # --------------------------------------------------------------------------------------------
@@ -63,12 +63,15 @@ def _chain_kernels(desc: Description, P: str, i: int):
         funcs.append("\n".join(text))
         return fname
 
+    passive = [k for k, j in enumerate(desc.chains[i].joints) if j.role == "passive"]
+    kp = passive[-1] if passive else n - 1
+
     def dyn(cm, q, qd, _):
         fk = cm.fk(q)
         M = cm.mass_matrix(q, fk)
         bias, jdqd = cm.bias(q, qd, fk)
         Jv, _ = cm.jac_point(fk, fk["tip"], n - 1)
-        out = []
+        out = [(f"pivot[{c}]", fk["o"][kp][c]) for c in range(3)]
         for r in range(n):
             for c in range(n):
                 out.append((f"M[{r * n + c}]", M[r][c]))
@@ -83,7 +86,7 @@ def _chain_kernels(desc: Description, P: str, i: int):
         Jv, _ = cm.jac_point(fk, fk["tip"], n - 1)
         out = [(f"tip[{c}]", fk["tip"][c]) for c in range(3)]
         out += [(f"J[{x * n + k}]", Jv[dims[x]][k]) for x in range(len(dims)) for k in range(n)]
-        out += [(f"o_last[{c}]", fk["o"][n - 1][c]) for c in range(3)]
+        out += [(f"pivot[{c}]", fk["o"][kp][c]) for c in range(3)]
         return out
 
     def rnea(cm, q, qd, qdd):
@@ -100,11 +103,11 @@ def _chain_kernels(desc: Description, P: str, i: int):
 
     pp = f"const {P}_params *p, const scdd_real q[{n}]"
     nx = len(dims)
-    kernel("dynamics", f"(p,q[{n}],qd[{n}])->(M[{n * n}],bias[{n}],tip[3],J[{nx * n}],jdqd[{nx}])",
+    kernel("dynamics", f"(p,q[{n}],qd[{n}])->(M[{n * n}],bias[{n}],tip[3],J[{nx * n}],jdqd[{nx}],pivot[3])",
            f"{pp}, const scdd_real qd[{n}], scdd_real M[{n * n}], scdd_real bias[{n}], scdd_real tip[3], "
-           f"scdd_real J[{nx * n}], scdd_real jdqd[{nx}]", dyn, ("qd",))
-    kernel("kinematics", f"(p,q[{n}])->(tip[3],J[{nx * n}],o_last[3])",
-           f"{pp}, scdd_real tip[3], scdd_real J[{nx * n}], scdd_real o_last[3]", kin, ())
+           f"scdd_real J[{nx * n}], scdd_real jdqd[{nx}], scdd_real pivot[3]", dyn, ("qd",))
+    kernel("kinematics", f"(p,q[{n}])->(tip[3],J[{nx * n}],pivot[3])",
+           f"{pp}, scdd_real tip[3], scdd_real J[{nx * n}], scdd_real pivot[3]", kin, ())
     kernel("rnea", f"(p,q[{n}],qd[{n}],qdd[{n}])->(tau[{n}])",
            f"{pp}, const scdd_real qd[{n}], const scdd_real qdd[{n}], scdd_real tau[{n}]", rnea, ("qd", "qdd"))
     kernel("coriolis", f"(p,q[{n}],qd[{n}])->(C[{n * n}])",
@@ -112,6 +115,61 @@ def _chain_kernels(desc: Description, P: str, i: int):
     kernel("energy", f"(p,q[{n}],qd[{n}])->(e[2]: kinetic, potential)",
            f"{pp}, const scdd_real qd[{n}], scdd_real e[2]", energy, ("qd",))
     protos = [f.split("\n")[1] + ";" for f in funcs]
+    return "\n\n".join(funcs), protos, counts
+
+
+def _platform_kernels(desc: Description, P: str):
+    """C source of the platform's kernels (no platform: nothing)."""
+    if desc.platform is None:
+        return "", [], {}
+    from .kinematics import PlatformModel
+
+    pf = desc.platform
+    nq, dx, nb = pf.nq, pf.dx, len(pf.attach)
+    funcs, protos, counts = [], [], {}
+
+    def kernel(name, doc, params, body):
+        tape = sym.Tape()
+        par = SymParams(desc, tape)
+        x = [tape.input(f"x[{k}]") for k in range(nq)]
+        nu = [tape.input(f"nu[{k}]") for k in range(dx)]
+        outputs = body(PlatformModel(desc, par), x, nu)
+        lines, cnt = sym.emit(outputs)
+        counts[name] = cnt
+        used = {str(v) for v in lines}
+        head = f"void {P}_platform_{name}({params})"
+        body_lines = ["    (void)p;", "    (void)x;"] + (["    (void)nu;"] if "nu" in params else []) + lines
+        del used
+        funcs.append("\n".join([f"/* platform_{name}:{doc} */", head, "{", *body_lines, "}"]))
+        protos.append(head + ";")
+
+    def kin(pm, x, nu):
+        out = []
+        for b, (att, r) in enumerate(pm.attachments(x)):
+            out += [(f"att[{b * 3 + c}]", att[c]) for c in range(3)]
+            A = pm.A(r)
+            out += [(f"Ax[{b * 3 * dx + rr * dx + c}]", A[rr][c]) for rr in range(3) for c in range(dx)]
+        return out
+
+    def dyn(pm, x, nu):
+        M, bx = pm.dynamics(x, nu)
+        out = [(f"Mx[{r * dx + c}]", M[r][c]) for r in range(dx) for c in range(dx)]
+        out += [(f"bx[{r}]", bx[r]) for r in range(dx)]
+        for b, (att, r) in enumerate(pm.attachments(x)):
+            out += [(f"axd[{b * 3 + c}]", v) for c, v in enumerate(pm.adot_nu(r, nu))]
+        return out + kin(pm, x, nu)
+
+    def energy(pm, x, nu):
+        T, V = pm.energy(x, nu)
+        return [("e[0]", T), ("e[1]", V)]
+
+    pp = f"const {P}_params *p, const scdd_real x[{nq}]"
+    kernel("kinematics", f"(p,x[{nq}])->(att[{3 * nb}],Ax[{3 * dx * nb}])",
+           f"{pp}, scdd_real att[{3 * nb}], scdd_real Ax[{3 * dx * nb}]", kin)
+    kernel("dynamics", f"(p,x[{nq}],nu[{dx}])->(Mx[{dx * dx}],bx[{dx}],axd[{3 * nb}],att[{3 * nb}],Ax[{3 * dx * nb}])",
+           f"{pp}, const scdd_real nu[{dx}], scdd_real Mx[{dx * dx}], scdd_real bx[{dx}], "
+           f"scdd_real axd[{3 * nb}], scdd_real att[{3 * nb}], scdd_real Ax[{3 * dx * nb}]", dyn)
+    kernel("energy", f"(p,x[{nq}],nu[{dx}])->(e[2])", f"{pp}, const scdd_real nu[{dx}], scdd_real e[2]", energy)
     return "\n\n".join(funcs), protos, counts
 
 
@@ -125,30 +183,54 @@ def _structs(desc: Description, P: str, U: str, numeric: bool):
     def d(name):
         return str(s[name]) if numeric else f"{U}_{name}"
 
-    NT, NC, NX, NCH, NMAX, NP, NAE = (d(k) for k in ("NT", "NC", "NX", "NCH", "NMAX", "NP", "NAE"))
+    def prod(*names):
+        if numeric:
+            v = 1
+            for n in names:
+                v *= s[n] if isinstance(n, str) else n
+            return str(v)
+        return " * ".join(f"{U}_{n}" if isinstance(n, str) else str(n) for n in names)
+
+    NT, NQ, NJ, NC, NX, NCH, NP, ND, NAE, DX, NB = (
+        d(k) for k in ("NT", "NQ", "NJ", "NC", "NX", "NCH", "NP", "ND", "NAE", "DX", "NB"))
     ntc = str(s["NT"] + s["NC"]) if numeric else f"({U}_NT + {U}_NC)"
-    nmm = str(s["NMAX"] ** 2) if numeric else f"{U}_NMAX * {U}_NMAX"
-    nmx = str(s["NMAX"] * s["NX"]) if numeric else f"{U}_NMAX * {U}_NX"
     nkkt = str((s["NT"] + s["NC"]) ** 2) if numeric else f"{ntc} * {ntc}"
+    nlk = max(s["NC"], s["DX"])
+    pf_params = pf_data = ""
+    if desc.platform is not None:
+        pf_params = f"""
+    scdd_real platform_mass;       /* kg */
+    scdd_real platform_com[3];     /* platform frame, m */
+    scdd_real platform_inertia[6]; /* about its com, platform frame, kg m^2 */
+    scdd_real platform_attach[{NCH}][3]; /* attachment point of each closure block, platform frame, m */"""
+        pf_data = f"""
+    /* PLATFORM: twist nu = (v, w) of its frame origin, world frame */
+    scdd_real Mx[{prod('DX', 'DX')}];     /* platform inertia M_x */
+    scdd_real bx[{DX}];            /* platform bias: M_x nudot + b_x = sum A_b^T (chain forces) */
+    scdd_real att[{NB}][3];        /* attachment points, world frame */
+    scdd_real Ax[{NB}][{prod(3, 'DX')}];  /* attachment velocity = A_b nu (3 x DX) */
+    scdd_real axd[{NB}][3];        /* Adot_b nu */
+    scdd_real lam_A[{NB}][{prod(3, 'DX')}]; /* Lambda_b A_b (SCDD platform solve) */
+    scdd_real lam_r[{NB}][3];      /* Lambda_b r_b */"""
     return f"""
 /* Physical parameters, runtime (defaults from the description: {P}_default_params).
- * Indices: joints in tree order ({U}_J_*), chains in file order. Zeros of joint_xyz, com, tip and
- * of the products of inertia (ixy, ixz, iyz) in the description are structural: folded into the
- * code, so changing them here has no effect. */
+ * Indices: joints in tree order ({U}_J_*), chains in file order. Zeros of joint_xyz, com, tip,
+ * platform_com, platform_attach and of the products of inertia in the description are
+ * structural: folded into the code, so changing them here has no effect. */
 typedef struct {{
-    scdd_real mass[{NT}];          /* link mass moved by each joint, kg (0: massless connector) */
-    scdd_real com[{NT}][3];        /* link centre of mass, link frame, m */
-    scdd_real inertia[{NT}][6];    /* ixx iyy izz ixy ixz iyz about the com, link frame, kg m^2 */
-    scdd_real rotor_inertia[{NT}]; /* rotor inertia on the joint coordinate, kg m^2 (or kg) */
-    scdd_real stiffness[{NT}];     /* spring stiffness of elastic joints, N/m or N m/rad */
-    scdd_real damping[{NT}];       /* spring damping of elastic joints, N s/m or N m s/rad */
-    scdd_real coulomb[{NT}];       /* Coulomb friction, N or N m (smoothed, see friction_eps) */
-    scdd_real viscous[{NT}];       /* viscous friction, N s/m or N m s/rad */
-    scdd_real joint_xyz[{NT}][3];  /* joint origin in the parent link frame, m */
+    scdd_real mass[{NJ}];          /* link mass moved by each joint, kg (0: massless connector) */
+    scdd_real com[{NJ}][3];        /* link centre of mass, link frame, m */
+    scdd_real inertia[{NJ}][6];    /* ixx iyy izz ixy ixz iyz about the com, link frame, kg m^2 */
+    scdd_real rotor_inertia[{NJ}]; /* rotor inertia on the joint coordinate, kg m^2 (or kg) */
+    scdd_real stiffness[{NJ}];     /* spring stiffness of elastic joints, N/m or N m/rad */
+    scdd_real damping[{NJ}];       /* spring damping of elastic joints, N s/m or N m s/rad */
+    scdd_real coulomb[{NJ}];       /* Coulomb friction, N or N m (smoothed, see friction_eps) */
+    scdd_real viscous[{NJ}];       /* viscous friction, N s/m or N m s/rad */
+    scdd_real joint_xyz[{NJ}][3];  /* joint origin in the parent link frame, m */
     scdd_real tip[{NCH}][3];       /* tip point of each chain, last link frame, m */
     scdd_real tip_mass[{NCH}];     /* point mass at each chain's tip (tool, payload), kg */
     scdd_real gravity[3];          /* gravity vector, world frame, m/s^2 */
-    scdd_real friction_eps;        /* Coulomb smoothing: c qd / sqrt(qd^2 + eps^2), 1/s or m/s */
+    scdd_real friction_eps;        /* Coulomb smoothing: c qd / sqrt(qd^2 + eps^2), 1/s or m/s */{pf_params}
 }} {P}_params;
 
 /* Runtime options (defaults: {P}_default_options). */
@@ -160,35 +242,37 @@ typedef struct {{
     scdd_real newton_tol;          /* closure Newton solve: max abs closure error, m */
 }} {P}_options;
 
-/* Caller-owned data: scratch and side outputs of every entry point. Zero it once before use. */
+/* Caller-owned data: scratch and side outputs of every entry point. Zero it once before use.
+ * Tree vectors have NT entries (joints, then the platform twist); configurations NQ (joints,
+ * then the platform position and, for a free platform, its quaternion w x y z). */
 typedef struct {{
     /* POSITION and VELOCITY dependent; chain i uses the leading n_i x n_i block */
-    scdd_real M[{NCH}][{nmm}];     /* chain inertia matrices M_i (n_i x n_i) */
-    scdd_real L[{NCH}][{nmm}];     /* their Cholesky factors */
-    scdd_real bias[{NT}];          /* C qd + eta + K q + D qd + friction (tree order) */
+    scdd_real M[{NCH}][{prod('NMAX', 'NMAX')}]; /* chain inertia matrices M_i (n_i x n_i) */
+    scdd_real L[{NCH}][{prod('NMAX', 'NMAX')}]; /* their Cholesky factors */
+    scdd_real bias[{NT}];          /* C qd + eta + K q + D qd + friction (joints) */
     scdd_real tip[{NCH}][3];       /* tip positions, world frame */
-    scdd_real o_last[{NCH}][3];    /* origin of each chain's last joint, world frame */
-    scdd_real J[{NCH}][{nmx}];     /* tip Jacobians in the closure directions (NX x n_i) */
+    scdd_real pivot[{NCH}][3];     /* origin of each chain's last passive joint, world frame */
+    scdd_real J[{NCH}][{prod('NMAX', 'NX')}]; /* tip Jacobians in the closure directions (NX x n_i) */
     scdd_real jdqd[{NCH}][{NX}];   /* Jdot_i qd_i */
     scdd_real closure_err[{NC}];   /* h(q) */
-    scdd_real closure_rate[{NC}];  /* dh/dt = A qd */
+    scdd_real closure_rate[{NC}];  /* dh/dt = A qd */{pf_data}
     /* ACCELERATION level */
     scdd_real a_free[{NT}];        /* M_i^-1 (tau_i - bias_i) */
-    scdd_real Y[{NCH}][{nmx}];     /* M_i^-1 J_i^T (n_i x NX) */
-    scdd_real coupling[{NC} * {NC}]; /* A M^-1 A^T from the chains' tip mobilities */
+    scdd_real Y[{NCH}][{prod('NMAX', 'NX')}]; /* M_i^-1 J_i^T (n_i x NX) */
+    scdd_real coupling[{prod('NC', 'NC')}]; /* A M^-1 A^T from the chains' tip mobilities */
     scdd_real lambda[{NC}];        /* closure multipliers: M qdd + bias = tau + A^T lambda */
     scdd_real f_tip[{NCH}][{NX}];  /* force that each chain's tip exerts on the closure, N */
     /* DENSE references */
-    scdd_real A[{NC} * {NT}];      /* closure Jacobian dh/dq_t (NC x NT) */
-    scdd_real Ap[{NP} * {NP}];     /* its passive columns, LU factors */
-    int Ap_piv[{NP}];
-    scdd_real W[{NT} * {NAE}];     /* dq_t/dq_ae (18) */
+    scdd_real A[{prod('NC', 'NT')}]; /* closure Jacobian dh/dq_t (NC x NT) */
+    scdd_real Ap[{prod('ND', 'ND')}]; /* its dependent columns (passive joints, platform), LU */
+    int Ap_piv[{ND}];
+    scdd_real W[{prod('NT', 'NAE')}]; /* dq_t/dq_ae (18) */
     scdd_real w0[{NT}];            /* Wdot qd_ae: qdd_t when qdd_ae = 0 */
-    scdd_real Mc[{NAE} * {NAE}];   /* W^T M_t W (21) */
-    scdd_real Lc[{NAE} * {NAE}];   /* its Cholesky factor */
+    scdd_real Mc[{prod('NAE', 'NAE')}]; /* W^T M_t W (21) */
+    scdd_real Lc[{prod('NAE', 'NAE')}]; /* its Cholesky factor */
     scdd_real kkt[{nkkt}];         /* KKT matrix, LU factors */
     int kkt_piv[{ntc}];
-    scdd_real q_assembled[{NT}];   /* configuration with the passive joints solved (L-D'A) */
+    scdd_real q_assembled[{NQ}];   /* configuration with the dependent coordinates solved */
     scdd_real qd_assembled[{NT}];  /* its velocity, qd = W qd_ae */
     /* CHAPTER LOOP */
     scdd_real qdd_guess[{NAE}];    /* accelerations of the previous evaluation (k = 0 input) */
@@ -198,14 +282,14 @@ typedef struct {{
     unsigned warnings;             /* SCDD_WARN_* bits, sticky until cleared by the caller */
     int newton_iterations;         /* iterations of the last closure solve */
 }} {P}_data;
-"""
+""".replace("@NLK@", str(nlk))
 
 
 def _api_protos(P: str, U: str, numeric: bool, s):
     def d(name):
         return str(s[name]) if numeric else f"{U}_{name}"
 
-    NT, NAE, NX = d("NT"), d("NAE"), d("NX")
+    NT, NQ, NAE, NX, NE = d("NT"), d("NQ"), d("NAE"), d("NX"), d("NE")
     pp = f"const {P}_params *p, const {P}_options *o"
     return [
         ("Parameter defaults from the description.", f"void {P}_default_params({P}_params *p)"),
@@ -213,36 +297,36 @@ def _api_protos(P: str, U: str, numeric: bool, s):
          f"void {P}_default_options({P}_options *o, scdd_real h)"),
         ("Direct dynamics: tree accelerations qdd[NT] from a consistent tree state and the inputs "
          "tau[NAE] (actuated, then elastic coordinates, tree order); method is a scdd_method.",
-         f"int {P}_forward({pp}, int method, const scdd_real q[{NT}], const scdd_real qd[{NT}], "
+         f"int {P}_forward({pp}, int method, const scdd_real q[{NQ}], const scdd_real qd[{NT}], "
          f"const scdd_real tau[{NAE}], scdd_real qdd[{NT}], {P}_data *d)"),
         ("Inverse dynamics: inputs tau[NAE] for the independent accelerations qdd_ae[NAE] at a "
          "consistent state; form 17 (tree torques mapped by W^T) or 20 (compact form).",
-         f"int {P}_inverse({pp}, int form, const scdd_real q[{NT}], const scdd_real qd[{NT}], "
+         f"int {P}_inverse({pp}, int form, const scdd_real q[{NQ}], const scdd_real qd[{NT}], "
          f"const scdd_real qdd_ae[{NAE}], scdd_real tau[{NAE}], {P}_data *d)"),
         ("Consistent tree state from the independent coordinates: q[NT] holds the guess of the "
          "passive joints on entry, the solved configuration on return.",
          f"int {P}_assemble({pp}, const scdd_real q_ae[{NAE}], const scdd_real qd_ae[{NAE}], "
-         f"scdd_real q[{NT}], scdd_real qd[{NT}], {P}_data *d)"),
+         f"scdd_real q[{NQ}], scdd_real qd[{NT}], {P}_data *d)"),
         ("Jacobian of the parallel manipulator, xdot = G qd_ae (G: NX x NAE), and the force map "
          "GpT = W^T J_t^T U S^-1 of (31) (NAE x NX), tau_ae = GpT f.",
-         f"int {P}_jacobian({pp}, const scdd_real q[{NT}], scdd_real G[{NX} * {NAE}], "
-         f"scdd_real GpT[{NAE} * {NX}], {P}_data *d)"),
+         f"int {P}_jacobian({pp}, const scdd_real q[{NQ}], scdd_real G[{NE} * {NAE}], "
+         f"scdd_real GpT[{NAE} * {NE}], {P}_data *d)"),
         ("Closure error h(q) and its rate A qd (NC each).",
-         f"int {P}_closure(const {P}_params *p, const scdd_real q[{NT}], const scdd_real qd[{NT}], "
+         f"int {P}_closure(const {P}_params *p, const scdd_real q[{NQ}], const scdd_real qd[{NT}], "
          f"scdd_real e[{d('NC')}], scdd_real edot[{d('NC')}], {P}_data *d)"),
         ("Energy: e[0] kinetic, e[1] potential (gravity + springs), J.",
-         f"int {P}_energy(const {P}_params *p, const scdd_real q[{NT}], const scdd_real qd[{NT}], "
+         f"int {P}_energy(const {P}_params *p, const scdd_real q[{NQ}], const scdd_real qd[{NT}], "
          f"scdd_real e[2])"),
         ("One step of size h; tau0, tau1 the inputs at the start and end of the step (linear in "
          "between). L-D'A integrates the independent state and re-solves the passive joints; the "
          "others the tree state. On error the state is left unchanged.",
          f"int {P}_step({pp}, int method, int integrator, scdd_real h, const scdd_real tau0[{NAE}], "
-         f"const scdd_real tau1[{NAE}], scdd_real q[{NT}], scdd_real qd[{NT}], {P}_data *d)"),
+         f"const scdd_real tau1[{NAE}], scdd_real q[{NQ}], scdd_real qd[{NT}], {P}_data *d)"),
         ("n_steps steps; tau_table has n_steps + 1 rows of NAE (or 1 row: constant). The state is "
          "recorded every stride steps into out_q and out_qd (n_steps / stride + 1 rows of NT each); "
          "*done counts the steps taken (all of them unless an error stopped the run).",
          f"int {P}_simulate({pp}, int method, int integrator, scdd_real h, int n_steps, int stride, "
-         f"const scdd_real *tau_table, int tau_rows, scdd_real q[{NT}], scdd_real qd[{NT}], "
+         f"const scdd_real *tau_table, int tau_rows, scdd_real q[{NQ}], scdd_real qd[{NT}], "
          f"scdd_real *out_q, scdd_real *out_qd, {P}_data *d, int *done)"),
     ]
 
@@ -251,9 +335,13 @@ def _header(desc: Description, P: str, U: str, chain_protos):
     s = _sizes(desc)
     lines = [_banner(desc, "sizes, structs and prototypes"), f"#ifndef {U}_H", f"#define {U}_H", "",
              '#include "scdd/scdd.h"', "", "#ifdef __cplusplus", 'extern "C" {', "#endif", ""]
-    doc = {"NT": "tree coordinates", "NA": "actuated joints", "NE": "elastic coordinates",
-           "NP": "passive joints", "NAE": "independent coordinates (actuated + elastic)",
-           "NC": "closure constraint equations", "NX": "closure directions (end-effector dims)",
+    doc = {"NT": "tree velocity coordinates (joints, then the platform twist)",
+           "NQ": "tree configuration coordinates (joints, platform position, quaternion w x y z)",
+           "NJ": "joint coordinates", "DX": "platform velocity coordinates (0: no platform)",
+           "NA": "actuated joints", "NEL": "elastic coordinates", "NP": "passive joints",
+           "ND": "dependent velocity coordinates (passive joints, platform)",
+           "NAE": "independent coordinates (actuated + elastic)", "NC": "closure constraint equations",
+           "NX": "closure directions per block", "NE": "end-effector coordinates (rows of G)",
            "NCH": "chains", "NMAX": "largest chain", "NB": "closure blocks"}
     for k, v in s.items():
         lines.append(f"#define {U}_{k} {v} /* {doc[k]} */")
@@ -302,9 +390,16 @@ def _tables(desc: Description, P: str, U: str):
     role = {"active": 0, "elastic": 1, "passive": 2}
     cl = desc.closure.chains
     sign = [[0] * s["NB"] for _ in range(s["NCH"])]
-    for b in range(s["NB"]):
-        sign[cl[0]][b] += 1
-        sign[cl[b + 1]][b] -= 1
+    if desc.platform is not None:
+        block_chain = list(cl)
+        for b in range(s["NB"]):
+            sign[cl[b]][b] = 1
+    else:
+        block_chain = [cl[0]] * s["NB"]  # unused without a platform
+        for b in range(s["NB"]):
+            sign[cl[0]][b] += 1
+            sign[cl[b + 1]][b] -= 1
+    chain_block = [block_chain.index(i) if i in block_chain else 0 for i in range(s["NCH"])]
     ap_local = [[k for k, j in enumerate(c.joints) if j.role in ("active", "passive")] for c in desc.chains]
 
     def arr(name, vals, dim):
@@ -317,11 +412,13 @@ def _tables(desc: Description, P: str, U: str):
     return "\n".join([
         arr("CH_OFF", [x.start for x in sl], f"{U}_NCH"),
         arr("CH_N", [x.stop - x.start for x in sl], f"{U}_NCH"),
-        arr("JOINT_ROLE", [role[j.role] for j in desc.joints], f"{U}_NT"),
+        arr("JOINT_ROLE", [role[j.role] for j in desc.joints], f"{U}_NJ"),
         arr("IDX_AE", desc.idx_ae, f"{U}_NAE"),
-        arr("IDX_P", desc.idx_p, f"{U}_NP"),
+        arr("IDX_D", desc.idx_d, f"{U}_ND"),
+        arr("CL_CHAIN", block_chain, f"{U}_NB"),
+        arr("CH_BLOCK", chain_block, f"{U}_NCH"),
         arr("CL_DIM", list(desc.closure.dims), f"{U}_NX"),
-        "/* closure: row block b of h is tip(first chain) - tip(chain b+1) */",
+        "/* closure: row block b of h is tip(first chain) - tip(chain b+1), or tip(chain) - attachment b */",
         arr2("CL_SIGN", sign, f"{U}_NCH", f"{U}_NB"),
         "/* per chain: local indices of the active and passive joints (the square part of J_i in (39)) */",
         arr2("CH_AP", ap_local, f"{U}_NCH", f"{U}_NX"),
@@ -334,14 +431,22 @@ def _chain_calls(desc: Description, P: str, kind: str):
         off = desc.chain_slices()[i].start
         if kind == "dynamics":
             out.append(f"    {P}_chain{i}_dynamics(p, q + {off}, qd + {off}, d->M[{i}], d->bias + {off}, "
-                       f"d->tip[{i}], d->J[{i}], d->jdqd[{i}]);")
+                       f"d->tip[{i}], d->J[{i}], d->jdqd[{i}], d->pivot[{i}]);")
         elif kind == "kinematics":
-            out.append(f"    {P}_chain{i}_kinematics(p, q + {off}, d->tip[{i}], d->J[{i}], d->o_last[{i}]);")
+            out.append(f"    {P}_chain{i}_kinematics(p, q + {off}, d->tip[{i}], d->J[{i}], d->pivot[{i}]);")
         elif kind == "rnea":
             out.append(f"    {P}_chain{i}_rnea(p, q + {off}, qd + {off}, qdd + {off}, tau_t + {off});")
         elif kind == "energy":
             out.append(f"    {P}_chain{i}_energy(p, q + {off}, qd + {off}, ec);\n"
                        f"    e[0] += ec[0];\n    e[1] += ec[1];")
+    if desc.platform is not None:
+        nj = desc.n_t
+        if kind == "dynamics":
+            out.append(f"    {P}_platform_dynamics(p, q + {nj}, qd + {nj}, d->Mx, d->bx, d->axd[0], d->att[0], d->Ax[0]);")
+        elif kind == "kinematics":
+            out.append(f"    {P}_platform_kinematics(p, q + {nj}, d->att[0], d->Ax[0]);")
+        elif kind == "energy":
+            out.append(f"    {P}_platform_energy(p, q + {nj}, qd + {nj}, ec);\n    e[0] += ec[0];\n    e[1] += ec[1];")
     return "\n".join(out)
 
 
@@ -367,6 +472,16 @@ def _defaults(desc: Description, P: str):
     for k in range(3):
         lines.append(f"    p->gravity[{k}] = SCDD_C({desc.gravity[k]!r});")
     lines.append("    p->friction_eps = SCDD_C(1e-3);")
+    pf = desc.platform
+    if pf is not None:
+        lines.append(f"    p->platform_mass = SCDD_C({pf.mass!r});")
+        for c in range(3):
+            lines.append(f"    p->platform_com[{c}] = SCDD_C({pf.com[c]!r});")
+        for c in range(6):
+            lines.append(f"    p->platform_inertia[{c}] = SCDD_C({pf.inertia[c]!r});")
+        for b, a in enumerate(pf.attach):
+            for c in range(3):
+                lines.append(f"    p->platform_attach[{b}][{c}] = SCDD_C({a[c]!r});")
     lines.append("}")
     return "\n".join(lines)
 
@@ -391,10 +506,14 @@ def generate(desc: Description, outdir, prefix: str | None = None) -> dict:
         chain_src.append(src)
         chain_protos += protos
         counts[f"chain{i}"] = cnt
+    pf_src, pf_protos, pf_counts = _platform_kernels(desc, P)
+    if pf_counts:
+        counts["platform"] = pf_counts
+    chain_protos += pf_protos
     files = {}
     files[f"{P}.h"] = _header(desc, P, U, chain_protos)
-    files[f"{P}_chains.c"] = (_banner(desc, "per-chain kinematics and dynamics kernels") +
-                              f'#include "{P}.h"\n\n' + "\n\n".join(chain_src) + "\n")
+    files[f"{P}_chains.c"] = (_banner(desc, "per-chain (and platform) kinematics and dynamics kernels") +
+                              f'#include "{P}.h"\n\n' + "\n\n".join(chain_src + ([pf_src] if pf_src else [])) + "\n")
     extra = {"TABLES": _tables(desc, P, U), "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"),
              "CALL_KINEMATICS": _chain_calls(desc, P, "kinematics"), "CALL_RNEA": _chain_calls(desc, P, "rnea"),
              "CALL_ENERGY": _chain_calls(desc, P, "energy"), "DEFAULTS": _defaults(desc, P)}

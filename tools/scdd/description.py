@@ -16,7 +16,8 @@ ROBOTS_DIR = Path(__file__).resolve().parents[2] / "robots"
 
 JOINT_TYPES = ("revolute", "prismatic")
 ROLES = ("active", "passive", "elastic")
-CLOSURE_TYPES = ("point2d",)  # point3d and platforms are reserved for the spatial robots
+CLOSURE_TYPES = ("point2d", "point3d", "platform")
+PLATFORM_TYPES = ("translation", "free")
 PLANES = {"xy": (0, 1), "yz": (1, 2), "xz": (0, 2)}
 
 
@@ -45,6 +46,36 @@ class Joint:
     damping: float = 0.0
     coulomb: float = 0.0
     viscous: float = 0.0
+    bending: "Bending | None" = None
+
+
+@dataclass(frozen=True)
+class Bending:
+    """How this joint's link (a uniform rod) splits into segments joined by revolute bending
+    springs when more elastic DOF per chain are asked for (``Description.with_elastic_dof``)."""
+
+    length: float  # rod length along ``axis`` from the joint origin, m
+    axis: tuple  # rod axis in the link frame
+    bend_axis: tuple  # axis of the bending springs, perpendicular to the rod
+    tip_stiffness: float  # static lateral stiffness at the rod's end, N/m (kept for every n_ek)
+    damping_per_stiffness: float  # spring damping = this * stiffness, s
+
+
+@dataclass(frozen=True)
+class Platform:
+    type: str  # translation (3 DOF, orientation fixed) or free (6 DOF)
+    mass: float
+    com: tuple  # platform frame
+    inertia: tuple  # about the com, platform frame
+    attach: tuple  # per chain (chain order): attachment point in the platform frame
+
+    @property
+    def dx(self):
+        return 3 if self.type == "translation" else 6
+
+    @property
+    def nq(self):
+        return 3 if self.type == "translation" else 7
 
 
 @dataclass(frozen=True)
@@ -65,7 +96,7 @@ class Closure:
 
     @property
     def dims(self):
-        return PLANES[self.plane]
+        return PLANES[self.plane] if self.type == "point2d" else (0, 1, 2)
 
 
 @dataclass(frozen=True)
@@ -75,8 +106,10 @@ class Description:
     gravity: tuple
     chains: tuple
     closure: Closure
-    home: tuple  # tree configuration used to start the closure Newton solve
+    home: tuple  # configuration used to start the closure Newton solve (n_q entries)
     summary: str = ""
+    platform: Platform | None = None
+    n_ek: int = 1  # elastic coordinates per chain asked for (1: as described)
 
     # ---- index bookkeeping (tree order: chain by chain, joints in chain order) ----
     @property
@@ -114,12 +147,90 @@ class Description:
         return self.indices("active", "elastic")
 
     @property
+    def dx(self):
+        """Velocity coordinates of the platform (0: no platform)."""
+        return self.platform.dx if self.platform else 0
+
+    @property
+    def n_v(self):
+        """Tree velocity coordinates: joints, then the platform twist."""
+        return self.n_t + self.dx
+
+    @property
+    def n_q(self):
+        """Tree configuration coordinates: joints, then platform position (and quaternion w x y z)."""
+        return self.n_t + (self.platform.nq if self.platform else 0)
+
+    @property
+    def idx_d(self):
+        """Dependent velocity coordinates: passive joints, then the platform twist."""
+        return self.idx_p + list(range(self.n_t, self.n_v))
+
+    @property
     def n_c(self):
+        if self.closure.type == "platform":
+            return len(self.closure.chains) * 3
         return (len(self.closure.chains) - 1) * len(self.closure.dims)
 
     @property
     def n_x(self):
+        """Closure directions per block (and per chain tip)."""
         return len(self.closure.dims)
+
+    @property
+    def n_ee(self):
+        """End-effector coordinates (rows of G): the platform twist, or the meeting point."""
+        return self.dx if self.platform else self.n_x
+
+    def with_elastic_dof(self, n_ek: int) -> "Description":
+        """``n_ek`` elastic coordinates per chain: the described ones plus ``n_ek - 1`` revolute
+        bending springs that split the chain's rod (the link with a ``bending`` table) into
+        ``n_ek`` equal segments. All inner springs have the stiffness
+        ``k = k_tip l^2 sum_{m=1}^{n_ek-1} m^2`` (l the segment length), which keeps the rod's static
+        lateral stiffness at its end, clamped at its joint, equal to ``k_tip`` for every n_ek:
+        a lateral force F there deflects it by ``F sum_j (L - j l)^2 / k``. Mass is split evenly,
+        segment inertias are those of uniform rods, so the rod's mass and inertia are unchanged."""
+        if n_ek == 1:
+            return self
+        if not isinstance(n_ek, int) or n_ek < 1 or n_ek > 64:
+            raise DescriptionError(f"{self.source}: n_ek: must be an integer from 1 to 64, got {n_ek!r}")
+        chains, home, k0 = [], [], 0
+        for ci, c in enumerate(self.chains):
+            split = [k for k, j in enumerate(c.joints) if j.bending is not None]
+            if len(split) != 1:
+                raise DescriptionError(f"{self.source}: chain[{ci}].joint: n_ek = {n_ek} needs exactly one joint "
+                                       f"with a bending table in chain {c.name!r}, found {len(split)}")
+            ks = split[0]
+            j = c.joints[ks]
+            b = j.bending
+            N = n_ek
+            u = np.array(b.axis)
+            l = b.length / N
+            m = j.link.mass / N
+            I = inertia_matrix(j.link.inertia)
+            ax = float(u @ I @ u)
+            Iseg = (I - ax * np.outer(u, u)) / N ** 3 + (ax / N) * np.outer(u, u)
+            seg = Link(m, _floats(u * l / 2), _i6(Iseg))
+            k_r = b.tip_stiffness * l * l * sum(mm * mm for mm in range(1, N))
+            new = [replace(j, link=seg, bending=None)]
+            for s_ in range(1, N):
+                new.append(Joint(f"{j.name}_b{s_}", "revolute", "elastic", _floats(u * l), (0.0, 0.0, 0.0),
+                                 b.bend_axis, seg, stiffness=k_r, damping=b.damping_per_stiffness * k_r))
+            shift = u * l * (N - 1)
+            rest = list(c.joints[ks + 1:])
+            tip = c.tip
+            if rest:
+                rest[0] = replace(rest[0], xyz=_floats(np.array(rest[0].xyz) - shift))
+            else:
+                tip = _floats(np.array(c.tip) - shift)
+            joints = tuple(c.joints[:ks]) + tuple(new) + tuple(rest)
+            chains.append(replace(c, joints=joints, tip=tip))
+            n = len(c.joints)
+            hc = list(self.home[k0:k0 + n])
+            home += hc[:ks + 1] + [0.0] * (N - 1) + hc[ks + 1:]
+            k0 += n
+        home += list(self.home[k0:])
+        return replace(self, name=f"{self.name}_n{n_ek}", chains=tuple(chains), home=tuple(home), n_ek=n_ek)
 
     def rigid(self) -> "Description":
         """The same robot with every elastic joint locked at zero (the rigid model).
@@ -151,6 +262,7 @@ class Description:
             chains.append(replace(c, joints=tuple(final), tip=_floats(tip), base_xyz=_floats(base_p),
                                   base_rpy=_floats(matrix_rpy(base_R))))
         keep = [k for k, j in enumerate(self.joints) if j.role != "elastic"]
+        keep += list(range(self.n_t, self.n_q))
         return replace(self, name=self.name + "_rigid", chains=tuple(chains),
                        home=tuple(self.home[k] for k in keep))
 
@@ -276,7 +388,33 @@ class _Ctx:
 
 
 _JOINT_KEYS = {"name", "type", "role", "xyz", "rpy", "axis", "link", "rotor_inertia", "stiffness",
-               "damping", "coulomb", "viscous"}
+               "damping", "coulomb", "viscous", "bending"}
+
+
+def _unit(ctx, d, key, fld):
+    v = ctx.vector(d, key, fld, 3)
+    nrm = math.sqrt(sum(a * a for a in v))
+    if abs(nrm - 1.0) > 1e-9:
+        ctx.fail(f"{fld}.{key}", f"must be a unit vector, got norm {nrm:.12g}")
+    return v
+
+
+def _bending(ctx, d, fld, link):
+    ctx.table(d, fld, {"length", "axis", "bend_axis", "tip_stiffness", "damping_per_stiffness"},
+              ("length", "axis", "bend_axis", "tip_stiffness"))
+    length = ctx.number(d, "length", fld, None, 0.0, strict=True)
+    axis = _unit(ctx, d, "axis", fld)
+    bend = _unit(ctx, d, "bend_axis", fld)
+    if abs(sum(a * b for a, b in zip(axis, bend))) > 1e-9:
+        ctx.fail(f"{fld}.bend_axis", "must be perpendicular to the rod axis")
+    k = ctx.number(d, "tip_stiffness", fld, None, 0.0, strict=True)
+    dps = ctx.number(d, "damping_per_stiffness", fld, 0.0, 0.0)
+    if link is None:
+        ctx.fail(fld, "a bending rod needs the joint's link (mass, com, inertia)")
+    if any(abs(c - length / 2 * a) > 1e-9 for c, a in zip(link.com, axis)):
+        ctx.fail(fld, f"the link must be a uniform rod: its com must be at length/2 along the axis, "
+                 f"{tuple(length / 2 * a for a in axis)}, got {link.com}")
+    return Bending(length, axis, bend, k, dps)
 
 
 def _link(ctx, d, fld):
@@ -306,11 +444,9 @@ def _joint(ctx, d, fld):
     role = ctx.string(d, "role", fld, ROLES)
     xyz = ctx.vector(d, "xyz", fld, 3, (0, 0, 0))
     rpy = ctx.vector(d, "rpy", fld, 3, (0, 0, 0))
-    axis = ctx.vector(d, "axis", fld, 3)
-    nrm = math.sqrt(sum(a * a for a in axis))
-    if abs(nrm - 1.0) > 1e-9:
-        ctx.fail(f"{fld}.axis", f"must be a unit vector, got norm {nrm:.12g}")
+    axis = _unit(ctx, d, "axis", fld)
     link = _link(ctx, d["link"], f"{fld}.link") if "link" in d else None
+    bending = _bending(ctx, d["bending"], f"{fld}.bending", link) if "bending" in d else None
     kw = dict(rotor_inertia=ctx.number(d, "rotor_inertia", fld, 0.0, 0.0),
               coulomb=ctx.number(d, "coulomb", fld, 0.0, 0.0),
               viscous=ctx.number(d, "viscous", fld, 0.0, 0.0))
@@ -321,7 +457,7 @@ def _joint(ctx, d, fld):
         for k in ("stiffness", "damping"):
             if k in d:
                 ctx.fail(f"{fld}.{k}", f"only an elastic joint has {k}; this joint's role is {role!r}")
-    return Joint(name, jtype, role, xyz, rpy, axis, link, **kw)
+    return Joint(name, jtype, role, xyz, rpy, axis, link, bending=bending, **kw)
 
 
 def _chain(ctx, d, fld):
@@ -349,7 +485,7 @@ def _chain(ctx, d, fld):
 def parse(data: dict, source: str = "<string>") -> Description:
     """Build a validated :class:`Description` from a parsed TOML document."""
     ctx = _Ctx(source)
-    ctx.table(data, "", {"robot", "chain", "closure", "home"}, ("robot", "chain", "closure"))
+    ctx.table(data, "", {"robot", "chain", "closure", "home", "platform"}, ("robot", "chain", "closure"))
     robot = ctx.table(data["robot"], "robot", {"name", "summary", "gravity"}, ("name",))
     name = ctx.string(robot, "name", "robot")
     if not name.isidentifier() or not name.isascii():
@@ -389,11 +525,22 @@ def parse(data: dict, source: str = "<string>") -> Description:
         missing = [c.name for k, c in enumerate(chains) if k not in idx]
         ctx.fail("closure.chains", f"every chain must end in the closure; missing: {', '.join(missing)}")
     closure = Closure(ctype, tuple(idx), plane)
-    desc = Description(name, source, gravity, chains, closure, (), summary)
-    n_p = len(desc.idx_p)
-    if n_p != desc.n_c:
-        ctx.fail("closure", f"the closure has {desc.n_c} constraint equations but the chains have {n_p} passive "
-                 "joints; they must be equal so that the passive joints follow from the others")
+    platform = None
+    if ctype == "platform":
+        if "platform" not in data:
+            ctx.fail("platform", "missing: a closure of type 'platform' needs a [platform] table")
+        platform = _platform(ctx, data["platform"], "platform", len(idx))
+    elif "platform" in data:
+        ctx.fail("platform", f"a [platform] table needs closure.type = 'platform', got {ctype!r}")
+    desc = Description(name, source, gravity, chains, closure, (), summary, platform)
+    n_d = len(desc.idx_d)
+    if n_d != desc.n_c:
+        what = f"{len(desc.idx_p)} passive joints" + (f" + {desc.dx} platform coordinates" if platform else "")
+        ctx.fail("closure", f"the closure has {desc.n_c} constraint equations but the chains have {what}; "
+                 "they must be equal so that these follow from the actuated and elastic coordinates")
+    if len(chains) != desc.n_ee:
+        ctx.fail("closure.chains", f"{len(chains)} chains for {desc.n_ee} end-effector coordinates: the statics "
+                 "matrix S of (27) must be square")
     for k, c in enumerate(chains):
         nap = sum(1 for j in c.joints if j.role in ("active", "passive"))
         if nap != desc.n_x:
@@ -401,8 +548,29 @@ def parse(data: dict, source: str = "<string>") -> Description:
                      f"closure needs {desc.n_x} so that its tip Jacobian of them is square (39)")
     home = data.get("home", {})
     ctx.table(home, "home", {"q"})
-    q = ctx.vector(home, "q", "home", desc.n_t, [0.0] * desc.n_t)
+    default = [0.0] * desc.n_q
+    if platform is not None and platform.type == "free":
+        default[desc.n_t + 3] = 1.0
+    q = ctx.vector(home, "q", "home", desc.n_q, default)
+    if platform is not None and platform.type == "free":
+        quat = q[desc.n_t + 3:]
+        if abs(math.sqrt(sum(x * x for x in quat)) - 1.0) > 1e-9:
+            ctx.fail("home.q", f"the platform quaternion (w, x, y, z: the last 4 entries) must be unit, got {quat}")
     return replace(desc, home=q)
+
+
+def _platform(ctx, d, fld, n_chains):
+    ctx.table(d, fld, {"type", "mass", "com", "inertia", "attach"}, ("type", "mass", "attach"))
+    ptype = ctx.string(d, "type", fld, PLATFORM_TYPES)
+    link = _link(ctx, {"mass": d["mass"], "com": d.get("com", [0.0, 0.0, 0.0]),
+                       "inertia": d.get("inertia", [0.0] * 6)}, fld)
+    if ptype == "free" and "inertia" not in d:
+        ctx.fail(f"{fld}.inertia", "missing required field: a free platform rotates")
+    att = d["attach"]
+    if not isinstance(att, list) or len(att) != n_chains:
+        ctx.fail(f"{fld}.attach", f"must be a list of {n_chains} points (one per closure chain, in its order)")
+    pts = tuple(ctx.vector({f"attach[{k}]": a}, f"attach[{k}]", fld, 3) for k, a in enumerate(att))
+    return Platform(ptype, link.mass, link.com, link.inertia, pts)
 
 
 def resolve(robot) -> Path:

@@ -62,6 +62,19 @@ class NumParams:
     def grav(self, c):
         return self.gravity[c]
 
+    # platform
+    def pf_mass(self):
+        return self.desc.platform.mass
+
+    def pf_com(self, c):
+        return self.desc.platform.com[c]
+
+    def pf_inertia(self, c):
+        return self.desc.platform.inertia[c]
+
+    def pf_attach(self, b, c):
+        return self.desc.platform.attach[b][c]
+
 
 class SymParams(NumParams):
     """Runtime parameters read from the ``params`` struct; structural zeros folded."""
@@ -118,6 +131,20 @@ class SymParams(NumParams):
 
     def grav(self, c):
         return self._in(f"gravity[{c}]")
+
+    def pf_mass(self):
+        return self._in("platform_mass")
+
+    def pf_com(self, c):
+        return 0.0 if super().pf_com(c) == 0 else self._in(f"platform_com[{c}]")
+
+    def pf_inertia(self, c):
+        if c >= 3 and super().pf_inertia(c) == 0:
+            return 0.0
+        return self._in(f"platform_inertia[{c}]")
+
+    def pf_attach(self, b, c):
+        return 0.0 if super().pf_attach(b, c) == 0 else self._in(f"platform_attach[{b}][{c}]")
 
 
 # --- 3-vectors and 3x3 matrices as lists -------------------------------------------------
@@ -438,4 +465,108 @@ class ChainModel:
         mt = P.tip_mass(self.i)
         T = T + 0.5 * mt * dot(v, v)
         V = V - mt * dot(g, fk["tip"])
+        return T, V
+
+
+def skew(r):
+    return [[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]]
+
+
+def quat_matrix(w, x, y, z):
+    """Rotation matrix of the quaternion (w, x, y, z), normalized on the fly (so that RK4 stages,
+    which leave the unit sphere by O(h^5), still give a rotation)."""
+    n = w * w + x * x + y * y + z * z
+    s = 2.0 / n
+    return [[1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)],
+            [s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)],
+            [s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)]]
+
+
+class PlatformModel:
+    """The moving platform: pose (position, and quaternion w x y z for a free platform), twist
+    nu = (v, w) of its frame origin in world coordinates. Chain b's tip is joined to the
+    attachment point r_b = R a_b: its velocity is A_b nu with A_b = [I, -[r_b]x]."""
+
+    def __init__(self, desc: Description, P):
+        self.desc = desc
+        self.pf = desc.platform
+        self.P = P
+        self.dx = self.pf.dx
+        self.free = self.pf.type == "free"
+
+    def rotation(self, x):
+        if self.free:
+            return quat_matrix(*x[3:7])
+        return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+
+    def attachments(self, x):
+        """World attachment points and their lever arms r_b (world), one per closure block."""
+        R = self.rotation(x)
+        p = list(x[:3])
+        out = []
+        for b in range(len(self.pf.attach)):
+            r = mv(R, [self.P.pf_attach(b, c) for c in range(3)])
+            out.append((vadd(p, r), r))
+        return out
+
+    def A(self, r):
+        """3 x dx map from the twist to the attachment velocity."""
+        rows = [[1.0 if c == k else 0.0 for c in range(3)] for k in range(3)]
+        if self.free:
+            S = skew(r)
+            for k in range(3):
+                rows[k] += [-S[k][0], -S[k][1], -S[k][2]]
+        return rows
+
+    def adot_nu(self, r, nu):
+        """Adot nu: the attachment acceleration when the twist rate is zero, w x (w x r)."""
+        if not self.free:
+            return [0.0, 0.0, 0.0]
+        w = list(nu[3:6])
+        return cross(w, cross(w, r))
+
+    def dynamics(self, x, nu):
+        """M_x (dx x dx) and bias b_x with M_x nudot + b_x = sum_b A_b^T f_b (chain forces)."""
+        P = self.P
+        m = P.pf_mass()
+        g = [P.grav(c) for c in range(3)]
+        R = self.rotation(x)
+        rc = mv(R, [P.pf_com(c) for c in range(3)])
+        if not self.free:
+            M = [[m if r == c else 0.0 for c in range(3)] for r in range(3)]
+            return M, [-m * g[c] for c in range(3)]
+        ixx, iyy, izz, ixy, ixz, iyz = (P.pf_inertia(c) for c in range(6))
+        Iw = mmT(mm(R, [[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]), R)
+        S = skew(rc)
+        SS = mm(S, S)
+        M = [[0.0] * 6 for _ in range(6)]
+        for r in range(3):
+            M[r][r] = m
+            for c in range(3):
+                M[r][3 + c] = -m * S[r][c]
+                M[3 + r][c] = m * S[r][c]
+                M[3 + r][3 + c] = Iw[r][c] - m * SS[r][c]
+        w = list(nu[3:6])
+        cen = vscale(cross(w, cross(w, rc)), m)  # m w x (w x r_c)
+        lin = vsub(cen, vscale(g, m))
+        ang = vadd(cross(rc, lin), cross(w, mv(Iw, w)))
+        return M, lin + ang
+
+    def energy(self, x, nu):
+        P = self.P
+        m = P.pf_mass()
+        g = [P.grav(c) for c in range(3)]
+        R = self.rotation(x)
+        rc = mv(R, [P.pf_com(c) for c in range(3)])
+        v = list(nu[:3])
+        T = 0.0
+        if self.free:
+            w = list(nu[3:6])
+            vc = vadd(v, cross(w, rc))
+            ixx, iyy, izz, ixy, ixz, iyz = (P.pf_inertia(c) for c in range(6))
+            Iw = mmT(mm(R, [[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]), R)
+            T = 0.5 * m * dot(vc, vc) + 0.5 * dot(w, mv(Iw, w))
+        else:
+            T = 0.5 * m * dot(v, v)
+        V = -m * dot(g, vadd(list(x[:3]), rc))
         return T, V

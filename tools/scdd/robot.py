@@ -44,14 +44,19 @@ class Robot:
         self._fn = lambda name: getattr(self.lib, f"{P}_{name}")
         self._fn("default_params")(self.params)
         self._fn("default_options")(self.options, 0.0)
-        self.n_t = desc.n_t
+        self.n_q = desc.n_q  # configuration: joints, platform position (and quaternion w x y z)
+        self.n_v = desc.n_v  # velocity and acceleration: joints, platform twist
+        self.n_j = desc.n_t
+        self.n_t = desc.n_v
         self.n_ae = len(desc.idx_ae)
         self.n_c = desc.n_c
         self.n_x = desc.n_x
+        self.n_ee = desc.n_ee
         self.idx_ae = np.array(desc.idx_ae)
         self.idx_a = np.array(desc.idx_a)
         self.idx_e = np.array(desc.idx_e)
         self.idx_p = np.array(desc.idx_p)
+        self.idx_d = np.array(desc.idx_d)
         self.slices = desc.chain_slices()
         self.home = np.array(desc.home, dtype=float)
 
@@ -100,8 +105,8 @@ class Robot:
         m = METHODS.get(method)
         if m is None:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
-        q, qb = self._buf(q, self.n_t, "q")
-        qd, qdb = self._buf(qd, self.n_t, "qd")
+        q, qb = self._buf(q, self.n_q, "q")
+        qd, qdb = self._buf(qd, self.n_v, "qd")
         tau, tb = self._tau(tau)
         if sweeps is not None:
             self.options.paper_sweeps = int(sweeps)
@@ -109,7 +114,7 @@ class Robot:
             g = np.asarray(guess, dtype=float).ravel()
             for k in range(self.n_ae):
                 self.data.qdd_guess[k] = g[k]
-        out = np.zeros(self.n_t)
+        out = np.zeros(self.n_v)
         rc = self._fn("forward")(self.params, self.options, m, qb, qdb, tb,
                                  self.ffi.from_buffer("double[]", out), self.data)
         self._check(rc, f"forward({method})")
@@ -128,8 +133,8 @@ class Robot:
     def inverse(self, q, qd, qdd_ae, form=17):
         """Inputs (n_ae) that produce the independent accelerations qdd_ae at a consistent state,
         by (17) (tree torques through W^T) or (20) (compact form)."""
-        q, qb = self._buf(q, self.n_t, "q")
-        qd, qdb = self._buf(qd, self.n_t, "qd")
+        q, qb = self._buf(q, self.n_q, "q")
+        qd, qdb = self._buf(qd, self.n_v, "qd")
         a, ab = self._buf(qdd_ae, self.n_ae, "qdd_ae")
         out = np.zeros(self.n_ae)
         rc = self._fn("inverse")(self.params, self.options, int(form), qb, qdb, ab,
@@ -143,7 +148,7 @@ class Robot:
         y, yb = self._buf(q_ae, self.n_ae, "q_ae")
         v, vb = self._buf(np.zeros(self.n_ae) if qd_ae is None else qd_ae, self.n_ae, "qd_ae")
         q = np.array(self.home if guess is None else guess, dtype=float)
-        qd = np.zeros(self.n_t)
+        qd = np.zeros(self.n_v)
         rc = self._fn("assemble")(self.params, self.options, yb, vb, self.ffi.from_buffer("double[]", q),
                                   self.ffi.from_buffer("double[]", qd), self.data)
         self._check(rc, "assemble")
@@ -151,9 +156,9 @@ class Robot:
 
     def jacobian(self, q):
         """(G, GpT): xdot = G qd_ae (n_x x n_ae) and the force map of (31) (n_ae x n_x)."""
-        q, qb = self._buf(q, self.n_t, "q")
-        G = np.zeros((self.n_x, self.n_ae))
-        GpT = np.zeros((self.n_ae, self.n_x))
+        q, qb = self._buf(q, self.n_q, "q")
+        G = np.zeros((self.n_ee, self.n_ae))
+        GpT = np.zeros((self.n_ae, self.n_ee))
         rc = self._fn("jacobian")(self.params, self.options, qb, self.ffi.from_buffer("double[]", G),
                                   self.ffi.from_buffer("double[]", GpT), self.data)
         self._check(rc, "jacobian")
@@ -164,8 +169,8 @@ class Robot:
 
     def closure_error(self, q, qd=None):
         """(h(q), A qd) of the closure."""
-        q, qb = self._buf(q, self.n_t, "q")
-        qd, qdb = self._buf(np.zeros(self.n_t) if qd is None else qd, self.n_t, "qd")
+        q, qb = self._buf(q, self.n_q, "q")
+        qd, qdb = self._buf(np.zeros(self.n_v) if qd is None else qd, self.n_v, "qd")
         e = np.zeros(self.n_c)
         ed = np.zeros(self.n_c)
         rc = self._fn("closure")(self.params, qb, qdb, self.ffi.from_buffer("double[]", e),
@@ -175,8 +180,8 @@ class Robot:
 
     def energy(self, q, qd):
         """(kinetic, potential) energy, J."""
-        q, qb = self._buf(q, self.n_t, "q")
-        qd, qdb = self._buf(qd, self.n_t, "qd")
+        q, qb = self._buf(q, self.n_q, "q")
+        qd, qdb = self._buf(qd, self.n_v, "qd")
         e = np.zeros(2)
         self._check(self._fn("energy")(self.params, qb, qdb, self.ffi.from_buffer("double[]", e)), "energy")
         return float(e[0]), float(e[1])
@@ -202,8 +207,10 @@ class Robot:
         q = np.array(q0, dtype=float)
         qd = np.array(qd0, dtype=float)
         rows = n_steps // stride + 1
-        oq = np.zeros((rows, self.n_t))
-        oqd = np.zeros((rows, self.n_t))
+        if q.size != self.n_q or qd.size != self.n_v:
+            raise ValueError(f"q0 must have {self.n_q} entries and qd0 {self.n_v}")
+        oq = np.zeros((rows, self.n_q))
+        oqd = np.zeros((rows, self.n_v))
         done = self.ffi.new("int *")
         fb = lambda a: self.ffi.from_buffer("double[]", a)  # noqa: E731
         rc = self._fn("simulate")(self.params, self.options, m, it, float(h), int(n_steps), int(stride),
@@ -220,13 +227,13 @@ class Robot:
         fb = lambda a: self.ffi.from_buffer("double[]", a)  # noqa: E731
         if kernel == "dynamics":
             M, b, tip = np.zeros((n, n)), np.zeros(n), np.zeros(3)
-            J, jd = np.zeros((self.n_x, n)), np.zeros(self.n_x)
-            f(self.params, qb, self._buf(qd, n)[1], fb(M), fb(b), fb(tip), fb(J), fb(jd))
-            return dict(M=M, bias=b, tip=tip, J=J, jdqd=jd)
+            J, jd, pv = np.zeros((self.n_x, n)), np.zeros(self.n_x), np.zeros(3)
+            f(self.params, qb, self._buf(qd, n)[1], fb(M), fb(b), fb(tip), fb(J), fb(jd), fb(pv))
+            return dict(M=M, bias=b, tip=tip, J=J, jdqd=jd, pivot=pv)
         if kernel == "kinematics":
-            tip, J, ol = np.zeros(3), np.zeros((self.n_x, n)), np.zeros(3)
-            f(self.params, qb, fb(tip), fb(J), fb(ol))
-            return dict(tip=tip, J=J, o_last=ol)
+            tip, J, pv = np.zeros(3), np.zeros((self.n_x, n)), np.zeros(3)
+            f(self.params, qb, fb(tip), fb(J), fb(pv))
+            return dict(tip=tip, J=J, pivot=pv)
         if kernel == "rnea":
             tau = np.zeros(n)
             f(self.params, qb, self._buf(qd, n)[1], self._buf(qdd, n)[1], fb(tau))
@@ -242,9 +249,30 @@ class Robot:
         raise ValueError(f"unknown kernel {kernel!r}")
 
 
-def load(robot="five_bar", rigid=False) -> Robot:
-    """Load a robot by name (``robots/NAME.toml``) or path; ``rigid=True`` locks the elastic joints."""
+    def platform(self, kernel, x, nu=None):
+        """Platform kernels: "kinematics" (attachments, A_b) and "dynamics" (M_x, b_x, ...)."""
+        pf = self.desc.platform
+        if pf is None:
+            raise ValueError(f"robot {self.desc.name!r} has no platform")
+        nb, dx = len(pf.attach), pf.dx
+        f = self._fn(f"platform_{kernel}")
+        fb = lambda a: self.ffi.from_buffer("double[]", a)  # noqa: E731
+        xb = self._buf(x, pf.nq, "platform pose")[1]
+        att, Ax = np.zeros((nb, 3)), np.zeros((nb, 3, dx))
+        if kernel == "kinematics":
+            f(self.params, xb, fb(att), fb(Ax))
+            return dict(att=att, A=Ax)
+        Mx, bx, axd = np.zeros((dx, dx)), np.zeros(dx), np.zeros((nb, 3))
+        f(self.params, xb, self._buf(nu, dx)[1], fb(Mx), fb(bx), fb(axd), fb(att), fb(Ax))
+        return dict(M=Mx, bias=bx, adot_nu=axd, att=att, A=Ax)
+
+
+def load(robot="five_bar", rigid=False, n_ek=1) -> Robot:
+    """Load a robot by name (``robots/NAME.toml``) or path. ``n_ek``: elastic coordinates per chain
+    (the arm split into segments with bending springs); ``rigid=True`` locks every elastic joint."""
     desc = _description.load(robot)
+    if n_ek != 1:
+        desc = desc.with_elastic_dof(n_ek)
     if rigid:
         desc = desc.rigid()
     return Robot(desc)
