@@ -20,6 +20,9 @@ from .description import Description
 from .kinematics import ChainModel, SymParams
 
 GENERATOR_VERSION = "1"
+# the Coriolis matrix kernel (for the skew-symmetry check only) grows as n^4: longer chains
+# get the passivity check qd^T (M' - 2C) qd = 0 instead, from the bias alone
+CORIOLIS_MAX_JOINTS = 8
 _TEMPLATE_DIR = Path(__file__).with_name("c_templates")
 
 
@@ -110,8 +113,9 @@ def _chain_kernels(desc: Description, P: str, i: int):
            f"{pp}, scdd_real tip[3], scdd_real J[{nx * n}], scdd_real pivot[3]", kin, ())
     kernel("rnea", f"(p,q[{n}],qd[{n}],qdd[{n}])->(tau[{n}])",
            f"{pp}, const scdd_real qd[{n}], const scdd_real qdd[{n}], scdd_real tau[{n}]", rnea, ("qd", "qdd"))
-    kernel("coriolis", f"(p,q[{n}],qd[{n}])->(C[{n * n}])",
-           f"{pp}, const scdd_real qd[{n}], scdd_real C[{n * n}]", cor, ("qd",))
+    if n <= CORIOLIS_MAX_JOINTS:
+        kernel("coriolis", f"(p,q[{n}],qd[{n}])->(C[{n * n}])",
+               f"{pp}, const scdd_real qd[{n}], scdd_real C[{n * n}]", cor, ("qd",))
     kernel("energy", f"(p,q[{n}],qd[{n}])->(e[2]: kinetic, potential)",
            f"{pp}, const scdd_real qd[{n}], scdd_real e[2]", energy, ("qd",))
     protos = [f.split("\n")[1] + ";" for f in funcs]
@@ -207,9 +211,9 @@ def _structs(desc: Description, P: str, U: str, numeric: bool):
     /* PLATFORM: twist nu = (v, w) of its frame origin, world frame */
     scdd_real Mx[{prod('DX', 'DX')}];     /* platform inertia M_x */
     scdd_real bx[{DX}];            /* platform bias: M_x nudot + b_x = sum A_b^T (chain forces) */
-    scdd_real att[{NB}][3];        /* attachment points, world frame */
-    scdd_real Ax[{NB}][{prod(3, 'DX')}];  /* attachment velocity = A_b nu (3 x DX) */
-    scdd_real axd[{NB}][3];        /* Adot_b nu */
+    scdd_real att[{prod('NB', 3)}];        /* attachment points, world frame (NB x 3) */
+    scdd_real Ax[{prod('NB', 3, 'DX')}];  /* attachment velocity = A_b nu (NB blocks of 3 x DX) */
+    scdd_real axd[{prod('NB', 3)}];        /* Adot_b nu (NB x 3) */
     scdd_real lam_A[{NB}][{prod(3, 'DX')}]; /* Lambda_b A_b (SCDD platform solve) */
     scdd_real lam_r[{NB}][3];      /* Lambda_b r_b */"""
     return f"""
@@ -442,9 +446,9 @@ def _chain_calls(desc: Description, P: str, kind: str):
     if desc.platform is not None:
         nj = desc.n_t
         if kind == "dynamics":
-            out.append(f"    {P}_platform_dynamics(p, q + {nj}, qd + {nj}, d->Mx, d->bx, d->axd[0], d->att[0], d->Ax[0]);")
+            out.append(f"    {P}_platform_dynamics(p, q + {nj}, qd + {nj}, d->Mx, d->bx, d->axd, d->att, d->Ax);")
         elif kind == "kinematics":
-            out.append(f"    {P}_platform_kinematics(p, q + {nj}, d->att[0], d->Ax[0]);")
+            out.append(f"    {P}_platform_kinematics(p, q + {nj}, d->att, d->Ax);")
         elif kind == "energy":
             out.append(f"    {P}_platform_energy(p, q + {nj}, qd + {nj}, ec);\n    e[0] += ec[0];\n    e[1] += ec[1];")
     return "\n".join(out)

@@ -272,8 +272,51 @@ class ChainModel:
         R = fk["R"][k]
         return mmT(mm(R, I), R)
 
-    # --- mass matrix (Jacobian form) ---
+    # --- mass matrix: composite rigid bodies (CRBA) in world coordinates, O(n^2) ---
     def mass_matrix(self, q, fk=None):
+        """M by the composite-rigid-body algorithm: spatial inertias about the world origin
+        (angular part first), summed from the tip to the base; M_ij = S_j . (I^c_i S_i), j <= i."""
+        fk = fk or self.fk(q)
+        n, P = self.n, self.P
+
+        def body(m, c, Ic):
+            # I_O = [[Ic - m [c]x^2, m [c]x], [-m [c]x, m 1]]
+            S = skew(c)
+            SS = mm(S, S)
+            I6 = [[0.0] * 6 for _ in range(6)]
+            for r in range(3):
+                for k in range(3):
+                    I6[r][k] = (Ic[r][k] if Ic is not None else 0.0) - m * SS[r][k]
+                    I6[r][3 + k] = m * S[r][k]
+                    I6[3 + r][k] = -m * S[r][k]
+                I6[3 + r][3 + r] = m
+            return I6
+
+        def add6(A, B):
+            return [[A[r][k] + B[r][k] for k in range(6)] for r in range(6)]
+
+        def axis6(k):
+            a, o = fk["a"][k], fk["o"][k]
+            if self.chain.joints[k].type == "revolute":
+                return a + cross(o, a)
+            return [0.0, 0.0, 0.0] + a
+
+        comp = body(P.tip_mass(self.i), fk["tip"], None)
+        M = [[0.0] * n for _ in range(n)]
+        S6 = [axis6(k) for k in range(n)]
+        for k in range(n - 1, -1, -1):
+            if self.chain.joints[k].link is not None:
+                comp = add6(comp, body(P.mass(self.g0 + k), fk["c"][k], self.inertia_world(fk, k)))
+            F = [sum(comp[r][c] * S6[k][c] for c in range(6)) for r in range(6)]
+            for j in range(k + 1):
+                v = sum(S6[j][r] * F[r] for r in range(6))
+                M[k][j] = v
+                M[j][k] = v
+            M[k][k] = M[k][k] + P.rotor(self.g0 + k)
+        return M
+
+    # --- mass matrix (Jacobian form), kept as an independent check of the CRBA ---
+    def mass_matrix_jacobian(self, q, fk=None):
         fk = fk or self.fk(q)
         n, P = self.n, self.P
         M = [[0.0] * n for _ in range(n)]
