@@ -1,55 +1,95 @@
+import math
+
 import numpy as np
 import pytest
 
 import scdd
 
+# the battery runs on every reference robot, and with many elastic DOF per chain (n_ek) on the
+# FIVE-BAR and the HEXA (the arm split into n_ek segments with bending springs)
+CASES = [("five_bar", 1), ("five_bar", 4), ("five_bar", 16), ("triglide", 1), ("triglide", 4),
+         ("hexa", 1), ("hexa", 4), ("hexa", 16)]
+BASE = [c for c in CASES if c[1] == 1]
 
-@pytest.fixture(scope="session")
-def five_bar():
-    return scdd.load("five_bar")
+_cache = {}
 
 
-@pytest.fixture(scope="session")
-def five_bar_rigid():
-    return scdd.load("five_bar", rigid=True)
+def get(name, n_ek=1, rigid=False):
+    key = (name, n_ek, rigid)
+    if key not in _cache:
+        _cache[key] = scdd.load(name, n_ek=n_ek, rigid=rigid)
+    return _cache[key].reset()
+
+
+def case_id(c):
+    return f"{c[0]}-n{c[1]}"
+
+
+@pytest.fixture(params=CASES, ids=case_id)
+def case(request):
+    return get(*request.param)
+
+
+@pytest.fixture(params=BASE, ids=case_id)
+def base_case(request):
+    return get(*request.param)
 
 
 @pytest.fixture
-def robot(five_bar):
+def robot():
     """The elastic FIVE-BAR with fresh parameters and options (tests may change them)."""
-    r = five_bar
-    r.lib.five_bar_default_params(r.params)
-    r.lib.five_bar_default_options(r.options, 0.0)
-    r.data.warnings = 0
-    for k in range(r.n_ae):
-        r.data.qdd_guess[k] = 0.0
-    return r
+    return get("five_bar")
 
 
 @pytest.fixture
-def rigid(five_bar_rigid):
-    r = five_bar_rigid
-    r.lib.five_bar_rigid_default_params(r.params)
-    r.lib.five_bar_rigid_default_options(r.options, 0.0)
-    return r
+def rigid():
+    return get("five_bar", rigid=True)
 
 
-def random_state(robot, rng, spread=0.15, e_spread=2e-5, v=1.0):
-    """A consistent tree state near the home pose: random actuated angles and spring
-    deflections, passive joints by the closure; random independent velocities."""
+def random_state(robot, rng, spread=1.0, e_spread=1.0, v=1.0):
+    """A consistent tree state near the home pose: random actuated coordinates (0.1 rad or 0.02 m
+    times ``spread``) and spring deflections (20 um or 2e-4 rad times ``e_spread``), dependent
+    coordinates by the closure; random independent velocities (``v`` rad/s or 0.1 v m/s)."""
     home = robot.home
     for _ in range(100):
         q_ae = home[robot.idx_ae].copy()
         qd_ae = np.zeros(robot.n_ae)
         for k, g in enumerate(robot.idx_ae):
-            if robot.desc.joints[g].role == "elastic":
-                q_ae[k] = rng.uniform(-e_spread, e_spread)
-                qd_ae[k] = rng.uniform(-0.02, 0.02) * v
+            j = robot.desc.joints[g]
+            lin = j.type == "prismatic"
+            if j.role == "elastic":
+                q_ae[k] = rng.uniform(-1, 1) * e_spread * (2e-5 if lin else 2e-4)
+                qd_ae[k] = rng.uniform(-1, 1) * v * (0.02 if lin else 0.2)
             else:
-                q_ae[k] += rng.uniform(-spread, spread)
-                qd_ae[k] = rng.uniform(-v, v)
+                q_ae[k] += rng.uniform(-1, 1) * spread * (0.02 if lin else 0.1)
+                qd_ae[k] = rng.uniform(-1, 1) * v * (0.1 if lin else 1.0)
         try:
             return robot.assemble(q_ae, qd_ae)
         except scdd.ScddError:
             continue
     raise RuntimeError("no consistent random state found")
+
+
+def random_inputs(robot, rng, scale=1.0):
+    """Drive inputs (N m or N) on the actuated coordinates, none on the springs."""
+    tau = np.zeros(robot.n_ae)
+    pos = [list(robot.idx_ae).index(g) for g in robot.idx_a]
+    tau[pos] = rng.uniform(-2, 2, len(pos)) * scale
+    return tau
+
+
+def omega_max(r, q, qd):
+    """Highest natural frequency of the linearized robot at q: sqrt(max eig(M_c^-1 K_c))."""
+    r.forward(q, qd, np.zeros(r.n_ae), method="lda")
+    n = r.n_ae
+    Mc = np.array([r.data.Mc[k] for k in range(n * n)]).reshape(n, n)
+    W = np.array([r.data.W[k] for k in range(r.n_v * n)]).reshape(r.n_v, n)
+    K = np.zeros((r.n_v, r.n_v))
+    for k in range(r.n_j):
+        K[k, k] = r.params.stiffness[k]
+    return math.sqrt(max(np.linalg.eigvals(np.linalg.solve(Mc, W.T @ K @ W)).real))
+
+
+def stable_step(r, q, qd, wh=0.04):
+    """A RK4 step with omega_max h = wh, and never above 1e-5 s."""
+    return min(1e-5, wh / omega_max(r, q, qd))

@@ -94,6 +94,48 @@ class Robot:
         self.options.baumgarte_alpha = a
         self.options.baumgarte_beta = b
 
+    def reset(self):
+        """Default parameters and options (Baumgarte off), warnings and the loop's guess cleared."""
+        self._fn("default_params")(self.params)
+        self._fn("default_options")(self.options, 0.0)
+        self.data.warnings = 0
+        for k in range(self.n_ae):
+            self.data.qdd_guess[k] = 0.0
+        return self
+
+    def q_add(self, q, dv, s=1.0):
+        """q (+) s dv, as the C integrators do it: joints and platform position add, a free
+        platform's quaternion turns by the world-frame rotation vector s dv[rot]."""
+        q = np.array(q, dtype=float)
+        dv = np.asarray(dv, dtype=float) * s
+        nj = self.n_j
+        npos = nj + (3 if self.desc.platform else 0)
+        q[:npos] += dv[:npos]
+        if self.desc.platform is not None and self.desc.platform.type == "free":
+            w = dv[nj + 3:nj + 6]
+            th = np.linalg.norm(w)
+            dq = np.concatenate([[np.cos(th / 2)], (np.sin(th / 2) / th if th > 1e-12 else 0.5) * w])
+            a, b = dq, q[nj + 3:nj + 7]
+            q[nj + 3:nj + 7] = [a[0] * b[0] - a[1:] @ b[1:],
+                                *(a[0] * b[1:] + b[0] * a[1:] + np.cross(a[1:], b[1:]))]
+        return q
+
+    def platform_pose_difference(self, qa, qb):
+        """Twist-like difference (dp, dtheta) of the platform between two configurations (a - b)."""
+        nj = self.n_j
+        dp = qa[nj:nj + 3] - qb[nj:nj + 3]
+        if self.desc.platform.type != "free":
+            return dp
+        def R(qq):
+            w, x, y, z = qq[nj + 3:nj + 7]
+            return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                             [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+        D = R(qa) @ R(qb).T
+        th = np.arccos(np.clip((np.trace(D) - 1) / 2, -1, 1))
+        v = np.array([D[2, 1] - D[1, 2], D[0, 2] - D[2, 0], D[1, 0] - D[0, 1]]) / 2
+        return np.concatenate([dp, v * (th / np.sin(th) if th > 1e-12 else 1.0)])
+
     @property
     def warnings(self):
         return int(self.data.warnings)
