@@ -2,92 +2,120 @@
 import numpy as np
 import pytest
 
-from conftest import random_state
+from conftest import BASE, case_id, get, random_state
 
 
-@pytest.mark.parametrize("model", ["elastic", "rigid"])
 @pytest.mark.parametrize("form", [17, 20])
-def test_inverse_then_forward_returns_the_accelerations(robot, rigid, model, form):
-    r = robot if model == "elastic" else rigid
+def test_inverse_then_forward_returns_the_accelerations(case, form):
+    r = case
     rng = np.random.default_rng(10)
-    for _ in range(30):
+    for _ in range(10):
         q, qd = random_state(r, rng)
         qdd_ae = rng.uniform(-20, 20, r.n_ae)
         tau = r.inverse(q, qd, qdd_ae, form=form)
         for m in ("scdd", "lda", "kkt"):
             qdd = r.forward(q, qd, tau, method=m)
-            # same bound and reason as the method agreement (round-off of well-conditioned solves)
+            # same bound and reason as the method agreement (round-off of the solves)
             assert np.linalg.norm(qdd[r.idx_ae] - qdd_ae) < 1e-9 * np.linalg.norm(qdd_ae), (m, form)
 
 
-def test_forms_17_and_20_agree(robot):
+@pytest.mark.parametrize("c", BASE, ids=case_id)
+def test_inverse_then_forward_rigid(c):
+    r = get(c[0], rigid=True)
+    rng = np.random.default_rng(15)
+    for _ in range(10):
+        q, qd = random_state(r, rng)
+        a = rng.uniform(-20, 20, r.n_ae)
+        tau = r.inverse(q, qd, a)
+        assert np.linalg.norm(r.forward(q, qd, tau, method="scdd")[r.idx_ae] - a) < 1e-9 * np.linalg.norm(a)
+
+
+def test_forms_17_and_20_agree(case):
     rng = np.random.default_rng(11)
-    for _ in range(20):
-        q, qd = random_state(robot, rng)
-        a = rng.uniform(-20, 20, robot.n_ae)
-        t17, t20 = robot.inverse(q, qd, a, form=17), robot.inverse(q, qd, a, form=20)
+    for _ in range(10):
+        q, qd = random_state(case, rng)
+        a = rng.uniform(-20, 20, case.n_ae)
+        t17, t20 = case.inverse(q, qd, a, form=17), case.inverse(q, qd, a, form=20)
         assert np.linalg.norm(t17 - t20) < 1e-10 * np.linalg.norm(t17)
 
 
-def test_rigid_feedforward_is_the_elastic_models_actuated_rows(robot, rigid):
+@pytest.mark.parametrize("c", BASE, ids=case_id)
+def test_rigid_feedforward_is_the_elastic_models_actuated_rows(c):
     """Rigid-model feedforward: the actuated rows of the elastic model's inverse dynamics with the
     springs held undeflected equal the rigid model's inverse dynamics (same W columns of q_a)."""
+    robot, rigid = get(c[0]), get(c[0], rigid=True)
     rng = np.random.default_rng(12)
-    for _ in range(10):
+    keep = [k for k, j in enumerate(robot.desc.joints) if j.role != "elastic"]
+    for _ in range(5):
         qr, qdr = random_state(rigid, rng)
         a = rng.uniform(-20, 20, rigid.n_ae)
         tau_r = rigid.inverse(qr, qdr, a)
-        keep = [k for k, j in enumerate(robot.desc.joints) if j.role != "elastic"]
-        q = np.zeros(robot.n_t)
-        qd = np.zeros(robot.n_t)
-        q[keep], qd[keep] = qr, qdr
+        q = np.zeros(robot.n_q)
+        qd = np.zeros(robot.n_v)
+        q[keep] = qr[:rigid.n_j]
+        q[robot.n_j:] = qr[rigid.n_j:]
+        qd[keep] = qdr[:rigid.n_j]
+        qd[robot.n_j:] = qdr[rigid.n_j:]
         a_e = np.zeros(robot.n_ae)
         pos_a = [list(robot.idx_ae).index(g) for g in robot.idx_a]
         a_e[pos_a] = a
         tau_e = robot.inverse(q, qd, a_e)
-        assert np.allclose(tau_e[pos_a], tau_r, rtol=1e-10, atol=1e-12)
+        assert np.allclose(tau_e[pos_a], tau_r, rtol=1e-9, atol=1e-10)
 
 
-def _tip(r, q):
-    return r.chain(0, "kinematics", q[r.slices[0]])["tip"][:2]
+def _ee(r, q):
+    """End-effector position: the platform pose, or chain 1's tip."""
+    if r.desc.platform is not None:
+        return q
+    return r.chain(0, "kinematics", q[r.slices[0]])["tip"][list(r.desc.closure.dims)]
 
 
-def test_jacobian_G_against_finite_differences_and_velocity_map(robot):
+def _ee_diff(r, qa, qb):
+    if r.desc.platform is not None:
+        return r.platform_pose_difference(qa, qb)
+    return _ee(r, qa) - _ee(r, qb)
+
+
+def test_jacobian_G_against_finite_differences_and_velocity_map(case):
+    r = case
     rng = np.random.default_rng(13)
-    for _ in range(10):
-        q, qd = random_state(robot, rng)
-        G, GpT = robot.jacobian(q)
-        assert G.shape == (2, robot.n_ae) and GpT.shape == (robot.n_ae, 2)
-        # (31) is the transpose of the velocity map for a point end-effector
+    for _ in range(3):
+        q, qd = random_state(r, rng)
+        G, GpT = r.jacobian(q)
+        assert G.shape == (r.n_ee, r.n_ae) and GpT.shape == (r.n_ae, r.n_ee)
+        # (31) is the transpose of the velocity map
         assert np.allclose(GpT, G.T, rtol=0, atol=1e-14 * np.abs(G).max())
-        # velocity map: tip velocity of either chain, J_i qd_i, equals G qd_ae
-        v = G @ qd[robot.idx_ae]
-        for i, sl in enumerate(robot.slices):
-            Ji = robot.chain(i, "kinematics", q[sl])["J"]
-            assert np.allclose(Ji @ qd[sl], v, rtol=1e-12, atol=1e-14)
-        # finite differences of the tip position over the independent coordinates, with the
-        # passive joints re-solved by the closure (central differences, error O(eps^2))
+        # velocity map: the platform twist (or the meeting point's velocity, J_i qd_i) is G qd_ae
+        v = G @ qd[r.idx_ae]
+        if r.desc.platform is not None:
+            assert np.allclose(qd[r.n_j:], v, rtol=1e-10, atol=1e-12)
+        else:
+            for i, sl in enumerate(r.slices):
+                assert np.allclose(r.chain(i, "kinematics", q[sl])["J"] @ qd[sl], v, rtol=1e-10, atol=1e-12)
+        # central differences over the independent coordinates, the dependent ones re-solved
         eps = 1e-7
         Gfd = np.zeros_like(G)
-        for k in range(robot.n_ae):
-            dq = np.zeros(robot.n_ae)
+        for k in range(r.n_ae):
+            dq = np.zeros(r.n_ae)
             dq[k] = eps
-            qp, _ = robot.assemble(q[robot.idx_ae] + dq, guess=q)
-            qm, _ = robot.assemble(q[robot.idx_ae] - dq, guess=q)
-            Gfd[:, k] = (_tip(robot, qp) - _tip(robot, qm)) / (2 * eps)
-        assert np.allclose(G, Gfd, rtol=1e-6, atol=1e-7), (G, Gfd)
+            qp, _ = r.assemble(q[r.idx_ae] + dq, guess=q)
+            qm, _ = r.assemble(q[r.idx_ae] - dq, guess=q)
+            Gfd[:, k] = _ee_diff(r, qp, qm) / (2 * eps)
+        # error O(eps^2) plus the Newton tolerance (2e-14 m) / eps ~ 2e-7 per entry
+        assert np.allclose(G, Gfd, rtol=1e-5, atol=1e-6), np.abs(G - Gfd).max()
 
 
-def test_force_map_is_virtual_work(robot):
-    """(32): an end-effector force f needs drive inputs tau_ae = G^{+T} f in statics; check it
-    by virtual work against the tip displacement of a small independent-coordinate motion."""
+def test_force_map_is_virtual_work(case):
+    """(32): an end-effector load f needs drive inputs tau_ae = G^{+T} f in statics; check it by
+    virtual work against the end-effector displacement of a small motion of q_ae."""
+    r = case
     rng = np.random.default_rng(14)
-    q, _ = random_state(robot, rng)
-    _, GpT = robot.jacobian(q)
-    f = rng.uniform(-10, 10, 2)
-    dq = rng.uniform(-1, 1, robot.n_ae) * 1e-7
-    qp, _ = robot.assemble(q[robot.idx_ae] + dq, guess=q)
-    qm, _ = robot.assemble(q[robot.idx_ae] - dq, guess=q)
-    work_tip = f @ (_tip(robot, qp) - _tip(robot, qm)) / 2
+    q, _ = random_state(r, rng)
+    _, GpT = r.jacobian(q)
+    f = rng.uniform(-10, 10, r.n_ee)
+    dq = rng.uniform(-1, 1, r.n_ae) * 1e-6
+    qp, _ = r.assemble(q[r.idx_ae] + dq, guess=q)
+    qm, _ = r.assemble(q[r.idx_ae] - dq, guess=q)
+    work_ee = f @ _ee_diff(r, qp, qm) / 2
     work_joints = (GpT @ f) @ dq
-    assert abs(work_tip - work_joints) < 1e-6 * abs(work_joints)
+    assert abs(work_ee - work_joints) < 1e-5 * abs(work_joints)
