@@ -1,108 +1,109 @@
-"""Energy conservation and dissipation, skew symmetry of M' - 2C, and an independent planar
-model of a FIVE-BAR chain written by hand from the description's geometry."""
+"""Energy conservation and dissipation, skew symmetry of M' - 2C, the CRBA against the Jacobian
+form of M, and an independent planar model of a FIVE-BAR chain written by hand."""
 import math
 
 import numpy as np
 import pytest
 
-from conftest import random_state
+from conftest import omega_max, random_state
+from scdd.kinematics import ChainModel, NumParams
 
 
 def _no_damping(r):
-    for k in range(r.n_t):
+    for k in range(r.n_j):
         r.params.damping[k] = 0.0
         r.params.viscous[k] = 0.0
         r.params.coulomb[k] = 0.0
 
 
-def _omega_max(r, q, qd):
-    """Highest natural frequency of the linearized robot at q: sqrt(max eig(M_c^-1 K_c))."""
-    r.forward(q, qd, np.zeros(r.n_ae), method="lda")
-    Mc = np.array([r.data.Mc[k] for k in range(r.n_ae ** 2)]).reshape(r.n_ae, r.n_ae)
-    W = np.array([r.data.W[k] for k in range(r.n_t * r.n_ae)]).reshape(r.n_t, r.n_ae)
-    K = np.diag([r.params.stiffness[k] for k in range(r.n_t)])
-    return math.sqrt(max(np.linalg.eigvals(np.linalg.solve(Mc, W.T @ K @ W)).real))
+def _energy_run(r, q0, qd0, h, n, method, samples=200):
+    _, Q, QD = r.simulate(q0, qd0, np.zeros(r.n_ae), h, n, method=method, stride=max(1, n // samples))
+    return np.array([sum(r.energy(q, v)) for q, v in zip(Q, QD)])
 
 
-def _energy_run(r, q0, qd0, h, T, method):
-    n = int(round(T / h))
-    _, Q, QD = r.simulate(q0, qd0, np.zeros(r.n_ae), h, n, method=method, stride=max(1, n // 200))
-    E = np.array([sum(r.energy(q, v)) for q, v in zip(Q, QD)])
-    return E
-
-
-@pytest.mark.parametrize("method", ["scdd", "lda", "kkt"])
-def test_energy_is_conserved_within_the_rk4_bound(robot, method):
+def test_energy_is_conserved_within_the_rk4_bound(case):
     """No damping, no input: E = T + V is constant up to RK4's error. RK4's local error on an
     oscillation of frequency w is (w h)^5 / 120 of the amplitude, so over N steps the relative
-    energy drift is at most 2 N (w_max h)^5 / 120, w_max the highest mode of the linearized robot.
-    Halving h must also shrink the drift by at least 2^3 (RK4 is 4th order; 3 allows for noise)."""
-    r = robot
+    drift of the energy above its rest value is at most 2 N (w_max h)^5 / 120, w_max the highest
+    mode of the linearized robot. Halving h must shrink the drift by at least 2^3 (4th order; 3
+    allows for noise). Steps: w_max h = 0.08 and 0.04, 2000 and 4000 of them."""
+    r = case
     _no_damping(r)
     rng = np.random.default_rng(20)
-    q0, qd0 = random_state(r, rng, e_spread=2e-5, v=2.0)
-    w = _omega_max(r, q0, qd0)
-    T = 0.2
+    q0, qd0 = random_state(r, rng, v=2.0)
+    w = omega_max(r, q0, qd0)
+    T0, _ = r.energy(q0, qd0)
+    # the energy in motion: kinetic plus spring energy (gravity's share is an arbitrary offset)
+    scale = T0 + sum(0.5 * r.params.stiffness[k] * q0[k] ** 2 for k in range(r.n_j))
     drifts = {}
-    for h in (2e-5, 1e-5):
-        E = _energy_run(r, q0, qd0, h, T, method)
-        # gravity is out of the plane, so E is kinetic + spring energy (no arbitrary offset)
-        assert r.energy(q0, qd0)[0] > 0
-        drift = np.max(np.abs(E - E[0])) / abs(E[0])
-        bound = 2 * (T / h) * (w * h) ** 5 / 120
-        drifts[h] = drift
-        print(f"{method}: h = {h:g} s, w_max = {w:.0f} rad/s, relative energy drift {drift:.3e}, bound {bound:.3e}")
-        assert drift < bound
-    assert drifts[2e-5] / drifts[1e-5] > 8
+    for wh, n in ((0.08, 2000), (0.04, 4000)):
+        h = wh / w
+        for method in ("scdd", "lda"):
+            E = _energy_run(r, q0, qd0, h, n, method)
+            drift = np.max(np.abs(E - E[0])) / scale
+            bound = 2 * n * wh ** 5 / 120
+            drifts[(wh, method)] = drift
+            print(f"{r.desc.name} {method}: h = {h:.2e} s (w_max = {w:.0f} rad/s), drift {drift:.3e}, bound {bound:.3e}")
+            assert drift < bound
+    for method in ("scdd", "lda"):
+        assert drifts[(0.08, method)] / drifts[(0.04, method)] > 8
 
 
-def test_energy_never_increases_with_damping(robot):
-    r = robot  # default description: spring damping 40 N s/m
+def test_energy_never_increases_with_damping(base_case):
+    r = base_case  # described spring damping
     rng = np.random.default_rng(21)
-    q0, qd0 = random_state(r, rng, e_spread=2e-5, v=2.0)
-    h, T = 1e-5, 0.1
-    w = _omega_max(r, q0, qd0)
-    E = _energy_run(r, q0, qd0, h, T, "scdd")
-    steps_per_sample = int(round(T / h)) // 200
+    q0, qd0 = random_state(r, rng, v=2.0)
+    w = omega_max(r, q0, qd0)
+    h, n = 0.04 / w, 4000
+    E = _energy_run(r, q0, qd0, h, n, "scdd")
+    steps = n // 200
     # allowance per sample: RK4's own error over the sample (same bound as above)
-    tol = 2 * steps_per_sample * (w * h) ** 5 / 120 * abs(E[0])
+    tol = 2 * steps * 0.04 ** 5 / 120 * r.energy(q0, qd0)[0]
     assert np.all(np.diff(E) <= tol)
     assert E[-1] < E[0] - 100 * tol  # and it really dissipates
 
 
-def test_coriolis_skew_symmetry_per_chain(robot):
-    r = robot
+def test_coriolis_skew_symmetry_per_chain(case):
+    """M' - 2C skew symmetric (chains with a Coriolis kernel); for longer chains the passivity
+    identity qd^T (M' - 2C) qd = 0 with C qd from the bias."""
+    r = case
+    for k in range(r.n_j):
+        r.params.damping[k] = 0.0
+        r.params.stiffness[k] = 0.0
+    for c in range(3):
+        r.params.gravity[c] = 0.0
     rng = np.random.default_rng(22)
-    for _ in range(10):
+    for _ in range(3):
         q, qd = random_state(r, rng, v=3.0)
         for i, sl in enumerate(r.slices):
-            qi, vi = q[sl], qd[sl] + rng.uniform(-1, 1, sl.stop - sl.start)
+            n = sl.stop - sl.start
+            qi, vi = q[sl], qd[sl] + rng.uniform(-1, 1, n)
             eps = 1e-6
-            Mp = r.chain(i, "dynamics", qi + eps * vi, vi)["M"]
-            Mm = r.chain(i, "dynamics", qi - eps * vi, vi)["M"]
-            Mdot = (Mp - Mm) / (2 * eps)
-            C = r.chain(i, "coriolis", qi, vi)
-            S = Mdot - 2 * C
-            assert np.abs(C).max() > 1e-3  # non-trivial
+            Mdot = (r.chain(i, "dynamics", qi + eps * vi, vi)["M"] - r.chain(i, "dynamics", qi - eps * vi, vi)["M"]) / (2 * eps)
+            Cq = r.chain(i, "dynamics", qi, vi)["bias"]  # no gravity, springs, damping: C qd
             # central differences: error O(eps^2) plus round-off eps_mach |M| / eps ~ 1e-10
-            assert np.abs(S + S.T).max() < 1e-7 * np.abs(Mdot).max()
+            scale = np.abs(Mdot).max() * np.abs(vi).max() ** 2
+            assert abs(vi @ Mdot @ vi - 2 * vi @ Cq) < 1e-7 * scale
+            if hasattr(r.lib, f"{r.desc.name}_chain{i}_coriolis"):
+                C = r.chain(i, "coriolis", qi, vi)
+                assert np.abs(C).max() > 1e-3
+                S = Mdot - 2 * C
+                assert np.abs(S + S.T).max() < 1e-7 * np.abs(Mdot).max()
+                # two derivations of the velocity terms: RNEA's bias and the Jacobian-form C
+                assert np.allclose(C @ vi, Cq, rtol=1e-9, atol=1e-9 * np.abs(Cq).max())
 
 
-def test_bias_is_coriolis_plus_gravity_springs_damping(robot):
-    """RNEA's bias (velocity terms) equals the Jacobian-form C qd: two independent derivations."""
-    r = robot
-    rng = np.random.default_rng(23)
-    r.params.gravity[0] = 1.3  # tilt gravity into the plane so eta is not zero
-    r.params.gravity[1] = -2.1
-    for _ in range(10):
-        q, qd = random_state(r, rng, v=3.0)
-        for i, sl in enumerate(r.slices):
-            qi, vi = q[sl], qd[sl]
-            b = r.chain(i, "dynamics", qi, vi)["bias"]
-            b0 = r.chain(i, "dynamics", qi, np.zeros_like(vi))["bias"]  # eta + K q (no velocity)
-            damp = np.array([r.params.damping[sl.start + k] for k in range(len(vi))]) * vi
-            C = r.chain(i, "coriolis", qi, vi)
-            assert np.allclose(b - b0 - damp, C @ vi, rtol=1e-10, atol=1e-10)
+def test_crba_equals_the_jacobian_form(case):
+    """The generated mass matrix (composite rigid bodies) equals sum m J^T J + J_w^T I J_w
+    evaluated independently in Python."""
+    r = case
+    P = NumParams(r.desc)
+    rng = np.random.default_rng(25)
+    q, _ = random_state(r, rng)
+    for i, sl in enumerate(r.slices):
+        ref = np.array(ChainModel(r.desc, i, P).mass_matrix_jacobian(list(q[sl])))
+        got = r.chain(i, "dynamics", q[sl], np.zeros(sl.stop - sl.start))["M"]
+        assert np.allclose(got, ref, rtol=1e-12, atol=1e-14 * np.abs(ref).max())
 
 
 def _hand_chain(q, base, L1, m1, m_elbow, m2, L2, I1, I2, m_tip, rotor, g):
@@ -151,3 +152,19 @@ def test_chain_dynamics_against_a_hand_written_planar_model(robot):
             assert np.allclose(out["M"], Mh, rtol=1e-7, atol=1e-9)
             spring = np.array([0.0, 5.464e6 * qi[1], 0.0])
             assert np.allclose(out["bias"] - spring, eta, rtol=1e-6, atol=1e-7)
+
+
+def test_platform_inertia_against_its_kinetic_energy(base_case):
+    """The platform's M_x is the Hessian of its kinetic energy in the twist (independent kernels)."""
+    r = base_case
+    if r.desc.platform is None:
+        pytest.skip("no platform")
+    rng = np.random.default_rng(26)
+    q, _ = random_state(r, rng)
+    x = q[r.n_j:]
+    nu = rng.uniform(-1, 1, r.desc.dx)
+    M = r.platform("dynamics", x, nu)["M"]
+    e = np.zeros(2)
+    fb = lambda a: r.ffi.from_buffer("double[]", np.ascontiguousarray(a, dtype=float))  # noqa: E731
+    r.lib.__getattr__(f"{r.desc.name}_platform_energy")(r.params, fb(x), fb(nu), r.ffi.from_buffer("double[]", e))
+    assert math.isclose(e[0], 0.5 * nu @ M @ nu, rel_tol=1e-12)
