@@ -7,18 +7,38 @@ import pytest
 import scdd
 from scdd.robot import ERR_CLOSURE, ERR_NONFINITE_INPUT, ERR_SINGULAR, ERR_BAD_ARGUMENT
 
-from conftest import random_state
+from conftest import random_inputs, random_state
 
 METHODS = ["scdd", "scdd_paper", "lda", "kkt"]
 
 
 def _raw_forward(r, method, q, qd, tau):
     """Call the C entry point directly with an output buffer full of NaN."""
-    out = np.full(r.n_t, np.nan)
+    out = np.full(r.n_v, np.nan)
     fb = lambda a: r.ffi.from_buffer("double[]", np.ascontiguousarray(a, dtype=float))  # noqa: E731
-    rc = r.lib.five_bar_forward(r.params, r.options, scdd.METHODS[method], fb(q), fb(qd), fb(tau),
-                                r.ffi.from_buffer("double[]", out), r.data)
+    rc = getattr(r.lib, f"{r.desc.name}_forward")(r.params, r.options, scdd.METHODS[method], fb(q), fb(qd),
+                                                  fb(tau), r.ffi.from_buffer("double[]", out), r.data)
     return rc, out
+
+
+@pytest.mark.parametrize("where", ["tau", "q", "qd", "param"])
+def test_nonfinite_inputs_every_robot(case, where):
+    r = case
+    q, qd = random_state(r, np.random.default_rng(44))
+    tau = random_inputs(r, np.random.default_rng(45))
+    if where == "tau":
+        tau[0] = math.nan
+    elif where == "q":
+        q[-1] = math.inf  # the platform's last coordinate, or a joint
+    elif where == "qd":
+        qd[r.n_v // 2] = math.nan
+    else:
+        r.params.gravity[2] = math.nan
+    for m in METHODS:
+        rc, out = _raw_forward(r, m, q, qd, tau)
+        assert rc == ERR_NONFINITE_INPUT and np.all(out == 0.0), m
+    with pytest.raises(scdd.ScddError, match="non-finite input"):
+        r.simulate(q, qd, tau, 1e-6, 3)
 
 
 @pytest.mark.parametrize("method", METHODS)

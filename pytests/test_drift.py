@@ -1,44 +1,64 @@
 """Closure drift over 1e5 RK4 steps: without Baumgarte, with it, and the chapter's lagged loop."""
 import numpy as np
 
-from conftest import random_state
-
-H = 1e-5
-N = 100_000
+from conftest import random_state, stable_step
 
 
-def _closure_history(r, q0, qd0, method, baumgarte):
+def _drive(r, q0, n, h):
+    """Gravity-compensating inputs at the start (rigid statics) plus slow sines on the drives:
+    the robot swings around its start without feedback."""
+    tau0 = r.inverse(q0, np.zeros(r.n_v), np.zeros(r.n_ae))
+    pos = [list(r.idx_ae).index(g) for g in r.idx_a]
+    t = np.arange(n + 1) * h
+    tau = np.zeros((n + 1, r.n_ae))
+    for k, p in enumerate(pos):
+        amp = 0.05 if r.desc.joints[r.idx_ae[p]].type == "revolute" else 0.5
+        tau[:, p] = tau0[p] + amp * np.sin(2 * np.pi * (2 + k) * t)
+    return tau
+
+
+def _closure_history(r, q0, qd0, tau, h, n, method, baumgarte):
     r.set_baumgarte(baumgarte)
     for k in range(r.n_ae):
         r.data.qdd_guess[k] = 0.0
-    # drive torques that swing the robot around its start (1 s of 2 and 3 Hz), no feedback
-    t = np.arange(N + 1) * H
-    tau = np.zeros((N + 1, r.n_ae))
-    tau[:, 0] = 0.5 * np.sin(2 * np.pi * 2 * t)
-    tau[:, 2] = -0.4 * np.sin(2 * np.pi * 3 * t)
-    _, Q, QD = r.simulate(q0, qd0, tau, H, N, method=method, stride=N // 100)
-    e = np.array([np.linalg.norm(r.closure_error(q)[0]) for q in Q])
-    r.set_baumgarte(None)
-    return e
+    try:
+        _, Q, _ = r.simulate(q0, qd0, tau, h, n, method=method, stride=n // 100)
+    finally:
+        r.set_baumgarte(None)
+    return np.array([np.linalg.norm(r.closure_error(q)[0]) for q in Q])
 
 
-def test_closure_drift(robot):
-    r = robot
+def test_closure_drift(case):
+    r = case
     rng = np.random.default_rng(30)
-    q0, qd0 = random_state(r, rng, v=0.5)
-    free = _closure_history(r, q0, qd0, "scdd", None)
-    stab = _closure_history(r, q0, qd0, "scdd", ("default", H))
-    paper = _closure_history(r, q0, qd0, "scdd_paper", None)
-    print(f"closure error after {N} steps of {H:g} s: no Baumgarte {free[-1]:.3e} m (max {free.max():.3e}), "
-          f"Baumgarte {stab[-1]:.3e} m (max {stab.max():.3e}), chapter loop k=0 {paper[-1]:.3e} m "
-          f"(max {paper.max():.3e})")
-    # without stabilization nothing pulls the error back: it grows from the initial round-off
-    assert free[-1] > 10 * max(free[0], 1e-16)
+    q0, qd0 = random_state(r, rng, v=0.2)
+    h = stable_step(r, q0, qd0)
+    n = 100_000 if r.desc.n_ek == 1 else 20_000
+    tau = _drive(r, q0, n, h)
+    free = _closure_history(r, q0, qd0, tau, h, n, "scdd", None)
+    stab = _closure_history(r, q0, qd0, tau, h, n, "scdd", ("default", h))
+    print(f"{r.desc.name}: closure error after {n} steps of {h:.2e} s: no Baumgarte {free[-1]:.3e} m "
+          f"(max {free.max():.3e}), Baumgarte {stab[-1]:.3e} m (max {stab.max():.3e})")
+    # without stabilization nothing pulls the error back: it grows from the start (which is
+    # assembled to the Newton tolerance) and ends well above the stabilized run
+    assert free[-1] > free[0]
+    assert free[-1] > 10 * stab[-1]
     # with Baumgarte the error obeys e'' + 2 w e' + w^2 e = (per-step errors); its steady state is
-    # about the per-step error (round-off ~ eps * 0.5 m ~ 1e-16 m, RK4 truncation smaller) times
-    # 1 / (w h) = 20: ~1e-14 m. The bound 1e-12 m leaves a margin of 100.
+    # about the per-step error (round-off ~ eps * 1 m ~ 2e-16 m, RK4 truncation smaller) times
+    # 1 / (w h) = 20: ~4e-15 m. The bound 1e-12 m leaves a margin of 250.
     assert stab.max() < 1e-12
     assert stab[-1] < free[-1]
-    # the chapter's loop with k = 0 uses the previous step's accelerations: the closure is violated
-    # at acceleration level by O(h) every step, so it drifts far more than the exact form
+
+
+def test_chapter_loop_drifts_more(robot):
+    """The chapter's loop with k = 0 uses the previous step's accelerations: the closure is
+    violated at acceleration level by O(h) every step, so it drifts far more than the exact form."""
+    r = robot
+    rng = np.random.default_rng(31)
+    q0, qd0 = random_state(r, rng, v=0.5)
+    h, n = 1e-5, 100_000
+    tau = _drive(r, q0, n, h)
+    free = _closure_history(r, q0, qd0, tau, h, n, "scdd", None)
+    paper = _closure_history(r, q0, qd0, tau, h, n, "scdd_paper", None)
+    print(f"five_bar: closure error after {n} steps: exact {free[-1]:.3e} m, chapter loop k=0 {paper[-1]:.3e} m")
     assert paper.max() > 100 * free.max()
