@@ -62,3 +62,23 @@ def test_method_comparison(run):
     assert m["scdd_paper"]["max_F_difference_to_lda_N"] < 0.05 * peak
     # rigid feedforward of a straight line: the tip leaves the line only by the elastic deflection
     assert m["lda"]["max_line_deviation_m"] < 1e-5
+
+
+@pytest.mark.parametrize("name", ["triglide", "hexa"])
+def test_spatial_reference_moves(tmp_path, name):
+    meta = reproduce.run(name, tmp_path, quiet=True)
+    m = meta["methods"]
+    with open(tmp_path / "reference_move.csv") as f:
+        header = next(csv.reader(f))
+    n = 3 if name == "triglide" else 6
+    assert header == ["t", "method", "x", "y", "z", *(f"tau_{k + 1}" for k in range(n)),
+                      *(f"F_{k + 1}" for k in range(n)), "closure_error"]
+    for label in ("scdd", "scdd_baumgarte"):
+        assert m[label]["failed"] is None and abs(m[label]["simulated_to_s"] - 0.5) < 1e-9
+        assert m[label]["max_tip_difference_to_lda_m"] < 1e-9
+    assert m["scdd_baumgarte"]["max_closure_error_m"] < 1e-12
+    # rigid feedforward, elastic arms: the platform leaves the line by micrometres, not more
+    assert m["lda"]["max_line_deviation_m"] < 1e-4
+    # the chapter's lagged loop is unstable on these robots (its sweep map expands, see
+    # test_agreement): the run stops with a defined error instead of producing NaN
+    assert m["scdd_paper"]["failed"] and m["scdd_paper"]["simulated_to_s"] < 0.01

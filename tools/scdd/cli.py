@@ -88,7 +88,7 @@ def main(argv=None):
     r = sub.add_parser("reproduce", help="the chapter's verification move (Figs. 2-4)")
     r.add_argument("robot", nargs="?", default="five_bar")
     r.add_argument("--out", default="out/five_bar")
-    r.add_argument("--step", type=float, default=1e-5, help="RK4 step, s")
+    r.add_argument("--step", type=float, default=None, help="RK4 step, s (default: the robot's, see scdd/reproduce.py)")
     r.set_defaults(fn=_reproduce)
     t = sub.add_parser("timing", help="quick ns per call of each direct-dynamics method")
     t.add_argument("robot", nargs="?", default="five_bar")

@@ -18,11 +18,17 @@ from . import description as _description
 from .robot import Robot
 from .trajectory import elastic_state_from_rigid, line, rigid_feedforward
 
-MOVES = {"five_bar": dict(pA=(-0.08, 0.38), pE=(0.10, 0.42), T=0.3, t_end=0.5)}
-
-# RK4 step: the arm modes lie near 600 Hz (omega ~ 3.8e3 rad/s); h = 1e-5 s gives omega h ~ 0.04
-H = 1e-5
+# straight lines of the end effector (FIVE-BAR: the tip; TRIGLIDE, HEXA: the platform centre),
+# and the RK4 step: FIVE-BAR's arm modes near 620 Hz (w = 3.9e3 rad/s) give w h = 0.04 at 1e-5 s,
+# TRIGLIDE's highest (2.2e3 rad/s) 0.02, HEXA's (6.7e3 rad/s) 0.033 at 5e-6 s
+MOVES = {"five_bar": dict(pA=(-0.08, 0.38), pE=(0.10, 0.42), T=0.3, t_end=0.5, h=1e-5),
+         "triglide": dict(pA=(-0.05, -0.03, -0.42), pE=(0.06, 0.05, -0.37), T=0.3, t_end=0.5, h=1e-5),
+         "hexa": dict(pA=(-0.03, 0.02, -0.36), pE=(0.04, -0.03, -0.33), T=0.3, t_end=0.5, h=5e-6)}
+H = None  # default: the robot's step above
 SAMPLE = 1e-3
+# the rigid feedforward is computed every FF_EVERY steps and interpolated linearly in between:
+# its error, ~ (FF_EVERY h)^2 / 8 * |tau''|, is below 1e-8 N m for these moves
+FF_EVERY = 10
 
 RUNS = (("lda", "lda", None), ("scdd", "scdd", None), ("scdd_baumgarte", "scdd", "default"),
         ("scdd_paper", "scdd_paper", None))
@@ -36,11 +42,14 @@ def _segment_distance(P, a, b):
 
 
 def run(robot_name="five_bar", out="out/five_bar", h=H, quiet=False):
+    from .robot import ScddError
+
     desc = _description.load(robot_name)
     if desc.name not in MOVES:
         raise SystemExit(f"scdd reproduce: no reference move for robot {desc.name!r} "
                          f"(have: {', '.join(MOVES)})")
     mv = MOVES[desc.name]
+    h = h or mv["h"]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     elastic = Robot(desc)
@@ -48,9 +57,14 @@ def run(robot_name="five_bar", out="out/five_bar", h=H, quiet=False):
     n_steps = int(round(mv["t_end"] / h))
     stride = int(round(SAMPLE / h))
     t = np.arange(n_steps + 1) * h
-    X, Xd, Xdd = line(mv["pA"], mv["pE"], mv["T"], t)
+    tf = t[::FF_EVERY] if n_steps % FF_EVERY == 0 else np.append(t[::FF_EVERY], t[-1])
+    X, Xd, Xdd = line(mv["pA"], mv["pE"], mv["T"], tf)
     t0 = time.perf_counter()
-    tau, states = rigid_feedforward(rigid, X, Xd, Xdd, rigid.home)
+    guess = rigid.home.copy()
+    if desc.platform is not None:
+        guess[rigid.n_j:rigid.n_j + 3] = mv["pA"]
+    tau_f, states = rigid_feedforward(rigid, X, Xd, Xdd, guess)
+    tau = np.array([np.interp(t, tf, tau_f[:, k]) for k in range(tau_f.shape[1])]).T
     t_ff = time.perf_counter() - t0
     q0 = elastic_state_from_rigid(elastic, states[0][0])
     qd0 = np.zeros(elastic.n_t)
@@ -61,42 +75,59 @@ def run(robot_name="five_bar", out="out/five_bar", h=H, quiet=False):
         for k in range(elastic.n_ae):
             elastic.data.qdd_guess[k] = 0.0
         t1 = time.perf_counter()
-        ts, Q, QD = elastic.simulate(q0, qd0, tau, h, n_steps, method=method, stride=stride)
+        try:
+            ts, Q, QD = elastic.simulate(q0, qd0, tau, h, n_steps, method=method, stride=stride)
+            failed = None
+        except ScddError as e:
+            # the run stopped (the chapter's lagged loop diverges on the platform robots):
+            # keep what it simulated up to the last record before the failing step
+            failed = str(e)
+            done = int(str(e).split("at step ")[1].split(":")[0])
+            for k in range(elastic.n_ae):
+                elastic.data.qdd_guess[k] = 0.0
+            ts, Q, QD = elastic.simulate(q0, qd0, tau[:done + 1], h, done, method=method, stride=stride)
         wall = time.perf_counter() - t1
-        results[label] = dict(t=ts, q=Q, qd=QD, wall=wall)
+        results[label] = dict(t=ts, q=Q, qd=QD, wall=wall, failed=failed)
     elastic.set_baumgarte(None)
-    # outputs
-    stiff = np.array([elastic.params.stiffness[k] for k in elastic.idx_e])
+    # outputs: F_i is the force c e_i of each chain's axial spring
     rows, summary = [], {}
     tau_s = tau[::stride]
+    axial = [k for k in elastic.idx_e if elastic.desc.joints[k].type == "prismatic"]
+    stiff = np.array([elastic.params.stiffness[k] for k in axial])
+    ndim = len(mv["pA"])
     for label, r in results.items():
         Q = r["q"]
-        tips = np.array([elastic.chain(0, "kinematics", q[elastic.slices[0]])["tip"][:2] for q in Q])
-        F = Q[:, elastic.idx_e] * stiff
+        if desc.platform is None:
+            tips = np.array([elastic.chain(0, "kinematics", q[elastic.slices[0]])["tip"][:ndim] for q in Q])
+        else:
+            tips = Q[:, elastic.n_j:elastic.n_j + 3]
+        F = Q[:, axial] * stiff
         cerr = np.array([np.linalg.norm(elastic.closure_error(q)[0]) for q in Q])
         dev = _segment_distance(tips, mv["pA"], mv["pE"])
         r.update(tips=tips, F=F, cerr=cerr)
         for k in range(len(Q)):
-            rows.append([f"{r['t'][k]:.6f}", label, f"{tips[k, 0]:.12g}", f"{tips[k, 1]:.12g}",
+            rows.append([f"{r['t'][k]:.6f}", label, *(f"{v:.12g}" for v in tips[k]),
                          *(f"{v:.12g}" for v in tau_s[k]), *(f"{v:.12g}" for v in F[k]), f"{cerr[k]:.6e}"])
-        summary[label] = dict(max_line_deviation_m=float(dev.max()),
+        summary[label] = dict(max_line_deviation_m=float(dev.max()), failed=r["failed"],
+                              simulated_to_s=float(r["t"][-1]),
                               peak_abs_F_N=[float(v) for v in np.abs(F).max(axis=0)],
                               max_closure_error_m=float(cerr.max()),
                               final_closure_error_m=float(cerr[-1]),
                               sim_wall_s=r["wall"])
     ref = results["lda"]
     for label, r in results.items():
-        summary[label]["max_tip_difference_to_lda_m"] = float(np.abs(r["tips"] - ref["tips"]).max())
-        summary[label]["max_F_difference_to_lda_N"] = float(np.abs(r["F"] - ref["F"]).max())
+        m = len(r["tips"])
+        summary[label]["max_tip_difference_to_lda_m"] = float(np.abs(r["tips"] - ref["tips"][:m]).max())
+        summary[label]["max_F_difference_to_lda_N"] = float(np.abs(r["F"] - ref["F"][:m]).max())
     meta = dict(robot=desc.name, p_A=mv["pA"], p_E=mv["pE"], T_move_s=mv["T"], t_end_s=mv["t_end"],
-                step_s=h, integrator="rk4", sample_s=SAMPLE, feedforward="rigid model, inverse dynamics (17)",
+                step_s=h, integrator="rk4", sample_s=SAMPLE,
+                feedforward=f"rigid model, inverse dynamics (17), every {FF_EVERY} steps, linear in between",
                 feedforward_wall_s=t_ff, methods=summary)
     n_a = len(elastic.idx_a)
-    n_e = len(elastic.idx_e)
     with open(out / "reference_move.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["t", "method", "x", "y", *(f"tau_{k + 1}" for k in range(n_a)),
-                    *(f"F_{k + 1}" for k in range(n_e)), "closure_error"])
+        w.writerow(["t", "method", *"xyz"[:ndim], *(f"tau_{k + 1}" for k in range(n_a)),
+                    *(f"F_{k + 1}" for k in range(len(axial))), "closure_error"])
         w.writerows(rows)
     (out / "summary.json").write_text(json.dumps(meta, indent=1))
     _plots(out, results, mv)
@@ -109,6 +140,8 @@ def run(robot_name="five_bar", out="out/five_bar", h=H, quiet=False):
             print(f"{label:16s} {s['max_line_deviation_m']:13.3e} {s['peak_abs_F_N'][0]:12.2f} "
                   f"{s['peak_abs_F_N'][1]:12.2f} {s['max_closure_error_m']:16.3e} "
                   f"{s['max_tip_difference_to_lda_m']:15.3e} {s['sim_wall_s']:9.3f}")
+            if s["failed"]:
+                print(f"{'':16s} stopped at t = {s['simulated_to_s']:.4f} s: {s['failed']}")
         print(f"wrote {out / 'reference_move.csv'}, {out / 'summary.json'} and fig2-4 PNGs in {out}")
     return meta
 

@@ -24,15 +24,29 @@ def line(pA, pE, T, t):
     return pA + np.outer(s, d), np.outer(sd, d), np.outer(sdd, d)
 
 
+def _targets(robot: Robot, x):
+    """Tip target of every chain for an end-effector position x: the meeting point itself, or
+    the attachment point of a platform translated to x (its orientation kept at home)."""
+    desc = robot.desc
+    if desc.platform is None:
+        return [x] * len(desc.chains)
+    out = [None] * len(desc.chains)
+    for b, i in enumerate(desc.closure.chains):
+        out[i] = x + np.array([robot.params.platform_attach[b][c] for c in range(3)])
+    return out
+
+
 def chain_ik(robot: Robot, x, xd, xdd, q_guess, tol=1e-15, max_iter=50):
-    """Tree state of a robot whose chains' active+passive Jacobians are square (elastic
-    coordinates held at zero): positions by Newton per chain from ``q_guess``, then velocities
-    and accelerations from J q' = x' and J q'' = x'' - Jdot q'."""
+    """Tree state of a robot whose chains' active+passive Jacobians are square, elastic
+    coordinates held at zero, end effector at x with velocity xd and acceleration xdd (a platform
+    translates): positions by Newton per chain from ``q_guess``, then velocities and accelerations
+    from J q' = x' and J q'' = x'' - Jdot q'. Returns (q, qd, qdd) of the tree."""
     desc = robot.desc
     dims = list(desc.closure.dims)
     q = np.array(q_guess, dtype=float)
-    qd = np.zeros(robot.n_t)
-    qdd = np.zeros(robot.n_t)
+    qd = np.zeros(robot.n_v)
+    qdd = np.zeros(robot.n_v)
+    targets = _targets(robot, np.asarray(x, float))
     for i, sl in enumerate(robot.slices):
         loc = [k for k, j in enumerate(desc.chains[i].joints) if j.role in ("active", "passive")]
         for k, j in enumerate(desc.chains[i].joints):
@@ -42,7 +56,7 @@ def chain_ik(robot: Robot, x, xd, xdd, q_guess, tol=1e-15, max_iter=50):
         best = np.inf
         for _ in range(max_iter):
             kin = robot.chain(i, "kinematics", qi)
-            err = kin["tip"][dims] - x
+            err = kin["tip"][dims] - targets[i]
             e = np.max(np.abs(err))
             # converged: at the tolerance, or round-off stops the residual from shrinking
             if e < tol or (e < 1e-12 and e >= 0.5 * best):
@@ -60,11 +74,16 @@ def chain_ik(robot: Robot, x, xd, xdd, q_guess, tol=1e-15, max_iter=50):
         ai[loc] = np.linalg.solve(J, xdd - jd)
         qd[sl] = vi
         qdd[sl] = ai
+    if desc.platform is not None:
+        nj = robot.n_j
+        q[nj:nj + 3] = x
+        qd[nj:nj + 3] = xd
+        qdd[nj:nj + 3] = xdd
     return q, qd, qdd
 
 
 def rigid_feedforward(rigid: Robot, X, Xd, Xdd, q_guess, form=17):
-    """Actuator inputs of the rigid model along a tip path (one row per sample)."""
+    """Actuator inputs of the rigid model along an end-effector path (one row per sample)."""
     q = np.array(q_guess, dtype=float)
     taus, states = [], []
     for x, xd, xdd in zip(X, Xd, Xdd):
@@ -75,8 +94,10 @@ def rigid_feedforward(rigid: Robot, X, Xd, Xdd, q_guess, form=17):
 
 
 def elastic_state_from_rigid(elastic: Robot, rigid_q):
-    """The elastic robot's tree state with the springs undeflected, from a rigid tree state."""
-    q = np.zeros(elastic.n_t)
+    """The elastic robot's tree configuration with the springs undeflected, from a rigid one."""
+    q = np.zeros(elastic.n_q)
     keep = [k for k, j in enumerate(elastic.desc.joints) if j.role != "elastic"]
-    q[keep] = rigid_q
+    nrj = len(keep)
+    q[keep] = rigid_q[:nrj]
+    q[elastic.n_j:] = rigid_q[nrj:]
     return q
