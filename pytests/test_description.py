@@ -31,7 +31,8 @@ def test_five_bar_holds_design_values():
     assert d.closure.type == "point2d" and d.n_c == 2
 
 
-def test_home_pose_is_elbows_out_and_consistent(five_bar):
+def test_home_pose_is_elbows_out_and_consistent(robot):
+    five_bar = robot
     q, _ = five_bar.assemble(five_bar.home[five_bar.idx_ae])
     assert abs(q - five_bar.home).max() < 1e-9
     tip = five_bar.chain(0, "kinematics", q[0:3])["tip"][:2]
@@ -70,9 +71,9 @@ MALFORMED = [
     ("inertia violating the triangle inequality",
      lambda t: _mutate(t, "inertia = [0.0, 3.75e-3, 3.75e-3, 0.0, 0.0, 0.0]", "inertia = [0.0, 1e-3, 3.75e-3, 0.0, 0.0, 0.0]"),
      "chain[0].joint[2].link.inertia", "triangle inequality"),
-    ("non-unit axis", lambda t: _mutate(t, "axis = [1.0, 0.0, 0.0]", "axis = [1.0, 0.1, 0.0]"),
+    ("non-unit axis", lambda t: _mutate(t, "axis = [1.0, 0.0, 0.0]\n  stiffness", "axis = [1.0, 0.1, 0.0]\n  stiffness"),
      "chain[0].joint[1].axis", "unit vector"),
-    ("axis of wrong length", lambda t: _mutate(t, "axis = [1.0, 0.0, 0.0]", "axis = [1.0, 0.0]"),
+    ("axis of wrong length", lambda t: _mutate(t, "axis = [1.0, 0.0, 0.0]\n  stiffness", "axis = [1.0, 0.0]\n  stiffness"),
      "chain[0].joint[1].axis", "list of 3 numbers"),
     ("chain without an active joint", lambda t: _mutate(t, 'role = "active"', 'role = "passive"'),
      "chain[0].joint", "no active joint"),
@@ -155,3 +156,99 @@ def test_toml_reader_is_the_standard_library():
     # the format is plain TOML: the file parses with tomllib alone
     assert "robot" in tomllib.loads(BASE)
     assert scdd.load_description is D.load
+
+
+@pytest.mark.parametrize("name", ["five_bar", "triglide", "hexa"])
+@pytest.mark.parametrize("n_ek", [2, 4, 16])
+def test_bending_segments_keep_tip_stiffness_mass_and_inertia(name, n_ek):
+    """The split arm: static lateral stiffness at the rod's end (rod clamped at its joint), mass
+    and inertia about the rod's joint are those of the description for every n_ek."""
+    import numpy as np
+
+    from scdd.kinematics import ChainModel, NumParams
+
+    d0 = D.load(name)
+    d = d0.with_elastic_dof(n_ek)
+    c0, c = d0.chains[0], d.chains[0]
+    k0 = [k for k, j in enumerate(c0.joints) if j.bending][0]
+    b = c0.joints[k0].bending
+    segs = [k for k, j in enumerate(c.joints) if j.name.startswith(c0.joints[k0].name + "_b")]
+    assert len(segs) == n_ek - 1 and len(c.joints) == len(c0.joints) + n_ek - 1
+    assert sum(j.link.mass for j in c.joints if j.link) == pytest.approx(sum(j.link.mass for j in c0.joints if j.link))
+    # lateral force F at the rod's end, along the bending direction (bend_axis x rod axis)
+    cm = ChainModel(d, 0, NumParams(d))
+    q = [0.0] * len(c.joints)
+    fk = cm.fk(q)
+    end = k0 + n_ek  # the joint after the last segment sits at the rod's end (or the tip)
+    point = fk["o"][end] if end < len(c.joints) else fk["tip"]
+    Jv, _ = cm.jac_point(fk, point, len(c.joints) - 1)
+    Jv = np.array(Jv)[:, segs]
+    R = np.array(fk["R"][k0])
+    lateral = R @ np.cross(b.bend_axis, b.axis)
+    tau = Jv.T @ lateral  # unit force
+    k = np.array([c.joints[s].stiffness for s in segs])
+    delta = lateral @ (Jv @ (tau / k))
+    assert 1.0 / delta == pytest.approx(b.tip_stiffness, rel=1e-9)
+    # rod inertia about its joint axis: m L^2 / 3 for the uniform rod, whatever n_ek
+    ax = R @ np.array(b.bend_axis)
+    o = np.array(fk["o"][k0])
+    I = 0.0
+    for s in [k0] + segs:
+        lk = c.joints[s].link
+        cw = np.array(fk["c"][s]) - o
+        Iw = np.array(cm.inertia_world(fk, s))
+        I += ax @ Iw @ ax + lk.mass * (cw @ cw - (ax @ cw) ** 2)
+    lk0 = c0.joints[k0].link
+    assert I == pytest.approx(lk0.mass * b.length ** 2 / 3, rel=1e-9)
+
+
+PLATFORM_BASE = (D.ROBOTS_DIR / "hexa.toml").read_text()
+
+PLATFORM_MALFORMED = [
+    ("platform without its table", lambda t: t.split("[platform]")[0] + "[closure]" + t.split("[closure]")[1],
+     "platform", "needs a [platform] table"),
+    ("unknown platform type", lambda t: _mutate(t, 'type = "free"', 'type = "rotation"'),
+     "platform.type", "allowed: translation, free"),
+    ("attachments of the wrong count", lambda t: _mutate(t, "attach = [[", "attach = [[0.0, 0.0, 0.0], ["),
+     "platform.attach", "list of 6 points"),
+    ("non-unit home quaternion", lambda t: _mutate(t, "-0.35, 1.0, 0.0, 0.0, 0.0]", "-0.35, 2.0, 0.0, 0.0, 0.0]"),
+     "home.q", "quaternion"),
+    ("bending rod not uniform", lambda t: _mutate(t, "bending = { length = 0.4,", "bending = { length = 0.3,"),
+     "chain[0].joint[3].bending", "uniform rod"),
+    ("bending axis along the rod", lambda t: _mutate(t, "bend_axis = [0.0, 1.0, 0.0]", "bend_axis = [1.0, 0.0, 0.0]"),
+     "chain[0].joint[3].bending.bend_axis", "perpendicular"),
+]
+
+
+@pytest.mark.parametrize("what,mutate,field,allowed", PLATFORM_MALFORMED, ids=[m[0] for m in PLATFORM_MALFORMED])
+def test_malformed_platform_description(tmp_path, what, mutate, field, allowed):
+    path = tmp_path / "bad_hexa.toml"
+    path.write_text(mutate(PLATFORM_BASE))
+    with pytest.raises(D.DescriptionError) as e:
+        D.load(str(path))
+    msg = str(e.value)
+    assert msg.startswith(f"{path}: ") and f": {field}: " in msg and allowed in msg, msg
+
+
+def test_home_poses_are_away_from_singularities(capsys):
+    """At each reference robot's home pose the closure Jacobian of the dependent coordinates and
+    every chain's square Jacobian of (39) are well conditioned (reported)."""
+    import numpy as np
+
+    from conftest import get
+
+    for name in ("five_bar", "triglide", "hexa"):
+        r = get(name)
+        q, qd = r.assemble(r.home[r.idx_ae])
+        r.forward(q, qd, np.zeros(r.n_ae), method="lda")
+        nd = len(r.idx_d)
+        A = np.array([r.data.A[k] for k in range(r.n_c * r.n_v)]).reshape(r.n_c, r.n_v)
+        cond_d = np.linalg.cond(A[:, r.idx_d])
+        conds = []
+        for i, sl in enumerate(r.slices):
+            J = r.chain(i, "kinematics", q[sl])["J"]
+            loc = [k for k, j in enumerate(r.desc.chains[i].joints) if j.role in ("active", "passive")]
+            conds.append(np.linalg.cond(J[:, loc]))
+        print(f"{name}: cond(A_d) = {cond_d:.1f} ({nd} x {nd}), cond(J_ap) per chain = "
+              f"{', '.join(f'{c:.1f}' for c in conds)}")
+        assert cond_d < 1e3 and max(conds) < 1e3

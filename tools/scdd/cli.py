@@ -68,6 +68,12 @@ def _embedded(a):
                 print(f"          worst stack {f}: {embedded.worst_stack(g, su, f)} B")
 
 
+def _complexity(a):
+    from . import complexity
+
+    complexity.run(out=a.out, time_it=not a.no_time)
+
+
 def _check(a):
     desc = _description.load(a.robot)
     print(json.dumps({"robot": desc.name, "joints": [j.name for j in desc.joints], "n_t": desc.n_t,
@@ -98,6 +104,10 @@ def main(argv=None):
     e = sub.add_parser("embedded", help="Cortex-M4F code size, stack use and rule checks")
     e.add_argument("robot", nargs="?", default="five_bar")
     e.set_defaults(fn=_embedded)
+    x = sub.add_parser("complexity", help="the chapter's Tables 1 and 2, measured")
+    x.add_argument("--out", default="docs/complexity.md", help="markdown file (and .json beside it)")
+    x.add_argument("--no-time", action="store_true", help="operation counts only, no timing runs")
+    x.set_defaults(fn=_complexity)
     c = sub.add_parser("check", help="validate a robot description")
     c.add_argument("robot")
     c.set_defaults(fn=_check)

@@ -40,18 +40,20 @@ int main(int argc, char **argv)
     static @P@_data d;
     static const scdd_real home[@U@_NT] = @U@_HOME_Q;
     static const int idx_ae[@U@_NAE] = @U@_IDX_AE_INIT;
-    scdd_real q[@U@_NT], qd[@U@_NT], y[@U@_NAE], v[@U@_NAE], tau[@U@_NAE], qdd[@U@_NT];
+    static const int role[@U@_NJ] = @U@_ROLE_INIT;
+    scdd_real q[@U@_NQ], qd[@U@_NT], y[@U@_NAE], v[@U@_NAE], tau[@U@_NAE], qdd[@U@_NT];
     const char *names[] = {"scdd", "scdd_paper", "lda", "kkt"};
     int n = argc > 1 ? atoi(argv[1]) : 20000, reps = 15, m, r, i, k;
     double t[15];
     @P@_default_params(&p);
     @P@_default_options(&o, 0);
     o.paper_sweeps = argc > 2 ? atoi(argv[2]) : 0;
-    for (k = 0; k < @U@_NT; ++k) q[k] = home[k];
+    for (k = 0; k < @U@_NQ; ++k) q[k] = home[k];
     for (k = 0; k < @U@_NAE; ++k) {
-        y[k] = home[idx_ae[k]] + 0.01;
-        v[k] = 0.1;
-        tau[k] = 0.1;
+        const int el = role[idx_ae[k]] == 1;
+        y[k] = home[idx_ae[k]] + (el ? 1e-6 : 0.01);
+        v[k] = el ? 1e-3 : 0.1;
+        tau[k] = el ? 0.0 : 0.1;
     }
     if (@P@_assemble(&p, &o, y, v, q, qd, &d) != 0) return 1;
     for (m = 0; m < 4; ++m) {
@@ -71,8 +73,8 @@ int main(int argc, char **argv)
 """
 
 
-def run(robot="five_bar", sweeps=0, calls=20000, quiet=False):
-    desc = _description.load(robot)
+def run(robot="five_bar", sweeps=0, calls=20000, quiet=False, desc=None):
+    desc = desc or _description.load(robot)
     P, U = desc.name, desc.name.upper()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -85,7 +87,10 @@ def run(robot="five_bar", sweeps=0, calls=20000, quiet=False):
         cmd = [str(exe), str(calls), str(sweeps)]
         if shutil.which("taskset"):
             cmd = ["taskset", "-c", "1", *cmd]
-        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"timing harness of {desc.name} failed (exit {proc.returncode})")
+        out = proc.stdout
     res = {}
     for ln in out.split("\n"):
         if ln.strip():

@@ -1,0 +1,156 @@
+"""Floating-point operation counts of one direct-dynamics call, per method and operation type.
+
+The straight-line kernels are counted exactly by the generator's tape (what is emitted after
+constant folding and common subexpressions); the loops of the C core and of the templates are
+counted by mirroring them here, loop for loop, with the robot's sizes. The counts cover the
+arithmetic of one call of `<robot>_forward`; comparisons, index arithmetic and the finiteness
+checks of the inputs are not floating-point arithmetic and are not counted.
+"""
+from __future__ import annotations
+
+from collections import Counter as _Counter
+
+OPS = ("+", "-", "*", "/", "sqrt")
+
+
+class Ops(_Counter):
+    """Operation counts that add and scale."""
+
+    def __add__(self, o):
+        r = Ops(self)
+        r.update(o)
+        return r
+
+    def __mul__(self, k):
+        return Ops({key: v * k for key, v in self.items()})
+
+    __rmul__ = __mul__
+
+
+Counter = Ops  # every count below is an Ops
+
+
+def C(**kw):
+    c = Counter()
+    for k, v in kw.items():
+        c[{"add": "+", "sub": "-", "mul": "*", "div": "/", "sqrt": "sqrt"}[k]] += v
+    return c
+
+
+def dot(n, acc="add"):
+    """sum of n products accumulated into a value that starts from another value"""
+    return C(mul=n, **{acc: n})
+
+
+def chol(n):
+    c = Counter()
+    for i in range(n):
+        for j in range(i + 1):
+            c += C(mul=j, sub=j)
+            c += C(sqrt=1) if i == j else C(div=1)
+    return c
+
+
+def chol_solve(n, m=1):
+    c = Counter()
+    for _ in range(m):
+        for i in range(n):
+            c += C(mul=i, sub=i, div=1)
+        for i in range(n):
+            c += C(mul=n - 1 - i, sub=n - 1 - i, div=1)
+    return c
+
+
+def lu(n):
+    c = Counter()
+    for k in range(n):
+        for _ in range(k + 1, n):
+            c += C(div=1) + C(mul=n - k - 1, sub=n - k - 1)
+    return c
+
+
+def lu_solve(n, m=1):
+    c = Counter()
+    for _ in range(m):
+        for i in range(n):
+            c += C(mul=i, sub=i)
+        for i in range(n):
+            c += C(mul=n - 1 - i, sub=n - 1 - i, div=1)
+    return c
+
+
+def kernel_counts(manifest, name):
+    """Sum of one kernel over all chains (and the platform's, if named)."""
+    c = Counter()
+    for part, kernels in manifest["op_counts"].items():
+        if part.startswith("chain") and name in kernels:
+            c += Counter({k: v for k, v in kernels[name].items() if k in OPS or k in ("sin", "cos")})
+    return c
+
+
+def _platform(manifest, name):
+    pf = manifest["op_counts"].get("platform", {})
+    return Counter({k: v for k, v in pf.get(name, {}).items()})
+
+
+def method_counts(desc, manifest, paper_sweeps=0):
+    """{method: Counter} for one forward call at a consistent state (Newton: one residual check)."""
+    s = manifest["sizes"]
+    n = [len(c.joints) for c in desc.chains]
+    NX, NC, NT, NAE, ND, DX, NB = s["NX"], s["NC"], s["NT"], s["NAE"], s["ND"], s["DX"], s["NB"]
+    dyn = kernel_counts(manifest, "dynamics") + _platform(manifest, "dynamics")
+    kin = kernel_counts(manifest, "kinematics") + _platform(manifest, "kinematics")
+    chols = sum((chol(k) for k in n), Counter())
+    # h and A qd: per closure row, each involved chain's tip term and J_i qd_i
+    closure = C(add=NC * 2 * (2 if DX == 0 else 1), mul=0) + C(mul=NC * max(n), add=NC * max(n))
+    tree = dyn + chols + closure
+    out = {}
+    # SCDD exact
+    c = tree + Counter()
+    for k in n:
+        c += C(sub=k) + chol_solve(k, 1) + chol_solve(k, NX)
+    if DX:
+        for i in range(NB):
+            k = n[desc.closure.chains[i]]
+            c += C(sub=2 * NX) + NX * dot(k) + NX * NX * dot(k)  # r_b, mobility
+            c += chol(NX) + chol_solve(NX, DX) + chol_solve(NX, 1)
+            c += DX * DX * dot(NX) + DX * dot(NX)  # A^T Lambda A, A^T Lambda r
+        c += chol(DX) + chol_solve(DX, 1)
+        c += NB * NX * (C(sub=1) + dot(DX))  # lambda_b
+    else:
+        c += sum((NX * dot(k) + NX * NX * dot(k) for k in n), Counter())
+        c += C(sub=NC * len(n), mul=NC * len(n) + NC * NC * len(n), add=NC * NC * len(n))
+        c += chol(NC) + chol_solve(NC, 1)
+    c += C(mul=NC * len(n), add=NC * len(n))  # tip forces
+    c += sum((NX * C(mul=k, sub=k) for k in n), Counter())  # qdd = a - Y f
+    out["scdd"] = c
+    # L-D'A: Newton check at the consistent state (kinematics), A, LU of A_d, W, qd, tree, w0, M_c
+    c = kin + closure + lu(ND) + NAE * lu_solve(ND) + C(mul=NT * NAE, add=NT * NAE) + tree
+    c += lu_solve(ND) + closure
+    for k in n:
+        c += C(sub=k) + k * C(mul=k, sub=k) + k * NAE * dot(k) + NAE * NAE * dot(k)
+    if DX:
+        c += DX * (C(sub=1) + C(mul=DX, sub=DX)) + DX * NAE * dot(DX) + NAE * NAE * dot(DX)
+    c += NAE * dot(NT) + chol(NAE) + chol_solve(NAE, 1) + NT * dot(NAE)
+    out["lda"] = c
+    # KKT: tree, A, one LU of NT + NC, one solve
+    N = NT + NC
+    c = tree + C(sub=NT + NC) + lu(N) + lu_solve(N, 1) + C(mul=NC * len(n), add=NC * len(n))
+    out["kkt"] = c
+    # chapter loop: tree, A, LU(A_d), W, w0, then per sweep (k + 1): passive trajectory, (35),
+    # (38), (39) per chain, (40), (34)
+    c = tree + closure + lu(ND) + NAE * lu_solve(ND) + lu_solve(ND)
+    sweep = NT * dot(NAE) + sum((k * dot(k) for k in n), Counter()) + NAE * dot(ND)
+    for k in n:
+        sweep += lu(NX) + lu_solve(NX) + C(sub=k) + k * C(mul=NX, sub=NX) + chol_solve(k, 1)
+    if DX:
+        sweep += DX * dot(DX) + lu_solve(DX) + len(n) * NX * dot(1)
+        c += lu(DX)
+    sweep += C(sub=NAE)
+    c += (paper_sweeps + 1) * sweep
+    out["scdd_paper"] = c
+    return out
+
+
+def total(c):
+    return sum(v for k, v in c.items() if k in OPS)
