@@ -6,7 +6,7 @@ project(scdd VERSION 0.1.0 LANGUAGES C)
 
 option(SCDD_USE_FLOAT "scdd_real is float (single-precision FPU) instead of double" OFF)
 option(SCDD_BUILD_TESTS "build the C tests" ON)
-set(SCDD_ROBOTS five_bar CACHE STRING "reference robots generated into the build tree")
+set(SCDD_ROBOTS five_bar triglide hexa CACHE STRING "reference robots generated into the build tree")
 
 set(CMAKE_C_STANDARD 99)
 set(CMAKE_C_STANDARD_REQUIRED ON)

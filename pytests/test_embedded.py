@@ -8,11 +8,15 @@ from scdd import codegen, embedded
 from scdd import description as D
 
 
-@pytest.fixture(scope="module")
-def gen_dir(tmp_path_factory):
-    d = tmp_path_factory.mktemp("gen") / "five_bar"
-    codegen.generate(D.load("five_bar"), d)
+@pytest.fixture(scope="module", params=["five_bar", "triglide", "hexa"])
+def gen_dir(tmp_path_factory, request):
+    d = tmp_path_factory.mktemp("gen") / request.param
+    codegen.generate(D.load(request.param), d)
     return d
+
+
+def _entries(gen_dir):
+    return [f"{gen_dir.name}_{e}" for e in ("forward", "step", "simulate", "inverse", "jacobian")]
 
 
 def _check(out, objs, nm, entries):
@@ -35,16 +39,15 @@ def _check(out, objs, nm, entries):
 LIBM_DOUBLE = {"sin", "cos", "sincos", "sqrt"}
 LIBM_FLOAT = {"sinf", "cosf", "sincosf", "sqrtf"}
 MEM = {"memset", "memmove", "memcpy"}
-ENTRIES = ["five_bar_forward", "five_bar_step", "five_bar_simulate", "five_bar_inverse", "five_bar_jacobian"]
 
 
 def test_host_objects_follow_the_rules(gen_dir, tmp_path):
     objs = embedded.compile_objects(gen_dir, tmp_path)
-    su, worst = _check(tmp_path, objs, "nm", ENTRIES)
-    print("host: worst stack per entry point (bytes):", worst)
+    su, worst = _check(tmp_path, objs, "nm", _entries(gen_dir))
+    print(f"host {gen_dir.name}: worst stack per entry point (bytes):", worst)
     # what the objects may reference beyond themselves: libm only
     und = set().union(*embedded.undefined_symbols(objs).values())
-    own = {s for s in und if s.startswith(("scdd_", "five_bar_"))}
+    own = {s for s in und if s.startswith(("scdd_", gen_dir.name + "_"))}
     assert und - own <= LIBM_DOUBLE | MEM | {"__stack_chk_fail"}, und - own
 
 
@@ -53,14 +56,14 @@ def test_host_objects_follow_the_rules(gen_dir, tmp_path):
 def test_cortex_m4f_cross_build(gen_dir, tmp_path, precision):
     objs = embedded.compile_objects(gen_dir, tmp_path, cc="arm-none-eabi-gcc", target=embedded.CORTEX_M4F,
                                     use_float=precision == "float")
-    su, worst = _check(tmp_path, objs, "arm-none-eabi-nm", ENTRIES)
+    su, worst = _check(tmp_path, objs, "arm-none-eabi-nm", _entries(gen_dir))
     assert all(q == "static" for _, q in su.values()), "every Cortex-M4F frame has a static size"
     size = embedded.code_size(objs, "arm-none-eabi-size")
-    print(f"Cortex-M4F {precision}: code {size['text']} B, data {size['data']} B, bss {size['bss']} B; "
+    print(f"Cortex-M4F {gen_dir.name} {precision}: code {size['text']} B, data {size['data']} B, bss {size['bss']} B; "
           f"worst stack {worst}")
     assert size["data"] == 0 and size["bss"] == 0, "no mutable global state"
     und = set().union(*embedded.undefined_symbols(objs, "arm-none-eabi-nm").values())
-    ext = {s for s in und if not s.startswith(("scdd_", "five_bar_"))}
+    ext = {s for s in und if not s.startswith(("scdd_", gen_dir.name + "_"))}
     if precision == "float":
         # float code calls only the float functions: no hidden double arithmetic (soft-float
         # __aeabi_d* helpers) on the single-precision FPU
@@ -98,7 +101,8 @@ def test_cmake_build_and_c_tests(tmp_path):
                    check=True, capture_output=True)
     r = subprocess.run(["cmake", "--build", str(b), "-j2"], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    assert (b / "gen" / "five_bar" / "five_bar.h").is_file()
+    for robot in ("five_bar", "triglide", "hexa"):
+        assert (b / "gen" / robot / f"{robot}.h").is_file()
     assert not list((REPO / "robots").glob("*.c")), "nothing generated in the source tree"
     r = subprocess.run(["ctest", "--test-dir", str(b), "--output-on-failure"], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout[-3000:]

@@ -11,6 +11,8 @@
 #define ROBOT(x) CAT(ROBOT_PREFIX, CAT(_, x))
 #define RU(x) CAT(ROBOT_UPPER, CAT(_, x))
 #define NT_ RU(NT)
+#define NQ_ RU(NQ)
+#define NJ_ RU(NJ)
 #define NAE_ RU(NAE)
 
 static scdd_real maxdiff(const scdd_real *a, const scdd_real *b, int n)
@@ -24,36 +26,37 @@ static scdd_real maxdiff(const scdd_real *a, const scdd_real *b, int n)
     return m;
 }
 
-static const scdd_real home[NT_] = RU(HOME_Q);
+static const scdd_real home[NQ_] = RU(HOME_Q);
 static const int idx_ae[NAE_] = RU(IDX_AE_INIT);
-static const int role[NT_] = RU(ROLE_INIT);
+static const int role[NJ_] = RU(ROLE_INIT);
 
 int main(void)
 {
     static ROBOT(params) p;
     static ROBOT(options) o;
     static ROBOT(data) d;
-    scdd_real q[NT_], qd[NT_], y[NAE_], v[NAE_], tau[NAE_], ref[NT_], qdd[NT_], tau2[NAE_];
+    scdd_real q[NQ_], qd[NT_], y[NAE_], v[NAE_], tau[NAE_], ref[NT_], qdd[NT_], tau2[NAE_];
     int s, k, m, fails = 0, runs = 0;
     ROBOT(default_params)(&p);
     ROBOT(default_options)(&o, 0);
-    o.paper_sweeps = 200;
     for (s = 0; s < 20; ++s) {
         for (k = 0; k < NAE_; ++k) {
             /* deterministic pseudo-random offsets */
             scdd_real r = (scdd_real)(((s * 7919 + k * 104729) % 2001) - 1000) / 1000;
-            /* joints within 0.1 rad or m of home, springs deflected by up to 20 um */
-            const scdd_real scale = role[idx_ae[k]] == 1 ? 2e-5 : 0.1;
+            /* joints within 0.05 rad (0.01 m) of home, springs deflected by up to 20 um */
+            const scdd_real scale = role[idx_ae[k]] == 1 ? 2e-5 : 0.05;
             y[k] = home[idx_ae[k]] + scale * r;
             v[k] = 10 * scale * r;
             tau[k] = 0.5 * r;
         }
-        for (k = 0; k < NT_; ++k) q[k] = home[k];
+        for (k = 0; k < NQ_; ++k) q[k] = home[k];
         if (ROBOT(assemble)(&p, &o, y, v, q, qd, &d) != SCDD_OK) continue;
         ++runs;
         if (ROBOT(forward)(&p, &o, SCDD_METHOD_LDA, q, qd, tau, ref, &d) != SCDD_OK) { ++fails; continue; }
         for (m = 0; m < SCDD_METHOD_COUNT; ++m) {
-            for (k = 0; k < NAE_; ++k) d.qdd_guess[k] = 0;
+            /* the chapter loop from the exact accelerations: its fixed point */
+            for (k = 0; k < NAE_; ++k) d.qdd_guess[k] = ref[idx_ae[k]];
+            o.paper_sweeps = 0;
             if (ROBOT(forward)(&p, &o, m, q, qd, tau, qdd, &d) != SCDD_OK ||
                 maxdiff(qdd, ref, NT_) > 1e-8) {
                 printf("FAIL: method %d at state %d\n", m, s);

@@ -38,7 +38,7 @@ int main(int argc, char **argv)
     static @P@_params p;
     static @P@_options o;
     static @P@_data d;
-    static const scdd_real home[@U@_NT] = @U@_HOME_Q;
+    static const scdd_real home[@U@_NQ] = @U@_HOME_Q;
     static const int idx_ae[@U@_NAE] = @U@_IDX_AE_INIT;
     static const int role[@U@_NJ] = @U@_ROLE_INIT;
     scdd_real q[@U@_NQ], qd[@U@_NT], y[@U@_NAE], v[@U@_NAE], tau[@U@_NAE], qdd[@U@_NT];
@@ -60,6 +60,9 @@ int main(int argc, char **argv)
         for (r = 0; r < reps; ++r) {
             double t0 = now_ns();
             for (i = 0; i < n; ++i) {
+                /* the chapter loop's lagged guess diverges on some robots: time one pass from
+                 * a fixed guess */
+                for (k = 0; k < @U@_NAE; ++k) d.qdd_guess[k] = 0;
                 if (@P@_forward(&p, &o, m, q, qd, tau, qdd, &d) != 0) return 2;
                 tau[0] += (scdd_real)1e-15 * qdd[0];
             }
