@@ -112,10 +112,13 @@ def render(rows, t2, mach):
             p = PRINTED_TABLE1[r["robot"]]
             L.append(f"| {r['robot']} | {p[0]} | {r['formula_scdd']} | {p[1]} | {r['formula_lda']} |")
     L += ["", "The TRIGLIDE row of the printed table (162, 729) does not follow from its formula with "
-          "n_a = 3, n_pk = 2, n_ek = 1 (192, 216): 162 = 3 * 3.3^3 fits no integer chain size, and "
-          "729 = 9^3 = (3 * 3)^3 would need three independent coordinates per chain. The project "
-          "reports the formula with its own counts and, instead of either, the operation counts and "
-          "times of the generated code above.", "",
+          "n_a = 3, n_pk = 2, n_ek = 1 (192, 216): 162 = 3 x 54 and 54 is not a cube, so no chain size "
+          "gives it, and 729 = 9^3 = (3 x 3)^3 would need three independent coordinates per chain. The "
+          "project reports the formula with the robot's own counts and, beside it, what matters in "
+          "practice: the operation counts and times of the generated code.", "",
+          "The operation counts include what the chapter's model does not have: the smoothed Coulomb "
+          "friction of every joint (a square root and a division each, present so that friction can be "
+          "identified without generating again) and the Cholesky square roots.", "",
           "## Table 2: operation counts of the rigid FIVE-BAR's direct dynamics", "",
           "| operation | SCDD (chapter) | SCDD (generated) | L-D'A (chapter) | L-D'A (generated) | KKT (generated) |",
           "|---|---|---|---|---|---|"]
