@@ -1,9 +1,10 @@
 """`scdd reproduce`: the chapter's verification (5.3, Figs. 2-4) on the FIVE-BAR.
 
-A straight line of the tip from p_A to p_E in 0.3 s with a quintic time law; torques from the rigid
-model's inverse dynamics, no feedback; the elastic model simulated to 0.5 s from rest with the
-springs undeflected, by L-D'A, SCDD (exact form, with and without Baumgarte) and the chapter's
-SCDD loop with k = 0 (lagged).
+A straight line of the tip (FIVE-BAR) or the platform centre (TRIGLIDE, HEXA) from p_A to p_E in
+0.3 s with a quintic time law; torques from the rigid model's inverse dynamics, no feedback; the
+elastic model simulated to 0.5 s from rest in the static equilibrium of the first torques (the
+FIVE-BAR's springs are undeflected there, gravity being out of its plane), by L-D'A, SCDD (exact
+form, with and without Baumgarte) and the chapter's SCDD loop with k = 0 (lagged).
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ import numpy as np
 
 from . import description as _description
 from .robot import Robot
-from .trajectory import elastic_state_from_rigid, line, rigid_feedforward
+from .trajectory import elastic_state_from_rigid, line, rigid_feedforward, static_equilibrium
 
 # straight lines of the end effector (FIVE-BAR: the tip; TRIGLIDE, HEXA: the platform centre),
 # and the RK4 step: FIVE-BAR's arm modes near 620 Hz (w = 3.9e3 rad/s) give w h = 0.04 at 1e-5 s,
@@ -66,7 +67,9 @@ def run(robot_name="five_bar", out="out/five_bar", h=H, quiet=False):
     tau_f, states = rigid_feedforward(rigid, X, Xd, Xdd, guess)
     tau = np.array([np.interp(t, tf, tau_f[:, k]) for k in range(tau_f.shape[1])]).T
     t_ff = time.perf_counter() - t0
-    q0 = elastic_state_from_rigid(elastic, states[0][0])
+    # start at rest in the static equilibrium that the first feedforward sample holds: springs
+    # undeflected on the FIVE-BAR (gravity out of plane), carrying the weight on the others
+    q0 = static_equilibrium(elastic, elastic_state_from_rigid(elastic, states[0][0]), tau[0])
     qd0 = np.zeros(elastic.n_t)
     results = {}
     for label, method, bg in RUNS:

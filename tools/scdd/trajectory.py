@@ -101,3 +101,33 @@ def elastic_state_from_rigid(elastic: Robot, rigid_q):
     q[keep] = rigid_q[:nrj]
     q[elastic.n_j:] = rigid_q[nrj:]
     return q
+
+
+def static_equilibrium(robot: Robot, q, tau, tol=1e-12, max_iter=20):
+    """The configuration near q where the inputs tau (n_ae; none on the springs) hold the robot at
+    rest: inverse dynamics at zero velocity and acceleration equals tau, by Newton on q_ae with a
+    central-difference Jacobian. Under gravity the springs of a spatial robot carry the load, so
+    this is where a move starts at rest."""
+    q = np.array(q, dtype=float)
+    tau = np.asarray(tau, dtype=float)
+    if tau.size != robot.n_ae:  # actuated inputs only: none on the springs
+        full = np.zeros(robot.n_ae)
+        full[[list(robot.idx_ae).index(g) for g in robot.idx_a]] = tau
+        tau = full
+    zero_v, zero_a = np.zeros(robot.n_v), np.zeros(robot.n_ae)
+    y = q[robot.idx_ae].copy()
+    scale = np.where([robot.desc.joints[g].role == "elastic" for g in robot.idx_ae], 1e-9, 1e-7)
+    for _ in range(max_iter):
+        q, _ = robot.assemble(y, guess=q)
+        r = robot.inverse(q, zero_v, zero_a) - tau
+        if np.max(np.abs(r)) < tol * max(1.0, np.max(np.abs(tau))):
+            return q
+        J = np.zeros((robot.n_ae, robot.n_ae))
+        for k in range(robot.n_ae):
+            d = np.zeros(robot.n_ae)
+            d[k] = scale[k]
+            qp, _ = robot.assemble(y + d, guess=q)
+            qm, _ = robot.assemble(y - d, guess=q)
+            J[:, k] = (robot.inverse(qp, zero_v, zero_a) - robot.inverse(qm, zero_v, zero_a)) / (2 * scale[k])
+        y = y - np.linalg.solve(J, r)
+    raise RuntimeError("static equilibrium: Newton did not converge")
