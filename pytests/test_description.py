@@ -101,16 +101,20 @@ MALFORMED = [
 ]
 
 
-@pytest.mark.parametrize("what,mutate,field,allowed", MALFORMED, ids=[m[0] for m in MALFORMED])
-def test_malformed_description(tmp_path, what, mutate, field, allowed):
+def _expect_error(tmp_path, text, field, allowed):
     path = tmp_path / "bad_robot.toml"
-    path.write_text(mutate(BASE))
+    path.write_text(text)
     with pytest.raises(D.DescriptionError) as e:
         D.load(str(path))
     msg = str(e.value)
     assert msg.startswith(f"{path}: "), msg  # names the file
     assert f": {field}: " in msg, msg  # names the field
     assert allowed in msg, msg  # says what is allowed
+
+
+@pytest.mark.parametrize("what,mutate,field,allowed", MALFORMED, ids=[m[0] for m in MALFORMED])
+def test_malformed_description(tmp_path, what, mutate, field, allowed):
+    _expect_error(tmp_path, mutate(BASE), field, allowed)
 
 
 def test_not_toml(tmp_path):
@@ -222,12 +226,7 @@ PLATFORM_MALFORMED = [
 
 @pytest.mark.parametrize("what,mutate,field,allowed", PLATFORM_MALFORMED, ids=[m[0] for m in PLATFORM_MALFORMED])
 def test_malformed_platform_description(tmp_path, what, mutate, field, allowed):
-    path = tmp_path / "bad_hexa.toml"
-    path.write_text(mutate(PLATFORM_BASE))
-    with pytest.raises(D.DescriptionError) as e:
-        D.load(str(path))
-    msg = str(e.value)
-    assert msg.startswith(f"{path}: ") and f": {field}: " in msg and allowed in msg, msg
+    _expect_error(tmp_path, mutate(PLATFORM_BASE), field, allowed)
 
 
 def test_home_poses_are_away_from_singularities(capsys):
