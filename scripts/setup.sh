@@ -11,6 +11,10 @@ command -v cmake >/dev/null 2>&1 || need+=(cmake)
 command -v arm-none-eabi-gcc >/dev/null 2>&1 || need+=(gcc-arm-none-eabi)
 [ -e /usr/lib/arm-none-eabi/include/stdlib.h ] || need+=(libnewlib-arm-none-eabi)
 command -v python3 >/dev/null 2>&1 || need+=(python3 python3-venv)
+command -v ip >/dev/null 2>&1 || need+=(iproute2)
+command -v unshare >/dev/null 2>&1 || need+=(util-linux)
+# liblcm (from the pinned PyPI lcm) links GLib
+ls /usr/lib/*/libglib-2.0.so.0 /lib/*/libglib-2.0.so.0 >/dev/null 2>&1 || need+=(libglib2.0-0)
 if [ ${#need[@]} -gt 0 ]; then
   echo "setup: installing Debian packages: ${need[*]}"
   SUDO=""

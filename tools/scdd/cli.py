@@ -74,6 +74,33 @@ def _complexity(a):
     complexity.run(out=a.out, time_it=not a.no_time)
 
 
+def _hil(a):
+    from . import hil
+
+    inject = []
+    if a.kill_controller_at is not None:
+        inject.append(("kill_controller", a.kill_controller_at))
+    try:
+        hil.run(a.robot, duration=a.duration, out=a.out, rate=a.rate, trajectory=a.trajectory,
+                watchdog_ms=a.watchdog_ms, inject=inject)
+    except hil.HilError as e:
+        print(f"scdd hil: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _log2csv(a):
+    from . import hil
+
+    try:
+        n = hil.log2csv(a.log, a.out, a.robot)
+    except hil.HilError as e:
+        print(f"scdd log2csv: {e}", file=sys.stderr)
+        return 1
+    print(f"scdd log2csv: {n} states -> {a.out}")
+    return 0
+
+
 def _check(a):
     desc = _description.load(a.robot)
     print(json.dumps({"robot": desc.name, "joints": [j.name for j in desc.joints], "n_t": desc.n_t,
@@ -108,16 +135,30 @@ def main(argv=None):
     x.add_argument("--out", default="docs/complexity.md", help="markdown file (and .json beside it)")
     x.add_argument("--no-time", action="store_true", help="operation counts only, no timing runs")
     x.set_defaults(fn=_complexity)
+    h = sub.add_parser("hil", help="the simulated real-time loop: plant and controller over LCM")
+    h.add_argument("robot", nargs="?", default="five_bar")
+    h.add_argument("--duration", type=float, default=5.0, help="s")
+    h.add_argument("--out", default="out/hil")
+    h.add_argument("--rate", type=float, default=1000.0, help="plant and controller rate, Hz (up to 10000)")
+    h.add_argument("--trajectory", default="reference", choices=["reference", "sines"])
+    h.add_argument("--watchdog-ms", type=float, default=20.0, help="command age that trips safe mode")
+    h.add_argument("--kill-controller-at", type=float, default=None, help="fault injection, s")
+    h.set_defaults(fn=_hil)
+    lg = sub.add_parser("log2csv", help="a run's LCM log as the measured-data CSV")
+    lg.add_argument("log")
+    lg.add_argument("-o", "--out", required=True)
+    lg.add_argument("--robot", default=None, help="default: from hil_config.json beside the log")
+    lg.set_defaults(fn=_log2csv)
     c = sub.add_parser("check", help="validate a robot description")
     c.add_argument("robot")
     c.set_defaults(fn=_check)
     a = ap.parse_args(argv)
     try:
-        a.fn(a)
+        rc = a.fn(a)
     except _description.DescriptionError as e:
         print(f"scdd: {e}", file=sys.stderr)
         return 2
-    return 0
+    return rc or 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,145 @@
+/* scdd example controller: PD on the actuated joints plus the generated rigid inverse dynamics
+ * as feedforward, tracking a trajectory table, over LCM. Written like firmware: the control step
+ * (on_state) allocates nothing and prints nothing; the table is loaded once at start into static
+ * storage. Built per robot with the rigid model's ROBOT_HEADER / ROBOT_PREFIX / ROBOT_UPPER and
+ * the message MSG_PREFIX. */
+#define _POSIX_C_SOURCE 200809L
+#include ROBOT_HEADER
+#include MSG_STATE_HEADER
+#include MSG_COMMAND_HEADER
+
+#include <lcm/lcm.h>
+#include <math.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define CAT_(a, b) a##b
+#define CAT(a, b) CAT_(a, b)
+#define ROBOT(x) CAT(ROBOT_PREFIX, CAT(_, x))
+#define RU(x) CAT(ROBOT_UPPER, CAT(_, x))
+#define MSG(x) CAT(MSG_PREFIX, CAT(_, x))
+#define MAX_SAMPLES 60000
+/* one table row: rigid tree q (NQ), qd (NT), qdd_ae (NAE), desired end effector (3) */
+#define ROW (RU(NQ) + RU(NT) + RU(NAE) + 3)
+
+static volatile sig_atomic_t stop_flag = 0;
+static void on_signal(int s) { (void)s; stop_flag = 1; }
+
+static ROBOT(params) p;
+static ROBOT(options) o;
+static ROBOT(data) d;
+static double table[MAX_SAMPLES * ROW];
+static long n_samples = 0;
+static double dt = 1e-3, kp = 100.0, kd = 2.0;
+static const int idx_a_tree[RU(NA)] = IDX_A_TREE_INIT; /* actuated joints in the rigid tree */
+static MSG(state) st;
+static MSG(command) cmd;
+static unsigned char out_buf[4096];
+static int64_t last_state_seq = -1;
+static long n_lost_states = 0, n_steps = 0, n_id_err = 0, n_decode_err = 0;
+static lcm_t *lcm;
+static double err2 = 0;
+
+/* the control step: one state in, one command out */
+static void on_state(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
+{
+    long i;
+    int k;
+    const double *row;
+    scdd_real tau[RU(NAE)];
+    (void)channel;
+    (void)user;
+    if (MSG(state_decode)(rbuf->data, 0, (int)rbuf->data_size, &st) < 0) {
+        ++n_decode_err;
+        return;
+    }
+    if (last_state_seq >= 0 && st.seq > last_state_seq + 1) {
+        n_lost_states += (long)(st.seq - last_state_seq - 1);
+    }
+    last_state_seq = st.seq;
+    i = (long)floor((double)st.utime * 1e-6 / dt + 0.5);
+    if (i >= n_samples) i = n_samples - 1;
+    if (i < 0) i = 0;
+    row = table + i * ROW;
+    if (ROBOT(inverse)(&p, &o, 17, row, row + RU(NQ), row + RU(NQ) + RU(NT), tau, &d) != SCDD_OK) {
+        ++n_id_err;
+        for (k = 0; k < RU(NAE); ++k) tau[k] = 0;
+    }
+    for (k = 0; k < RU(NA); ++k) {
+        const int j = idx_a_tree[k];
+        cmd.tau[k] = tau[k] + kp * (row[j] - st.q_a[k]) + kd * (row[RU(NQ) + j] - st.qd_a[k]);
+    }
+    {
+        const double *x = row + RU(NQ) + RU(NT) + RU(NAE);
+        double e2 = 0;
+        for (k = 0; k < 3; ++k) e2 += (x[k] - st.tip[k]) * (x[k] - st.tip[k]);
+        err2 += e2;
+    }
+    cmd.utime = st.utime;
+    cmd.seq = n_steps++;
+    {
+        int len = MSG(command_encode)(out_buf, 0, (int)sizeof(out_buf), &cmd);
+        if (len > 0) lcm_publish(lcm, CHANNEL_COMMAND, out_buf, len);
+    }
+}
+
+int main(int argc, char **argv)
+{
+    const char *table_file = NULL, *stats_file = "controller_stats.json";
+    int i;
+    for (i = 1; i + 1 < argc; i += 2) {
+        if (!strcmp(argv[i], "--table")) table_file = argv[i + 1];
+        else if (!strcmp(argv[i], "--dt")) dt = atof(argv[i + 1]);
+        else if (!strcmp(argv[i], "--kp")) kp = atof(argv[i + 1]);
+        else if (!strcmp(argv[i], "--kd")) kd = atof(argv[i + 1]);
+        else if (!strcmp(argv[i], "--stats")) stats_file = argv[i + 1];
+        else {
+            fprintf(stderr, "controller: unknown option %s\n", argv[i]);
+            return 2;
+        }
+    }
+    if (!table_file) {
+        fprintf(stderr, "controller: --table FILE is required\n");
+        return 2;
+    }
+    {
+        FILE *f = fopen(table_file, "rb");
+        size_t got;
+        if (!f) {
+            fprintf(stderr, "controller: cannot open %s\n", table_file);
+            return 2;
+        }
+        got = fread(table, sizeof(double), (size_t)MAX_SAMPLES * ROW, f);
+        fclose(f);
+        n_samples = (long)(got / ROW);
+        if (n_samples < 1 || got % ROW) {
+            fprintf(stderr, "controller: %s holds %zu doubles, not rows of %d\n", table_file, got, ROW);
+            return 2;
+        }
+    }
+    ROBOT(default_params)(&p);
+    ROBOT(default_options)(&o, 0);
+    lcm = lcm_create(NULL);
+    if (!lcm) {
+        fprintf(stderr, "controller: lcm_create failed\n");
+        return 1;
+    }
+    lcm_subscribe(lcm, CHANNEL_STATE, on_state, NULL);
+    signal(SIGTERM, on_signal);
+    signal(SIGINT, on_signal);
+    while (!stop_flag) {
+        lcm_handle_timeout(lcm, 100);
+    }
+    lcm_destroy(lcm);
+    {
+        FILE *f = fopen(stats_file, "w");
+        if (!f) return 1;
+        fprintf(f, "{\"steps\": %ld, \"lost_states\": %ld, \"inverse_errors\": %ld, \"decode_errors\": %ld, "
+                   "\"tracking_error_rms\": %.9g}\n",
+                n_steps, n_lost_states, n_id_err, n_decode_err, n_steps ? sqrt(err2 / n_steps) : 0.0);
+        fclose(f);
+    }
+    return 0;
+}

@@ -1,0 +1,270 @@
+/* scdd plant: the generated dynamics of one robot as a real-time process over LCM.
+ *
+ * Every tick (absolute deadlines, CLOCK_MONOTONIC) it takes the newest valid command, integrates
+ * the elastic model (SCDD exact, RK4, substeps) and publishes the measured state. A command older
+ * than the watchdog limit puts it in safe mode (zero torque, flag set) until fresh commands come;
+ * commands with NaN/inf or out-of-limit torques are rejected and counted; undecodable messages
+ * are counted and ignored. No allocation and no stdio in the tick: messages are encoded into and
+ * decoded from static buffers, statistics go to static arrays, printed once at exit.
+ *
+ * Built per robot with ROBOT_HEADER, ROBOT_PREFIX, ROBOT_UPPER and MSG_PREFIX defined. */
+#define _POSIX_C_SOURCE 200809L
+#include ROBOT_HEADER
+#include MSG_STATE_HEADER
+#include MSG_COMMAND_HEADER
+
+#include <lcm/lcm.h>
+#include <math.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#define CAT_(a, b) a##b
+#define CAT(a, b) CAT_(a, b)
+#define ROBOT(x) CAT(ROBOT_PREFIX, CAT(_, x))
+#define RU(x) CAT(ROBOT_UPPER, CAT(_, x))
+#define MSG(x) CAT(MSG_PREFIX, CAT(_, x))
+
+#define STATUS_SAFE 1      /* watchdog: no fresh command, zero torque */
+#define STATUS_REJECTED 2  /* the last command was rejected */
+#define STATUS_DYN_ERROR 4 /* the dynamics returned an error: state held */
+#define MAX_TICKS (1 << 20)
+
+static volatile sig_atomic_t stop_flag = 0;
+static void on_signal(int s) { (void)s; stop_flag = 1; }
+
+static ROBOT(params) p;
+static ROBOT(options) o;
+static ROBOT(data) d;
+static scdd_real q[RU(NQ)], qd[RU(NT)], tau[RU(NAE)], cmd_tau[RU(NA)];
+static const int idx_a_pos[RU(NA)] = IDX_A_POS_INIT; /* position of each actuated input in tau */
+static const int idx_a_tree[RU(NA)] = IDX_A_TREE_INIT;
+static const int idx_axial[RU(NCH)] = IDX_AXIAL_INIT;
+
+static MSG(state) st;
+static MSG(command) cmd;
+static unsigned char out_buf[4096], in_copy[4096];
+static int64_t last_cmd_seq = -1, cmd_time_ns = -1;
+static long n_rejected = 0, n_decode_err = 0, n_lost_cmd = 0, n_trips = 0, n_accepted = 0, n_misses = 0;
+static long n_dyn_err = 0;
+static double tau_limit = 50.0;
+static int64_t now_ns_v;
+static float period_us[MAX_TICKS], compute_us[MAX_TICKS];
+
+static int64_t now_ns(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (int64_t)t.tv_sec * 1000000000LL + t.tv_nsec;
+}
+
+static void on_command(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
+{
+    int k, ok = 1;
+    (void)channel;
+    (void)user;
+    if (rbuf->data_size > (int)sizeof(in_copy) ||
+        MSG(command_decode)(rbuf->data, 0, (int)rbuf->data_size, &cmd) < 0) {
+        ++n_decode_err;
+        return;
+    }
+    for (k = 0; k < RU(NA); ++k) {
+        if (!isfinite(cmd.tau[k]) || fabs(cmd.tau[k]) > tau_limit) {
+            ok = 0;
+        }
+    }
+    if (!ok) {
+        ++n_rejected;
+        st.status |= STATUS_REJECTED;
+        return;
+    }
+    if (last_cmd_seq >= 0 && cmd.seq > last_cmd_seq + 1) {
+        n_lost_cmd += (long)(cmd.seq - last_cmd_seq - 1);
+    }
+    if (cmd.seq <= last_cmd_seq) { /* replayed or old: not newer than what we have */
+        ++n_rejected;
+        return;
+    }
+    last_cmd_seq = cmd.seq;
+    cmd_time_ns = now_ns_v;
+    for (k = 0; k < RU(NA); ++k) {
+        cmd_tau[k] = cmd.tau[k];
+    }
+    st.status &= ~STATUS_REJECTED;
+    ++n_accepted;
+}
+
+static int load_doubles(const char *path, scdd_real *x, int n)
+{
+    FILE *f = fopen(path, "rb");
+    int ok;
+    if (!f) {
+        return -1;
+    }
+    ok = (int)fread(x, sizeof(double), (size_t)n, f) == n;
+    fclose(f);
+    return ok ? 0 : -1;
+}
+
+static int cmpf(const void *a, const void *b)
+{
+    float x = *(const float *)a, y = *(const float *)b;
+    return (x > y) - (x < y);
+}
+
+static void pct(float *v, long n, const char *name, FILE *f)
+{
+    if (n <= 0) {
+        fprintf(f, "\"%s\": {\"p50\": 0, \"p99\": 0, \"max\": 0}", name);
+        return;
+    }
+    qsort(v, (size_t)n, sizeof v[0], cmpf);
+    fprintf(f, "\"%s\": {\"p50\": %.3f, \"p99\": %.3f, \"max\": %.3f}", name, v[n / 2], v[(n * 99) / 100], v[n - 1]);
+}
+
+int main(int argc, char **argv)
+{
+    double rate = 1000.0, watchdog_ms = 20.0;
+    int substeps = 10, k, s, i;
+    const char *q0_file = NULL, *stats_file = "plant_stats.json";
+    lcm_t *lcm;
+    int64_t period, next, prev = 0;
+    long tick = 0;
+    struct pollfd pfd;
+    for (i = 1; i + 1 < argc; i += 2) {
+        if (!strcmp(argv[i], "--rate")) rate = atof(argv[i + 1]);
+        else if (!strcmp(argv[i], "--substeps")) substeps = atoi(argv[i + 1]);
+        else if (!strcmp(argv[i], "--watchdog-ms")) watchdog_ms = atof(argv[i + 1]);
+        else if (!strcmp(argv[i], "--tau-limit")) tau_limit = atof(argv[i + 1]);
+        else if (!strcmp(argv[i], "--q0")) q0_file = argv[i + 1];
+        else if (!strcmp(argv[i], "--stats")) stats_file = argv[i + 1];
+        else {
+            fprintf(stderr, "plant: unknown option %s\n", argv[i]);
+            return 2;
+        }
+    }
+    if (!(rate > 0) || rate > 20000 || substeps < 1) {
+        fprintf(stderr, "plant: rate must be in (0, 20000] Hz and substeps >= 1\n");
+        return 2;
+    }
+    ROBOT(default_params)(&p);
+    ROBOT(default_options)(&o, 1.0 / (rate * substeps));
+    {
+        static const scdd_real home[RU(NQ)] = RU(HOME_Q);
+        for (k = 0; k < RU(NQ); ++k) q[k] = home[k];
+    }
+    if (q0_file && load_doubles(q0_file, q, RU(NQ)) != 0) {
+        fprintf(stderr, "plant: cannot read %d doubles from %s\n", RU(NQ), q0_file);
+        return 2;
+    }
+    for (k = 0; k < RU(NT); ++k) qd[k] = 0;
+    for (k = 0; k < RU(NAE); ++k) tau[k] = 0;
+    lcm = lcm_create(NULL);
+    if (!lcm) {
+        fprintf(stderr, "plant: lcm_create failed\n");
+        return 1;
+    }
+    lcm_subscribe(lcm, CHANNEL_COMMAND, on_command, NULL);
+    signal(SIGTERM, on_signal);
+    signal(SIGINT, on_signal);
+    pfd.fd = lcm_get_fileno(lcm);
+    pfd.events = POLLIN;
+    period = (int64_t)(1e9 / rate);
+    next = now_ns();
+    while (!stop_flag) {
+        struct timespec ts;
+        int64_t start, late;
+        next += period;
+        ts.tv_sec = (time_t)(next / 1000000000LL);
+        ts.tv_nsec = (long)(next % 1000000000LL);
+        while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) != 0 && !stop_flag) {
+        }
+        start = now_ns();
+        now_ns_v = start;
+        late = start - next;
+        if (late > period) {
+            /* the process was held up past the next deadline: count the deadlines missed and
+             * realign, instead of catching up with a burst of back-to-back ticks (simulated
+             * time is the tick count, so the plant runs slower than real time meanwhile) */
+            const int64_t missed = late / period;
+            n_misses += (long)missed;
+            next += missed * period;
+        }
+        if (tick > 0 && tick < MAX_TICKS) {
+            period_us[tick - 1] = (float)((start - prev) * 1e-3);
+        }
+        prev = start;
+        /* newest commands: drain the socket without blocking */
+        while (poll(&pfd, 1, 0) > 0 && (pfd.revents & POLLIN)) {
+            lcm_handle(lcm);
+        }
+        /* watchdog */
+        if (cmd_time_ns < 0 || start - cmd_time_ns > (int64_t)(watchdog_ms * 1e6)) {
+            if (!(st.status & STATUS_SAFE) && cmd_time_ns >= 0) {
+                ++n_trips;
+            }
+            st.status |= STATUS_SAFE;
+            for (k = 0; k < RU(NAE); ++k) tau[k] = 0;
+        } else {
+            st.status &= ~STATUS_SAFE;
+            for (k = 0; k < RU(NA); ++k) tau[idx_a_pos[k]] = cmd_tau[k];
+        }
+        for (s = 0; s < substeps; ++s) {
+            if (ROBOT(step)(&p, &o, SCDD_METHOD_SCDD, SCDD_INTEGRATOR_RK4, 1.0 / (rate * substeps), tau, tau,
+                            q, qd, &d) != SCDD_OK) {
+                st.status |= STATUS_DYN_ERROR;
+                ++n_dyn_err;
+                break;
+            }
+        }
+        /* the measured state, stamped with the simulated time (ticks x period): after a late
+         * tick the loop catches up, and the controller must see the plant's own time */
+        st.utime = (int64_t)((double)(tick + 1) * 1e6 / rate);
+        st.seq = tick;
+        for (k = 0; k < RU(NA); ++k) {
+            st.q_a[k] = q[idx_a_tree[k]];
+            st.qd_a[k] = qd[idx_a_tree[k]];
+            st.tau_cmd[k] = (st.status & STATUS_SAFE) ? 0.0 : cmd_tau[k];
+        }
+        st.cmd_seq = last_cmd_seq;
+        {
+            scdd_real e[RU(NC)], ed[RU(NC)], nrm = 0;
+            ROBOT(closure)(&p, q, qd, e, ed, &d);
+            for (k = 0; k < RU(NC); ++k) nrm += e[k] * e[k];
+            st.closure_error = sqrt(nrm);
+        }
+#if RU(DX) > 0
+        for (k = 0; k < 3; ++k) st.tip[k] = q[RU(NJ) + k];
+#else
+        for (k = 0; k < 3; ++k) st.tip[k] = d.tip[0][k];
+#endif
+        for (k = 0; k < RU(NCH); ++k) st.arm_force[k] = p.stiffness[idx_axial[k]] * q[idx_axial[k]];
+        st.compute_us = (double)(now_ns() - start) * 1e-3;
+        if (tick < MAX_TICKS) compute_us[tick] = (float)st.compute_us;
+        {
+            int len = MSG(state_encode)(out_buf, 0, (int)sizeof(out_buf), &st);
+            if (len > 0) lcm_publish(lcm, CHANNEL_STATE, out_buf, len);
+        }
+        ++tick;
+    }
+    lcm_destroy(lcm);
+    {
+        FILE *f = fopen(stats_file, "w");
+        long n = tick < MAX_TICKS ? tick : MAX_TICKS;
+        if (!f) return 1;
+        fprintf(f, "{\"ticks\": %ld, \"deadline_misses\": %ld, \"rejected_commands\": %ld, "
+                   "\"decode_errors\": %ld, \"lost_commands\": %ld, \"watchdog_trips\": %ld, "
+                   "\"accepted_commands\": %ld, \"dynamics_errors\": %ld, \"rate_hz\": %.3f, \"substeps\": %d, ",
+                tick, n_misses, n_rejected, n_decode_err, n_lost_cmd, n_trips, n_accepted, n_dyn_err, rate, substeps);
+        for (k = 0; k < n - 1; ++k) period_us[k] = (float)fabs(period_us[k] - 1e6 / rate);
+        pct(period_us, n > 1 ? n - 1 : 0, "period_jitter_us", f);
+        fprintf(f, ", ");
+        pct(compute_us, n, "compute_us", f);
+        fprintf(f, "}\n");
+        fclose(f);
+    }
+    return 0;
+}
