@@ -64,3 +64,50 @@ if(SCDD_BUILD_TESTS)
     add_test(NAME consistency_${robot} COMMAND test_consistency_${robot})
   endforeach()
 endif()
+
+# the simulated real-time loop (firmware_sim/): plant and controller per robot, over LCM.
+# LCM comes from the pinned PyPI package: -DCMAKE_PREFIX_PATH=<venv site-packages>
+option(SCDD_WITH_LCM "build the LCM plant and controller of firmware_sim/" OFF)
+if(SCDD_WITH_LCM)
+  find_package(lcm REQUIRED)
+  foreach(robot IN LISTS SCDD_ROBOTS)
+    string(TOUPPER ${robot} upper)
+    set(gen ${CMAKE_CURRENT_BINARY_DIR}/gen/${robot})
+    set(rgen ${CMAKE_CURRENT_BINARY_DIR}/gen/${robot}_rigid)
+    set(hil ${CMAKE_CURRENT_BINARY_DIR}/hil/${robot})
+    set(rsrcs)
+    foreach(part chains common scdd dense inverse sim)
+      list(APPEND rsrcs ${rgen}/${robot}_rigid_${part}.c)
+    endforeach()
+    add_custom_command(
+      OUTPUT ${rsrcs} ${rgen}/${robot}_rigid.h
+      COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/tools
+              ${Python3_EXECUTABLE} -m scdd gen ${CMAKE_CURRENT_SOURCE_DIR}/robots/${robot}.toml --rigid -o ${rgen}
+      DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
+      COMMENT "scdd gen --rigid ${robot}")
+    add_library(scdd_${robot}_rigid STATIC ${rsrcs})
+    target_include_directories(scdd_${robot}_rigid PUBLIC ${rgen})
+    target_compile_options(scdd_${robot}_rigid PRIVATE ${SCDD_WARNINGS})
+    target_link_libraries(scdd_${robot}_rigid PUBLIC scdd)
+    set(msgs ${hil}/scdd_msgs_${robot}_state.c ${hil}/scdd_msgs_${robot}_command.c)
+    add_custom_command(
+      OUTPUT ${msgs} ${hil}/${robot}_hil.h
+      COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/tools
+              ${Python3_EXECUTABLE} -m scdd hilgen ${CMAKE_CURRENT_SOURCE_DIR}/robots/${robot}.toml -o ${hil}
+      COMMAND lcm-gen -c --c-cpath ${hil} --c-hpath ${hil} ${hil}/${robot}.lcm
+      DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
+      COMMENT "lcm types of ${robot}")
+    foreach(prog plant controller)
+      add_executable(${prog}_${robot} firmware_sim/${prog}.c ${msgs})
+      target_include_directories(${prog}_${robot} PRIVATE ${hil})
+      target_compile_definitions(${prog}_${robot} PRIVATE HIL_HEADER="${robot}_hil.h")
+      target_compile_options(${prog}_${robot} PRIVATE -Wall -Wextra -Werror)
+    endforeach()
+    target_compile_definitions(plant_${robot} PRIVATE ROBOT_HEADER="${robot}.h" ROBOT_PREFIX=${robot}
+                               ROBOT_UPPER=${upper})
+    target_link_libraries(plant_${robot} PRIVATE scdd_${robot} lcm m)
+    target_compile_definitions(controller_${robot} PRIVATE ROBOT_HEADER="${robot}_rigid.h"
+                               ROBOT_PREFIX=${robot}_rigid ROBOT_UPPER=${upper}_RIGID)
+    target_link_libraries(controller_${robot} PRIVATE scdd_${robot}_rigid lcm m)
+  endforeach()
+endif()

@@ -2,8 +2,9 @@
  * as feedforward, tracking a trajectory table, over LCM. Written like firmware: the control step
  * (on_state) allocates nothing and prints nothing; the table is loaded once at start into static
  * storage. Built per robot with the rigid model's ROBOT_HEADER / ROBOT_PREFIX / ROBOT_UPPER and
- * the message MSG_PREFIX. */
+ * HIL_HEADER of scdd hilgen. */
 #define _POSIX_C_SOURCE 200809L
+#include HIL_HEADER
 #include ROBOT_HEADER
 #include MSG_STATE_HEADER
 #include MSG_COMMAND_HEADER
@@ -33,7 +34,7 @@ static ROBOT(data) d;
 static double table[MAX_SAMPLES * ROW];
 static long n_samples = 0;
 static double dt = 1e-3, kp = 100.0, kd = 2.0;
-static const int idx_a_tree[RU(NA)] = IDX_A_TREE_INIT; /* actuated joints in the rigid tree */
+static const int idx_a_tree[RU(NA)] = IDX_A_TREE_RIGID_INIT; /* actuated joints in the rigid tree */
 static MSG(state) st;
 static MSG(command) cmd;
 static unsigned char out_buf[4096];

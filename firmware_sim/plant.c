@@ -7,8 +7,9 @@
  * are counted and ignored. No allocation and no stdio in the tick: messages are encoded into and
  * decoded from static buffers, statistics go to static arrays, printed once at exit.
  *
- * Built per robot with ROBOT_HEADER, ROBOT_PREFIX, ROBOT_UPPER and MSG_PREFIX defined. */
+ * Built per robot with HIL_HEADER (scdd hilgen), ROBOT_HEADER, ROBOT_PREFIX and ROBOT_UPPER. */
 #define _POSIX_C_SOURCE 200809L
+#include HIL_HEADER
 #include ROBOT_HEADER
 #include MSG_STATE_HEADER
 #include MSG_COMMAND_HEADER

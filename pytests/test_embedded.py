@@ -95,14 +95,17 @@ def test_cmake_build_and_c_tests(tmp_path):
     import sys
 
     from scdd.build import REPO
+    from scdd.hil import lcm_root
 
     b = tmp_path / "cmake"
-    subprocess.run(["cmake", "-S", str(REPO), "-B", str(b), f"-DPython3_EXECUTABLE={sys.executable}"],
-                   check=True, capture_output=True)
+    subprocess.run(["cmake", "-S", str(REPO), "-B", str(b), f"-DPython3_EXECUTABLE={sys.executable}",
+                    "-DSCDD_WITH_LCM=ON", f"-DCMAKE_PREFIX_PATH={lcm_root()}"], check=True, capture_output=True)
     r = subprocess.run(["cmake", "--build", str(b), "-j2"], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     for robot in ("five_bar", "triglide", "hexa"):
         assert (b / "gen" / robot / f"{robot}.h").is_file()
+        # find_package(lcm): the loop's plant and controller build too
+        assert (b / f"plant_{robot}").is_file() and (b / f"controller_{robot}").is_file()
     assert not list((REPO / "robots").glob("*.c")), "nothing generated in the source tree"
     r = subprocess.run(["ctest", "--test-dir", str(b), "--output-on-failure"], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout[-3000:]

@@ -89,6 +89,13 @@ def _hil(a):
     return 0
 
 
+def _hilgen(a):
+    from . import hil
+
+    hil.write_sources(_description.load(a.robot), a.out)
+    print(f"scdd hilgen: {a.out}")
+
+
 def _log2csv(a):
     from . import hil
 
@@ -144,6 +151,10 @@ def main(argv=None):
     h.add_argument("--watchdog-ms", type=float, default=20.0, help="command age that trips safe mode")
     h.add_argument("--kill-controller-at", type=float, default=None, help="fault injection, s")
     h.set_defaults(fn=_hil)
+    hg = sub.add_parser("hilgen", help="the loop's LCM types and configuration header for a robot")
+    hg.add_argument("robot")
+    hg.add_argument("-o", "--out", required=True)
+    hg.set_defaults(fn=_hilgen)
     lg = sub.add_parser("log2csv", help="a run's LCM log as the measured-data CSV")
     lg.add_argument("log")
     lg.add_argument("-o", "--out", required=True)
