@@ -4,29 +4,11 @@
  * storage. Built per robot with the rigid model's ROBOT_HEADER / ROBOT_PREFIX / ROBOT_UPPER and
  * HIL_HEADER of scdd hilgen. */
 #define _POSIX_C_SOURCE 200809L
-#include HIL_HEADER
-#include ROBOT_HEADER
-#include MSG_STATE_HEADER
-#include MSG_COMMAND_HEADER
+#include "hil_common.h"
 
-#include <lcm/lcm.h>
-#include <math.h>
-#include <signal.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-
-#define CAT_(a, b) a##b
-#define CAT(a, b) CAT_(a, b)
-#define ROBOT(x) CAT(ROBOT_PREFIX, CAT(_, x))
-#define RU(x) CAT(ROBOT_UPPER, CAT(_, x))
-#define MSG(x) CAT(MSG_PREFIX, CAT(_, x))
 #define MAX_SAMPLES 60000
 /* one table row: rigid tree q (NQ), qd (NT), qdd_ae (NAE), desired end effector (3) */
 #define ROW (RU(NQ) + RU(NT) + RU(NAE) + 3)
-
-static volatile sig_atomic_t stop_flag = 0;
-static void on_signal(int s) { (void)s; stop_flag = 1; }
 
 static ROBOT(params) p;
 static ROBOT(options) o;

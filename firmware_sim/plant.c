@@ -9,33 +9,15 @@
  *
  * Built per robot with HIL_HEADER (scdd hilgen), ROBOT_HEADER, ROBOT_PREFIX and ROBOT_UPPER. */
 #define _POSIX_C_SOURCE 200809L
-#include HIL_HEADER
-#include ROBOT_HEADER
-#include MSG_STATE_HEADER
-#include MSG_COMMAND_HEADER
-
-#include <lcm/lcm.h>
-#include <math.h>
 #include <poll.h>
-#include <signal.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
 #include <time.h>
 
-#define CAT_(a, b) a##b
-#define CAT(a, b) CAT_(a, b)
-#define ROBOT(x) CAT(ROBOT_PREFIX, CAT(_, x))
-#define RU(x) CAT(ROBOT_UPPER, CAT(_, x))
-#define MSG(x) CAT(MSG_PREFIX, CAT(_, x))
+#include "hil_common.h"
 
 #define STATUS_SAFE 1      /* watchdog: no fresh command, zero torque */
 #define STATUS_REJECTED 2  /* the last command was rejected */
 #define STATUS_DYN_ERROR 4 /* the dynamics returned an error: state held */
 #define MAX_TICKS (1 << 20)
-
-static volatile sig_atomic_t stop_flag = 0;
-static void on_signal(int s) { (void)s; stop_flag = 1; }
 
 static ROBOT(params) p;
 static ROBOT(options) o;

@@ -116,7 +116,7 @@ def _key(*parts) -> str:
     h = hashlib.sha256()
     for p in parts:
         h.update(p if isinstance(p, bytes) else str(p).encode())
-    for f in [FW / "plant.c", FW / "controller.c", Path(__file__)]:
+    for f in [FW / "plant.c", FW / "controller.c", FW / "hil_common.h", Path(__file__)]:
         h.update(f.read_bytes())
     h.update(codegen.generator_fingerprint().encode())
     for f in LIB_SOURCES:
