@@ -6,7 +6,7 @@
 #define _POSIX_C_SOURCE 200809L
 #include "hil_common.h"
 
-#define MAX_SAMPLES 60000
+#define MAX_SAMPLES 120000
 /* one table row: rigid tree q (NQ), qd (NT), qdd_ae (NAE), desired end effector (3) */
 #define ROW (RU(NQ) + RU(NT) + RU(NAE) + 3)
 
@@ -42,14 +42,17 @@ static void on_state(const lcm_recv_buf_t *rbuf, const char *channel, void *user
         n_lost_states += (long)(st.seq - last_state_seq - 1);
     }
     last_state_seq = st.seq;
-    i = (long)floor((double)st.utime * 1e-6 / dt + 0.5);
-    if (i >= n_samples) i = n_samples - 1;
+    /* the table holds two rows per tick: the desired state at the state's time (PD), and at the
+     * middle of the next tick, over which the plant holds this command (feedforward) */
+    i = 2 * (long)floor((double)st.utime * 1e-6 / dt + 0.5);
+    if (i + 1 >= n_samples) i = n_samples - 2;
     if (i < 0) i = 0;
-    row = table + i * ROW;
+    row = table + (i + 1) * ROW;
     if (ROBOT(inverse)(&p, &o, 17, row, row + RU(NQ), row + RU(NQ) + RU(NT), tau, &d) != SCDD_OK) {
         ++n_id_err;
         for (k = 0; k < RU(NAE); ++k) tau[k] = 0;
     }
+    row = table + i * ROW;
     for (k = 0; k < RU(NA); ++k) {
         const int j = idx_a_tree[k];
         cmd.tau[k] = tau[k] + kp * (row[j] - st.q_a[k]) + kd * (row[RU(NQ) + j] - st.qd_a[k]);
@@ -97,7 +100,7 @@ int main(int argc, char **argv)
         got = fread(table, sizeof(double), (size_t)MAX_SAMPLES * ROW, f);
         fclose(f);
         n_samples = (long)(got / ROW);
-        if (n_samples < 1 || got % ROW) {
+        if (n_samples < 2 || got % ROW) {
             fprintf(stderr, "controller: %s holds %zu doubles, not rows of %d\n", table_file, got, ROW);
             return 2;
         }

@@ -219,7 +219,8 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     folder, plant, ctrl, pydir = build(robot_name)
-    table, rigid = trajectory_table(robot_name, duration + 0.5, rate, trajectory)
+    # two rows per tick: at the state's time (PD) and half a tick later (feedforward, see controller.c)
+    table, rigid = trajectory_table(robot_name, duration + 0.5, 2 * rate, trajectory)
     table.astype("<f8").tofile(out / "trajectory.bin")
     elastic = Robot(desc)
     tau0 = rigid.inverse(table[0, :rigid.n_q], table[0, rigid.n_q:rigid.n_q + rigid.n_v], table[0, rigid.n_q + rigid.n_v:rigid.n_q + rigid.n_v + rigid.n_ae])
@@ -370,7 +371,7 @@ def _plots(out, desc, pydir, table, rate):
         return
     t = np.array([s.utime for s in states]) * 1e-6
     tip = np.array([s.tip for s in states])
-    k = np.clip(np.round(t * rate).astype(int), 0, len(table) - 1)
+    k = np.clip(2 * np.round(t * rate).astype(int), 0, len(table) - 1)
     des = table[k, -3:]
     err = np.linalg.norm(tip - des, axis=1)
     fig, axs = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
