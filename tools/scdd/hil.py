@@ -228,8 +228,13 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     q0.astype("<f8").tofile(out / "q0.bin")
     sub = substeps_for(elastic, rate)
     kp, kd = GAINS.get(desc.name, (100.0, 2.0))
+    # torque limit of the plant: ten times the largest feedforward of the move (at least 50 N m or N)
+    nq, nv, na = rigid.n_q, rigid.n_v, rigid.n_ae
+    ff = [rigid.inverse(r[:nq], r[nq:nq + nv], r[nq + nv:nq + nv + na]) for r in table[::20]]
+    tau_limit = max(50.0, 10.0 * float(np.abs(ff).max()))
     cfg = dict(duration=duration, out=str(out.resolve()), logger=str(lcm_root() / "bin" / "lcm-logger"),
                plant=[str(plant), "--rate", str(rate), "--substeps", str(sub), "--watchdog-ms", str(watchdog_ms),
+                      "--tau-limit", repr(tau_limit),
                       "--q0", str((out / "q0.bin").resolve()), "--stats", str((out / "plant_stats.json").resolve())],
                controller=[str(ctrl), "--table", str((out / "trajectory.bin").resolve()), "--dt", str(1.0 / rate),
                            "--kp", str(kp), "--kd", str(kd), "--stats", str((out / "controller_stats.json").resolve())],
@@ -243,6 +248,7 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     if r.returncode != 0:
         raise HilError(f"the loop failed (exit {r.returncode}):\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
     metrics = _metrics(out, desc, rate, sub, pydir)
+    metrics["tau_limit"] = tau_limit
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     _plots(out, desc, pydir, table, rate)
     if not quiet:
@@ -273,8 +279,11 @@ def _inner(cfg_path):
     procs["logger"] = subprocess.Popen([cfg["logger"], "-f", str(out / "run.lcmlog")],
                                        stdout=logs["logger"], stderr=logs["logger"])
     time.sleep(0.3)
-    procs["plant"] = subprocess.Popen(cfg["plant"], stdout=logs["plant"], stderr=logs["plant"])
+    # the controller first, so that it answers the plant's first state (a platform robot in safe
+    # mode, zero torque, falls under gravity)
     procs["controller"] = subprocess.Popen(cfg["controller"], stdout=logs["controller"], stderr=logs["controller"])
+    time.sleep(0.3)
+    procs["plant"] = subprocess.Popen(cfg["plant"], stdout=logs["plant"], stderr=logs["plant"])
     t0 = time.monotonic()
     events = sorted(cfg["inject"], key=lambda e: e[1])
     lc = None
