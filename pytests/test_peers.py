@@ -45,3 +45,50 @@ def test_pinocchio_check_can_fail(robot):
     ours = robot.forward(q, qd, tau)
     theirs = peers.pinocchio_forward(robot, pm, q, qd, tau)
     assert np.linalg.norm(ours - theirs) / np.linalg.norm(ours) > 1e-4
+
+
+# MuJoCo enforces the closures as soft constraints: with impedance 0.9999 and a time constant
+# of two 1e-5 s steps (peers.MJ_SOLIMP, MJ_SOLREF) its constraint forces differ from the exact ones
+# by about 1e-4 relative, plus the tiny masses and inertias it needs on massless or axially thin
+# bodies (peers.MJ_MIN_*). Measured: 1e-6 to 2e-4 relative. Bound: 1e-3.
+MJ_REL = 1e-3
+
+
+def test_accelerations_agree_with_mujoco(case):
+    mujoco = pytest.importorskip("mujoco")
+    r = case
+    m = mujoco.MjModel.from_xml_string(peers.mjcf(r.desc))
+    assert m.nq == r.n_q and m.nv == r.n_v and m.nu == len(r.idx_a) and m.neq == len(r.desc.closure.chains) - (r.desc.platform is None)
+    rng = np.random.default_rng(63)
+    worst = 0.0
+    for _ in range(5):
+        q, qd = random_state(r, rng)
+        tau = random_inputs(r, rng)
+        ours = r.forward(q, qd, tau, method="scdd")
+        theirs = peers.mujoco_forward(r, m, q, qd, tau)
+        worst = max(worst, np.linalg.norm(ours - theirs) / np.linalg.norm(ours))
+    print(f"{r.desc.name}: max relative difference to MuJoCo mj_forward: {worst:.2e}")
+    assert worst < MJ_REL
+
+
+def test_short_simulation_agrees_with_pinocchio_stepping(robot):
+    """A 20 ms trajectory: scdd's RK4 loop against RK4 on Pinocchio's accelerations (same step)."""
+    r = robot
+    pm = peers.pinocchio_model(r.desc)
+    q0, qd0 = random_state(r, np.random.default_rng(64))
+    tau = random_inputs(r, np.random.default_rng(65))
+    h, n = 1e-5, 2000
+    _, Q, QD = r.simulate(q0, qd0, tau, h, n, method="scdd", stride=n)
+    q, v = q0.copy(), qd0.copy()
+    f = lambda q, v: peers.pinocchio_forward(r, pm, q, v, tau)  # noqa: E731
+    for _ in range(n):
+        a1 = f(q, v)
+        a2 = f(q + h / 2 * v, v + h / 2 * a1)
+        a3 = f(q + h / 2 * (v + h / 2 * a1), v + h / 2 * a2)
+        a4 = f(q + h * (v + h / 2 * a2), v + h * a3)
+        q = q + h * v + h * h / 6 * (a1 + a2 + a3)
+        v = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+    # the same RK4 formulas (written here in Runge-Kutta-Nystrom form) on accelerations that agree
+    # to ~1e-15: the trajectories differ by round-off carried through 2000 steps of a lightly damped
+    # 600 Hz mode; 1e-8 rad (m) and 1e-5 rad/s (m/s) leave a wide margin above it
+    assert np.abs(Q[-1] - q).max() < 1e-8 and np.abs(QD[-1] - v).max() < 1e-5

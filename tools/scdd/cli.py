@@ -108,6 +108,18 @@ def _log2csv(a):
     return 0
 
 
+def _export(a):
+    from . import peers
+
+    desc = _description.load(a.robot)
+    if a.n_ek != 1:
+        desc = desc.with_elastic_dof(a.n_ek)
+    from pathlib import Path
+
+    Path(a.mjcf).write_text(peers.mjcf(desc))
+    print(f"scdd export: {desc.name} -> {a.mjcf} (MuJoCo XML; python -m mujoco.viewer --mjcf {a.mjcf})")
+
+
 def _check(a):
     desc = _description.load(a.robot)
     print(json.dumps({"robot": desc.name, "joints": [j.name for j in desc.joints], "n_t": desc.n_t,
@@ -160,6 +172,11 @@ def main(argv=None):
     lg.add_argument("-o", "--out", required=True)
     lg.add_argument("--robot", default=None, help="default: from hil_config.json beside the log")
     lg.set_defaults(fn=_log2csv)
+    ex = sub.add_parser("export", help="the robot for a peer: MuJoCo XML")
+    ex.add_argument("robot")
+    ex.add_argument("--mjcf", required=True, help="output file")
+    ex.add_argument("--n-ek", type=int, default=1)
+    ex.set_defaults(fn=_export)
     c = sub.add_parser("check", help="validate a robot description")
     c.add_argument("robot")
     c.set_defaults(fn=_check)

@@ -105,3 +105,132 @@ def pinocchio_forward(robot, pin_model, q, qd, tau):
         else:
             out[nj:] = ddq[nj:]
     return out
+
+
+# --------------------------------------------------------------------------------------------
+# MuJoCo
+
+# MuJoCo refuses moving bodies without mass or with a zero principal moment: such bodies get
+# these (a thin rod's axial moment, a massless connector, a point mass); the effect on the
+# dynamics is far below the soft-constraint error the comparison allows
+MJ_MIN_MASS = 1e-9
+MJ_MIN_INERTIA = 1e-12
+# stiff soft constraints: impedance as close to 1 as MuJoCo accepts, time constant of a few steps
+MJ_SOLIMP = "0.9999 0.9999 0.001 0.5 2"
+MJ_SOLREF = "0.00002 1"
+
+
+def _fmt(v):
+    return " ".join(repr(float(x)) for x in v)
+
+
+def _quat_wxyz(R):
+    w = np.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
+    x = np.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2
+    y = np.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2
+    z = np.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2
+    x = np.copysign(x, R[2, 1] - R[1, 2])
+    y = np.copysign(y, R[0, 2] - R[2, 0])
+    z = np.copysign(z, R[1, 0] - R[0, 1])
+    return np.array([w, x, y, z])
+
+
+def _inertial(mass, com, i6):
+    I = inertia_matrix(i6)
+    I = I + np.eye(3) * MJ_MIN_INERTIA
+    return (f'<inertial pos="{_fmt(com)}" mass="{max(mass, MJ_MIN_MASS)!r}" '
+            f'fullinertia="{_fmt([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]])}"/>')
+
+
+def mjcf(desc: Description, timestep=1e-5) -> str:
+    """The robot as MuJoCo XML: bodies and joints (stiffness, damping, armature), tip masses, the
+    platform (slide joints or a free joint), the closures as equality/connect between sites, and
+    motors on the actuated joints."""
+    L = [f'<mujoco model="{desc.name}">', '  <compiler angle="radian" autolimits="true"/>',
+         f'  <option gravity="{_fmt(desc.gravity)}" timestep="{timestep!r}" integrator="RK4"/>',
+         "  <worldbody>"]
+    for ci, c in enumerate(desc.chains):
+        depth = 0
+        Rb, pb = rpy_matrix(c.base_rpy), np.array(c.base_xyz)
+        for k, j in enumerate(c.joints):
+            R, p = rpy_matrix(j.rpy), np.array(j.xyz)
+            if k == 0:
+                R, p = Rb @ R, pb + Rb @ p
+            ind = "    " + "  " * depth
+            L.append(f'{ind}<body name="{j.name}_body" pos="{_fmt(p)}" quat="{_fmt(_quat_wxyz(R))}">')
+            jt = "hinge" if j.type == "revolute" else "slide"
+            L.append(f'{ind}  <joint name="{j.name}" type="{jt}" axis="{_fmt(j.axis)}" armature="{j.rotor_inertia!r}" '
+                     f'stiffness="{j.stiffness!r}" damping="{j.damping!r}" limited="false"/>')
+            lk = j.link
+            L.append(ind + "  " + (_inertial(lk.mass, lk.com, lk.inertia) if lk else _inertial(0.0, (0, 0, 0), (0,) * 6)))
+            depth += 1
+        ind = "    " + "  " * depth
+        if c.tip_mass > 0:
+            L.append(f'{ind}<body name="{c.name}_tool" pos="{_fmt(c.tip)}">')
+            L.append(ind + "  " + _inertial(c.tip_mass, (0, 0, 0), (0,) * 6))
+            L.append(f"{ind}</body>")
+        L.append(f'{ind}<site name="{c.name}_tip" pos="{_fmt(c.tip)}"/>')
+        for d_ in range(depth - 1, -1, -1):
+            L.append("    " + "  " * d_ + "</body>")
+    pf = desc.platform
+    if pf is not None:
+        L.append('    <body name="platform">')
+        if pf.type == "free":
+            L.append('      <freejoint name="platform"/>')
+        else:
+            for ax, name in (("1 0 0", "x"), ("0 1 0", "y"), ("0 0 1", "z")):
+                L.append(f'      <joint name="platform_{name}" type="slide" axis="{ax}" limited="false"/>')
+        L.append("      " + _inertial(pf.mass, pf.com, pf.inertia))
+        for b, a in enumerate(pf.attach):
+            L.append(f'      <site name="attach{b}" pos="{_fmt(a)}"/>')
+        L.append("    </body>")
+    L.append("  </worldbody>")
+    L.append("  <equality>")
+    cl = desc.closure.chains
+    if pf is not None:
+        for b, i in enumerate(cl):
+            L.append(f'    <connect site1="{desc.chains[i].name}_tip" site2="attach{b}" solimp="{MJ_SOLIMP}" solref="{MJ_SOLREF}"/>')
+    else:
+        for b in range(1, len(cl)):
+            L.append(f'    <connect site1="{desc.chains[cl[0]].name}_tip" site2="{desc.chains[cl[b]].name}_tip" '
+                     f'solimp="{MJ_SOLIMP}" solref="{MJ_SOLREF}"/>')
+    L.append("  </equality>")
+    L.append("  <actuator>")
+    for j in desc.joints:
+        if j.role == "active":
+            L.append(f'    <motor name="{j.name}_motor" joint="{j.name}"/>')
+    L.append("  </actuator>")
+    L.append("</mujoco>")
+    return "\n".join(L) + "\n"
+
+
+def mujoco_forward(robot, mj_model, q, qd, tau):
+    """mj_forward at scdd's state; qacc returned in scdd's coordinates."""
+    import mujoco
+
+    desc, nj = robot.desc, robot.n_j
+    d = mujoco.MjData(mj_model)
+    qpos = np.array(q[:nj], float)
+    qvel = np.array(qd[:nj], float)
+    R = np.eye(3)
+    if desc.platform is not None:
+        x, v = np.array(q[nj:], float), np.array(qd[nj:], float)
+        if desc.platform.type == "free":
+            R = _quat_R(*x[3:7])
+            qpos = np.concatenate([qpos, x])  # MuJoCo free joint: position, quaternion w x y z
+            qvel = np.concatenate([qvel, v[:3], R.T @ v[3:]])  # linear world, angular local
+        else:
+            qpos = np.concatenate([qpos, x])
+            qvel = np.concatenate([qvel, v])
+    d.qpos[:] = qpos
+    d.qvel[:] = qvel
+    d.ctrl[:] = [tau[list(robot.idx_ae).index(g)] for g in robot.idx_a]
+    mujoco.mj_forward(mj_model, d)
+    a = np.array(d.qacc)
+    out = np.zeros(robot.n_v)
+    out[:nj] = a[:nj]
+    if desc.platform is not None:
+        out[nj:nj + 3] = a[nj:nj + 3]
+        if desc.platform.type == "free":
+            out[nj + 3:nj + 6] = R @ a[nj + 3:nj + 6]
+    return out
