@@ -120,6 +120,12 @@ def _export(a):
     print(f"scdd export: {desc.name} -> {a.mjcf} (MuJoCo XML; python -m mujoco.viewer --mjcf {a.mjcf})")
 
 
+def _bench(a):
+    from . import benchmark
+
+    benchmark.run(out=a.out, calls=a.calls)
+
+
 def _check(a):
     desc = _description.load(a.robot)
     print(json.dumps({"robot": desc.name, "joints": [j.name for j in desc.joints], "n_t": desc.n_t,
@@ -177,6 +183,10 @@ def main(argv=None):
     ex.add_argument("--mjcf", required=True, help="output file")
     ex.add_argument("--n-ek", type=int, default=1)
     ex.set_defaults(fn=_export)
+    b = sub.add_parser("bench", help="ns per call: generated SCDD against MuJoCo (writes docs/benchmarks.md)")
+    b.add_argument("--out", default="docs/benchmarks.md")
+    b.add_argument("--calls", type=int, default=20000)
+    b.set_defaults(fn=_bench)
     c = sub.add_parser("check", help="validate a robot description")
     c.add_argument("robot")
     c.set_defaults(fn=_check)
