@@ -1,6 +1,6 @@
-"""`scdd bench`: ns per direct-dynamics call of the generated code against MuJoCo's mj_forward,
-all in one run, on one core. (The Pinocchio C++ harness, heap counts and instruction counts are
-not here yet.)"""
+"""`scdd bench`: ns per direct-dynamics call of the generated code against Pinocchio's
+constraintDynamics and MuJoCo's mj_forward, C/C++ harnesses on the same robots, all in one run,
+pinned to one core. (Heap and instruction counts are not here yet.)"""
 from __future__ import annotations
 
 import json
@@ -32,6 +32,46 @@ def _mujoco_harness(tmp: Path):
     return exe
 
 
+def _pinocchio_harness(tmp: Path):
+    """Compiled once into build/bench (38 s): Pinocchio's headers from the wheel, Eigen from Debian."""
+    from .build import REPO
+
+    sp = Path(np.__file__).resolve().parents[1]
+    prefix = sp / "cmeel.prefix"
+    src = Path(__file__).parent / "bench" / "pinocchio_harness.cpp"
+    out = REPO / "build" / "bench"
+    out.mkdir(parents=True, exist_ok=True)
+    exe = out / "pinocchio_harness"
+    if exe.is_file() and exe.stat().st_mtime > src.stat().st_mtime:
+        return exe
+    if not Path("/usr/include/eigen3").is_dir():
+        raise RuntimeError("the Pinocchio harness needs Eigen headers: apt-get install libeigen3-dev (scripts/setup.sh)")
+    subprocess.run(["g++", "-O2", "-std=c++17", "-DNDEBUG", "-DBOOST_MPL_LIMIT_LIST_SIZE=30",
+                    "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30", "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS",
+                    "-DBOOST_FUSION_INVOKE_MAX_ARITY=12", "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION",
+                    "-I/usr/include/eigen3", f"-I{prefix / 'include'}", str(src), f"-L{prefix / 'lib'}",
+                    "-lpinocchio_default", f"-Wl,-rpath,{prefix / 'lib'}", "-o", str(exe)], check=True)
+    return exe
+
+
+def _pin(exe, robot, tmp, st, calls):
+    pm = peers.pinocchio_model(robot.desc)
+    (tmp / "spec.txt").write_text(peers.pinocchio_spec(pm))
+    rows = [np.concatenate(peers.pinocchio_state(robot, pm[0], q, qd, tau)[:3]) for q, qd, tau in st]
+    np.array(rows).astype("<f8").tofile(tmp / "pin_states.bin")
+    base = [str(exe), str(tmp / "spec.txt"), str(tmp / "pin_states.bin"), str(len(rows))]
+    # the harness's model is the tests' one: its accelerations of the first state must agree
+    a = np.array(subprocess.run(base + ["0"], check=True, capture_output=True, text=True).stdout.split(), float)
+    ref = peers.pinocchio_forward(robot, pm, *st[0])
+    nj = robot.n_j
+    if np.linalg.norm(a[:nj] - ref[:nj]) > 1e-8 * np.linalg.norm(ref[:nj]):
+        raise RuntimeError(f"the Pinocchio harness disagrees with the Python model of {robot.desc.name}")
+    cmd = base + [str(calls)]
+    if shutil.which("taskset"):
+        cmd = ["taskset", "-c", "1", *cmd]
+    return [float(v) for v in subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.split()]
+
+
 def _states(robot: Robot, n=32, seed=0):
     """Consistent random states near home (the tests' generator), as (q, qd, tau) rows."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "pytests"))
@@ -50,6 +90,7 @@ def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False):
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         mj = _mujoco_harness(tmp)
+        ph = _pinocchio_harness(tmp)
         for name, n_ek in cases:
             desc = _description.load(name).with_elastic_dof(n_ek)
             robot = Robot(desc)
@@ -71,21 +112,28 @@ def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False):
             if shutil.which("taskset"):
                 cmd = ["taskset", "-c", "1", *cmd]
             med, lo, hi = (float(v) for v in subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.split())
+            pmed, plo, phi = _pin(ph, robot, tmp, st, max(200, calls // 10))
             r = dict(robot=name, n_ek=n_ek, **{m: ours[m]["ns_median"] for m in ours}, mujoco_forward=med,
-                     mujoco_min=lo, mujoco_max=hi)
+                     mujoco_min=lo, mujoco_max=hi, pinocchio_constraint_dynamics=pmed, pinocchio_min=plo,
+                     pinocchio_max=phi)
             rows.append(r)
             if not quiet:
                 print(f"{name} n_ek={n_ek}: scdd {r['scdd']:.0f} ns, lda {r['lda']:.0f}, kkt {r['kkt']:.0f}, "
-                      f"mj_forward {med:.0f} (x{med / r['scdd']:.1f})")
-    md = ["# Benchmark: generated SCDD against MuJoCo", "",
-          f"`scdd bench` on {machine()}; ns per call, median of 15 repeats of {calls} calls, pinned to one core. "
-          "MuJoCo: `mj_forward` on the model of `scdd export` (its soft constraints, the same states' region "
-          "near home). Pinocchio's C++ harness, heap counts and instruction counts are still to come.", "",
-          "| robot | n_ek | SCDD | chapter loop (k=0) | L-D'A | KKT | MuJoCo mj_forward | MuJoCo / SCDD |",
-          "|---|---|---|---|---|---|---|---|"]
+                      f"mj_forward {med:.0f} (x{med / r['scdd']:.1f}), constraintDynamics {pmed:.0f} "
+                      f"(x{pmed / r['scdd']:.1f})")
+    md = ["# Benchmark: generated SCDD against Pinocchio and MuJoCo", "",
+          f"`scdd bench` on {machine()}; ns per call, median of 15 repeats, pinned to one core (taskset). "
+          f"scdd: the generated `forward` ({calls} calls of a state near home); MuJoCo: `mj_forward` on the "
+          f"model of `scdd export` ({calls} calls over 32 random states near home; soft constraints); "
+          f"Pinocchio: `constraintDynamics` (C++ harness on the model of `scdd.peers.pinocchio_model`, "
+          f"{max(200, calls // 10)} calls over the same states, proximal settings mu 1e-14, its accelerations "
+          "checked against the Python model first). Heap and instruction counts are still to come.", "",
+          "| robot | n_ek | SCDD | chapter loop (k=0) | L-D'A | KKT | Pinocchio constraintDynamics | MuJoCo mj_forward | Pinocchio / SCDD | MuJoCo / SCDD |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         md.append(f"| {r['robot']} | {r['n_ek']} | {r['scdd']:.0f} | {r['scdd_paper']:.0f} | {r['lda']:.0f} | "
-                  f"{r['kkt']:.0f} | {r['mujoco_forward']:.0f} | {r['mujoco_forward'] / r['scdd']:.1f} |")
+                  f"{r['kkt']:.0f} | {r['pinocchio_constraint_dynamics']:.0f} | {r['mujoco_forward']:.0f} | "
+                  f"{r['pinocchio_constraint_dynamics'] / r['scdd']:.1f} | {r['mujoco_forward'] / r['scdd']:.1f} |")
     if out:
         Path(out).write_text("\n".join(md) + "\n")
         Path(out).with_suffix(".json").write_text(json.dumps(dict(machine=machine(), cases=rows), indent=1))

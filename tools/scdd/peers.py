@@ -74,6 +74,25 @@ def pinocchio_forward(robot, pin_model, q, qd, tau):
     desc, nj = robot.desc, robot.n_j
     data = model.createData()
     pin.initConstraintDynamics(model, data, cms, cds)
+    pq, pv, tt, R = pinocchio_state(robot, model, q, qd, tau)
+    prox = pin.ProximalSettings(1e-14, 1e-12, 200)
+    ddq = np.array(pin.constraintDynamics(model, data, pq, pv, tt, cms, cds, prox))
+    out = np.zeros(robot.n_v)
+    out[:nj] = ddq[:nj]
+    if desc.platform is not None:
+        if desc.platform.type == "free":
+            vw, ww = np.array(qd[nj:nj + 3]), np.array(qd[nj + 3:nj + 6])
+            out[nj:nj + 3] = R @ ddq[nj:nj + 3] + np.cross(ww, vw)
+            out[nj + 3:nj + 6] = R @ ddq[nj + 3:nj + 6]
+        else:
+            out[nj:] = ddq[nj:]
+    return out
+
+
+def pinocchio_state(robot, model, q, qd, tau):
+    """(q, v, tau) in Pinocchio's coordinates for an scdd state and inputs (springs and dampers
+    as generalized forces), and the platform's rotation."""
+    desc, nj = robot.desc, robot.n_j
     K = np.array([robot.params.stiffness[k] for k in range(nj)])
     Dm = np.array([robot.params.damping[k] for k in range(nj)])
     pq, pv = np.array(q[:nj], float), np.array(qd[:nj], float)
@@ -93,18 +112,31 @@ def pinocchio_forward(robot, pin_model, q, qd, tau):
         else:
             pq = np.concatenate([pq, x])
             pv = np.concatenate([pv, v])
-    prox = pin.ProximalSettings(1e-14, 1e-12, 200)
-    ddq = np.array(pin.constraintDynamics(model, data, pq, pv, tt, cms, cds, prox))
-    out = np.zeros(robot.n_v)
-    out[:nj] = ddq[:nj]
-    if desc.platform is not None:
-        if desc.platform.type == "free":
-            vw, ww = np.array(qd[nj:nj + 3]), np.array(qd[nj + 3:nj + 6])
-            out[nj:nj + 3] = R @ ddq[nj:nj + 3] + np.cross(ww, vw)
-            out[nj + 3:nj + 6] = R @ ddq[nj + 3:nj + 6]
-        else:
-            out[nj:] = ddq[nj:]
-    return out
+    return pq, pv, tt, R
+
+
+def pinocchio_spec(pin_model) -> str:
+    """The model as the text spec the C++ benchmark harness reads (see bench/pinocchio_harness.cpp)."""
+    model, cms, _ = pin_model
+    f = lambda v: " ".join(repr(float(x)) for x in np.ravel(v))  # noqa: E731
+    L = []
+    for i in range(1, model.njoints):
+        jm = model.joints[i]
+        name = jm.shortname()
+        t = {"JointModelRevoluteUnaligned": "R", "JointModelPrismaticUnaligned": "P",
+             "JointModelTranslation": "T", "JointModelFreeFlyer": "F"}[name]
+        ax = jm.extract().axis if t in "RP" else np.zeros(3)
+        M = model.jointPlacements[i]
+        L.append(f"J {model.parents[i]} {t} {f(ax)} {f(M.translation)} {f(M.rotation)}")
+        I = model.inertias[i]
+        L.append(f"B {i} {I.mass!r} {f(I.lever)} {f(I.inertia)}")
+    for k, a in enumerate(model.armature):
+        L.append(f"A {k} {float(a)!r}")
+    L.append(f"G {f(model.gravity.linear)}")
+    for cm in cms:
+        L.append(f"C {cm.joint1_id} {f(cm.joint1_placement.translation)} {f(cm.joint1_placement.rotation)} "
+                 f"{cm.joint2_id} {f(cm.joint2_placement.translation)} {f(cm.joint2_placement.rotation)}")
+    return "\n".join(L) + "\n"
 
 
 # --------------------------------------------------------------------------------------------
