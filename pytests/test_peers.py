@@ -16,17 +16,22 @@ from scdd import peers  # noqa: E402
 REL = 1e-8
 
 
-def test_accelerations_agree_with_pinocchio(case):
-    r = case
-    pm = peers.pinocchio_model(r.desc)
-    rng = np.random.default_rng(60)
+def _worst(r, peer_forward, n, seed):
+    """Largest relative difference of the accelerations over n random states."""
+    rng = np.random.default_rng(seed)
     worst = 0.0
-    for _ in range(10):
+    for _ in range(n):
         q, qd = random_state(r, rng)
         tau = random_inputs(r, rng)
         ours = r.forward(q, qd, tau, method="scdd")
-        theirs = peers.pinocchio_forward(r, pm, q, qd, tau)
-        worst = max(worst, np.linalg.norm(ours - theirs) / np.linalg.norm(ours))
+        worst = max(worst, np.linalg.norm(ours - peer_forward(q, qd, tau)) / np.linalg.norm(ours))
+    return worst
+
+
+def test_accelerations_agree_with_pinocchio(case):
+    r = case
+    pm = peers.pinocchio_model(r.desc)
+    worst = _worst(r, lambda q, qd, tau: peers.pinocchio_forward(r, pm, q, qd, tau), 10, 60)
     print(f"{r.desc.name}: max relative difference to Pinocchio constraintDynamics: {worst:.2e}")
     assert worst < REL
 
@@ -59,14 +64,7 @@ def test_accelerations_agree_with_mujoco(case):
     r = case
     m = mujoco.MjModel.from_xml_string(peers.mjcf(r.desc))
     assert m.nq == r.n_q and m.nv == r.n_v and m.nu == len(r.idx_a) and m.neq == len(r.desc.closure.chains) - (r.desc.platform is None)
-    rng = np.random.default_rng(63)
-    worst = 0.0
-    for _ in range(5):
-        q, qd = random_state(r, rng)
-        tau = random_inputs(r, rng)
-        ours = r.forward(q, qd, tau, method="scdd")
-        theirs = peers.mujoco_forward(r, m, q, qd, tau)
-        worst = max(worst, np.linalg.norm(ours - theirs) / np.linalg.norm(ours))
+    worst = _worst(r, lambda q, qd, tau: peers.mujoco_forward(r, m, q, qd, tau), 5, 63)
     print(f"{r.desc.name}: max relative difference to MuJoCo mj_forward: {worst:.2e}")
     assert worst < MJ_REL
 

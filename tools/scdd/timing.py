@@ -20,18 +20,7 @@ HARNESS = r"""
 #include <stdlib.h>
 #include <time.h>
 
-static double now_ns(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (double)t.tv_sec * 1e9 + (double)t.tv_nsec;
-}
-
-static int cmp(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
+#include "harness_common.h"
 
 int main(int argc, char **argv)
 {
@@ -68,7 +57,7 @@ int main(int argc, char **argv)
             }
             t[r] = (now_ns() - t0) / n;
         }
-        qsort(t, reps, sizeof t[0], cmp);
+        qsort(t, reps, sizeof t[0], cmp_double);
         printf("%s %.1f %.1f %.1f\n", names[m], t[reps / 2], t[0], t[reps - 1]);
     }
     return 0;
@@ -86,6 +75,7 @@ def run(robot="five_bar", sweeps=0, calls=20000, quiet=False, desc=None):
         exe = tmp / "harness"
         srcs = [str(s) for s in sorted((tmp / "gen").glob("*.c"))] + [str(s) for s in LIB_SOURCES]
         subprocess.run([os.environ.get("CC", "cc"), "-O2", "-std=c99", f"-I{INCLUDE}", f"-I{tmp / 'gen'}",
+                        f"-I{Path(__file__).parent / 'bench'}",
                         str(tmp / "harness.c"), *srcs, "-o", str(exe), "-lm"], check=True)
         cmd = [str(exe), str(calls), str(sweeps)]
         if shutil.which("taskset"):

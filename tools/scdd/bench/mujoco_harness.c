@@ -7,18 +7,7 @@
 #include <stdlib.h>
 #include <time.h>
 
-static double now_ns(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (double)t.tv_sec * 1e9 + (double)t.tv_nsec;
-}
-
-static int cmp(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
+#include "harness_common.h"
 
 int main(int argc, char **argv)
 {
@@ -59,7 +48,7 @@ int main(int argc, char **argv)
         }
         t[r] = (now_ns() - t0) / calls;
     }
-    qsort(t, 15, sizeof t[0], cmp);
+    qsort(t, 15, sizeof t[0], cmp_double);
     printf("%.1f %.1f %.1f\n", t[7], t[0], t[14]);
     mj_deleteData(d);
     mj_deleteModel(m);
