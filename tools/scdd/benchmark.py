@@ -1,6 +1,6 @@
 """`scdd bench`: ns per direct-dynamics call of the generated code against Pinocchio's
 constraintDynamics and MuJoCo's mj_forward, C/C++ harnesses on the same robots, all in one run,
-pinned to one core. (Heap and instruction counts are not here yet.)"""
+pinned to one core, with heap calls and instruction counts per call."""
 from __future__ import annotations
 
 import json
@@ -72,6 +72,32 @@ def _pin(exe, robot, tmp, st, calls):
     return [float(v) for v in subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.split()]
 
 
+def _malloc_counter(tmp: Path) -> Path:
+    so = tmp / "malloc_count.so"
+    subprocess.run(["cc", "-O2", "-shared", "-fPIC", str(Path(__file__).parent / "bench" / "malloc_count.c"),
+                    "-o", str(so), "-ldl"], check=True)
+    return so
+
+
+def _per_call(cmd_of, n1, n2, tmp: Path, counter: Path):
+    """(heap calls per call, instructions per call) of a harness command cmd_of(calls): runs with
+    two call counts (each timed 15 times by the harness) and takes the differences."""
+    import os
+
+    heap, ir = [], []
+    for n in (n1, n2):
+        env = dict(os.environ, LD_PRELOAD=str(counter), SCDD_MALLOC_COUNT_FILE=str(tmp / "mcount"))
+        subprocess.run(cmd_of(n), check=True, capture_output=True, env=env)
+        heap.append(int((tmp / "mcount").read_text()))
+        if shutil.which("valgrind"):
+            out = tmp / "callgrind.out"
+            subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", *cmd_of(n)],
+                           check=True, capture_output=True)
+            ir.append(next(int(ln.split()[1]) for ln in out.read_text().splitlines() if ln.startswith("summary:")))
+    calls = 15 * (n2 - n1)
+    return (heap[1] - heap[0]) / calls, ((ir[1] - ir[0]) / calls if ir else None)
+
+
 def _states(robot: Robot, n=32, seed=0):
     """Consistent random states near home (the tests' generator), as (q, qd, tau) rows."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "pytests"))
@@ -91,6 +117,7 @@ def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False):
         tmp = Path(tmp)
         mj = _mujoco_harness(tmp)
         ph = _pinocchio_harness(tmp)
+        counter = _malloc_counter(tmp)
         for name, n_ek in cases:
             desc = _description.load(name).with_elastic_dof(n_ek)
             robot = Robot(desc)
@@ -113,9 +140,19 @@ def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False):
                 cmd = ["taskset", "-c", "1", *cmd]
             med, lo, hi = (float(v) for v in subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.split())
             pmed, plo, phi = _pin(ph, robot, tmp, st, max(200, calls // 10))
+            # heap calls and instructions per call (valgrind callgrind: repeatable)
+            ours_exe = timing.build_harness(desc, tmp / f"h_{desc.name}")
+            counts = {}
+            for m, idx in (("scdd", 0), ("lda", 2), ("kkt", 3)):
+                counts[m] = _per_call(lambda n, i=idx: [str(ours_exe), str(n), "0", str(i)], 20, 60, tmp, counter)
+            counts["mujoco_forward"] = _per_call(lambda n: [str(mj), str(xml), str(tmp / "states.bin"), str(len(buf)), str(n)],
+                                                 20, 60, tmp, counter)
+            counts["pinocchio_constraint_dynamics"] = _per_call(
+                lambda n: [str(ph), str(tmp / "spec.txt"), str(tmp / "pin_states.bin"), str(len(st)), str(n)], 20, 60, tmp, counter)
             r = dict(robot=name, n_ek=n_ek, **{m: ours[m]["ns_median"] for m in ours}, mujoco_forward=med,
                      mujoco_min=lo, mujoco_max=hi, pinocchio_constraint_dynamics=pmed, pinocchio_min=plo,
-                     pinocchio_max=phi)
+                     pinocchio_max=phi, heap_per_call={k: v[0] for k, v in counts.items()},
+                     instructions={k: v[1] for k, v in counts.items()})
             rows.append(r)
             if not quiet:
                 print(f"{name} n_ek={n_ek}: scdd {r['scdd']:.0f} ns, lda {r['lda']:.0f}, kkt {r['kkt']:.0f}, "
@@ -127,13 +164,23 @@ def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False):
           f"model of `scdd export` ({calls} calls over 32 random states near home; soft constraints); "
           f"Pinocchio: `constraintDynamics` (C++ harness on the model of `scdd.peers.pinocchio_model`, "
           f"{max(200, calls // 10)} calls over the same states, proximal settings mu 1e-14, its accelerations "
-          "checked against the Python model first). Heap and instruction counts are still to come.", "",
+          "checked against the Python model first).", "",
           "| robot | n_ek | SCDD | chapter loop (k=0) | L-D'A | KKT | Pinocchio constraintDynamics | MuJoCo mj_forward | Pinocchio / SCDD | MuJoCo / SCDD |",
           "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         md.append(f"| {r['robot']} | {r['n_ek']} | {r['scdd']:.0f} | {r['scdd_paper']:.0f} | {r['lda']:.0f} | "
                   f"{r['kkt']:.0f} | {r['pinocchio_constraint_dynamics']:.0f} | {r['mujoco_forward']:.0f} | "
                   f"{r['pinocchio_constraint_dynamics'] / r['scdd']:.1f} | {r['mujoco_forward'] / r['scdd']:.1f} |")
+    md += ["", "Heap calls (malloc, calloc, realloc) and instructions (valgrind callgrind) per call, from two "
+           "runs of each harness with different call counts (setup cancels):", "",
+           "| robot | n_ek | heap SCDD / L-D'A / KKT | heap Pinocchio | heap MuJoCo | instructions SCDD | L-D'A | KKT | Pinocchio | MuJoCo |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        h, i = r["heap_per_call"], r["instructions"]
+        fi = lambda v: f"{v:.0f}" if v is not None else "-"  # noqa: E731
+        md.append(f"| {r['robot']} | {r['n_ek']} | {h['scdd']:.1f} / {h['lda']:.1f} / {h['kkt']:.1f} | "
+                  f"{h['pinocchio_constraint_dynamics']:.1f} | {h['mujoco_forward']:.1f} | {fi(i['scdd'])} | {fi(i['lda'])} | "
+                  f"{fi(i['kkt'])} | {fi(i['pinocchio_constraint_dynamics'])} | {fi(i['mujoco_forward'])} |")
     if out:
         Path(out).write_text("\n".join(md) + "\n")
         Path(out).with_suffix(".json").write_text(json.dumps(dict(machine=machine(), cases=rows), indent=1))

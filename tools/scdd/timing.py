@@ -46,6 +46,7 @@ int main(int argc, char **argv)
     }
     if (@P@_assemble(&p, &o, y, v, q, qd, &d) != 0) return 1;
     for (m = 0; m < 4; ++m) {
+        if (argc > 3 && m != atoi(argv[3])) continue; /* one method only (heap and instruction counts) */
         for (r = 0; r < reps; ++r) {
             double t0 = now_ns();
             for (i = 0; i < n; ++i) {
@@ -63,6 +64,20 @@ int main(int argc, char **argv)
     return 0;
 }
 """
+
+
+def build_harness(desc, folder: Path) -> Path:
+    """The timing harness of a robot, compiled into folder (kept for the benchmark's counts)."""
+    P, U = desc.name, desc.name.upper()
+    folder = Path(folder)
+    codegen.generate(desc, folder / "gen")
+    (folder / "harness.c").write_text(HARNESS.replace("@P@", P).replace("@U@", U))
+    exe = folder / "harness"
+    srcs = [str(s) for s in sorted((folder / "gen").glob("*.c"))] + [str(s) for s in LIB_SOURCES]
+    subprocess.run([os.environ.get("CC", "cc"), "-O2", "-std=c99", f"-I{INCLUDE}", f"-I{folder / 'gen'}",
+                    f"-I{Path(__file__).parent / 'bench'}", str(folder / "harness.c"), *srcs, "-o", str(exe), "-lm"],
+                   check=True)
+    return exe
 
 
 def run(robot="five_bar", sweeps=0, calls=20000, quiet=False, desc=None):
