@@ -121,7 +121,8 @@ def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False):
         for name, n_ek in cases:
             desc = _description.load(name).with_elastic_dof(n_ek)
             robot = Robot(desc)
-            ours = timing.run(desc=desc, calls=calls, quiet=True)
+            ours_exe = timing.build_harness(desc, tmp / f"h_{desc.name}")
+            ours = timing.run(desc=desc, calls=calls, quiet=True, exe=ours_exe)
             st = _states(robot)
             xml = tmp / f"{desc.name}.xml"
             xml.write_text(peers.mjcf(desc))
@@ -141,7 +142,6 @@ def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False):
             med, lo, hi = (float(v) for v in subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.split())
             pmed, plo, phi = _pin(ph, robot, tmp, st, max(200, calls // 10))
             # heap calls and instructions per call (valgrind callgrind: repeatable)
-            ours_exe = timing.build_harness(desc, tmp / f"h_{desc.name}")
             counts = {}
             for m, idx in (("scdd", 0), ("lda", 2), ("kkt", 3)):
                 counts[m] = _per_call(lambda n, i=idx: [str(ours_exe), str(n), "0", str(i)], 20, 60, tmp, counter)

@@ -80,18 +80,11 @@ def build_harness(desc, folder: Path) -> Path:
     return exe
 
 
-def run(robot="five_bar", sweeps=0, calls=20000, quiet=False, desc=None):
+def run(robot="five_bar", sweeps=0, calls=20000, quiet=False, desc=None, exe=None):
+    """ns per forward call of each method; ``exe``: a harness already built by build_harness."""
     desc = desc or _description.load(robot)
-    P, U = desc.name, desc.name.upper()
     with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        codegen.generate(desc, tmp / "gen")
-        (tmp / "harness.c").write_text(HARNESS.replace("@P@", P).replace("@U@", U))
-        exe = tmp / "harness"
-        srcs = [str(s) for s in sorted((tmp / "gen").glob("*.c"))] + [str(s) for s in LIB_SOURCES]
-        subprocess.run([os.environ.get("CC", "cc"), "-O2", "-std=c99", f"-I{INCLUDE}", f"-I{tmp / 'gen'}",
-                        f"-I{Path(__file__).parent / 'bench'}",
-                        str(tmp / "harness.c"), *srcs, "-o", str(exe), "-lm"], check=True)
+        exe = exe or build_harness(desc, Path(tmp))
         cmd = [str(exe), str(calls), str(sweeps)]
         if shutil.which("taskset"):
             cmd = ["taskset", "-c", "1", *cmd]
