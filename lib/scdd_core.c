@@ -20,15 +20,24 @@ const char *scdd_error_message(int code)
     return scdd_messages[-code];
 }
 
+/* x * 0 is 0 for every finite x and NaN for an infinity or a NaN, so one comparison at the end
+ * tests all entries: no branch per entry, four independent sums. (Needs IEEE semantics: under
+ * -ffast-math the compiler may fold x * 0 to 0; the build never uses it.) */
 int scdd_all_finite(const scdd_real *x, int n)
 {
     int i;
-    for (i = 0; i < n; ++i) {
-        if (!isfinite(x[i])) {
-            return 0;
-        }
+    scdd_real s0 = SCDD_C(0.0), s1 = SCDD_C(0.0), s2 = SCDD_C(0.0), s3 = SCDD_C(0.0);
+    for (i = 0; i + 3 < n; i += 4) {
+        s0 += x[i] * SCDD_C(0.0);
+        s1 += x[i + 1] * SCDD_C(0.0);
+        s2 += x[i + 2] * SCDD_C(0.0);
+        s3 += x[i + 3] * SCDD_C(0.0);
     }
-    return 1;
+    for (; i < n; ++i) {
+        s0 += x[i] * SCDD_C(0.0);
+    }
+    s0 += s1 + s2 + s3;
+    return s0 == s0;
 }
 
 void scdd_axpy(scdd_real *y, scdd_real a, const scdd_real *x, int n)

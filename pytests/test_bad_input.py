@@ -33,12 +33,30 @@ def test_nonfinite_inputs_every_robot(case, where):
     elif where == "qd":
         qd[r.n_v // 2] = math.nan
     else:
-        r.params.gravity[2] = math.nan
+        assert r.params.mass[0] > 0  # a parameter that every method uses
+        r.params.mass[0] = math.nan
     for m in METHODS:
         rc, out = _raw_forward(r, m, q, qd, tau)
         assert rc == ERR_NONFINITE_INPUT and np.all(out == 0.0), m
     with pytest.raises(scdd.ScddError, match="non-finite input"):
         r.simulate(q, qd, tau, 1e-6, 3)
+    with pytest.raises(scdd.ScddError, match="non-finite input"):
+        r.forward(q, qd, tau)
+
+
+def test_nonfinite_parameter_the_structure_leaves_unused(robot):
+    """The planar FIVE-BAR never reads gravity's z component (the generator folds it away): the C
+    forward, which checks parameters through its result, returns the right accelerations; the
+    explicit parameter check and the Python side (strict) report it."""
+    q, qd = random_state(robot, np.random.default_rng(46))
+    tau = random_inputs(robot, np.random.default_rng(47))
+    ref = _raw_forward(robot, "scdd", q, qd, tau)[1]
+    robot.params.gravity[2] = math.nan
+    rc, out = _raw_forward(robot, "scdd", q, qd, tau)
+    assert rc == 0 and np.array_equal(out, ref)
+    assert getattr(robot.lib, f"{robot.desc.name}_check_params")(robot.params) == ERR_NONFINITE_INPUT
+    with pytest.raises(scdd.ScddError, match="non-finite input"):
+        robot.forward(q, qd, tau)
 
 
 @pytest.mark.parametrize("method", METHODS)

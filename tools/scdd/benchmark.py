@@ -54,19 +54,26 @@ def _pinocchio_harness(tmp: Path):
     return exe
 
 
-def _pin(exe, robot, tmp, st, calls):
+PIN_METHODS = {"pinocchio_constraint_dynamics": 0, "pinocchio_kkt": 1}
+
+
+def _pin(exe, robot, tmp, st, calls, method):
+    """Times one Pinocchio method (harness METHOD 0: constraintDynamics, 1: the KKT
+    forwardDynamics path) after checking its accelerations of the first state against the
+    Python model of the tests."""
     pm = peers.pinocchio_model(robot.desc)
     (tmp / "spec.txt").write_text(peers.pinocchio_spec(pm))
     rows = [np.concatenate(peers.pinocchio_state(robot, pm[0], q, qd, tau)[:3]) for q, qd, tau in st]
     np.array(rows).astype("<f8").tofile(tmp / "pin_states.bin")
     base = [str(exe), str(tmp / "spec.txt"), str(tmp / "pin_states.bin"), str(len(rows))]
-    # the harness's model is the tests' one: its accelerations of the first state must agree
-    a = np.array(subprocess.run(base + ["0"], check=True, capture_output=True, text=True).stdout.split(), float)
+    a = np.array(subprocess.run(base + ["0", str(method)], check=True, capture_output=True, text=True).stdout.split(),
+                 float)
     ref = peers.pinocchio_forward(robot, pm, *st[0])
     nj = robot.n_j
     if np.linalg.norm(a[:nj] - ref[:nj]) > 1e-8 * np.linalg.norm(ref[:nj]):
-        raise RuntimeError(f"the Pinocchio harness disagrees with the Python model of {robot.desc.name}")
-    cmd = base + [str(calls)]
+        raise RuntimeError(f"the Pinocchio harness (method {method}) disagrees with the Python model of "
+                           f"{robot.desc.name}")
+    cmd = base + [str(calls), str(method)]
     if shutil.which("taskset"):
         cmd = ["taskset", "-c", "1", *cmd]
     return [float(v) for v in subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.split()]
@@ -111,7 +118,113 @@ def _states(robot: Robot, n=32, seed=0):
     return out
 
 
-def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False):
+IMPLS = ["scdd", "scdd_paper", "lda", "kkt", "pinocchio_constraint_dynamics", "pinocchio_kkt", "mujoco_forward"]
+OURS = {"scdd": 0, "scdd_paper": 1, "lda": 2, "kkt": 3}  # the timing harness's method index
+LABEL = {"scdd": "SCDD", "scdd_paper": "chapter loop (k=0)", "lda": "L-D'A", "kkt": "KKT",
+         "pinocchio_constraint_dynamics": "Pinocchio constraintDynamics", "pinocchio_kkt": "Pinocchio KKT forwardDynamics",
+         "mujoco_forward": "MuJoCo mj_forward"}
+
+
+def _mujoco_states(robot, desc, st):
+    """(qpos, qvel, ctrl) rows of the same states for the exported MuJoCo model."""
+    buf = []
+    for q, qd, tau in st:
+        x = np.array(q[robot.n_j:], float)
+        v = np.array(qd[robot.n_j:], float)
+        qv = np.array(qd[:robot.n_j], float)
+        if desc.platform is not None and desc.platform.type == "free":
+            R = peers._quat_R(*x[3:7])
+            v = np.concatenate([v[:3], R.T @ v[3:]])
+        buf.append(np.concatenate([q, qv, v, [tau[list(robot.idx_ae).index(g)] for g in robot.idx_a]]))
+    return buf
+
+
+def _case(name, n_ek, calls, tmp, mj, ph, counter, quiet):
+    desc = _description.load(name).with_elastic_dof(n_ek)
+    robot = Robot(desc)
+    ours_exe = timing.build_harness(desc, tmp / f"h_{desc.name}")
+    t = timing.run(desc=desc, calls=calls, quiet=True, exe=ours_exe)
+    st = _states(robot)
+    xml = tmp / f"{desc.name}.xml"
+    xml.write_text(peers.mjcf(desc))
+    buf = _mujoco_states(robot, desc, st)
+    np.array(buf).astype("<f8").tofile(tmp / "states.bin")
+    mj_cmd = lambda n: [str(mj), str(xml), str(tmp / "states.bin"), str(len(buf)), str(n)]  # noqa: E731
+    cmd = mj_cmd(calls)
+    if shutil.which("taskset"):
+        cmd = ["taskset", "-c", "1", *cmd]
+    t["mujoco_forward"] = dict(zip(("ns_median", "ns_min", "ns_max"),
+                                   (float(v) for v in subprocess.run(cmd, check=True, capture_output=True,
+                                                                     text=True).stdout.split())))
+    pin_calls = max(200, calls // 10)
+    for impl, m in PIN_METHODS.items():
+        t[impl] = dict(zip(("ns_median", "ns_min", "ns_max"), _pin(ph, robot, tmp, st, pin_calls, m)))
+    # heap calls and instructions per call (valgrind callgrind: repeatable)
+    run_of = {impl: (lambda n, i=i: [str(ours_exe), str(n), "0", str(i)]) for impl, i in OURS.items()}
+    run_of["mujoco_forward"] = mj_cmd
+    for impl, m in PIN_METHODS.items():
+        run_of[impl] = lambda n, m=m: [str(ph), str(tmp / "spec.txt"), str(tmp / "pin_states.bin"), str(len(st)),
+                                       str(n), str(m)]
+    rows = []
+    for impl in IMPLS:
+        heap, ins = _per_call(run_of[impl], 20, 60, tmp, counter)
+        rows.append(dict(robot=name, n_ek=n_ek, impl=impl, **t[impl], heap_per_call=heap, instructions=ins))
+    if not quiet:
+        ns = {r["impl"]: r["ns_median"] for r in rows}
+        print(f"{name} n_ek={n_ek}: " + ", ".join(f"{k} {v:.0f}" for k, v in ns.items()) +
+              f"  (constraintDynamics / scdd x{ns['pinocchio_constraint_dynamics'] / ns['scdd']:.1f}, "
+              f"mj_forward / scdd x{ns['mujoco_forward'] / ns['scdd']:.1f})")
+    return rows
+
+
+def _markdown(rows, emb, calls):
+    by = {}
+    for r in rows:
+        by.setdefault((r["robot"], r["n_ek"]), {})[r["impl"]] = r
+    md = ["# Benchmark: generated SCDD against Pinocchio and MuJoCo", "",
+          f"`scdd bench` on {machine()}. ns per direct-dynamics call, median of 15 repeats (min and max "
+          "in docs/benchmarks.json), pinned to one core (taskset). All implementations get the same 32 random "
+          "consistent states near home (the tests' generator).", "",
+          f"- scdd (SCDD exact), chapter loop (k = 0, one pass), L-D'A, KKT: the generated `forward`, {calls} calls;",
+          "- Pinocchio constraintDynamics: C++ harness on the model of `scdd.peers.pinocchio_model` "
+          f"({max(200, calls // 10)} calls), proximal settings mu 1e-14, accelerations checked against the "
+          "Python model first;",
+          "- Pinocchio KKT forwardDynamics: the same model, per call forwardKinematics, computeJointJacobians, "
+          "the closure Jacobian and drift from frame Jacobians and classical accelerations, then "
+          "forwardDynamics (CRBA, dense J M^-1 J^T Cholesky); also checked first;",
+          f"- MuJoCo mj_forward on the model of `scdd export --mjcf` ({calls} calls; soft equality constraints).", "",
+          "| robot | n_ek | " + " | ".join(LABEL[i] for i in IMPLS) +
+          " | Pinocchio CD / SCDD | Pinocchio KKT / SCDD | MuJoCo / SCDD |",
+          "|---|---|" + "---|" * (len(IMPLS) + 3)]
+    for (robot, n_ek), c in by.items():
+        s = c["scdd"]["ns_median"]
+        md.append(f"| {robot} | {n_ek} | " + " | ".join(f"{c[i]['ns_median']:.0f}" for i in IMPLS) + " | " +
+                  " | ".join(f"{c[i]['ns_median'] / s:.1f}" for i in
+                             ("pinocchio_constraint_dynamics", "pinocchio_kkt", "mujoco_forward")) + " |")
+    md += ["", "Heap calls (malloc, calloc, realloc through an LD_PRELOAD counter) and instructions (valgrind "
+           "callgrind) per call, from two runs of each harness with 20 and 60 calls (setup cancels); the "
+           "instruction count is the repeatable figure:", "",
+           "| robot | n_ek | " + " | ".join(LABEL[i] for i in IMPLS) + " |", "|---|---|" + "---|" * len(IMPLS)]
+    fi = lambda v: f"{v:.0f}" if v is not None else "-"  # noqa: E731
+    for (robot, n_ek), c in by.items():
+        md.append(f"| {robot} | {n_ek} | " + " | ".join(f"{c[i]['heap_per_call']:.0f} heap, {fi(c[i]['instructions'])} instr."
+                                                      for i in IMPLS) + " |")
+    if emb:
+        md += ["", "Cortex-M4F (arm-none-eabi-gcc -O2 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16 -mfloat-abi=hard): code "
+               "size of lib/ plus the generated folder (arm-none-eabi-size, text; data and bss are 0) and the "
+               "worst stack use of `forward` and `step` (static frames summed along the call graph):", "",
+               "| robot | code double, B | code float, B | stack forward double / float, B | stack step double / float, B |",
+               "|---|---|---|---|---|"]
+        for robot, e in emb.items():
+            d, f = e["double"], e["float"]
+            md.append(f"| {robot} | {d['text']} | {f['text']} | {d['stack']['forward']} / {f['stack']['forward']} | "
+                      f"{d['stack']['step']} / {f['stack']['step']} |")
+    return md
+
+
+def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False, json_out=None, with_embedded=True):
+    from . import embedded
+
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -119,69 +232,15 @@ def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False):
         ph = _pinocchio_harness(tmp)
         counter = _malloc_counter(tmp)
         for name, n_ek in cases:
-            desc = _description.load(name).with_elastic_dof(n_ek)
-            robot = Robot(desc)
-            ours_exe = timing.build_harness(desc, tmp / f"h_{desc.name}")
-            ours = timing.run(desc=desc, calls=calls, quiet=True, exe=ours_exe)
-            st = _states(robot)
-            xml = tmp / f"{desc.name}.xml"
-            xml.write_text(peers.mjcf(desc))
-            buf = []
-            for q, qd, tau in st:
-                x = np.array(q[robot.n_j:], float)
-                v = np.array(qd[robot.n_j:], float)
-                qv = np.array(qd[:robot.n_j], float)
-                if desc.platform is not None and desc.platform.type == "free":
-                    R = peers._quat_R(*x[3:7])
-                    v = np.concatenate([v[:3], R.T @ v[3:]])
-                buf.append(np.concatenate([q, qv, v, [tau[list(robot.idx_ae).index(g)] for g in robot.idx_a]]))
-            np.array(buf).astype("<f8").tofile(tmp / "states.bin")
-            cmd = [str(mj), str(xml), str(tmp / "states.bin"), str(len(buf)), str(calls)]
-            if shutil.which("taskset"):
-                cmd = ["taskset", "-c", "1", *cmd]
-            med, lo, hi = (float(v) for v in subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.split())
-            pmed, plo, phi = _pin(ph, robot, tmp, st, max(200, calls // 10))
-            # heap calls and instructions per call (valgrind callgrind: repeatable)
-            counts = {}
-            for m, idx in (("scdd", 0), ("lda", 2), ("kkt", 3)):
-                counts[m] = _per_call(lambda n, i=idx: [str(ours_exe), str(n), "0", str(i)], 20, 60, tmp, counter)
-            counts["mujoco_forward"] = _per_call(lambda n: [str(mj), str(xml), str(tmp / "states.bin"), str(len(buf)), str(n)],
-                                                 20, 60, tmp, counter)
-            counts["pinocchio_constraint_dynamics"] = _per_call(
-                lambda n: [str(ph), str(tmp / "spec.txt"), str(tmp / "pin_states.bin"), str(len(st)), str(n)], 20, 60, tmp, counter)
-            r = dict(robot=name, n_ek=n_ek, **{m: ours[m]["ns_median"] for m in ours}, mujoco_forward=med,
-                     mujoco_min=lo, mujoco_max=hi, pinocchio_constraint_dynamics=pmed, pinocchio_min=plo,
-                     pinocchio_max=phi, heap_per_call={k: v[0] for k, v in counts.items()},
-                     instructions={k: v[1] for k, v in counts.items()})
-            rows.append(r)
-            if not quiet:
-                print(f"{name} n_ek={n_ek}: scdd {r['scdd']:.0f} ns, lda {r['lda']:.0f}, kkt {r['kkt']:.0f}, "
-                      f"mj_forward {med:.0f} (x{med / r['scdd']:.1f}), constraintDynamics {pmed:.0f} "
-                      f"(x{pmed / r['scdd']:.1f})")
-    md = ["# Benchmark: generated SCDD against Pinocchio and MuJoCo", "",
-          f"`scdd bench` on {machine()}; ns per call, median of 15 repeats, pinned to one core (taskset). "
-          f"scdd: the generated `forward` ({calls} calls of a state near home); MuJoCo: `mj_forward` on the "
-          f"model of `scdd export` ({calls} calls over 32 random states near home; soft constraints); "
-          f"Pinocchio: `constraintDynamics` (C++ harness on the model of `scdd.peers.pinocchio_model`, "
-          f"{max(200, calls // 10)} calls over the same states, proximal settings mu 1e-14, its accelerations "
-          "checked against the Python model first).", "",
-          "| robot | n_ek | SCDD | chapter loop (k=0) | L-D'A | KKT | Pinocchio constraintDynamics | MuJoCo mj_forward | Pinocchio / SCDD | MuJoCo / SCDD |",
-          "|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        md.append(f"| {r['robot']} | {r['n_ek']} | {r['scdd']:.0f} | {r['scdd_paper']:.0f} | {r['lda']:.0f} | "
-                  f"{r['kkt']:.0f} | {r['pinocchio_constraint_dynamics']:.0f} | {r['mujoco_forward']:.0f} | "
-                  f"{r['pinocchio_constraint_dynamics'] / r['scdd']:.1f} | {r['mujoco_forward'] / r['scdd']:.1f} |")
-    md += ["", "Heap calls (malloc, calloc, realloc) and instructions (valgrind callgrind) per call, from two "
-           "runs of each harness with different call counts (setup cancels):", "",
-           "| robot | n_ek | heap SCDD / L-D'A / KKT | heap Pinocchio | heap MuJoCo | instructions SCDD | L-D'A | KKT | Pinocchio | MuJoCo |",
-           "|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        h, i = r["heap_per_call"], r["instructions"]
-        fi = lambda v: f"{v:.0f}" if v is not None else "-"  # noqa: E731
-        md.append(f"| {r['robot']} | {r['n_ek']} | {h['scdd']:.1f} / {h['lda']:.1f} / {h['kkt']:.1f} | "
-                  f"{h['pinocchio_constraint_dynamics']:.1f} | {h['mujoco_forward']:.1f} | {fi(i['scdd'])} | {fi(i['lda'])} | "
-                  f"{fi(i['kkt'])} | {fi(i['pinocchio_constraint_dynamics'])} | {fi(i['mujoco_forward'])} |")
+            rows += _case(name, n_ek, calls, tmp, mj, ph, counter, quiet)
+    emb = {}
+    if with_embedded and embedded.have_cross():
+        for name in dict.fromkeys(n for n, _ in cases):
+            emb[name] = embedded.report(_description.load(name))
+    doc = dict(machine=machine(), command="scdd bench", cases=rows, embedded=emb)
     if out:
-        Path(out).write_text("\n".join(md) + "\n")
-        Path(out).with_suffix(".json").write_text(json.dumps(dict(machine=machine(), cases=rows), indent=1))
-    return rows
+        Path(out).write_text("\n".join(_markdown(rows, emb, calls)) + "\n")
+        Path(out).with_suffix(".json").write_text(json.dumps(doc, indent=1))
+    if json_out:
+        Path(json_out).write_text(json.dumps(doc, indent=1))
+    return doc

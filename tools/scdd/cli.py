@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from . import codegen
 from . import description as _description
@@ -43,29 +44,15 @@ def _timing(a):
 
 
 def _embedded(a):
-    import tempfile
-    from pathlib import Path
-
     from . import embedded
 
     desc = _description.load(a.robot)
-    with tempfile.TemporaryDirectory() as tmp:
-        gen = Path(tmp) / "gen"
-        codegen.generate(desc, gen)
-        print(f"scdd embedded {desc.name}: Cortex-M4F ({' '.join(embedded.CORTEX_M4F)}), -O2")
-        for prec in ("double", "float"):
-            out = Path(tmp) / prec
-            objs = embedded.compile_objects(gen, out, cc="arm-none-eabi-gcc", target=embedded.CORTEX_M4F,
-                                            use_float=prec == "float")
-            bad = embedded.forbidden_symbols(objs, "arm-none-eabi-nm")
-            su = embedded.stack_usage(out)
-            g = embedded.call_graph(out)
-            size = embedded.code_size(objs, "arm-none-eabi-size")
-            print(f"  {prec:6s}: code {size['text']} B, data {size['data']} B, bss {size['bss']} B, "
-                  f"heap/stdio symbols: {bad or 'none'}, recursion: {embedded.find_cycle(g) or 'none'}")
-            for e in ("forward", "step", "simulate", "inverse", "jacobian", "assemble"):
-                f = f"{desc.name}_{e}"
-                print(f"          worst stack {f}: {embedded.worst_stack(g, su, f)} B")
+    print(f"scdd embedded {desc.name}: Cortex-M4F ({' '.join(embedded.CORTEX_M4F)}), -O2")
+    for prec, r in embedded.report(desc).items():
+        print(f"  {prec:6s}: code {r['text']} B, data {r['data']} B, bss {r['bss']} B, "
+              f"heap/stdio symbols: {r['forbidden'] or 'none'}, recursion: {r['recursion'] or 'none'}")
+        for e, v in r["stack"].items():
+            print(f"          worst stack {desc.name}_{e}: {v} B")
 
 
 def _complexity(a):
@@ -123,7 +110,11 @@ def _export(a):
 def _bench(a):
     from . import benchmark
 
-    benchmark.run(out=a.out, calls=a.calls)
+    cases = benchmark.CASES
+    if a.cases:
+        cases = [(c.split(":")[0], int(c.split(":")[1]) if ":" in c else 1) for c in a.cases.split(",")]
+    benchmark.run(out=a.out, calls=a.calls, cases=cases, json_out=a.json, with_embedded=not a.no_embedded)
+    print(Path(a.out).read_text())
 
 
 def _check(a):
@@ -183,8 +174,12 @@ def main(argv=None):
     ex.add_argument("--mjcf", required=True, help="output file")
     ex.add_argument("--n-ek", type=int, default=1)
     ex.set_defaults(fn=_export)
-    b = sub.add_parser("bench", help="ns per call: generated SCDD against MuJoCo (writes docs/benchmarks.md)")
+    b = sub.add_parser("bench", help="ns, heap calls and instructions per call: the generated methods against "
+                       "Pinocchio and MuJoCo, and Cortex-M4F figures (writes docs/benchmarks.md and .json)")
     b.add_argument("--out", default="docs/benchmarks.md")
+    b.add_argument("--json", help="also write the figures as JSON to this file")
+    b.add_argument("--cases", help="ROBOT:N_EK,... instead of the default set (e.g. five_bar:1,hexa:1)")
+    b.add_argument("--no-embedded", action="store_true", help="leave out the Cortex-M4F figures")
     b.add_argument("--calls", type=int, default=20000)
     b.set_defaults(fn=_bench)
     c = sub.add_parser("check", help="validate a robot description")

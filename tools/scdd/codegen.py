@@ -15,7 +15,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from . import sym
+from . import fixed_linalg, sym
 from .description import Description
 from .kinematics import ChainModel, SymParams
 
@@ -299,6 +299,11 @@ def _api_protos(P: str, U: str, numeric: bool, s):
         ("Parameter defaults from the description.", f"void {P}_default_params({P}_params *p)"),
         ("Option defaults; Baumgarte gains from the step size h (h <= 0: Baumgarte off).",
          f"void {P}_default_options({P}_options *o, scdd_real h)"),
+        ("All parameters finite: SCDD_OK or SCDD_ERR_NONFINITE_INPUT. forward checks q, qd, tau on "
+         "every call but the parameters only through its result (a non-finite parameter that the "
+         "robot uses makes the result non-finite, and forward then names it); call this after "
+         "changing parameters to catch also those the robot's structure leaves unused.",
+         f"int {P}_check_params(const {P}_params *p)"),
         ("Direct dynamics: tree accelerations qdd[NT] from a consistent tree state and the inputs "
          "tau[NAE] (actuated, then elastic coordinates, tree order); method is a scdd_method.",
          f"int {P}_forward({pp}, int method, const scdd_real q[{NQ}], const scdd_real qd[{NT}], "
@@ -407,13 +412,17 @@ def _tables(desc: Description, P: str, U: str):
     ap_local = [[k for k, j in enumerate(c.joints) if j.role in ("active", "passive")] for c in desc.chains]
 
     def arr(name, vals, dim):
-        return f"const int {P}_{name}[{dim}] = {{{', '.join(str(v) for v in vals)}}};"
+        return f"static const int {P}_{name}[{dim}] = {{{', '.join(str(v) for v in vals)}}};"
 
     def arr2(name, rows, d1, d2):
         body = ", ".join("{" + ", ".join(map(str, r)) + "}" for r in rows)
-        return f"const int {P}_{name}[{d1}][{d2}] = {{{body}}};"
+        return f"static const int {P}_{name}[{d1}][{d2}] = {{{body}}};"
 
     return "\n".join([
+        "/* first tree index and number of joints of each chain; role of each joint (0 active,",
+        " * 1 elastic, 2 passive); tree index of each independent coordinate; dependent velocity",
+        " * coordinates (passive joints, platform); with a platform the chain of each closure block",
+        " * and the block of each chain; the closure directions (world axes) */",
         arr("CH_OFF", [x.start for x in sl], f"{U}_NCH"),
         arr("CH_N", [x.stop - x.start for x in sl], f"{U}_NCH"),
         arr("JOINT_ROLE", [role[j.role] for j in desc.joints], f"{U}_NJ"),
@@ -490,6 +499,12 @@ def _defaults(desc: Description, P: str):
     return "\n".join(lines)
 
 
+def _linalg_sizes(desc: Description):
+    """Every size the methods factorize: chains, closure blocks, coupling, platform, L-D'A."""
+    s = _sizes(desc)
+    return [x.stop - x.start for x in desc.chain_slices()] + [s["NX"], s["NC"], s["DX"], s["NAE"]]
+
+
 def _render(name, desc, P, U, extra):
     text = (_TEMPLATE_DIR / name).read_text()
     text = text.replace("@P@", P).replace("@U@", U)
@@ -520,7 +535,8 @@ def generate(desc: Description, outdir, prefix: str | None = None) -> dict:
                               f'#include "{P}.h"\n\n' + "\n\n".join(chain_src + ([pf_src] if pf_src else [])) + "\n")
     extra = {"TABLES": _tables(desc, P, U), "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"),
              "CALL_KINEMATICS": _chain_calls(desc, P, "kinematics"), "CALL_RNEA": _chain_calls(desc, P, "rnea"),
-             "CALL_ENERGY": _chain_calls(desc, P, "energy"), "DEFAULTS": _defaults(desc, P)}
+             "CALL_ENERGY": _chain_calls(desc, P, "energy"), "DEFAULTS": _defaults(desc, P),
+             "FIXED_LINALG": fixed_linalg.source(_linalg_sizes(desc))}
     files[f"{P}_internal.h"] = (_banner(desc, "internal declarations") +
                                 _render("internal.h.in", desc, P, U, extra))
     for tmpl, what in (("common.c.in", "tables, closure, Newton solve and W shared by the methods"),

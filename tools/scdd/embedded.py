@@ -122,3 +122,30 @@ def code_size(objs, size="size"):
 
 def have_cross():
     return shutil.which("arm-none-eabi-gcc") is not None
+
+
+ENTRIES = ("forward", "step", "simulate", "inverse", "jacobian", "assemble")
+
+
+def report(desc) -> dict:
+    """Cortex-M4F figures of one robot in double and float: code/data/bss bytes of lib/ plus the
+    generated folder (arm-none-eabi-size), rule violations, and the worst stack use of each entry
+    point (static frames from -fstack-usage summed along the call graph)."""
+    import tempfile
+
+    from . import codegen
+
+    res = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = Path(tmp) / "gen"
+        codegen.generate(desc, gen)
+        for prec in ("double", "float"):
+            out = Path(tmp) / prec
+            objs = compile_objects(gen, out, cc="arm-none-eabi-gcc", target=CORTEX_M4F, use_float=prec == "float")
+            su = stack_usage(out)
+            g = call_graph(out)
+            res[prec] = dict(**code_size(objs, "arm-none-eabi-size"),
+                             forbidden={o.name: v for o, v in forbidden_symbols(objs, "arm-none-eabi-nm").items()},
+                             recursion=find_cycle(g),
+                             stack={e: worst_stack(g, su, f"{desc.name}_{e}") for e in ENTRIES})
+    return res

@@ -157,6 +157,8 @@ class Robot:
             for k in range(self.n_ae):
                 self.data.qdd_guess[k] = g[k]
         out = np.zeros(self.n_v)
+        # strict from Python: every parameter finite, also those this robot's structure leaves unused
+        self._check(self._fn("check_params")(self.params), "forward: parameters")
         rc = self._fn("forward")(self.params, self.options, m, qb, qdb, tb,
                                  self.ffi.from_buffer("double[]", out), self.data)
         self._check(rc, f"forward({method})")

@@ -1,5 +1,10 @@
-// Benchmark harness: ns per pinocchio::constraintDynamics call over a set of states.
-// usage: pinocchio_harness SPEC.txt STATES.bin N_STATES CALLS
+// Benchmark harness: ns per Pinocchio constrained-dynamics call over a set of states.
+// usage: pinocchio_harness SPEC.txt STATES.bin N_STATES CALLS [METHOD]
+// METHOD 0 (default): constraintDynamics (proximal, sparse Cholesky of the KKT system);
+// METHOD 1: the KKT path a user writes with Pinocchio's forwardDynamics(q, v, tau, J, gamma):
+//   per call forwardKinematics (second order, zero acceleration), computeJointJacobians, the
+//   world-aligned point Jacobians J = J1 - J2 and drift gamma = a1 - a2 of each closure, then
+//   forwardDynamics (CRBA, nonlinear effects, dense Cholesky of J M^-1 J^T).
 // SPEC.txt (written by scdd.benchmark) describes the model line by line:
 //   J parent type(R|P|T|F) ax ay az  px py pz  R00 .. R22     a joint
 //   B joint mass cx cy cz I00 .. I22                          a body appended to a joint
@@ -9,6 +14,10 @@
 // STATES.bin: N_STATES rows of (q[nq], v[nv], tau[nv]) doubles. Prints "median min max" ns;
 // with CALLS = 0 it prints the accelerations of the first state instead (a check of the model).
 #include <pinocchio/algorithm/constrained-dynamics.hpp>
+#include <pinocchio/algorithm/contact-dynamics.hpp>
+#include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/jacobian.hpp>
+#include <pinocchio/algorithm/kinematics.hpp>
 #include <pinocchio/multibody.hpp>
 
 
@@ -35,8 +44,8 @@ static pin::SE3 read_se3(std::istream &in)
 
 int main(int argc, char **argv)
 {
-    if (argc != 5) {
-        std::cerr << "usage: " << argv[0] << " SPEC.txt STATES.bin N_STATES CALLS\n";
+    if (argc != 5 && argc != 6) {
+        std::cerr << "usage: " << argv[0] << " SPEC.txt STATES.bin N_STATES CALLS [METHOD]\n";
         return 2;
     }
     pin::Model model;
@@ -46,6 +55,7 @@ int main(int argc, char **argv)
     std::ifstream spec(argv[1]);
     std::string line;
     std::vector<std::string> deferred;
+    std::vector<std::pair<pin::FrameIndex, pin::FrameIndex>> fr;  // closure point frames (KKT)
     while (std::getline(spec, line)) {
         std::istringstream in(line);
         std::string tag;
@@ -92,6 +102,10 @@ int main(int argc, char **argv)
             in >> j2;
             pin::SE3 p2 = read_se3(in);
             cms.push_back(CM(pin::CONTACT_3D, model, j1, p1, j2, p2, pin::LOCAL));
+            const std::string n = "c" + std::to_string(cms.size());
+            const pin::FrameIndex f1 = model.addFrame(pin::Frame(n + "a", j1, p1, pin::OP_FRAME));
+            const pin::FrameIndex f2 = model.addFrame(pin::Frame(n + "b", j2, p2, pin::OP_FRAME));
+            fr.emplace_back(f1, f2);
         }
     }
     pin::Data data(model);
@@ -99,7 +113,28 @@ int main(int argc, char **argv)
     for (const CM &cm : cms) cds.push_back(CD(cm));
     pin::initConstraintDynamics(model, data, cms, cds);
     pin::ProximalSettings prox(1e-14, 1e-12, 200);
-    const int ns = std::atoi(argv[3]), calls = std::atoi(argv[4]);
+    const int ns = std::atoi(argv[3]), calls = std::atoi(argv[4]), method = argc > 5 ? std::atoi(argv[5]) : 0;
+    const int nc = 3 * (int)fr.size();
+    Eigen::MatrixXd J = Eigen::MatrixXd::Zero(nc, model.nv), J6a(6, model.nv), J6b(6, model.nv);
+    Eigen::VectorXd gamma(nc), zero = Eigen::VectorXd::Zero(model.nv);
+    auto kkt = [&](const Eigen::VectorXd &q, const Eigen::VectorXd &v, const Eigen::VectorXd &tau)
+        -> const Eigen::VectorXd & {
+        pin::forwardKinematics(model, data, q, v, zero);
+        pin::computeJointJacobians(model, data);
+        for (size_t c = 0; c < fr.size(); ++c) {
+            J6a.setZero();
+            J6b.setZero();
+            pin::updateFramePlacement(model, data, fr[c].first);
+            pin::updateFramePlacement(model, data, fr[c].second);
+            pin::getFrameJacobian(model, data, fr[c].first, pin::LOCAL_WORLD_ALIGNED, J6a);
+            pin::getFrameJacobian(model, data, fr[c].second, pin::LOCAL_WORLD_ALIGNED, J6b);
+            J.middleRows(3 * c, 3) = J6a.topRows(3) - J6b.topRows(3);
+            gamma.segment(3 * c, 3) =
+                pin::getFrameClassicalAcceleration(model, data, fr[c].first, pin::LOCAL_WORLD_ALIGNED).linear() -
+                pin::getFrameClassicalAcceleration(model, data, fr[c].second, pin::LOCAL_WORLD_ALIGNED).linear();
+        }
+        return pin::forwardDynamics(model, data, q, v, tau, J, gamma, 0.0);
+    };
     const int row = model.nq + 2 * model.nv;
     std::vector<double> st((size_t)ns * row);
     std::ifstream bin(argv[2], std::ios::binary);
@@ -116,7 +151,8 @@ int main(int argc, char **argv)
         T.push_back(Eigen::Map<const Eigen::VectorXd>(s + model.nq + model.nv, model.nv));
     }
     if (calls == 0) {  // check mode: the accelerations of the first state
-        Eigen::VectorXd a = pin::constraintDynamics(model, data, Q[0], V[0], T[0], cms, cds, prox);
+        Eigen::VectorXd a = method == 1 ? kkt(Q[0], V[0], T[0])
+                                        : pin::constraintDynamics(model, data, Q[0], V[0], T[0], cms, cds, prox);
         for (int k = 0; k < model.nv; ++k) std::printf("%.17g\n", a[k]);
         return 0;
     }
@@ -126,7 +162,8 @@ int main(int argc, char **argv)
         auto t0 = std::chrono::steady_clock::now();
         for (int i = 0; i < calls; ++i) {
             const int k = i % ns;
-            sink += pin::constraintDynamics(model, data, Q[k], V[k], T[k], cms, cds, prox)[0];
+            sink += method == 1 ? kkt(Q[k], V[k], T[k])[0]
+                                : pin::constraintDynamics(model, data, Q[k], V[k], T[k], cms, cds, prox)[0];
         }
         t[r] = std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - t0).count() / calls;
     }
