@@ -96,6 +96,12 @@ MALFORMED = [
      "robot.gravity", "list of 3 numbers"),
     ("non-finite number", lambda t: _mutate(t, "damping = 40.0", "damping = nan"),
      "chain[0].joint[1].damping", "must be finite"),
+    ("actuator gain not positive", lambda t: t + "\n[actuation]\ngain = [1.0, 0.0]\n",
+     "actuation.gain[1]", "must be > 0"),
+    ("actuator gain of the wrong length", lambda t: t + "\n[actuation]\ngain = [1.0, 1.0, 1.0]\n",
+     "actuation.gain", "list of 2 numbers"),
+    ("negative torque delay", lambda t: t + "\n[actuation]\ndelay = -0.001\n",
+     "actuation.delay", "must be >= 0"),
     ("home of the wrong length", lambda t: _mutate(t, "q = [2.101853128183469, 0.0,", "q = ["),
      "home.q", "list of 6 numbers"),
 ]

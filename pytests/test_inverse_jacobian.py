@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from conftest import BASE, case_id, get, random_state
+import scdd
+from conftest import BASE, case_id, get, random_inputs, random_state
 
 
 @pytest.mark.parametrize("form", [17, 20])
@@ -119,3 +120,37 @@ def test_force_map_is_virtual_work(case):
     work_ee = f @ _ee_diff(r, qp, qm) / 2
     work_joints = (GpT @ f) @ dq
     assert abs(work_ee - work_joints) < 1e-5 * abs(work_joints)
+
+
+@pytest.mark.parametrize("method", ["scdd", "scdd_paper", "lda", "kkt"])
+def test_actuator_gain_scales_the_applied_input(robot, method):
+    """applied = gain x commanded: forward with gains k and commands tau equals forward with unit
+    gains and k tau; inverse returns the command, the needed input divided by k (independent
+    reference: the same model with unit gains)."""
+    rng = np.random.default_rng(7)
+    q, qd = random_state(robot, rng)
+    tau = random_inputs(robot, rng)
+    k = np.ones(robot.n_j)
+    k[robot.idx_a] = rng.uniform(0.6, 1.4, len(robot.idx_a))
+    scaled = tau.copy()
+    for c, g in enumerate(robot.idx_ae):
+        scaled[c] *= k[g]
+    ref = robot.forward(q, qd, scaled, method=method, guess=np.zeros(robot.n_ae))
+    qdd_ae = ref[robot.idx_ae]
+    need = robot.inverse(q, qd, qdd_ae)
+    for g in range(robot.n_j):
+        robot.params.actuator_gain[g] = k[g]
+    out = robot.forward(q, qd, tau, method=method, guess=np.zeros(robot.n_ae))
+    assert np.allclose(out, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+    cmd = robot.inverse(q, qd, qdd_ae)
+    assert np.allclose(cmd, need / k[robot.idx_ae], rtol=1e-12, atol=1e-12)
+
+
+def test_actuation_table_reaches_the_generated_defaults(tmp_path):
+    text = scdd.description.resolve("five_bar").read_text() + "\n[actuation]\ngain = [0.8, 1.25]\ndelay = 0.004\n"
+    path = tmp_path / "five_bar.toml"
+    path.write_text(text)
+    r = scdd.robot.Robot(scdd.description.load(str(path)))
+    assert [r.params.actuator_gain[g] for g in r.idx_a] == [0.8, 1.25]
+    assert r.desc.torque_delay == 0.004
+    assert "FIVE_BAR_TORQUE_DELAY SCDD_C(0.004)" in (r.gen_dir / "five_bar.h").read_text()

@@ -234,7 +234,8 @@ typedef struct {{
     scdd_real tip[{NCH}][3];       /* tip point of each chain, last link frame, m */
     scdd_real tip_mass[{NCH}];     /* point mass at each chain's tip (tool, payload), kg */
     scdd_real gravity[3];          /* gravity vector, world frame, m/s^2 */
-    scdd_real friction_eps;        /* Coulomb smoothing: c qd / sqrt(qd^2 + eps^2), 1/s or m/s */{pf_params}
+    scdd_real friction_eps;        /* Coulomb smoothing: c qd / sqrt(qd^2 + eps^2), 1/s or m/s */
+    scdd_real actuator_gain[{NJ}]; /* applied input = gain x commanded input (active joints; 1 elsewhere) */{pf_params}
 }} {P}_params;
 
 /* Runtime options (defaults: {P}_default_options). */
@@ -367,6 +368,9 @@ def _header(desc: Description, P: str, U: str, chain_protos):
     lines.append(f"#define {U}_ROLE_INIT {{{', '.join(str(roles[j.role]) for j in desc.joints)}}}")
     lines.append(f"/* home pose (start of the closure Newton solve), tree order */")
     lines.append(f"#define {U}_HOME_Q {{{', '.join(f'SCDD_C({v!r})' for v in desc.home)}}}")
+    lines.append("/* delay between a command and its effect, s ([actuation] delay): a property of the signal")
+    lines.append(" * path that the dynamics does not model; a plant simulation applies commands this late */")
+    lines.append(f"#define {U}_TORQUE_DELAY SCDD_C({float(desc.torque_delay)!r})")
     lines.append(_structs(desc, P, U, numeric=False))
     for docs, proto in _api_protos(P, U, False, s):
         lines.append(f"/* {docs} */")
@@ -485,6 +489,9 @@ def _defaults(desc: Description, P: str):
     for k in range(3):
         lines.append(f"    p->gravity[{k}] = SCDD_C({desc.gravity[k]!r});")
     lines.append("    p->friction_eps = SCDD_C(1e-3);")
+    gain = dict(zip(desc.idx_a, desc.actuator_gain or [1.0] * len(desc.idx_a)))
+    for g in range(desc.n_t):
+        lines.append(f"    p->actuator_gain[{g}] = SCDD_C({float(gain.get(g, 1.0))!r});")
     pf = desc.platform
     if pf is not None:
         lines.append(f"    p->platform_mass = SCDD_C({pf.mass!r});")

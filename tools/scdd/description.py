@@ -110,6 +110,10 @@ class Description:
     summary: str = ""
     platform: Platform | None = None
     n_ek: int = 1  # elastic coordinates per chain asked for (1: as described)
+    # [actuation]: applied input = gain x commanded input, per actuated joint (tree order), and
+    # the delay between a command and its effect (s), a property of the signal path
+    actuator_gain: tuple = ()
+    torque_delay: float = 0.0
 
     # ---- index bookkeeping (tree order: chain by chain, joints in chain order) ----
     @property
@@ -485,7 +489,7 @@ def _chain(ctx, d, fld):
 def parse(data: dict, source: str = "<string>") -> Description:
     """Build a validated :class:`Description` from a parsed TOML document."""
     ctx = _Ctx(source)
-    ctx.table(data, "", {"robot", "chain", "closure", "home", "platform"}, ("robot", "chain", "closure"))
+    ctx.table(data, "", {"robot", "chain", "closure", "home", "platform", "actuation"}, ("robot", "chain", "closure"))
     robot = ctx.table(data["robot"], "robot", {"name", "summary", "gravity"}, ("name",))
     name = ctx.string(robot, "name", "robot")
     if not name.isidentifier() or not name.isascii():
@@ -546,6 +550,18 @@ def parse(data: dict, source: str = "<string>") -> Description:
         if nap != desc.n_x:
             ctx.fail(f"chain[{k}].joint", f"chain {c.name!r} has {nap} active + passive joints; a {ctype} "
                      f"closure needs {desc.n_x} so that its tip Jacobian of them is square (39)")
+    act = data.get("actuation", {})
+    ctx.table(act, "actuation", {"gain", "delay"})
+    n_a = len(desc.idx_a)
+    g = act.get("gain", 1.0)
+    if isinstance(g, (int, float)) and not isinstance(g, bool):
+        g = [g] * n_a
+    gain = ctx.vector({"gain": g}, "gain", "actuation", n_a)
+    for k, v in enumerate(gain):
+        if not v > 0:
+            ctx.fail(f"actuation.gain[{k}]", f"must be > 0 (applied = gain x commanded), got {v}")
+    delay = ctx.number(act, "delay", "actuation", 0.0, minimum=0.0)
+    desc = replace(desc, actuator_gain=tuple(gain), torque_delay=float(delay))
     home = data.get("home", {})
     ctx.table(home, "home", {"q"})
     default = [0.0] * desc.n_q

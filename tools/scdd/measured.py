@@ -1,0 +1,178 @@
+"""Measured data of a parallel robot: reading and checking the CSV (or a loop's LCM log), and the
+Savitzky-Golay filters that turn sampled positions into velocities and accelerations.
+
+CSV columns (header row, SI units): ``t`` (s, increasing, fixed rate), ``tau_1..tau_n`` (commanded
+actuator inputs, tree order of the actuated joints), ``q_1..q_n`` (measured actuated-joint
+positions), optionally ``x,y[,z]`` (measured tip or platform centre) and ``F_1..F_m`` (one arm
+force per chain from its strain gauge: elongation times the description's nominal stiffness)."""
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+MIN_DURATION = 2.0  # s: shorter data cannot separate effects that act at motion frequencies
+MIN_SAMPLES = 200
+
+
+class MeasuredDataError(ValueError):
+    """Malformed measured data; the message names the file and what is wrong."""
+
+
+@dataclass
+class Measured:
+    source: str
+    t: np.ndarray  # (N,)
+    tau: np.ndarray  # (N, n_a) commanded
+    q: np.ndarray  # (N, n_a) measured actuated positions
+    ee: np.ndarray | None  # (N, 2 or 3) measured tip / platform centre
+    F: np.ndarray | None  # (N, n_chains) gauge forces
+
+    @property
+    def rate(self):
+        return 1.0 / float(np.median(np.diff(self.t)))
+
+    def __len__(self):
+        return self.t.size
+
+
+def end_effector_dims(desc):
+    return 3 if desc.platform is not None or desc.closure.type != "point2d" else 2
+
+
+def from_columns(cols: dict, desc, source="<data>") -> Measured:
+    """Check and wrap named columns (each a 1-D array) against the robot description."""
+    n_a = len(desc.idx_a)
+    need = ["t", *(f"tau_{k + 1}" for k in range(n_a)), *(f"q_{k + 1}" for k in range(n_a))]
+    missing = [c for c in need if c not in cols]
+    if missing:
+        raise MeasuredDataError(f"{source}: missing columns {', '.join(missing)} (robot {desc.name!r} has {n_a} "
+                                f"actuated joints: needs t, tau_1..tau_{n_a}, q_1..q_{n_a})")
+    n_f = len(desc.chains)
+    has_f = [f"F_{k + 1}" in cols for k in range(n_f)]
+    if any(has_f) and not all(has_f):
+        raise MeasuredDataError(f"{source}: arm forces must be given for all {n_f} chains (F_1..F_{n_f}) or none")
+    if desc.idx_e and not all(has_f):
+        raise MeasuredDataError(f"{source}: missing columns F_1..F_{n_f}: robot {desc.name!r} has elastic "
+                                "coordinates, and the arm forces are what measures them")
+    dims = "xyz"[:end_effector_dims(desc)]
+    has_ee = [c in cols for c in dims]
+    if any(has_ee) and not all(has_ee):
+        raise MeasuredDataError(f"{source}: end-effector columns must be {', '.join(dims)} together")
+    t = np.asarray(cols["t"], float)
+    n = t.size
+    for name, c in cols.items():
+        c = np.asarray(c, float)
+        if c.shape != (n,):
+            raise MeasuredDataError(f"{source}: column {name!r} has {c.size} values, t has {n}")
+        bad = np.flatnonzero(~np.isfinite(c))
+        if bad.size:
+            raise MeasuredDataError(f"{source}: column {name!r} is not a finite number in data row {bad[0] + 1} "
+                                    f"(and {bad.size - 1} more): remove or repair those rows")
+    if n < MIN_SAMPLES:
+        raise MeasuredDataError(f"{source}: {n} samples; at least {MIN_SAMPLES} are needed")
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        k = int(np.flatnonzero(dt <= 0)[0])
+        raise MeasuredDataError(f"{source}: time is not increasing at data row {k + 2} (t = {t[k + 1]!r} after "
+                                f"{t[k]!r})")
+    med = float(np.median(dt))
+    if np.max(np.abs(dt - med)) > 0.01 * med:
+        k = int(np.argmax(np.abs(dt - med)))
+        raise MeasuredDataError(f"{source}: the sampling is not at a fixed rate: step {dt[k]!r} s at data row "
+                                f"{k + 2}, median {med!r} s (1% allowed); resample first")
+    if t[-1] - t[0] < MIN_DURATION:
+        raise MeasuredDataError(f"{source}: {t[-1] - t[0]:.3g} s of data; at least {MIN_DURATION} s are needed")
+    tau = np.column_stack([np.asarray(cols[f"tau_{k + 1}"], float) for k in range(n_a)])
+    q = np.column_stack([np.asarray(cols[f"q_{k + 1}"], float) for k in range(n_a)])
+    ee = np.column_stack([np.asarray(cols[c], float) for c in dims]) if all(has_ee) else None
+    F = np.column_stack([np.asarray(cols[f"F_{k + 1}"], float) for k in range(n_f)]) if all(has_f) else None
+    return Measured(source, t, tau, q, ee, F)
+
+
+def read_csv(path, desc) -> Measured:
+    path = Path(path)
+    if not path.is_file():
+        raise MeasuredDataError(f"{path}: no such file")
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        raise MeasuredDataError(f"{path}: empty file (needs a header row and data)")
+    head = [h.strip() for h in rows[0]]
+    if len(set(head)) != len(head):
+        raise MeasuredDataError(f"{path}: duplicate column names in the header")
+    vals = np.full((len(rows) - 1, len(head)), np.nan)
+    for i, r in enumerate(rows[1:]):
+        if len(r) != len(head):
+            raise MeasuredDataError(f"{path}: data row {i + 1} has {len(r)} fields, the header {len(head)}")
+        for j, v in enumerate(r):
+            try:
+                vals[i, j] = float(v)
+            except ValueError:
+                raise MeasuredDataError(f"{path}: data row {i + 1}, column {head[j]!r}: not a number: {v!r}") from None
+    return from_columns({h: vals[:, j] for j, h in enumerate(head)}, desc, str(path))
+
+
+def write_csv(path, m: Measured):
+    n_a = m.tau.shape[1]
+    head = ["t", *(f"tau_{k + 1}" for k in range(n_a)), *(f"q_{k + 1}" for k in range(n_a))]
+    cols = [m.t, *m.tau.T, *m.q.T]
+    if m.ee is not None:
+        head += list("xyz"[:m.ee.shape[1]])
+        cols += list(m.ee.T)
+    if m.F is not None:
+        head += [f"F_{k + 1}" for k in range(m.F.shape[1])]
+        cols += list(m.F.T)
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(head)
+        for row in np.column_stack(cols):
+            w.writerow([repr(float(v)) for v in row])
+
+
+def read(path, desc) -> Measured:
+    """A CSV, or an LCM log of `scdd hil` (converted on the fly)."""
+    path = Path(path)
+    if path.suffix.lower() == ".csv":
+        return read_csv(path, desc)
+    if not path.is_file():
+        raise MeasuredDataError(f"{path}: no such file")
+    with open(path, "rb") as f:
+        magic = f.read(4)
+    if magic != bytes.fromhex("eda1da01"):  # the sync word of every LCM log event
+        raise MeasuredDataError(f"{path}: neither a .csv file nor an LCM log")
+    import tempfile
+
+    from . import hil
+
+    with tempfile.TemporaryDirectory() as tmp:
+        csv_path = Path(tmp) / "log.csv"
+        hil.log2csv(path, csv_path, desc.name)
+        m = read_csv(csv_path, desc)
+    m.source = str(path)
+    return m
+
+
+# ---- Savitzky-Golay: local polynomial least squares --------------------------------------------
+
+def savgol_coeffs(window: int, order: int, deriv: int, h: float) -> np.ndarray:
+    """Convolution weights (applied with np.convolve(x, w[::-1], 'valid')) for the deriv-th
+    derivative at the window's centre of a least-squares polynomial of the given order."""
+    if window % 2 == 0 or window <= order:
+        raise ValueError("window must be odd and larger than the order")
+    m = window // 2
+    j = np.arange(-m, m + 1, dtype=float)
+    A = np.vander(j, order + 1, increasing=True)
+    return np.linalg.pinv(A)[deriv] * math.factorial(deriv) / h ** deriv
+
+
+def savgol(x: np.ndarray, window: int, order: int, deriv: int, h: float) -> np.ndarray:
+    """Filtered column(s) of x on the interior samples (window // 2 lost at each end)."""
+    w = savgol_coeffs(window, order, deriv, h)
+    x = np.asarray(x, float)
+    if x.ndim == 1:
+        return np.convolve(x, w[::-1], "valid")
+    return np.column_stack([np.convolve(c, w[::-1], "valid") for c in x.T])
