@@ -123,6 +123,35 @@ def _check(a):
                       "n_ae": len(desc.idx_ae), "n_c": desc.n_c}, indent=1))
 
 
+def _diagnose(a):
+    from . import diagnose
+
+    diagnose.diagnose(a.robot, a.data, out=a.out, plots=not a.no_plots)
+
+
+def _parse_param(text):
+    if "=" not in text:
+        raise SystemExit(f"scdd synth: --param wants NAME=VALUE[,VALUE...], got {text!r}")
+    k, v = text.split("=", 1)
+    try:
+        vals = [float(x) for x in v.split(",")]
+    except ValueError:
+        raise SystemExit(f"scdd synth: --param {k}: not a number: {v!r}") from None
+    return k, vals[0] if len(vals) == 1 else vals
+
+
+def _synth(a):
+    from . import measured, synth
+
+    params = dict(_parse_param(t) for t in a.param or [])
+    m, truth = synth.synth(a.robot, a.effect, params, seed=a.seed, duration=a.duration, noise_scale=a.noise_scale)
+    measured.write_csv(a.out, m)
+    tp = Path(a.out).with_suffix(".truth.json")
+    tp.write_text(json.dumps(truth, indent=1))
+    print(f"scdd synth: {len(m)} samples of {truth['robot']} with hidden effect {a.effect} -> {a.out} "
+          f"(truth in {tp})")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="scdd", description="real-time dynamics of elastic parallel robots")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -182,6 +211,23 @@ def main(argv=None):
     b.add_argument("--no-embedded", action="store_true", help="leave out the Cortex-M4F figures")
     b.add_argument("--calls", type=int, default=20000)
     b.set_defaults(fn=_bench)
+    dg = sub.add_parser("diagnose", help="what the model gets wrong on measured data, the cause, the extended model "
+                        "and the gain on held-out data")
+    dg.add_argument("robot", help="a name in robots/ or a path to a .toml description")
+    dg.add_argument("data", help="measured data: a CSV (t, tau_i, q_i[, x, y[, z]][, F_i]) or an LCM log of scdd hil")
+    dg.add_argument("--out", required=True, help="folder for diagnosis.json, extended.toml, report.txt, plots")
+    dg.add_argument("--no-plots", action="store_true")
+    dg.set_defaults(fn=_diagnose)
+    sy = sub.add_parser("synth", help="measured data with a hidden effect (PD + feedforward tracking, sensor model)")
+    sy.add_argument("robot")
+    sy.add_argument("--effect", required=True, help="none, friction_active, friction_passive, payload, stiffness, "
+                    "actuator_gain, torque_delay, gravity_tilt")
+    sy.add_argument("--param", action="append", help="NAME=VALUE[,VALUE...] of the effect (else drawn at random)")
+    sy.add_argument("--seed", type=int, default=0)
+    sy.add_argument("--duration", type=float, default=8.0, help="s")
+    sy.add_argument("--noise-scale", type=float, default=1.0, help="multiplies every sensor noise")
+    sy.add_argument("-o", "--out", required=True, help="CSV file (the truth goes to FILE.truth.json)")
+    sy.set_defaults(fn=_synth)
     c = sub.add_parser("check", help="validate a robot description")
     c.add_argument("robot")
     c.set_defaults(fn=_check)
@@ -190,6 +236,14 @@ def main(argv=None):
         rc = a.fn(a)
     except _description.DescriptionError as e:
         print(f"scdd: {e}", file=sys.stderr)
+        return 2
+    except ValueError as e:  # malformed measured data, unknown effect or parameter
+        from .measured import MeasuredDataError
+        from .diagnose import DiagnoseError
+
+        if not isinstance(e, (MeasuredDataError, DiagnoseError)) and a.cmd not in ("synth",):
+            raise
+        print(f"scdd {a.cmd}: {e}", file=sys.stderr)
         return 2
     return rc or 0
 
