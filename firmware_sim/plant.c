@@ -3,8 +3,8 @@
  * Every tick (absolute deadlines, CLOCK_MONOTONIC) it takes the newest valid command, integrates
  * the elastic model (SCDD exact, RK4, substeps) and publishes the measured state. A command older
  * than the watchdog limit puts it in safe mode (zero torque, flag set) until fresh commands come;
- * commands with NaN/inf or out-of-limit torques are rejected and counted; undecodable messages
- * are counted and ignored. No allocation and no stdio in the tick: messages are encoded into and
+ * commands with NaN/inf or out-of-limit torques, old sequence numbers or stale timestamps are
+ * rejected and counted (command_check.h); undecodable messages are counted and ignored. No allocation and no stdio in the tick: messages are encoded into and
  * decoded from static buffers, statistics go to static arrays, printed once at exit.
  *
  * Built per robot with HIL_HEADER (scdd hilgen), ROBOT_HEADER, ROBOT_PREFIX and ROBOT_UPPER. */
@@ -13,6 +13,7 @@
 #include <time.h>
 
 #include "hil_common.h"
+#include "command_check.h"
 
 #define STATUS_SAFE 1      /* watchdog: no fresh command, zero torque */
 #define STATUS_REJECTED 2  /* the last command was rejected */
@@ -32,7 +33,8 @@ static MSG(command) cmd;
 static unsigned char out_buf[4096], in_copy[4096];
 static int64_t last_cmd_seq = -1, cmd_time_ns = -1;
 static long n_rejected = 0, n_decode_err = 0, n_lost_cmd = 0, n_trips = 0, n_accepted = 0, n_misses = 0;
-static long n_dyn_err = 0;
+static long n_dyn_err = 0, n_stale = 0;
+static int64_t published_utime = 0, stale_us = 20000; /* the newest published state; --watchdog-ms */
 static double tau_limit = 50.0;
 static int64_t now_ns_v;
 static float period_us[MAX_TICKS], compute_us[MAX_TICKS];
@@ -46,30 +48,25 @@ static int64_t now_ns(void)
 
 static void on_command(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
 {
-    int k, ok = 1;
+    int k, rc;
     (void)channel;
     (void)user;
-    if (rbuf->data_size > (int)sizeof(in_copy) ||
-        MSG(command_decode)(rbuf->data, 0, (int)rbuf->data_size, &cmd) < 0) {
+    rc = check_command(rbuf->data, (int)rbuf->data_size, (int)sizeof(in_copy), &cmd, last_cmd_seq,
+                       (st.status & STATUS_SAFE) != 0, published_utime, stale_us, tau_limit);
+    if (rc == CMD_UNDECODABLE) {
         ++n_decode_err;
         return;
     }
-    for (k = 0; k < RU(NA); ++k) {
-        if (!isfinite(cmd.tau[k]) || fabs(cmd.tau[k]) > tau_limit) {
-            ok = 0;
+    if (rc != CMD_ACCEPTED) {
+        if (rc == CMD_STALE) {
+            ++n_stale;
         }
-    }
-    if (!ok) {
         ++n_rejected;
         st.status |= STATUS_REJECTED;
         return;
     }
     if (last_cmd_seq >= 0 && cmd.seq > last_cmd_seq + 1) {
         n_lost_cmd += (long)(cmd.seq - last_cmd_seq - 1);
-    }
-    if (cmd.seq <= last_cmd_seq) { /* replayed or old: not newer than what we have */
-        ++n_rejected;
-        return;
     }
     last_cmd_seq = cmd.seq;
     cmd_time_ns = now_ns_v;
@@ -133,6 +130,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "plant: rate must be in (0, 20000] Hz and substeps >= 1\n");
         return 2;
     }
+    stale_us = (int64_t)(watchdog_ms * 1e3);
     ROBOT(default_params)(&p);
     ROBOT(default_options)(&o, 1.0 / (rate * substeps));
     {
@@ -230,6 +228,7 @@ int main(int argc, char **argv)
         {
             int len = MSG(state_encode)(out_buf, 0, (int)sizeof(out_buf), &st);
             if (len > 0) lcm_publish(lcm, CHANNEL_STATE, out_buf, len);
+            published_utime = st.utime;
         }
         ++tick;
     }
@@ -240,8 +239,10 @@ int main(int argc, char **argv)
         if (!f) return 1;
         fprintf(f, "{\"ticks\": %ld, \"deadline_misses\": %ld, \"rejected_commands\": %ld, "
                    "\"decode_errors\": %ld, \"lost_commands\": %ld, \"watchdog_trips\": %ld, "
-                   "\"accepted_commands\": %ld, \"dynamics_errors\": %ld, \"rate_hz\": %.3f, \"substeps\": %d, ",
-                tick, n_misses, n_rejected, n_decode_err, n_lost_cmd, n_trips, n_accepted, n_dyn_err, rate, substeps);
+                   "\"accepted_commands\": %ld, \"dynamics_errors\": %ld, \"stale_commands\": %ld, "
+                   "\"rate_hz\": %.3f, \"substeps\": %d, ",
+                tick, n_misses, n_rejected, n_decode_err, n_lost_cmd, n_trips, n_accepted, n_dyn_err, n_stale, rate,
+                substeps);
         for (k = 0; k < n - 1; ++k) period_us[k] = (float)fabs(period_us[k] - 1e6 / rate);
         pct(period_us, n > 1 ? n - 1 : 0, "period_jitter_us", f);
         fprintf(f, ", ");

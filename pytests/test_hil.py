@@ -1,6 +1,7 @@
 """The simulated real-time loop: plant and controller over LCM in a private network namespace."""
 import csv
 import json
+import math
 
 import numpy as np
 import pytest
@@ -91,3 +92,79 @@ def test_fault_injection(tmp_path):
     assert len(after) - k > 100  # the plant went on publishing
     assert m["watchdog_trips"] >= 1
     assert json.loads((tmp_path / "metrics.json").read_text())["namespace_links"] == ["lo"]
+
+
+def _states(out):
+    _, _, _, pydir = hil.build("five_bar")
+    parts = [out / "run.lcmlog", *sorted(out.glob("run.part*.lcmlog"))]
+    return [s for p in parts for s in hil.read_log(p, "five_bar", pydir)[0]]
+
+
+def test_bad_commands_are_rejected_and_the_loop_goes_on(tmp_path):
+    """Out-of-limit torques, a stale timestamp, a replayed message, a wrong fingerprint and a
+    truncated payload: each refused and counted (decode errors for the last two, stale for the
+    replay and the old timestamp), none of them reaches the plant, and the commands around them keep
+    it out of safe mode."""
+    m = hil.run("five_bar", duration=3.0, out=tmp_path, rate=RATE, watchdog_ms=50.0, quiet=True,
+                inject=[("out_of_limit", 0.8), ("stale", 1.0), ("replay", 1.2), ("wrong_fingerprint", 1.4),
+                        ("truncated", 1.6)])
+    assert m["stale_commands"] >= 2
+    assert m["decode_errors"] >= 2
+    assert m["rejected_commands"] >= 3  # out of limit, stale, replay
+    states = _states(tmp_path)
+    tau = np.array([s.tau_cmd for s in states])
+    assert np.all(np.abs(tau) < 50.0) and np.all(np.isfinite(tau))  # nothing bad was applied
+    status = np.array([s.status for s in states])
+    started = int(np.argmax((status & 1) == 0))
+    assert not np.any(status[started:] & 1), "a refused command must not starve the plant into safe mode"
+
+
+def test_controller_killed_and_restarted(tmp_path):
+    """Safe mode within the watchdog limit after the kill; the restarted controller counts its
+    sequence from 0 again, and the plant takes its fresh commands and leaves safe mode."""
+    wd = 50.0
+    m = hil.run("five_bar", duration=4.0, out=tmp_path, rate=RATE, watchdog_ms=wd, quiet=True,
+                inject=[("kill_controller", 1.2), ("restart_controller", 2.0)])
+    states = _states(tmp_path)
+    status = np.array([s.status for s in states])
+    seq = np.array([s.cmd_seq for s in states])
+    drop = int(np.argmax(np.diff(seq) < 0)) + 1  # the first state with the new controller's command
+    assert seq[drop] < seq[drop - 1] and drop > 0
+    started = int(np.argmax((status & 1) == 0))  # the first command ended the start-up's safe mode
+    safe = started + np.flatnonzero(status[started:drop] & 1)
+    assert safe.size > 0 and np.all(status[safe[0]:drop] & 1)  # safe from the trip until the restart
+    assert not np.any(status[drop + 5:] & 1)  # and out of it with fresh commands
+    assert m["watchdog_trips"] >= 1 and m["accepted_commands"] > 0
+
+
+def test_logger_killed_and_restarted_loses_only_its_downtime(tmp_path):
+    """The states logged by the two loggers cover every tick except those published while no
+    logger ran; the metrics report exactly that gap."""
+    m = hil.run("five_bar", duration=4.0, out=tmp_path, rate=RATE, watchdog_ms=50.0, quiet=True,
+                inject=[("kill_logger", 1.5), ("restart_logger", 2.0)])
+    assert m["log_files"] == ["run.lcmlog", "run.part2.lcmlog"]
+    seqs = sorted({s.seq for s in _states(tmp_path)})
+    gaps = [(a, b) for a, b in zip(seqs, seqs[1:]) if b > a + 1]
+    assert len(gaps) >= 1
+    biggest = max(b - a - 1 for a, b in gaps)
+    # the downtime was 0.5 s of wall time; the plant's ticks in it, give or take the machine's stalls
+    assert 0.3 * RATE <= biggest <= 0.8 * RATE
+    assert m["log_missing_states"] == m["ticks"] - len(seqs)
+    # nothing lost besides the downtime (and the few ticks after the last logged state at shutdown)
+    assert m["log_missing_states"] - biggest <= 0.01 * m["ticks"]
+
+
+def test_plant_started_in_a_singular_configuration(tmp_path):
+    """The FIVE-BAR's forearms collinear (type II singularity) as the plant's start: every tick
+    publishes a finite state with defined status bits, whatever the controller then does (the
+    elastic arms keep SCDD's closure Jacobian full rank, so the dynamics has no error here)."""
+    a = math.acos(0.8)  # elbows 0.6 m apart, tip between them (as in test_bad_input)
+    q0 = np.array([math.pi - a, 0.0, -(math.pi - a), a, 0.0, math.pi - a])
+    m = hil.run("five_bar", duration=2.0, out=tmp_path, rate=RATE, watchdog_ms=50.0, quiet=True, q0=q0)
+    states = _states(tmp_path)
+    assert len(states) >= 0.95 * m["ticks"]
+    for s in states:
+        vals = [*s.q_a, *s.qd_a, *s.tau_cmd, *s.tip, *s.arm_force, s.closure_error]
+        assert all(math.isfinite(v) for v in vals), s.seq
+        assert s.status & ~7 == 0
+    assert abs(states[0].q_a[0] - q0[0]) < 1e-3  # it did start there

@@ -222,6 +222,27 @@ def _markdown(rows, emb, calls):
     return md
 
 
+def diagnose_time(repeats=3, seed=11):
+    """Seconds per `scdd diagnose` of an 8 s, 1 kHz FIVE-BAR dataset (payload hidden), median of
+    ``repeats`` runs in this process after one warm-up (the generated library is built once)."""
+    import time
+
+    from . import diagnose, synth
+
+    m, _ = synth.synth("five_bar", "payload", seed=seed)
+    diagnose.diagnose("five_bar", m, quiet=True, plots=False)
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        diagnose.diagnose("five_bar", m, quiet=True, plots=False)
+        ts.append(time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        diagnose.diagnose("five_bar", m, out=tmp, quiet=True, plots=True)
+    return dict(samples=len(m), seconds_median=float(np.median(ts)), seconds_min=float(min(ts)),
+                seconds_with_plots=time.perf_counter() - t0)
+
+
 def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False, json_out=None, with_embedded=True):
     from . import embedded
 
@@ -237,9 +258,18 @@ def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False, json_ou
     if with_embedded and embedded.have_cross():
         for name in dict.fromkeys(n for n, _ in cases):
             emb[name] = embedded.report(_description.load(name))
-    doc = dict(machine=machine(), command="scdd bench", cases=rows, embedded=emb)
+    diag = diagnose_time()
+    if not quiet:
+        print(f"diagnose: {diag['seconds_median']:.2f} s per 8 s, 1 kHz FIVE-BAR dataset "
+              f"({diag['seconds_with_plots']:.2f} s with the plots)")
+    doc = dict(machine=machine(), command="scdd bench", cases=rows, embedded=emb, diagnose=diag)
     if out:
-        Path(out).write_text("\n".join(_markdown(rows, emb, calls)) + "\n")
+        md = _markdown(rows, emb, calls)
+        md += ["", f"`scdd diagnose` on an 8 s, 1 kHz FIVE-BAR dataset ({diag['samples']} samples of `scdd synth "
+               f"five_bar --effect payload --seed 11`), one core: {diag['seconds_median']:.2f} s median of 3 "
+               f"(min {diag['seconds_min']:.2f} s) without the plots, {diag['seconds_with_plots']:.2f} s writing "
+               "the three PNG plots."]
+        Path(out).write_text("\n".join(md) + "\n")
         Path(out).with_suffix(".json").write_text(json.dumps(doc, indent=1))
     if json_out:
         Path(json_out).write_text(json.dumps(doc, indent=1))

@@ -17,6 +17,7 @@ import math
 import os
 import shutil
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -116,7 +117,7 @@ def _key(*parts) -> str:
     h = hashlib.sha256()
     for p in parts:
         h.update(p if isinstance(p, bytes) else str(p).encode())
-    for f in [FW / "plant.c", FW / "controller.c", FW / "hil_common.h", Path(__file__)]:
+    for f in [FW / "plant.c", FW / "controller.c", FW / "hil_common.h", FW / "command_check.h", Path(__file__)]:
         h.update(f.read_bytes())
     h.update(codegen.generator_fingerprint().encode())
     for f in LIB_SOURCES:
@@ -207,8 +208,9 @@ def trajectory_table(robot_name, duration, rate, kind="reference"):
 
 
 def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, trajectory="reference",
-        watchdog_ms=20.0, inject=(), quiet=False):
-    """Run the loop; returns the metrics dict (also written to out/metrics.json)."""
+        watchdog_ms=20.0, inject=(), quiet=False, q0=None):
+    """Run the loop; returns the metrics dict (also written to out/metrics.json). ``q0``: the
+    plant's start configuration instead of the move's static equilibrium (fault injection)."""
     if shutil.which("unshare") is None or shutil.which("ip") is None:
         raise HilError("unshare and ip are needed for the private network namespace (scripts/setup.sh)")
     if not (0 < rate <= 10000):
@@ -224,8 +226,9 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     table.astype("<f8").tofile(out / "trajectory.bin")
     elastic = Robot(desc)
     tau0 = rigid.inverse(table[0, :rigid.n_q], table[0, rigid.n_q:rigid.n_q + rigid.n_v], table[0, rigid.n_q + rigid.n_v:rigid.n_q + rigid.n_v + rigid.n_ae])
-    q0 = static_equilibrium(elastic, elastic_state_from_rigid(elastic, table[0, :rigid.n_q]), tau0)
-    q0.astype("<f8").tofile(out / "q0.bin")
+    if q0 is None:
+        q0 = static_equilibrium(elastic, elastic_state_from_rigid(elastic, table[0, :rigid.n_q]), tau0)
+    np.asarray(q0, dtype="<f8").tofile(out / "q0.bin")
     sub = substeps_for(elastic, rate)
     kp, kd = GAINS.get(desc.name, (100.0, 2.0))
     # torque limit of the plant: ten times the largest feedforward of the move (at least 50 N m or N)
@@ -286,26 +289,61 @@ def _inner(cfg_path):
     procs["plant"] = subprocess.Popen(cfg["plant"], stdout=logs["plant"], stderr=logs["plant"])
     t0 = time.monotonic()
     events = sorted(cfg["inject"], key=lambda e: e[1])
-    lc = None
+    lc, msg_cls, captured = None, None, []
+    if events:
+        import lcm
+
+        sys.path.insert(0, cfg["pydir"])
+        mod = __import__(f"scdd_msgs.{cfg['robot']}_command", fromlist=["x"])
+        msg_cls = getattr(mod, f"{cfg['robot']}_command")
+        lc = lcm.LCM()
+        if any(k == "replay" for k, _ in events):  # keep a real command to send again later
+            lc.subscribe(cfg["channel_command"], lambda ch, data: captured.append(data) if len(captured) < 50 else None)
+    n_logs = 1
     for kind, at in events:
-        time.sleep(max(0.0, at - (time.monotonic() - t0)))
+        while time.monotonic() - t0 < at:
+            if lc is not None:
+                lc.handle_timeout(5)
+            else:
+                time.sleep(0.005)
+        fresh = msg_cls()
+        fresh.seq = 10 ** 12  # newer than anything: only the value under test can reject it
         if kind == "kill_controller":
             procs["controller"].kill()  # by process id, the way a crash looks
             procs["controller"].wait()
+        elif kind == "restart_controller":
+            procs["controller"] = subprocess.Popen(cfg["controller"], stdout=logs["controller"],
+                                                   stderr=logs["controller"])
+        elif kind == "kill_logger":
+            procs["logger"].kill()
+            procs["logger"].wait()
+        elif kind == "restart_logger":
+            n_logs += 1
+            procs["logger"] = subprocess.Popen([cfg["logger"], "-f", str(out / f"run.part{n_logs}.lcmlog")],
+                                               stdout=logs["logger"], stderr=logs["logger"])
+        elif kind == "nan_command":
+            fresh.tau = [float("nan")] * len(fresh.tau)
+            lc.publish(cfg["channel_command"], fresh.encode())
+        elif kind == "out_of_limit":
+            fresh.tau = [1e6] * len(fresh.tau)
+            lc.publish(cfg["channel_command"], fresh.encode())
+        elif kind == "stale":
+            fresh.utime = 1  # answers the first state: long ago
+            lc.publish(cfg["channel_command"], fresh.encode())
+        elif kind == "replay":
+            if captured:
+                lc.publish(cfg["channel_command"], captured[0])
+        elif kind == "wrong_fingerprint":
+            b = bytearray(fresh.encode())
+            b[:8] = bytes(x ^ 0xFF for x in b[:8])
+            lc.publish(cfg["channel_command"], bytes(b))
+        elif kind == "truncated":
+            b = fresh.encode()
+            lc.publish(cfg["channel_command"], b[:len(b) // 2])
+        elif kind == "garbage":
+            lc.publish(cfg["channel_command"], b"\x00garbage, not a command")
         else:
-            import lcm
-
-            sys.path.insert(0, cfg["pydir"])
-            mod = __import__(f"scdd_msgs.{cfg['robot']}_command", fromlist=["x"])
-            msg_cls = getattr(mod, f"{cfg['robot']}_command")
-            lc = lc or lcm.LCM()
-            if kind == "nan_command":
-                m = msg_cls()
-                m.seq = 10 ** 12
-                m.tau = [float("nan")] * len(m.tau)
-                lc.publish(cfg["channel_command"], m.encode())
-            elif kind == "garbage":
-                lc.publish(cfg["channel_command"], b"\x00garbage, not a command")
+            raise ValueError(f"unknown injection {kind!r}")
     time.sleep(max(0.0, cfg["duration"] - (time.monotonic() - t0)))
     for name in ("controller", "plant"):
         p = procs[name]
@@ -339,7 +377,7 @@ def read_log(path, robot_name, pydir):
                 states.append(st_cls.decode(ev.data))
             elif ev.channel == CHANNEL_COMMAND:
                 commands.append(cm_cls.decode(ev.data))
-        except ValueError:
+        except (ValueError, struct.error):  # wrong fingerprint, truncated payload
             bad += 1
     return states, commands, bad
 
@@ -354,14 +392,23 @@ def _gaps(seqs):
 def _metrics(out, desc, rate, sub, pydir):
     ps = json.loads((out / "plant_stats.json").read_text())
     cs = json.loads((out / "controller_stats.json").read_text()) if (out / "controller_stats.json").exists() else {}
-    states, commands, bad = read_log(out / "run.lcmlog", desc.name, pydir)
+    states, commands, bad = [], [], 0
+    parts = [out / "run.lcmlog", *sorted(out.glob("run.part*.lcmlog"))]  # a restarted logger's files
+    for part in parts:
+        s_, c_, b_ = read_log(part, desc.name, pydir)
+        states += s_
+        commands += c_
+        bad += b_
     cmd_seqs = [c.seq for c in commands if c.seq < 10 ** 11]
     m = dict(robot=desc.name, rate_hz=rate, substeps=sub, ticks=ps["ticks"], deadline_misses=ps["deadline_misses"],
              period_jitter_us=ps["period_jitter_us"], compute_us=ps["compute_us"],
              lost_states=cs.get("lost_states"), lost_commands=ps["lost_commands"],
-             rejected_commands=ps["rejected_commands"], decode_errors=ps["decode_errors"],
+             rejected_commands=ps["rejected_commands"], stale_commands=ps["stale_commands"],
+             accepted_commands=ps["accepted_commands"], dynamics_errors=ps["dynamics_errors"],
+             decode_errors=ps["decode_errors"],
              watchdog_trips=ps["watchdog_trips"], tracking_error_rms=cs.get("tracking_error_rms"),
              logged_states=len(states), logged_commands=len(commands), logged_undecodable=bad,
+             log_files=[p.name for p in parts], log_missing_states=max(0, ps["ticks"] - len({s.seq for s in states})),
              log_state_seq_gaps=_gaps([s.seq for s in states]), log_command_seq_gaps=_gaps(cmd_seqs),
              namespace_links=[ln.split(":")[1].strip() for ln in (out / "namespace_links.txt").read_text().splitlines()],
              measured_with="plant: CLOCK_MONOTONIC at each tick start (jitter = |period - nominal|) and around the "
