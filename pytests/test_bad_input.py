@@ -158,3 +158,45 @@ def test_error_messages_cover_every_code(robot):
     msgs = {robot.ffi.string(robot.lib.scdd_error_message(c)).decode() for c in range(0, -8, -1)}
     assert len(msgs) == 8
     assert robot.ffi.string(robot.lib.scdd_error_message(-99)).decode() == "unknown scdd error code"
+
+
+def test_finite_inputs_whose_results_overflow(robot):
+    """Velocities of 1e200 are finite but their energy and their tree velocities are not: a
+    defined error and zero (energy) or untouched (assemble) outputs, no inf. Found by the fuzzer."""
+    from scdd.robot import ERR_NONFINITE_RESULT
+
+    q, qd = random_state(robot, np.random.default_rng(48))
+    fb = lambda a: robot.ffi.from_buffer("double[]", a)  # noqa: E731
+    e = np.full(2, np.nan)
+    rc = robot.lib.five_bar_energy(robot.params, fb(q), fb(qd * 1e200), fb(e))
+    assert rc == ERR_NONFINITE_RESULT and np.all(e == 0.0)
+    q2, qd2 = q.copy(), np.zeros(robot.n_v)
+    y = np.ascontiguousarray(q[robot.idx_ae])
+    v = np.full(robot.n_ae, 1.7e308)  # the passive velocities sum several of them: inf
+    rc = robot.lib.five_bar_assemble(robot.params, robot.options, fb(y), fb(v), fb(q2), fb(qd2), robot.data)
+    assert rc == ERR_NONFINITE_RESULT and np.array_equal(q2, q) and np.all(qd2 == 0.0)
+    with pytest.raises(scdd.ScddError, match="non-finite"):
+        robot.energy(q, qd * 1e200)
+
+
+def test_description_that_is_not_utf8(tmp_path):
+    """Found by the description fuzzer: bytes that are not UTF-8 gave a UnicodeDecodeError."""
+    path = tmp_path / "bad.toml"
+    path.write_bytes(b"[robot]\nname = \"x\x8b\"\n")
+    with pytest.raises(scdd.DescriptionError, match=r"bad.toml: not valid TOML: not UTF-8 text at byte 17"):
+        scdd.description.load(str(path))
+
+
+def test_null_pointers(robot):
+    from scdd.robot import ERR_NULL
+
+    q, qd = random_state(robot, np.random.default_rng(49))
+    fb = lambda a: robot.ffi.from_buffer("double[]", np.ascontiguousarray(a, dtype=float))  # noqa: E731
+    N = robot.ffi.NULL
+    out = np.zeros(robot.n_v)
+    assert robot.lib.five_bar_forward(robot.params, robot.options, 0, N, fb(qd), fb(np.zeros(4)), fb(out),
+                                      robot.data) == ERR_NULL
+    assert robot.lib.five_bar_forward(N, robot.options, 0, fb(q), fb(qd), fb(np.zeros(4)), fb(out),
+                                      robot.data) == ERR_NULL
+    assert robot.lib.five_bar_check_params(N) == ERR_NULL
+    assert robot.lib.five_bar_energy(robot.params, fb(q), N, fb(np.zeros(2))) == ERR_NULL

@@ -607,7 +607,13 @@ def load(robot) -> Description:
     """Load and validate a description by name or path."""
     path = resolve(robot)
     try:
-        data = tomllib.loads(path.read_text())
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise DescriptionError(f"{path}: not valid TOML: not UTF-8 text at byte {e.start}") from None
+    except OSError as e:
+        raise DescriptionError(f"{path}: cannot read: {e.strerror}") from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise DescriptionError(f"{path}: not valid TOML: {e}") from None
     return parse(data, str(path))
