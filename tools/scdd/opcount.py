@@ -43,21 +43,33 @@ def dot(n, acc="add"):
 
 
 def chol(n):
+    """The generated code's Cholesky: unrolled up to fixed_linalg.UNROLL_MAX (one square root and
+    one reciprocal per pivot, off-diagonal entries multiplied), the core's above (a division each)."""
+    from .fixed_linalg import UNROLL_MAX
+
     c = Counter()
     for i in range(n):
         for j in range(i + 1):
             c += C(mul=j, sub=j)
-            c += C(sqrt=1) if i == j else C(div=1)
+            if i == j:
+                c += C(sqrt=1, div=1) if n <= UNROLL_MAX else C(sqrt=1)
+            else:
+                c += C(mul=1) if n <= UNROLL_MAX else C(div=1)
     return c
 
 
 def chol_solve(n, m=1):
+    """Forward and back substitution of m columns: the unrolled form multiplies by the stored
+    reciprocal pivots, the core's divides."""
+    from .fixed_linalg import UNROLL_MAX
+
+    piv = C(mul=1) if n <= UNROLL_MAX else C(div=1)
     c = Counter()
     for _ in range(m):
         for i in range(n):
-            c += C(mul=i, sub=i, div=1)
+            c += C(mul=i, sub=i) + piv
         for i in range(n):
-            c += C(mul=n - 1 - i, sub=n - 1 - i, div=1)
+            c += C(mul=n - 1 - i, sub=n - 1 - i) + piv
     return c
 
 
@@ -103,7 +115,8 @@ def method_counts(desc, manifest, paper_sweeps=0):
     chols = sum((chol(k) for k in n), Counter())
     # h and A qd: per closure row, each involved chain's tip term and J_i qd_i
     closure = C(add=NC * 2 * (2 if DX == 0 else 1), mul=0) + C(mul=NC * max(n), add=NC * max(n))
-    tree = dyn + chols + closure
+    # the inputs scattered into the tree times the actuator gains (tau_tree)
+    tree = dyn + chols + closure + C(mul=NAE)
     out = {}
     # SCDD exact
     c = tree + Counter()
