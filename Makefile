@@ -1,6 +1,6 @@
 # Quick start:  make run   (set up, reproduce the chapter's FIVE-BAR verification, then a short real-time loop)
 #               make test  (set up, run the whole test suite)
-.PHONY: setup run test clean
+.PHONY: setup run test bench fuzz-long longrun soak clean
 
 setup:
 	@scripts/setup.sh
@@ -11,6 +11,19 @@ run: setup
 
 test: setup
 	.venv/bin/python -m pytest -q pytests
+
+# separate long commands (not part of the test command)
+bench: setup
+	.venv/bin/scdd bench --json out/benchmarks.json
+
+fuzz-long: setup
+	.venv/bin/scdd fuzz --long --out out/fuzz_long.json
+
+longrun: setup
+	.venv/bin/scdd longrun --robots five_bar,hexa --steps 10000000 --out out/longrun.json
+
+soak: setup
+	.venv/bin/scdd hil five_bar --duration 600 --out out/soak
 
 clean:
 	rm -rf build out

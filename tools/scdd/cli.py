@@ -152,6 +152,28 @@ def _synth(a):
           f"(truth in {tp})")
 
 
+def _fuzz(a):
+    from . import reliability
+
+    rep = reliability.fuzz(short=not a.long, seed=a.seed, quiet=False, out=a.out)
+    print(f"scdd fuzz: no crash, no sanitizer report, no broken contract in {rep['seconds']:.0f} s"
+          + (f" (report: {a.out})" if a.out else ""))
+
+
+def _longrun(a):
+    from . import reliability
+
+    res = []
+    for r in a.robots.split(","):
+        x = reliability.long_run(r, a.steps)
+        res.append(x)
+        print(f"scdd longrun {r}: {a.steps} RK4 steps of h = {x['h']:g} s with Baumgarte ({x['seconds']:.0f} s): "
+              f"closure error {x['closure_error_final']:.2e} m (max {x['closure_error_max']:.2e}), energy drift "
+              f"{x['relative_energy_drift']:+.2e} of the kinetic energy {x['kinetic0']:.3g} J")
+    if a.out:
+        Path(a.out).write_text(json.dumps(res, indent=1))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="scdd", description="real-time dynamics of elastic parallel robots")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -228,6 +250,16 @@ def main(argv=None):
     sy.add_argument("--noise-scale", type=float, default=1.0, help="multiplies every sensor noise")
     sy.add_argument("-o", "--out", required=True, help="CSV file (the truth goes to FILE.truth.json)")
     sy.set_defaults(fn=_synth)
+    fz = sub.add_parser("fuzz", help="sanitizer builds and fuzzing: descriptions, loop messages, dynamics entries")
+    fz.add_argument("--long", action="store_true", help="the long run (about 20 min) instead of the test budget")
+    fz.add_argument("--seed", type=int, default=1)
+    fz.add_argument("--out", help="JSON report")
+    fz.set_defaults(fn=_fuzz)
+    lr = sub.add_parser("longrun", help="closure error and energy over many RK4 steps with Baumgarte")
+    lr.add_argument("--robots", default="five_bar,hexa")
+    lr.add_argument("--steps", type=int, default=10_000_000)
+    lr.add_argument("--out", help="JSON file")
+    lr.set_defaults(fn=_longrun)
     c = sub.add_parser("check", help="validate a robot description")
     c.add_argument("robot")
     c.set_defaults(fn=_check)

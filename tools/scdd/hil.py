@@ -125,12 +125,16 @@ def _key(*parts) -> str:
     return h.hexdigest()[:16]
 
 
-def build(robot_name: str):
-    """Compile plant and controller for a robot; returns (folder, plant, controller, python types dir)."""
+SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g"]
+
+
+def build(robot_name: str, sanitize=False):
+    """Compile plant and controller for a robot; returns (folder, plant, controller, python types dir).
+    sanitize: with AddressSanitizer + UndefinedBehaviorSanitizer (a separate build)."""
     desc = _description.load(robot_name)
     rigid = desc.rigid()
     root = lcm_root()
-    out = REPO / "build" / "hil" / f"{desc.name}-{_key(repr(desc))}"
+    out = REPO / "build" / "hil" / f"{desc.name}-{_key(repr(desc))}{'-asan' if sanitize else ''}"
     plant, ctrl = out / "plant", out / "controller"
     if plant.is_file() and ctrl.is_file():
         return out, plant, ctrl, out / "py"
@@ -144,8 +148,8 @@ def build(robot_name: str):
         raise HilError(f"lcm-gen failed: {r.stderr}")
     codegen.generate(desc, tmp / "gen")
     codegen.generate(rigid, tmp / "gen_rigid")
-    common = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", f"-I{INCLUDE}", f"-I{tmp / 'msg'}",
-              f"-I{root / 'include'}", f'-DHIL_HEADER="{desc.name}_hil.h"']
+    common = ["-O1" if sanitize else "-O2", *(SANITIZE if sanitize else []), "-std=c99", "-Wall", "-Wextra", "-Werror",
+              f"-I{INCLUDE}", f"-I{tmp / 'msg'}", f"-I{root / 'include'}", f'-DHIL_HEADER="{desc.name}_hil.h"']
     msgs = [str(tmp / "msg" / f"scdd_msgs_{desc.name}_state.c"), str(tmp / "msg" / f"scdd_msgs_{desc.name}_command.c")]
     link = [f"-L{root / 'lib'}", "-llcm", f"-Wl,-rpath,{root / 'lib'}", "-lm"]
     lib = [str(s) for s in LIB_SOURCES]
@@ -208,21 +212,22 @@ def trajectory_table(robot_name, duration, rate, kind="reference"):
 
 
 def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, trajectory="reference",
-        watchdog_ms=20.0, inject=(), quiet=False, q0=None):
+        watchdog_ms=20.0, inject=(), quiet=False, q0=None, sanitize=False):
     """Run the loop; returns the metrics dict (also written to out/metrics.json). ``q0``: the
     plant's start configuration instead of the move's static equilibrium (fault injection)."""
     if shutil.which("unshare") is None or shutil.which("ip") is None:
         raise HilError("unshare and ip are needed for the private network namespace (scripts/setup.sh)")
     if not (0 < rate <= 10000):
         raise HilError(f"rate must be in (0, 10000] Hz, got {rate}")
-    if duration * rate > 59000:
-        raise HilError("duration x rate is limited to 59000 ticks (the controller's static table)")
+    if duration * rate > (1 << 20) - 1000:
+        raise HilError("duration x rate is limited to about 1e6 ticks (the plant's static statistics)")
     desc = _description.load(robot_name)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    folder, plant, ctrl, pydir = build(robot_name)
+    folder, plant, ctrl, pydir = build(robot_name, sanitize=sanitize)
     # two rows per tick: at the state's time (PD) and half a tick later (feedforward, see controller.c)
-    table, rigid = trajectory_table(robot_name, duration + 0.5, 2 * rate, trajectory)
+    # the controller's static table holds up to 59000 ticks; a longer run holds the move's end
+    table, rigid = trajectory_table(robot_name, min(duration + 0.5, 59000 / rate), 2 * rate, trajectory)
     table.astype("<f8").tofile(out / "trajectory.bin")
     elastic = Robot(desc)
     tau0 = rigid.inverse(table[0, :rigid.n_q], table[0, rigid.n_q:rigid.n_q + rigid.n_v], table[0, rigid.n_q + rigid.n_v:rigid.n_q + rigid.n_v + rigid.n_ae])
@@ -246,6 +251,10 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     for f in ("run.lcmlog", "plant_stats.json", "controller_stats.json", "namespace_links.txt"):
         (out / f).unlink(missing_ok=True)
     env = dict(os.environ, PYTHONPATH=str(REPO / "tools") + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    for f in ("plant.stderr", "controller.stderr", "logger.stderr"):
+        (out / f).unlink(missing_ok=True)
+    if sanitize:  # a report ends the process with exit 23 and goes to its .stderr file (LCM's leaks are not ours)
+        env.update(ASAN_OPTIONS="detect_leaks=0:exitcode=23", UBSAN_OPTIONS="halt_on_error=1:exitcode=23:print_stacktrace=1")
     r = subprocess.run(["unshare", "--net", "--", sys.executable, "-m", "scdd.hil", "--inner", str(out / "hil_config.json")],
                        capture_output=True, text=True, env=env, timeout=duration + 60)
     if r.returncode != 0:
