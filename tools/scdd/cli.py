@@ -251,7 +251,7 @@ def main(argv=None):
     sy.add_argument("-o", "--out", required=True, help="CSV file (the truth goes to FILE.truth.json)")
     sy.set_defaults(fn=_synth)
     fz = sub.add_parser("fuzz", help="sanitizer builds and fuzzing: descriptions, loop messages, dynamics entries")
-    fz.add_argument("--long", action="store_true", help="the long run (about 20 min) instead of the test budget")
+    fz.add_argument("--long", action="store_true", help="the long run (about 30 min) instead of the test budget")
     fz.add_argument("--seed", type=int, default=1)
     fz.add_argument("--out", help="JSON report")
     fz.set_defaults(fn=_fuzz)
