@@ -248,11 +248,10 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
                            "--kp", str(kp), "--kd", str(kd), "--stats", str((out / "controller_stats.json").resolve())],
                pydir=str(pydir), robot=desc.name, inject=list(inject), channel_command=CHANNEL_COMMAND)
     (out / "hil_config.json").write_text(json.dumps(cfg, indent=1))
-    for f in ("run.lcmlog", "plant_stats.json", "controller_stats.json", "namespace_links.txt"):
+    for f in ("run.lcmlog", "plant_stats.json", "controller_stats.json", "namespace_links.txt",
+              "plant.stderr", "controller.stderr", "logger.stderr"):
         (out / f).unlink(missing_ok=True)
     env = dict(os.environ, PYTHONPATH=str(REPO / "tools") + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    for f in ("plant.stderr", "controller.stderr", "logger.stderr"):
-        (out / f).unlink(missing_ok=True)
     if sanitize:  # a report ends the process with exit 23 and goes to its .stderr file (LCM's leaks are not ours)
         env.update(ASAN_OPTIONS="detect_leaks=0:exitcode=23", UBSAN_OPTIONS="halt_on_error=1:exitcode=23:print_stacktrace=1")
     r = subprocess.run(["unshare", "--net", "--", sys.executable, "-m", "scdd.hil", "--inner", str(out / "hil_config.json")],

@@ -62,8 +62,8 @@ def build_message_fuzzer(name, folder: Path):
     from . import hil
 
     out, _, _, _ = hil.build(name)
-    msg = out / "msg" if (out / "msg").is_dir() else None
-    if msg is None:  # the build keeps the message sources beside the programs
+    msg = out / "msg"  # the build keeps the message sources beside the programs
+    if not msg.is_dir():
         raise SanitizerFailure(f"no message sources in {out}")
     root = hil.lcm_root()
     srcs = [FUZZ / "fuzz_messages.c", *sorted(msg.glob("*.c"))]
