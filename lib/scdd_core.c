@@ -57,9 +57,36 @@ void scdd_baumgarte_target(scdd_real *gamma, const scdd_real *e, const scdd_real
     }
 }
 
-void scdd_baumgarte_default_gains(scdd_real h, scdd_real *alpha, scdd_real *beta)
+void scdd_baumgarte_default_gains(scdd_real h, scdd_real length, scdd_real *alpha, scdd_real *beta)
 {
-    scdd_real w = (h > SCDD_C(0.0)) ? SCDD_BAUMGARTE_WH / h : SCDD_C(0.0);
+    scdd_real w = SCDD_C(0.0);
+    if (h > SCDD_C(0.0)) {
+        const scdd_real l = (length > SCDD_C(0.0)) ? length : SCDD_C(1.0);
+        const scdd_real w_roundoff = SCDD_SQRT(SCDD_BAUMGARTE_ACC_TOL / (SCDD_EPS * l));
+        w = SCDD_BAUMGARTE_WH / h;
+        w = (w < w_roundoff) ? w : w_roundoff;
+    }
     *alpha = w;
     *beta = w;
+}
+
+/* the compiler must not reassociate (t - x) - y: the build never uses -ffast-math, and ISO C
+ * modes (-std=c99) do not contract it either (there is no product to fuse). SCDD_NO_COMPENSATED_SUM
+ * makes it a plain addition: only to measure what the compensation buys. */
+void scdd_add_compensated(scdd_real *x, scdd_real *c, const scdd_real *dx, int n)
+{
+    int k;
+#ifdef SCDD_NO_COMPENSATED_SUM
+    for (k = 0; k < n; ++k) {
+        x[k] += dx[k];
+        c[k] = SCDD_C(0.0);
+    }
+    return;
+#endif
+    for (k = 0; k < n; ++k) {
+        const scdd_real y = dx[k] - c[k];
+        const scdd_real t = x[k] + y;
+        c[k] = (t - x[k]) - y;
+        x[k] = t;
+    }
 }

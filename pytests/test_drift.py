@@ -17,12 +17,12 @@ def _drive(r, q0, n, h):
     return tau
 
 
-def _closure_history(r, q0, qd0, tau, h, n, method, baumgarte):
+def _closure_history(r, q0, qd0, tau, h, n, method, baumgarte, integrator="rk4"):
     r.set_baumgarte(baumgarte)
     for k in range(r.n_ae):
         r.data.qdd_guess[k] = 0.0
     try:
-        _, Q, _ = r.simulate(q0, qd0, tau, h, n, method=method, stride=n // 100)
+        _, Q, _ = r.simulate(q0, qd0, tau, h, n, method=method, integrator=integrator, stride=n // 100)
     finally:
         r.set_baumgarte(None)
     return np.array([np.linalg.norm(r.closure_error(q)[0]) for q in Q])
@@ -37,17 +37,23 @@ def test_closure_drift(case):
     tau = _drive(r, q0, n, h)
     free = _closure_history(r, q0, qd0, tau, h, n, "scdd", None)
     stab = _closure_history(r, q0, qd0, tau, h, n, "scdd", ("default", h))
-    print(f"{r.desc.name}: closure error after {n} steps of {h:.2e} s: no Baumgarte {free[-1]:.3e} m "
-          f"(max {free.max():.3e}), Baumgarte {stab[-1]:.3e} m (max {stab.max():.3e})")
+    free_e = _closure_history(r, q0, qd0, tau, h, n, "scdd", None, "semi_implicit_euler")
+    stab_e = _closure_history(r, q0, qd0, tau, h, n, "scdd", ("default", h), "semi_implicit_euler")
+    print(f"{r.desc.name}: closure error after {n} steps of {h:.2e} s: RK4 no Baumgarte {free[-1]:.3e} m "
+          f"(max {free.max():.3e}), Baumgarte {stab[-1]:.3e} m (max {stab.max():.3e}); semi-implicit "
+          f"Euler {free_e[-1]:.3e} m, Baumgarte {stab_e[-1]:.3e} m")
     # without stabilization nothing pulls the error back: it grows from the start (which is
-    # assembled to the Newton tolerance) and ends well above the stabilized run
+    # assembled to the Newton tolerance)
     assert free[-1] > free[0]
-    assert free[-1] > 10 * stab[-1]
     # with Baumgarte the error obeys e'' + 2 w e' + w^2 e = (per-step errors); its steady state is
     # about the per-step error (round-off ~ eps * 1 m ~ 2e-16 m, RK4 truncation smaller) times
     # 1 / (w h) = 20: ~4e-15 m. The bound 1e-12 m leaves a margin of 250.
     assert stab.max() < 1e-12
-    assert stab[-1] < free[-1]
+    # RK4 with compensated summation of the state drifts only by its truncation error and the
+    # round-off of the accelerations, which is too little to separate from the stabilized run here;
+    # the first-order semi-implicit Euler drifts by O(h) per unit time, which Baumgarte must remove
+    assert free_e[-1] > free_e[0]
+    assert free_e[-1] > 10 * stab_e[-1]
 
 
 def test_chapter_loop_drifts_more(robot):

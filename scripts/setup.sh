@@ -11,6 +11,7 @@ command -v cmake >/dev/null 2>&1 || need+=(cmake)
 command -v arm-none-eabi-gcc >/dev/null 2>&1 || need+=(gcc-arm-none-eabi)
 [ -e /usr/lib/arm-none-eabi/include/stdlib.h ] || need+=(libnewlib-arm-none-eabi)
 command -v python3 >/dev/null 2>&1 || need+=(python3 python3-venv)
+command -v qemu-system-arm >/dev/null 2>&1 || need+=(qemu-system-arm)  # the emulated Cortex-M4F (scdd embedded --run)
 command -v g++ >/dev/null 2>&1 || need+=(g++)
 [ -d /usr/include/eigen3 ] || need+=(libeigen3-dev)  # the Pinocchio benchmark harness
 command -v ip >/dev/null 2>&1 || need+=(iproute2)

@@ -102,11 +102,33 @@ void scdd_axpy(scdd_real *y, scdd_real a, const scdd_real *x, int n);
 void scdd_baumgarte_target(scdd_real *gamma, const scdd_real *e, const scdd_real *edot,
                            scdd_real alpha, scdd_real beta, int n);
 
-/* Default Baumgarte gains for a step h: critically damped closure error, alpha = beta = w,
- * w = SCDD_BAUMGARTE_WH / h, so that the closure error decays by e in 1 / SCDD_BAUMGARTE_WH
- * steps while w h stays far inside the stability region of RK4 and semi-implicit Euler. */
+/* Precision-aware defaults. A configuration stored in scdd_real has a closure error of at least
+ * its round-off, about SCDD_EPS * L for a robot of reach L (coordinates rounded to SCDD_EPS
+ * relative, lever arms up to L): 8e-8 m in float and 1.4e-16 m in double for L = 0.65 m.
+ *
+ * Closure solve: Newton stops at SCDD_NEWTON_TOL_ULPS * SCDD_EPS * L, or, once the error has
+ * stopped shrinking (the round-off floor), at up to SCDD_NEWTON_ACCEPT_ULPS * SCDD_EPS * L. */
+#define SCDD_NEWTON_TOL_ULPS ((scdd_real)4.0)
+#define SCDD_NEWTON_ACCEPT_ULPS ((scdd_real)16.0)
+
+/* Default Baumgarte gains for a step h and a robot of reach L (m): a critically damped closure
+ * error, alpha = beta = w, with
+ *   w = min(SCDD_BAUMGARTE_WH / h, sqrt(SCDD_BAUMGARTE_ACC_TOL / (SCDD_EPS * L))).
+ * The first bound decays the closure error by e in 1 / SCDD_BAUMGARTE_WH steps while w h stays
+ * far inside the stability region of RK4 and semi-implicit Euler. The second keeps the
+ * acceleration that the target -beta^2 e makes of the closure error's round-off (beta^2 SCDD_EPS L)
+ * below SCDD_BAUMGARTE_ACC_TOL (m/s^2): in double it never binds (w <= 8e6 1/s at L = 0.65 m), in
+ * float it caps w near 110 1/s, where the gains of the first bound (5000 1/s at h = 1e-5 s) would
+ * turn 8e-8 m of round-off into 2 m/s^2 of spurious acceleration. h <= 0: both gains 0 (off). */
 #define SCDD_BAUMGARTE_WH ((scdd_real)0.05)
-void scdd_baumgarte_default_gains(scdd_real h, scdd_real *alpha, scdd_real *beta);
+#define SCDD_BAUMGARTE_ACC_TOL ((scdd_real)1e-3)
+void scdd_baumgarte_default_gains(scdd_real h, scdd_real length, scdd_real *alpha, scdd_real *beta);
+
+/* x[k] += dx[k] with compensated (Kahan) summation, k < n: c[k] carries the low-order part that
+ * the addition lost, and is fed back at the next addition. Integrating q += h qd over many steps
+ * in float loses the increments' low digits (h qd is near the resolution of q); with the
+ * compensation the state is accurate to about two roundings, whatever the number of steps. */
+void scdd_add_compensated(scdd_real *x, scdd_real *c, const scdd_real *dx, int n);
 
 #ifdef __cplusplus
 }

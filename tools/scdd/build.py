@@ -25,19 +25,29 @@ def build_root() -> Path:
     return Path(os.environ.get("SCDD_BUILD_DIR", REPO / "build" / "py"))
 
 
-def _key(desc: Description) -> str:
+REALS = ("double", "float")
+
+
+def _key(desc: Description, real: str = "double", defines=()) -> str:
     h = hashlib.sha256()
     h.update(repr(desc).encode())
+    h.update(real.encode())
+    h.update(repr(sorted(defines)).encode())
     h.update(codegen.generator_fingerprint().encode())
     for f in LIB_SOURCES + sorted(INCLUDE.rglob("*.h")):
         h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
 
-def build(desc: Description, root: Path | None = None) -> tuple[Path, Path]:
-    """Return (shared library, generated folder) for this description, building if needed."""
+def build(desc: Description, root: Path | None = None, real: str = "double",
+          defines=()) -> tuple[Path, Path]:
+    """Return (shared library, generated folder) for this description, building if needed.
+    ``real``: "double", or "float" (the single-precision build a Cortex-M4F runs, -DSCDD_USE_FLOAT);
+    ``defines``: extra preprocessor macros (measurements only, e.g. SCDD_NO_COMPENSATED_SUM)."""
+    if real not in REALS:
+        raise ValueError(f"real must be one of {', '.join(REALS)}, got {real!r}")
     root = Path(root) if root else build_root()
-    out = root / f"{desc.name}-{_key(desc)}"
+    out = root / f"{desc.name}-{_key(desc, real, defines)}"
     so = out / f"libscdd_{desc.name}.so"
     gen = out / "gen"
     if so.is_file():
@@ -47,7 +57,9 @@ def build(desc: Description, root: Path | None = None) -> tuple[Path, Path]:
     codegen.generate(desc, tmp / "gen")
     cc = os.environ.get("CC", "cc")
     srcs = [str(p) for p in sorted((tmp / "gen").glob("*.c"))] + [str(p) for p in LIB_SOURCES]
-    cmd = [cc, *WARN_FLAGS, "-O2", "-fPIC", "-shared", f"-I{INCLUDE}", f"-I{tmp / 'gen'}", *srcs,
+    cmd = [cc, *WARN_FLAGS, "-O2", "-fPIC", "-shared",
+           *(["-DSCDD_USE_FLOAT", "-Wdouble-promotion"] if real == "float" else []),
+           *(f"-D{m}" for m in defines), f"-I{INCLUDE}", f"-I{tmp / 'gen'}", *srcs,
            "-o", str(tmp / so.name), "-lm"]
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:

@@ -15,6 +15,8 @@ import hashlib
 import json
 from pathlib import Path
 
+import numpy as np
+
 from . import fixed_linalg, sym
 from .description import Description
 from .kinematics import ChainModel, SymParams
@@ -244,7 +246,9 @@ typedef struct {{
     scdd_real baumgarte_beta;      /* 1/s */
     int paper_sweeps;              /* chapter loop: extra sweeps k (0: lagged, previous accelerations) */
     int newton_max_iter;           /* closure Newton solve: iteration limit */
-    scdd_real newton_tol;          /* closure Newton solve: max abs closure error, m */
+    scdd_real newton_tol;          /* closure Newton solve: max abs closure error, m (default
+                                    * SCDD_NEWTON_TOL_ULPS * SCDD_EPS * LENGTH_SCALE; at the round-off
+                                    * floor up to SCDD_NEWTON_ACCEPT_ULPS / SCDD_NEWTON_TOL_ULPS times it) */
 }} {P}_options;
 
 /* Caller-owned data: scratch and side outputs of every entry point. Zero it once before use.
@@ -279,6 +283,11 @@ typedef struct {{
     int kkt_piv[{ntc}];
     scdd_real q_assembled[{NQ}];   /* configuration with the dependent coordinates solved */
     scdd_real qd_assembled[{NT}];  /* its velocity, qd = W qd_ae */
+    /* INTEGRATOR: compensated summation of the state (scdd_add_compensated) */
+    scdd_real q_comp[{NQ}];        /* low-order parts lost by the last q update */
+    scdd_real qd_comp[{NT}];       /* and by the last qd update */
+    scdd_real q_last[{NQ}];        /* the state the last step returned: the compensation applies */
+    scdd_real qd_last[{NT}];       /* only when the next step starts from it unchanged */
     /* CHAPTER LOOP */
     scdd_real qdd_guess[{NAE}];    /* accelerations of the previous evaluation (k = 0 input) */
     scdd_real tau_p[{NP}];         /* virtual passive torques (35) of the last sweep */
@@ -371,6 +380,9 @@ def _header(desc: Description, P: str, U: str, chain_protos):
     lines.append("/* delay between a command and its effect, s ([actuation] delay): a property of the signal")
     lines.append(" * path that the dynamics does not model; a plant simulation applies commands this late */")
     lines.append(f"#define {U}_TORQUE_DELAY SCDD_C({float(desc.torque_delay)!r})")
+    lines.append("/* reach of the largest chain from the world origin, m: the scale of the closure error's")
+    lines.append(" * round-off (SCDD_EPS times it), from which the Newton tolerance and the Baumgarte cap follow */")
+    lines.append(f"#define {U}_LENGTH_SCALE SCDD_C({length_scale(desc)!r})")
     lines.append(_structs(desc, P, U, numeric=False))
     for docs, proto in _api_protos(P, U, False, s):
         lines.append(f"/* {docs} */")
@@ -380,6 +392,21 @@ def _header(desc: Description, P: str, U: str, chain_protos):
     lines += chain_protos
     lines += ["", "#ifdef __cplusplus", "}", "#endif", f"#endif /* {U}_H */", ""]
     return "\n".join(lines)
+
+
+def length_scale(desc: Description) -> float:
+    """Upper bound of the distance of any chain point from the world origin, m: base offset, joint
+    offsets, prismatic travel at home, tip offset, summed per chain; the largest chain's."""
+    best, k0 = 0.0, 0
+    for c in desc.chains:
+        r = float(np.linalg.norm(c.base_xyz)) + float(np.linalg.norm(c.tip))
+        for k, j in enumerate(c.joints):
+            r += float(np.linalg.norm(j.xyz))
+            if j.type == "prismatic":
+                r += abs(float(desc.home[k0 + k]))
+        best = max(best, r)
+        k0 += len(c.joints)
+    return round(best, 6)
 
 
 def _cdef(desc: Description, P: str, U: str, chain_protos):
@@ -565,10 +592,12 @@ def generate(desc: Description, outdir, prefix: str | None = None) -> dict:
 
 
 def generator_fingerprint() -> str:
-    """Hash of the generator's own sources and templates (part of every build cache key)."""
+    """Hash of the generator's own sources and templates (part of every build cache key): the
+    modules that decide what C is written, not the analysis tools around them."""
     h = hashlib.sha256()
     here = Path(__file__).parent
-    for f in sorted(list(here.glob("*.py")) + list(_TEMPLATE_DIR.glob("*.in"))):
+    gen_modules = [here / f"{m}.py" for m in ("codegen", "description", "fixed_linalg", "kinematics", "sym", "build")]
+    for f in sorted(gen_modules + list(_TEMPLATE_DIR.glob("*.in"))):
         h.update(f.name.encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:16]

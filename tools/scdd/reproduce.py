@@ -42,6 +42,29 @@ def _segment_distance(P, a, b):
     return np.linalg.norm(P - (a + np.outer(s, d)), axis=1)
 
 
+def move_inputs(elastic: Robot, h: float, t_end: float | None = None):
+    """The reference move of this robot as inputs of a run of step h to ``t_end`` (default: the
+    move's): (n_steps, tau table (n_steps + 1, n_ae), q0, qd0). Torques from the rigid model's
+    inverse dynamics (held after the move), the start at rest in the static equilibrium that the
+    first sample holds."""
+    desc = elastic.desc
+    mv = MOVES[desc.name]
+    rigid = Robot(desc.rigid())
+    n_steps = int(round((t_end or mv["t_end"]) / h))
+    t = np.arange(n_steps + 1) * h
+    tf = t[::FF_EVERY] if n_steps % FF_EVERY == 0 else np.append(t[::FF_EVERY], t[-1])
+    X, Xd, Xdd = line(mv["pA"], mv["pE"], mv["T"], tf)
+    guess = rigid.home.copy()
+    if desc.platform is not None:
+        guess[rigid.n_j:rigid.n_j + 3] = mv["pA"]
+    tau_f, states = rigid_feedforward(rigid, X, Xd, Xdd, guess)
+    tau = np.array([np.interp(t, tf, tau_f[:, k]) for k in range(tau_f.shape[1])]).T
+    # start at rest in the static equilibrium that the first feedforward sample holds: springs
+    # undeflected on the FIVE-BAR (gravity out of plane), carrying the weight on the others
+    q0 = static_equilibrium(elastic, elastic_state_from_rigid(elastic, states[0][0]), tau[0])
+    return n_steps, tau, q0, np.zeros(elastic.n_t)
+
+
 def run(robot_name="five_bar", out="out/five_bar", h=H, quiet=False):
     from .robot import ScddError
 
@@ -54,23 +77,10 @@ def run(robot_name="five_bar", out="out/five_bar", h=H, quiet=False):
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     elastic = Robot(desc)
-    rigid = Robot(desc.rigid())
-    n_steps = int(round(mv["t_end"] / h))
-    stride = int(round(SAMPLE / h))
-    t = np.arange(n_steps + 1) * h
-    tf = t[::FF_EVERY] if n_steps % FF_EVERY == 0 else np.append(t[::FF_EVERY], t[-1])
-    X, Xd, Xdd = line(mv["pA"], mv["pE"], mv["T"], tf)
     t0 = time.perf_counter()
-    guess = rigid.home.copy()
-    if desc.platform is not None:
-        guess[rigid.n_j:rigid.n_j + 3] = mv["pA"]
-    tau_f, states = rigid_feedforward(rigid, X, Xd, Xdd, guess)
-    tau = np.array([np.interp(t, tf, tau_f[:, k]) for k in range(tau_f.shape[1])]).T
+    n_steps, tau, q0, qd0 = move_inputs(elastic, h)
     t_ff = time.perf_counter() - t0
-    # start at rest in the static equilibrium that the first feedforward sample holds: springs
-    # undeflected on the FIVE-BAR (gravity out of plane), carrying the weight on the others
-    q0 = static_equilibrium(elastic, elastic_state_from_rigid(elastic, states[0][0]), tau[0])
-    qd0 = np.zeros(elastic.n_t)
+    stride = int(round(SAMPLE / h))
     results = {}
     for label, method, bg in RUNS:
         elastic.set_baumgarte(None if bg is None else ("default", h))

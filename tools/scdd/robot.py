@@ -29,12 +29,19 @@ ERR_NULL, ERR_NONFINITE_INPUT, ERR_NOT_PD, ERR_SINGULAR, ERR_CLOSURE, ERR_BAD_AR
 class Robot:
     """One robot's generated dynamics. ``params``, ``options`` and ``data`` are the C structs."""
 
-    def __init__(self, desc: _description.Description):
+    def __init__(self, desc: _description.Description, real: str = "double", defines=()):
         self.desc = desc
-        so, gen = _build.build(desc)
+        self.real = real
+        so, gen = _build.build(desc, real=real, defines=defines)
         self.gen_dir = gen
+        # arrays cross into C, and results come back, in the build's scalar type
+        self._ct = f"{real}[]"
+        self._dt = np.float32 if real == "float" else np.float64
         self.ffi = FFI()
-        self.ffi.cdef((gen / f"{desc.name}_cdef.h").read_text())
+        cdef = (gen / f"{desc.name}_cdef.h").read_text()
+        if real == "float":
+            cdef = cdef.replace("typedef double scdd_real;", "typedef float scdd_real;", 1)
+        self.ffi.cdef(cdef)
         self.lib = self.ffi.dlopen(str(so))
         P = desc.name
         self._p = P
@@ -62,10 +69,11 @@ class Robot:
 
     # ---- helpers ----
     def _buf(self, a, n=None, what="array"):
-        a = np.ascontiguousarray(a, dtype=np.float64)
+        a = np.ascontiguousarray(a, dtype=self._dt)
         if n is not None and a.size != n:
             raise ValueError(f"{what} must have {n} entries, got shape {a.shape}")
-        return a, self.ffi.from_buffer("double[]", a)
+        return a, self.ffi.from_buffer(self._ct, a)
+
 
     def _check(self, rc, where):
         if rc != 0:
@@ -156,11 +164,11 @@ class Robot:
             g = np.asarray(guess, dtype=float).ravel()
             for k in range(self.n_ae):
                 self.data.qdd_guess[k] = g[k]
-        out = np.zeros(self.n_v)
+        out = np.zeros(self.n_v, dtype=self._dt)
         # strict from Python: every parameter finite, also those this robot's structure leaves unused
         self._check(self._fn("check_params")(self.params), "forward: parameters")
         rc = self._fn("forward")(self.params, self.options, m, qb, qdb, tb,
-                                 self.ffi.from_buffer("double[]", out), self.data)
+                                 self.ffi.from_buffer(self._ct, out), self.data)
         self._check(rc, f"forward({method})")
         return out
 
@@ -180,9 +188,9 @@ class Robot:
         q, qb = self._buf(q, self.n_q, "q")
         qd, qdb = self._buf(qd, self.n_v, "qd")
         a, ab = self._buf(qdd_ae, self.n_ae, "qdd_ae")
-        out = np.zeros(self.n_ae)
+        out = np.zeros(self.n_ae, dtype=self._dt)
         rc = self._fn("inverse")(self.params, self.options, int(form), qb, qdb, ab,
-                                 self.ffi.from_buffer("double[]", out), self.data)
+                                 self.ffi.from_buffer(self._ct, out), self.data)
         self._check(rc, f"inverse({form})")
         return out
 
@@ -190,21 +198,21 @@ class Robot:
         """Consistent tree (q, qd) from the independent coordinates; Newton from ``guess``
         (default: the description's home pose)."""
         y, yb = self._buf(q_ae, self.n_ae, "q_ae")
-        v, vb = self._buf(np.zeros(self.n_ae) if qd_ae is None else qd_ae, self.n_ae, "qd_ae")
-        q = np.array(self.home if guess is None else guess, dtype=float)
-        qd = np.zeros(self.n_v)
-        rc = self._fn("assemble")(self.params, self.options, yb, vb, self.ffi.from_buffer("double[]", q),
-                                  self.ffi.from_buffer("double[]", qd), self.data)
+        v, vb = self._buf(np.zeros(self.n_ae, dtype=self._dt) if qd_ae is None else qd_ae, self.n_ae, "qd_ae")
+        q = np.array(self.home if guess is None else guess, dtype=self._dt)
+        qd = np.zeros(self.n_v, dtype=self._dt)
+        rc = self._fn("assemble")(self.params, self.options, yb, vb, self.ffi.from_buffer(self._ct, q),
+                                  self.ffi.from_buffer(self._ct, qd), self.data)
         self._check(rc, "assemble")
         return q, qd
 
     def jacobian(self, q):
         """(G, GpT): xdot = G qd_ae (n_x x n_ae) and the force map of (31) (n_ae x n_x)."""
         q, qb = self._buf(q, self.n_q, "q")
-        G = np.zeros((self.n_ee, self.n_ae))
-        GpT = np.zeros((self.n_ae, self.n_ee))
-        rc = self._fn("jacobian")(self.params, self.options, qb, self.ffi.from_buffer("double[]", G),
-                                  self.ffi.from_buffer("double[]", GpT), self.data)
+        G = np.zeros((self.n_ee, self.n_ae), dtype=self._dt)
+        GpT = np.zeros((self.n_ae, self.n_ee), dtype=self._dt)
+        rc = self._fn("jacobian")(self.params, self.options, qb, self.ffi.from_buffer(self._ct, G),
+                                  self.ffi.from_buffer(self._ct, GpT), self.data)
         self._check(rc, "jacobian")
         return G, GpT
 
@@ -214,11 +222,11 @@ class Robot:
     def closure_error(self, q, qd=None):
         """(h(q), A qd) of the closure."""
         q, qb = self._buf(q, self.n_q, "q")
-        qd, qdb = self._buf(np.zeros(self.n_v) if qd is None else qd, self.n_v, "qd")
-        e = np.zeros(self.n_c)
-        ed = np.zeros(self.n_c)
-        rc = self._fn("closure")(self.params, qb, qdb, self.ffi.from_buffer("double[]", e),
-                                 self.ffi.from_buffer("double[]", ed), self.data)
+        qd, qdb = self._buf(np.zeros(self.n_v, dtype=self._dt) if qd is None else qd, self.n_v, "qd")
+        e = np.zeros(self.n_c, dtype=self._dt)
+        ed = np.zeros(self.n_c, dtype=self._dt)
+        rc = self._fn("closure")(self.params, qb, qdb, self.ffi.from_buffer(self._ct, e),
+                                 self.ffi.from_buffer(self._ct, ed), self.data)
         self._check(rc, "closure")
         return e, ed
 
@@ -226,8 +234,8 @@ class Robot:
         """(kinetic, potential) energy, J."""
         q, qb = self._buf(q, self.n_q, "q")
         qd, qdb = self._buf(qd, self.n_v, "qd")
-        e = np.zeros(2)
-        self._check(self._fn("energy")(self.params, qb, qdb, self.ffi.from_buffer("double[]", e)), "energy")
+        e = np.zeros(2, dtype=self._dt)
+        self._check(self._fn("energy")(self.params, qb, qdb, self.ffi.from_buffer(self._ct, e)), "energy")
         return float(e[0]), float(e[1])
 
     def simulate(self, q0, qd0, tau, h, n_steps, method="scdd", integrator="rk4", stride=1):
@@ -247,16 +255,16 @@ class Robot:
             tau = full
         if tau.shape[1] != self.n_ae or tau.shape[0] not in (1, n_steps + 1):
             raise ValueError(f"tau must be ({self.n_ae},) or ({n_steps + 1}, {self.n_ae}), got {tau.shape}")
-        tau = np.ascontiguousarray(tau)
-        q = np.array(q0, dtype=float)
-        qd = np.array(qd0, dtype=float)
+        tau = np.ascontiguousarray(tau, dtype=self._dt)
+        q = np.array(q0, dtype=self._dt)
+        qd = np.array(qd0, dtype=self._dt)
         rows = n_steps // stride + 1
         if q.size != self.n_q or qd.size != self.n_v:
             raise ValueError(f"q0 must have {self.n_q} entries and qd0 {self.n_v}")
-        oq = np.zeros((rows, self.n_q))
-        oqd = np.zeros((rows, self.n_v))
+        oq = np.zeros((rows, self.n_q), dtype=self._dt)
+        oqd = np.zeros((rows, self.n_v), dtype=self._dt)
         done = self.ffi.new("int *")
-        fb = lambda a: self.ffi.from_buffer("double[]", a)  # noqa: E731
+        fb = lambda a: self.ffi.from_buffer(self._ct, a)  # noqa: E731
         rc = self._fn("simulate")(self.params, self.options, m, it, float(h), int(n_steps), int(stride),
                                   fb(tau), tau.shape[0], fb(q), fb(qd), fb(oq), fb(oqd), self.data, done)
         self._check(rc, f"simulate({method}, {integrator}) at step {done[0]}")
@@ -268,26 +276,26 @@ class Robot:
         n = len(self.desc.chains[i].joints)
         f = self._fn(f"chain{i}_{kernel}")
         qb = self._buf(q, n, "q")[1]
-        fb = lambda a: self.ffi.from_buffer("double[]", a)  # noqa: E731
+        fb = lambda a: self.ffi.from_buffer(self._ct, a)  # noqa: E731
         if kernel == "dynamics":
-            M, b, tip = np.zeros((n, n)), np.zeros(n), np.zeros(3)
-            J, jd, pv = np.zeros((self.n_x, n)), np.zeros(self.n_x), np.zeros(3)
+            M, b, tip = np.zeros((n, n), dtype=self._dt), np.zeros(n, dtype=self._dt), np.zeros(3, dtype=self._dt)
+            J, jd, pv = np.zeros((self.n_x, n), dtype=self._dt), np.zeros(self.n_x, dtype=self._dt), np.zeros(3, dtype=self._dt)
             f(self.params, qb, self._buf(qd, n)[1], fb(M), fb(b), fb(tip), fb(J), fb(jd), fb(pv))
             return dict(M=M, bias=b, tip=tip, J=J, jdqd=jd, pivot=pv)
         if kernel == "kinematics":
-            tip, J, pv = np.zeros(3), np.zeros((self.n_x, n)), np.zeros(3)
+            tip, J, pv = np.zeros(3, dtype=self._dt), np.zeros((self.n_x, n), dtype=self._dt), np.zeros(3, dtype=self._dt)
             f(self.params, qb, fb(tip), fb(J), fb(pv))
             return dict(tip=tip, J=J, pivot=pv)
         if kernel == "rnea":
-            tau = np.zeros(n)
+            tau = np.zeros(n, dtype=self._dt)
             f(self.params, qb, self._buf(qd, n)[1], self._buf(qdd, n)[1], fb(tau))
             return tau
         if kernel == "coriolis":
-            C = np.zeros((n, n))
+            C = np.zeros((n, n), dtype=self._dt)
             f(self.params, qb, self._buf(qd, n)[1], fb(C))
             return C
         if kernel == "energy":
-            e = np.zeros(2)
+            e = np.zeros(2, dtype=self._dt)
             f(self.params, qb, self._buf(qd, n)[1], fb(e))
             return e
         raise ValueError(f"unknown kernel {kernel!r}")
@@ -300,23 +308,24 @@ class Robot:
             raise ValueError(f"robot {self.desc.name!r} has no platform")
         nb, dx = len(pf.attach), pf.dx
         f = self._fn(f"platform_{kernel}")
-        fb = lambda a: self.ffi.from_buffer("double[]", a)  # noqa: E731
+        fb = lambda a: self.ffi.from_buffer(self._ct, a)  # noqa: E731
         xb = self._buf(x, pf.nq, "platform pose")[1]
-        att, Ax = np.zeros((nb, 3)), np.zeros((nb, 3, dx))
+        att, Ax = np.zeros((nb, 3), dtype=self._dt), np.zeros((nb, 3, dx), dtype=self._dt)
         if kernel == "kinematics":
             f(self.params, xb, fb(att), fb(Ax))
             return dict(att=att, A=Ax)
-        Mx, bx, axd = np.zeros((dx, dx)), np.zeros(dx), np.zeros((nb, 3))
+        Mx, bx, axd = np.zeros((dx, dx), dtype=self._dt), np.zeros(dx, dtype=self._dt), np.zeros((nb, 3), dtype=self._dt)
         f(self.params, xb, self._buf(nu, dx)[1], fb(Mx), fb(bx), fb(axd), fb(att), fb(Ax))
         return dict(M=Mx, bias=bx, adot_nu=axd, att=att, A=Ax)
 
 
-def load(robot="five_bar", rigid=False, n_ek=1) -> Robot:
+def load(robot="five_bar", rigid=False, n_ek=1, real="double") -> Robot:
     """Load a robot by name (``robots/NAME.toml``) or path. ``n_ek``: elastic coordinates per chain
-    (the arm split into segments with bending springs); ``rigid=True`` locks every elastic joint."""
+    (the arm split into segments with bending springs); ``rigid=True`` locks every elastic joint;
+    ``real="float"`` builds the single-precision code (what a Cortex-M4F runs) instead of double."""
     desc = _description.load(robot)
     if n_ek != 1:
         desc = desc.with_elastic_dof(n_ek)
     if rigid:
         desc = desc.rigid()
-    return Robot(desc)
+    return Robot(desc, real=real)
