@@ -89,3 +89,26 @@ def test_compensated_sum_is_what_keeps_float_on_track():
     comp = fc.long_run("five_bar", t_end=0.2)
     print(plain, comp, sep="\n")
     assert comp["motor_err_rad"] * 10 <= plain["motor_err_rad"]
+
+
+def test_issue_state_20000_steps():
+    """The measurement that found the float build wrong: the FIVE-BAR from
+    assemble([2.1, 0, 0.98, 0], [0.3, 0, -0.2, 0]) under the constant inputs [0.5, 0, -0.3, 0],
+    20000 RK4 steps of 1e-5 s with the default options, float against double (both from the
+    float-rounded start). Before: motor 2.7e-4 rad off, elongation of the wrong sign and 15 times
+    too large, closure 9e-7 m."""
+    rd, rf = scdd.load("five_bar"), scdd.load("five_bar", real="float")
+    q0, qd0 = rd.assemble([2.1, 0, 0.98, 0], [0.3, 0, -0.2, 0])
+    q0, qd0 = fc.f32(q0), fc.f32(qd0)
+    end = {}
+    for r in (rd, rf):
+        r.set_baumgarte(("default", 1e-5))
+        _, Q, _ = r.simulate(q0, qd0, [0.5, 0, -0.3, 0], 1e-5, 20000, stride=20000)
+        end[r.real] = Q[-1].astype(float)
+        r.set_baumgarte(None)
+    qd_, qf = end["double"], end["float"]
+    print(qd_[rd.idx_e], qf[rd.idx_e])
+    assert np.abs(qf[rd.idx_a] - qd_[rd.idx_a]).max() <= 5e-5
+    el = np.abs(qf[rd.idx_e] - qd_[rd.idx_e])
+    assert (el <= np.maximum(0.2 * np.abs(qd_[rd.idx_e]), 2e-9)).all()
+    assert np.abs(rd.closure_error(qf)[0]).max() <= 1e-6

@@ -117,6 +117,17 @@ def _bench(a):
     print(Path(a.out).read_text())
 
 
+def _float(a):
+    from . import floatcheck
+
+    md, figures = floatcheck.report()
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text(md)
+    if a.json:
+        Path(a.json).write_text(json.dumps(figures, indent=1, default=float))
+    print(md)
+
+
 def _check(a):
     desc = _description.load(a.robot)
     print(json.dumps({"robot": desc.name, "joints": [j.name for j in desc.joints], "n_t": desc.n_t,
@@ -260,6 +271,11 @@ def main(argv=None):
     lr.add_argument("--steps", type=int, default=10_000_000)
     lr.add_argument("--out", help="JSON file")
     lr.set_defaults(fn=_longrun)
+    fl = sub.add_parser("float", help="the float build against double: stabilization candidates, long runs, "
+                        "every entry point (writes docs/float.md)")
+    fl.add_argument("--out", default="docs/float.md", help="markdown file")
+    fl.add_argument("--json", help="also write the figures as JSON to this file")
+    fl.set_defaults(fn=_float)
     c = sub.add_parser("check", help="validate a robot description")
     c.add_argument("robot")
     c.set_defaults(fn=_check)

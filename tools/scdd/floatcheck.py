@@ -158,3 +158,46 @@ def long_run(name="five_bar", t_end=None, h=None, gains="default", plain_sum=Fal
                 elastic_rel=float((el_err / np.maximum(np.abs(qd_[ie]), 1e-300)).max()),
                 closure_float_m=float(np.abs(rd.closure_error(qf)[0]).max()),
                 closure_double_m=float(np.abs(rd.closure_error(qd_)[0]).max()))
+
+
+CANDIDATES = (("Baumgarte 0.05 / h, plain sum (before)", "5000", True),
+              ("Baumgarte 0.05 / h, compensated sum", "5000", False),
+              ("capped Baumgarte, plain sum", "default", True),
+              ("capped Baumgarte, compensated sum (default)", "default", False),
+              ("no Baumgarte, plain sum", "off", True),
+              ("no Baumgarte, compensated sum", "off", False))
+
+
+def report(robots=("five_bar", "triglide", "hexa"), n_states=10) -> tuple[str, dict]:
+    """Markdown tables (and their figures): the stabilization candidates on the FIVE-BAR, the
+    1e5-step runs and every entry point, float against double."""
+    figures = {"candidates": [], "long_runs": [], "entries": []}
+    md = ["# Float against double", "",
+          "Written by `scdd float` (the float build, `-DSCDD_USE_FLOAT`, against the double build of the "
+          "same robot on the same inputs, on the host).", "",
+          "## Stabilization candidates (FIVE-BAR, reference move, 20000 RK4 steps of 1e-5 s, SCDD)", "",
+          "| candidate | gain w, 1/s | motor angle error, rad | arm elongation error, m | closure error (float), m |",
+          "|---|---|---|---|---|"]
+    for label, gains, plain in CANDIDATES:
+        r = long_run("five_bar", t_end=0.2, gains=gains, plain_sum=plain)
+        figures["candidates"].append(dict(candidate=label, **r))
+        md.append(f"| {label} | {r['gain']:.4g} | {r['motor_err_rad']:.2e} | {r['elastic_err']:.2e} "
+                  f"(of {r['elastic_double']:.2e}) | {r['closure_float_m']:.2e} |")
+    md += ["", "## 1e5 RK4 steps with the default options (reference move, then held)", "",
+           "| robot | h, s | gain w, 1/s | motor error, rad | elastic error, m (double's largest) | closure (float), m |",
+           "|---|---|---|---|---|---|"]
+    for name in robots:
+        h = {"hexa": 5e-6}.get(name, 1e-5)
+        r = long_run(name, t_end=1e5 * h, h=h)
+        figures["long_runs"].append(r)
+        md.append(f"| {name} | {h:g} | {r['gain']:.4g} | {r['motor_err_rad']:.2e} | {r['elastic_err']:.2e} "
+                  f"({r['elastic_double']:.2e}) | {r['closure_float_m']:.2e} |")
+    md += ["", f"## Entry points ({n_states} random consistent states per robot)", "",
+           "Max norm-wise relative error float vs double; kappa the estimated condition number "
+           "(double build), bound 8 NT kappa eps_float (closure rows: absolute).", "",
+           "| robot | function | method / output | float vs double | kappa | bound |", "|---|---|---|---|---|---|"]
+    for name in robots:
+        for (fn, what), v in entry_errors(name, n_states=n_states).items():
+            figures["entries"].append(dict(robot=name, function=fn, method=what, **v))
+            md.append(f"| {name} | {fn} | {what} | {v['error']:.2e} | {v['kappa']:.3g} | {v['bound']:.2e} |")
+    return "\n".join(md) + "\n", figures
