@@ -109,3 +109,23 @@ def test_cmake_build_and_c_tests(tmp_path):
     assert not list((REPO / "robots").glob("*.c")), "nothing generated in the source tree"
     r = subprocess.run(["ctest", "--test-dir", str(b), "--output-on-failure"], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout[-3000:]
+
+
+def test_cmake_float_build_runs_the_c_tests(tmp_path):
+    """The CMake build with SCDD_USE_FLOAT=ON (what a Cortex-M4F firmware compiles) is run, not
+    only compiled: the C consistency test of every reference robot passes in float, with its
+    tolerance of 1e4 eps (1.2e-3 relative in float)."""
+    import subprocess
+    import sys
+
+    from scdd.build import REPO
+
+    b = tmp_path / "cmake-float"
+    subprocess.run(["cmake", "-S", str(REPO), "-B", str(b), f"-DPython3_EXECUTABLE={sys.executable}",
+                    "-DSCDD_USE_FLOAT=ON"], check=True, capture_output=True)
+    r = subprocess.run(["cmake", "--build", str(b), "-j2"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    r = subprocess.run(["ctest", "--test-dir", str(b), "--output-on-failure"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-3000:]
+    for robot in ("five_bar", "triglide", "hexa"):
+        assert f"consistency_{robot} " in r.stdout and "100% tests passed" in r.stdout

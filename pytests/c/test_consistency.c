@@ -15,16 +15,23 @@
 #define NJ_ RU(NJ)
 #define NAE_ RU(NAE)
 
+/* norm-wise relative difference max|a - b| / max(max|b|, 1) */
 static scdd_real maxdiff(const scdd_real *a, const scdd_real *b, int n)
 {
-    scdd_real m = 0;
+    scdd_real m = 0, nb = 1;
     int i;
     for (i = 0; i < n; ++i) {
         scdd_real v = SCDD_FABS(a[i] - b[i]);
         m = v > m ? v : m;
+        nb = SCDD_FABS(b[i]) > nb ? SCDD_FABS(b[i]) : nb;
     }
-    return m;
+    return m / nb;
 }
+
+/* the methods agree to their round-off: the float build's errors against double are 1e-6
+ * (forward) to 1e-4 (inverse, whose sum of spring forces cancels) relative, so 1e4 eps is
+ * 1.2e-3 in float and 2.2e-12 in double */
+#define TOL (SCDD_C(1e4) * SCDD_EPS)
 
 static const scdd_real home[NQ_] = RU(HOME_Q);
 static const int idx_ae[NAE_] = RU(IDX_AE_INIT);
@@ -58,14 +65,14 @@ int main(void)
             for (k = 0; k < NAE_; ++k) d.qdd_guess[k] = ref[idx_ae[k]];
             o.paper_sweeps = 0;
             if (ROBOT(forward)(&p, &o, m, q, qd, tau, qdd, &d) != SCDD_OK ||
-                maxdiff(qdd, ref, NT_) > 1e-8) {
+                maxdiff(qdd, ref, NT_) > TOL) {
                 printf("FAIL: method %d at state %d\n", m, s);
                 ++fails;
             }
         }
         for (k = 0; k < NAE_; ++k) y[k] = ref[idx_ae[k]];
-        if (ROBOT(inverse)(&p, &o, 17, q, qd, y, tau2, &d) != SCDD_OK || maxdiff(tau2, tau, NAE_) > 1e-8 ||
-            ROBOT(inverse)(&p, &o, 20, q, qd, y, tau2, &d) != SCDD_OK || maxdiff(tau2, tau, NAE_) > 1e-8) {
+        if (ROBOT(inverse)(&p, &o, 17, q, qd, y, tau2, &d) != SCDD_OK || maxdiff(tau2, tau, NAE_) > TOL ||
+            ROBOT(inverse)(&p, &o, 20, q, qd, y, tau2, &d) != SCDD_OK || maxdiff(tau2, tau, NAE_) > TOL) {
             printf("FAIL: inverse dynamics at state %d\n", s);
             ++fails;
         }
