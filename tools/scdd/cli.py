@@ -47,12 +47,44 @@ def _embedded(a):
     from . import embedded
 
     desc = _description.load(a.robot)
+    if a.run:
+        from . import target_run
+
+        try:
+            target_run.check_tools()
+        except target_run.TargetError as e:
+            print(f"scdd embedded: {e}", file=sys.stderr)
+            return 1
     print(f"scdd embedded {desc.name}: Cortex-M4F ({' '.join(embedded.CORTEX_M4F)}), -O2")
-    for prec, r in embedded.report(desc).items():
+    static = embedded.report(desc)
+    for prec, r in static.items():
         print(f"  {prec:6s}: code {r['text']} B, data {r['data']} B, bss {r['bss']} B, "
               f"heap/stdio symbols: {r['forbidden'] or 'none'}, recursion: {r['recursion'] or 'none'}")
         for e, v in r["stack"].items():
             print(f"          worst stack {desc.name}_{e}: {v} B")
+    out = {"robot": desc.name, "static": static}
+    if a.run:
+        try:
+            rep = target_run.report(desc, static=static, timeout_s=a.timeout)
+        except target_run.TargetError as e:
+            print(f"scdd embedded: {e}", file=sys.stderr)
+            return 1
+        out = {**rep, "static": static}
+        cal = rep["calibration"]
+        worst = max(abs(c["relative_error"]) for k, c in cal.items() if k != "trace_check")
+        trace = cal.get("trace_check")
+        print(f"run on {rep['target']}: calibration error {worst:.1e} (known loop)"
+              + (f", instruction trace {trace['difference']:+.0f} instructions" if trace else ""))
+        print(f"  {'real':6s} {'function':8s} {'method':9s} {'rel. error':>10s} {'instructions':>12s} "
+              f"{'us@168MHz':>9s} {'stack B':>7s} {'static B':>8s}")
+        for c in rep["cases"]:
+            print(f"  {c['real']:6s} {c['function']:8s} {c['method']:9s} {c['max_rel_error_vs_host_double']:10.2e} "
+                  f"{c['instructions_per_call']:12d} {c['us_at_168mhz_estimate']:9.1f} {c['stack_bytes']:7d} "
+                  f"{c.get('static_stack_bytes', 0):8d}")
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=1))
+        print(f"JSON: {a.json}")
+    return 0
 
 
 def _complexity(a):
@@ -208,6 +240,11 @@ def main(argv=None):
     t.set_defaults(fn=_timing)
     e = sub.add_parser("embedded", help="Cortex-M4F code size, stack use and rule checks")
     e.add_argument("robot", nargs="?", default="five_bar")
+    e.add_argument("--run", action="store_true",
+                   help="also run forward, inverse and RK4 steps on an emulated Cortex-M4F (QEMU mps2-an386): "
+                   "errors against the host's double run, instructions per call, measured stack")
+    e.add_argument("--json", help="write the figures as JSON to this file")
+    e.add_argument("--timeout", type=float, default=120.0, help="limit of one emulator run, s (with --run)")
     e.set_defaults(fn=_embedded)
     x = sub.add_parser("complexity", help="the chapter's Tables 1 and 2, measured")
     x.add_argument("--out", default="docs/complexity.md", help="markdown file (and .json beside it)")

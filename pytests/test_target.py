@@ -1,0 +1,114 @@
+"""The generated code runs on an emulated Cortex-M4F (QEMU mps2-an386, hard float): FIVE-BAR forward
+(SCDD, L-D'A, KKT), inverse (17) and RK4 steps in double and float agree with the host's double
+run; the instruction counts are calibrated against a loop of known length and an instruction
+trace; a bad address, a stack overflow and a hang are reported as such, within seconds."""
+import time
+
+import pytest
+
+from scdd import cli, target_run
+from scdd import description as D
+
+try:
+    target_run.check_tools()
+    MISSING = None
+except target_run.TargetError as e:
+    MISSING = str(e)
+
+needs_target = pytest.mark.skipif(MISSING is not None, reason=f"no emulated target: {MISSING}")
+
+DOUBLE_BOUND = 1e-12
+FLOAT_BOUND = 1e-3  # the project's current float bound
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """One build and run per precision for the whole module."""
+    return target_run.run_robot(D.load("five_bar"), n_steps=10, work_dir=tmp_path_factory.mktemp("target"),
+                                timeout_s=60)
+
+
+@needs_target
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_five_bar_agrees_with_the_host(run, real):
+    bound = DOUBLE_BOUND if real == "double" else FLOAT_BOUND
+    cases = {(c["function"], c["method"]): c for c in run[real]["cases"]}
+    assert set(cases) == {("forward", "scdd"), ("forward", "lda"), ("forward", "kkt"), ("inverse", "form 17"),
+                          ("step", "rk4 scdd")}
+    for key, c in cases.items():
+        print(f"{real} {key}: rel. error {c['max_rel_error_vs_host_double']:.2e}, "
+              f"{c['instructions_per_call']} instructions, stack {c['stack_bytes']} B")
+        assert c["max_rel_error_vs_host_double"] <= bound, (real, key, c)
+        assert c["instructions_per_call"] > 0
+        assert 0 < c["stack_bytes"] < run[real]["stack_size"]
+        assert c["code_bytes"] == run[real]["code"]["text"] > 0
+    assert 0 < run[real]["stack_high_water"] < run[real]["stack_size"]
+
+
+@needs_target
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_calibration(run, real):
+    cal = run[real]["calibration"]
+    print(real, cal)
+    assert abs(cal["relative_error"]) <= 0.02
+    assert abs(cal["slope_relative_error"]) <= 0.02
+
+
+@needs_target
+def test_count_matches_an_instruction_trace(tmp_path):
+    tr = target_run.trace_check(tmp_path)
+    print(tr)
+    assert tr["traced_instructions"] > 10000
+    assert abs(tr["difference"]) <= 2 * tr["resolution"]
+
+
+def _elf(tmp_path, body):
+    src = tmp_path / "bad.c"
+    src.write_text('#include <stdint.h>\n#include "target.h"\nvolatile uint32_t sink;\n' + body)
+    return target_run.build_elf(None, src, tmp_path / "build")
+
+
+@needs_target
+def test_bad_address_is_a_fault(tmp_path):
+    elf = _elf(tmp_path, "int main(void)\n{\n    sink = *(volatile uint32_t *)0x90000000u;\n    return 0;\n}\n")
+    t = time.monotonic()
+    with pytest.raises(target_run.TargetError, match=r"FAULT BusFault .*bfar=0x90000000"):
+        target_run.run_elf(elf, timeout_s=10)
+    assert time.monotonic() - t < 5
+
+
+@needs_target
+def test_stack_overflow_is_caught_by_the_guard(tmp_path):
+    elf = _elf(tmp_path, """static uint32_t deep(uint32_t n)
+{
+    volatile uint32_t buf[128];
+    buf[0] = n;
+    buf[127] = n;
+    return n ? deep(n - 1) + buf[0] + buf[127] : 0;
+}
+int main(void)
+{
+    sink = deep(1000000u);
+    return 0;
+}
+""")
+    with pytest.raises(target_run.TargetError, match="FAULT stack overflow"):
+        target_run.run_elf(elf, timeout_s=10)
+
+
+@needs_target
+def test_hang_is_a_timeout(tmp_path):
+    elf = _elf(tmp_path, "int main(void)\n{\n    for (;;)\n        sink++;\n}\n")
+    t = time.monotonic()
+    with pytest.raises(target_run.TargetError, match=r"did not finish within 2 s .*hang or fault loop"):
+        target_run.run_elf(elf, timeout_s=2)
+    assert time.monotonic() - t < 5
+
+
+def test_missing_tools_are_named(monkeypatch, capsys):
+    monkeypatch.setenv("PATH", "")
+    with pytest.raises(target_run.TargetError, match="qemu-system-arm"):
+        target_run.check_tools()
+    assert cli.main(["embedded", "five_bar", "--run"]) == 1
+    err = capsys.readouterr().err
+    assert "install" in err and "qemu-system-arm" in err and "Traceback" not in err

@@ -1,0 +1,581 @@
+"""Run a robot's generated C on an emulated Cortex-M4F and measure it: QEMU's mps2-an386 board
+(Cortex-M4 with the single-precision FPU, hard float), the startup, linker script and
+semihosting layer of target/, no heap, no stdio. A generated driver runs forward (SCDD, L-D'A,
+KKT), inverse (17) and RK4 steps on states drawn on the host, prints the results as the bits of
+doubles and the instruction count of each function, and the host compares them with its own
+double run. Used by the tests and by `scdd embedded --run`.
+
+Instruction counts: with ``-icount shift=0`` QEMU's virtual clock advances 1 ns per executed
+instruction, and the mps2 boards clock the CPU (the SysTick's processor clock) at 25 MHz
+(SYSCLK_FRQ in QEMU's hw/arm/mps2.c), so one SysTick count is 40 instructions. Every run
+calibrates this: it times a loop of known length (target/startup.c, tgt_known_loop), and the
+measurement is refused when the two disagree by more than CAL_TOLERANCE (trace_check also
+compares it with an instruction trace). The count is of instructions, not cycles: a real
+Cortex-M4F takes 1 cycle for most of them and more for loads, taken branches, divisions and
+flash wait states, so the microseconds at 168 MHz are a lower estimate. Double precision has no
+hardware on this core: it runs in libgcc's soft-float routines, counted instruction by
+instruction like the rest."""
+from __future__ import annotations
+
+import re
+import shutil
+import struct
+import subprocess
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from .build import INCLUDE, LIB_SOURCES, WARN_FLAGS
+from .embedded import CORTEX_M4F
+
+TARGET_DIR = Path(__file__).resolve().parent / "target"
+TARGET_SOURCES = [TARGET_DIR / "startup.c", TARGET_DIR / "semihost.c"]
+LINKER_SCRIPT = TARGET_DIR / "mps2_an386.ld"
+MACHINE = "mps2-an386"
+TARGET = "QEMU mps2-an386, Cortex-M4F (fpv4-sp-d16, hard float), -O2"
+SYSCLK_HZ = 25_000_000  # hw/arm/mps2.c SYSCLK_FRQ: the CPU clock, and the SysTick's with CLKSOURCE = 1
+ICOUNT_SHIFT = 0  # 2^0 ns of virtual time per instruction
+INSNS_PER_TICK = 1e9 / SYSCLK_HZ / 2 ** ICOUNT_SHIFT
+CLOCK_ESTIMATE_MHZ = 168  # an STM32F4-class Cortex-M4F
+CAL_TOLERANCE = 0.02
+CAL_LOOPS = (100_000, 1_000_000)  # iterations of the known loop (2 n + 1 instructions)
+METHODS = {"scdd": 0, "lda": 2, "kkt": 3}
+INVERSE_FORM = 17
+# heap, stdio and process-exit symbols that must not reach the linked program
+HEAP = re.compile(r"^(malloc|calloc|realloc|free|_malloc_r|_free_r|_sbrk|_sbrk_r|sbrk|printf|_printf_r|puts|"
+                  r"fwrite|exit|abort|_exit)$")
+# Debian packages of the tools (gcc-arm-none-eabi brings binutils-arm-none-eabi)
+PACKAGES = {"qemu-system-arm": "qemu-system-arm", "arm-none-eabi-gcc": "gcc-arm-none-eabi",
+            "arm-none-eabi-size": "gcc-arm-none-eabi", "arm-none-eabi-nm": "gcc-arm-none-eabi"}
+
+
+class TargetError(RuntimeError):
+    """The target run could not be built, did not finish, faulted or disagreed with its calibration."""
+
+
+def _install_hint(pkgs):
+    pkgs = sorted(set(pkgs))
+    return f"install the Debian package{'s' if len(pkgs) > 1 else ''} {', '.join(pkgs)} " \
+           f"(apt-get install {' '.join(pkgs)})"
+
+
+def check_tools():
+    """Raise TargetError naming what to install when a tool, newlib or the board is missing."""
+    missing = [t for t in PACKAGES if shutil.which(t) is None]
+    if missing:
+        raise TargetError(f"missing {', '.join(missing)}: {_install_hint(PACKAGES[t] for t in missing)}")
+    r = subprocess.run(["arm-none-eabi-gcc", *CORTEX_M4F, "-print-file-name=libm.a"], capture_output=True,
+                       text=True)
+    if r.returncode != 0 or not Path(r.stdout.strip()).is_absolute():
+        raise TargetError("newlib for arm-none-eabi (libm.a, libc.a) not found: "
+                          + _install_hint(["libnewlib-arm-none-eabi"]))
+    r = subprocess.run(["qemu-system-arm", "-M", "help"], capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    if MACHINE not in r.stdout:
+        raise TargetError(f"qemu-system-arm has no {MACHINE} board (QEMU 6.1 or newer models it): "
+                          + _install_hint(["qemu-system-arm"]))
+
+
+def _cc(src: Path, obj: Path, flags):
+    r = subprocess.run(["arm-none-eabi-gcc", *flags, "-c", str(src), "-o", str(obj)], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise TargetError(f"arm-none-eabi-gcc failed on {src.name}:\n{r.stderr[-3000:]}")
+    return obj
+
+
+def build_elf(gen_dir, driver_c, out_dir, use_float=False, stack_size=None) -> Path:
+    """Compile lib/*.c, the generated folder, the driver and the startup for the Cortex-M4F and
+    link them with the board's linker script. Returns the ELF; the objects of lib/ and the
+    generated folder stay in ``out_dir/code`` (their size is the robot's code size). With
+    ``gen_dir`` None: the driver and the startup alone (no scdd code)."""
+    driver_c, out = Path(driver_c), Path(out_dir)
+    (out / "code").mkdir(parents=True, exist_ok=True)
+    flags = [*CORTEX_M4F, "-O2", *WARN_FLAGS, f"-I{INCLUDE}", f"-I{TARGET_DIR}"]
+    if gen_dir is not None:
+        flags.append(f"-I{gen_dir}")
+    if use_float:
+        flags += ["-DSCDD_USE_FLOAT", "-Wdouble-promotion"]
+    code = [] if gen_dir is None else LIB_SOURCES + sorted(Path(gen_dir).glob("*.c"))
+    jobs = [(s, out / "code" / (s.stem + ".o")) for s in code]
+    jobs += [(s, out / (s.stem + ".o")) for s in TARGET_SOURCES + [driver_c]]
+    with ThreadPoolExecutor() as ex:
+        objs = list(ex.map(lambda j: _cc(j[0], j[1], flags), jobs))
+    elf = out / (driver_c.stem + ".elf")
+    link = ["arm-none-eabi-gcc", *CORTEX_M4F, "-nostartfiles", "-T", str(LINKER_SCRIPT), "-Wl,--gc-sections",
+            f"-Wl,-Map={out / (driver_c.stem + '.map')}"]
+    if stack_size:
+        link.append(f"-Wl,--defsym=MAIN_STACK_SIZE={int(stack_size)}")
+    r = subprocess.run([*link, *map(str, objs), "-lm", "-lc", "-lgcc", "-o", str(elf)], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise TargetError(f"linking {elf.name} for {MACHINE} failed:\n{r.stderr[-3000:]}")
+    r = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True, check=True)
+    bad = sorted({ln.split()[-1] for ln in r.stdout.splitlines() if HEAP.match(ln.split()[-1])})
+    if bad:
+        raise TargetError(f"{elf.name} links heap or stdio code: {', '.join(bad)}")
+    return elf
+
+
+def code_objects(elf: Path):
+    return sorted((elf.parent / "code").glob("*.o"))
+
+
+def qemu_command(elf, extra=()):
+    """The emulator's command line: no display, monitor or serial port; the semihosting console
+    on stdout; virtual time from the instruction count."""
+    return ["qemu-system-arm", "-M", MACHINE, "-display", "none", "-monitor", "none", "-serial", "none",
+            "-chardev", "stdio,id=semihosting,signal=off",
+            "-semihosting-config", "enable=on,target=native,chardev=semihosting",
+            "-icount", f"shift={ICOUNT_SHIFT}", *extra, "-kernel", str(elf)]
+
+
+def run_elf(elf, timeout_s=30.0, extra=()):
+    """Run an ELF on the emulated board; the semihosting output as a list of lines. Raises
+    TargetError on a timeout, a fault report or a nonzero exit status."""
+    elf = Path(elf)
+    cmd = qemu_command(elf, extra)
+    try:
+        r = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired as e:
+        out = e.stdout.decode(errors="replace") if isinstance(e.stdout, bytes) else (e.stdout or "")
+        tail = " | ".join(out.strip().splitlines()[-3:]) or "no output"
+        raise TargetError(f"{elf.name} did not finish within {timeout_s:g} s on {MACHINE} (hang or fault loop); "
+                          f"last output: {tail}") from None
+    lines = r.stdout.splitlines()
+    faults = [ln for ln in lines if ln.startswith("FAULT")]
+    if faults:
+        raise TargetError(f"{elf.name} faulted on {MACHINE}: {faults[0]}")
+    errs = [ln for ln in lines if ln.startswith("ERR")]
+    if errs:
+        raise TargetError(f"{elf.name}: a function returned an error on {MACHINE}: {errs[0]}")
+    if r.returncode != 0:
+        tail = " | ".join(lines[-3:] + r.stderr.strip().splitlines()[-3:]) or "no output"
+        raise TargetError(f"{elf.name} exited with status {r.returncode} on {MACHINE}: {tail}")
+    return lines
+
+
+# ---- the driver ----
+def _lit(x):
+    return f"SCDD_C({float(x):.17g})"
+
+
+def _table(name, rows, size):
+    body = ",\n".join("    {" + ", ".join(_lit(v) for v in row) + "}" for row in rows)
+    return f"static const scdd_real {name}[NS][{size}] = {{\n{body}\n}};\n"
+
+
+def driver_source(desc, states, h, n_steps, reps=2) -> str:
+    """C of the measuring driver: the states as literals (each precision rounds them itself),
+    results as the bits of doubles, instruction counts as SysTick counts, stack bytes measured."""
+    P, U = desc.name, desc.name.upper()
+    ns = len(states)
+    tables = "".join(_table(name, [st[key] for st in states], f"{U}_{size}")
+                     for name, key, size in (("Q", "q", "NQ"), ("QD", "qd", "NT"), ("TAU", "tau", "NAE"),
+                                             ("QDD_AE", "qdd_ae", "NAE")))
+    fwd = "\n".join(f"""    for (s = 0; s < NS; s++) {{
+        rc = {P}_forward(&p, &o_off, {m}, Q[s], QD[s], TAU[s], out, &d);
+        if (rc)
+            return fail("forward_{name}", s, rc);
+        put_vec("forward_{name}", s, out, {U}_NT);
+    }}
+    TIMED("forward_{name}", NS * REPS, bad |= {P}_forward(&p, &o_off, {m}, Q[s], QD[s], TAU[s], out, &d));"""
+                    for name, m in METHODS.items())
+    return f"""/* generated by scdd.target_run for robot '{P}': forward, inverse and RK4 steps on {ns} states,
+ * results as the bits of doubles, SysTick counts around batches of calls, measured stack */
+#include <stdint.h>
+#include <string.h>
+
+#include "{P}.h"
+#include "target.h"
+
+#define NS {ns}
+#define REPS {int(reps)}
+#define NSTEPS {int(n_steps)}
+{tables}static const scdd_real H = {_lit(h)};
+static {P}_params p;
+static {P}_options o_off, o_h;
+static {P}_data d;
+static scdd_real out[{U}_NT];
+static scdd_real sq[{U}_NQ], sqd[{U}_NT];
+static uint64_t overhead;
+
+static void put_vec(const char *tag, int s, const scdd_real *x, int n)
+{{
+    int k;
+    tgt_puts("R ");
+    tgt_puts(tag);
+    tgt_putc(' ');
+    tgt_put_i32(s);
+    for (k = 0; k < n; k++) {{
+        tgt_putc(' ');
+        tgt_put_double_bits((double)x[k]);
+    }}
+    tgt_putc('\\n');
+}}
+
+static int fail(const char *tag, int s, int rc)
+{{
+    tgt_puts("ERR ");
+    tgt_puts(tag);
+    tgt_putc(' ');
+    tgt_put_i32(s);
+    tgt_putc(' ');
+    tgt_put_i32(rc);
+    tgt_putc(' ');
+    tgt_puts(scdd_error_message(rc));
+    tgt_putc('\\n');
+    return TGT_EXIT_ERROR;
+}}
+
+/* T tag ticks calls stack_bytes: ticks of the batch less the timer's own */
+static void put_time(const char *tag, uint64_t ticks, int calls, uint32_t stack)
+{{
+    tgt_puts("T ");
+    tgt_puts(tag);
+    tgt_putc(' ');
+    tgt_put_u64(ticks > overhead ? ticks - overhead : 0);
+    tgt_putc(' ');
+    tgt_put_i32(calls);
+    tgt_putc(' ');
+    tgt_put_u64(stack);
+    tgt_putc('\\n');
+}}
+
+/* a batch of calls over the states, timed, its stack measured, the guard checked after */
+#define TIMED(tag, calls, call)                                                 \\
+    do {{                                                                        \\
+        uint32_t sp_ = tgt_stack_paint();                                      \\
+        uint64_t t0_ = tgt_ticks(), t1_;                                       \\
+        for (r = 0; r < REPS; r++)                                             \\
+            for (s = 0; s < NS; s++)                                           \\
+                call;                                                          \\
+        t1_ = tgt_ticks();                                                     \\
+        put_time(tag, t1_ - t0_, calls, tgt_stack_used(sp_));                  \\
+        tgt_stack_check();                                                     \\
+        if (bad)                                                               \\
+            return fail(tag, -1, bad);                                         \\
+    }} while (0)
+
+int main(void)
+{{
+    int r, s, k, rc, bad = 0;
+    uint64_t t0, t1, c1, c2;
+    uint32_t sp;
+    tgt_puts("BEGIN {P} ");
+    tgt_puts(sizeof(scdd_real) == sizeof(float) ? "float\\n" : "double\\n");
+    /* the timer's own cost, then the known loop (2 n + 1 instructions) twice */
+    t0 = tgt_ticks();
+    t1 = tgt_ticks();
+    overhead = t1 - t0;
+    t0 = tgt_ticks();
+    tgt_known_loop({CAL_LOOPS[0]}u);
+    t1 = tgt_ticks();
+    c1 = t1 - t0;
+    t0 = tgt_ticks();
+    tgt_known_loop({CAL_LOOPS[1]}u);
+    t1 = tgt_ticks();
+    c2 = t1 - t0;
+    tgt_puts("C ");
+    tgt_put_u64(overhead);
+    tgt_putc(' ');
+    tgt_put_u64(c1);
+    tgt_putc(' ');
+    tgt_put_u64(c2);
+    tgt_putc('\\n');
+    {P}_default_params(&p);
+    {P}_default_options(&o_off, SCDD_C(0.0));
+    {P}_default_options(&o_h, H);
+{fwd}
+    for (s = 0; s < NS; s++) {{
+        rc = {P}_inverse(&p, &o_off, {INVERSE_FORM}, Q[s], QD[s], QDD_AE[s], out, &d);
+        if (rc)
+            return fail("inverse", s, rc);
+        put_vec("inverse", s, out, {U}_NAE);
+    }}
+    TIMED("inverse", NS * REPS, bad |= {P}_inverse(&p, &o_off, {INVERSE_FORM}, Q[s], QD[s], QDD_AE[s], out, &d));
+    /* RK4 steps (method scdd, Baumgarte from h) from the first state, constant input */
+    memcpy(sq, Q[0], sizeof sq);
+    memcpy(sqd, QD[0], sizeof sqd);
+    rc = 0;
+    sp = tgt_stack_paint();
+    t0 = tgt_ticks();
+    for (k = 0; k < NSTEPS && rc == 0; k++)
+        rc = {P}_step(&p, &o_h, SCDD_METHOD_SCDD, SCDD_INTEGRATOR_RK4, H, TAU[0], TAU[0], sq, sqd, &d);
+    t1 = tgt_ticks();
+    put_time("step", t1 - t0, NSTEPS, tgt_stack_used(sp));
+    tgt_stack_check();
+    if (rc)
+        return fail("step", k - 1, rc);
+    put_vec("step_q", 0, sq, {U}_NQ);
+    put_vec("step_qd", 0, sqd, {U}_NT);
+    tgt_puts("S ");
+    tgt_put_u64(tgt_stack_high_water());
+    tgt_putc(' ');
+    tgt_put_u64(tgt_stack_size());
+    tgt_puts("\\nDONE\\n");
+    return 0;
+}}
+"""
+
+
+def _bits(h):
+    return struct.unpack("<d", bytes.fromhex(h)[::-1])[0]
+
+
+def parse_output(lines):
+    """{'results': {tag: {state: array}}, 'timing': {tag: (ticks, calls, stack)}, 'cal': (...),
+    'stack': (high water, size), 'real': 'float' | 'double'}."""
+    out = dict(results={}, timing={}, cal=None, stack=None, real=None)
+    done = False
+    for ln in lines:
+        f = ln.split()
+        if not f:
+            continue
+        if f[0] == "BEGIN":
+            out["real"] = f[2]
+        elif f[0] == "R":
+            out["results"].setdefault(f[1], {})[int(f[2])] = np.array([_bits(x) for x in f[3:]])
+        elif f[0] == "T":
+            out["timing"][f[1]] = (int(f[2]), int(f[3]), int(f[4]))
+        elif f[0] == "C":
+            out["cal"] = tuple(int(x) for x in f[1:4])
+        elif f[0] == "S":
+            out["stack"] = (int(f[1]), int(f[2]))
+        elif f[0] == "DONE":
+            done = True
+    if not done or out["cal"] is None:
+        raise TargetError("the target output is incomplete (no DONE line): " + " | ".join(lines[-3:]))
+    return out
+
+
+def calibration(cal) -> dict:
+    """Check the tick-to-instruction conversion against the known loop; TargetError when off."""
+    overhead, c1, c2 = cal
+    n1, n2 = CAL_LOOPS
+    known = 2 * n2 + 1
+    measured = (c2 - overhead) * INSNS_PER_TICK
+    slope = (c2 - c1) * INSNS_PER_TICK / (2 * (n2 - n1))
+    err = measured / known - 1
+    res = dict(method=f"-icount shift={ICOUNT_SHIFT} (1 instruction = {2 ** ICOUNT_SHIFT} ns), SysTick on the "
+               f"{SYSCLK_HZ / 1e6:g} MHz CPU clock: {INSNS_PER_TICK:g} instructions per count; a loop of "
+               f"2 n + 1 instructions timed for n = {n1} and {n2}",
+               instructions_per_tick=INSNS_PER_TICK, known_instructions=known, measured_instructions=measured,
+               relative_error=err, slope_relative_error=slope - 1,
+               timer_overhead_instructions=overhead * INSNS_PER_TICK, tolerance=CAL_TOLERANCE)
+    if abs(err) > CAL_TOLERANCE or abs(slope - 1) > CAL_TOLERANCE:
+        raise TargetError(f"instruction-count calibration failed: the known loop of {known} instructions "
+                          f"measured {measured:.0f} ({err:+.2%}, slope {slope - 1:+.2%}; tolerance "
+                          f"{CAL_TOLERANCE:.0%}); the conversion assumes 2^{ICOUNT_SHIFT} ns per instruction and "
+                          f"a {SYSCLK_HZ / 1e6:g} MHz SysTick clock on {MACHINE}: has this emulator another clock?")
+    return res
+
+
+def _symbol(elf, name):
+    r = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True, check=True)
+    for ln in r.stdout.splitlines():
+        f = ln.split()
+        if len(f) == 3 and f[2] == name:
+            return int(f[0], 16) & ~1
+    raise TargetError(f"{name} not found in {Path(elf).name}")
+
+
+def trace_check(work_dir, timeout_s=60.0) -> dict:
+    """The instruction count checked against an instruction trace (one instruction per
+    translation block, every block logged): the traced instructions between the two timer
+    reads of target/trace_check.c against the SysTick count times INSNS_PER_TICK. They agree
+    to the timer's resolution when the conversion is right."""
+    work = Path(work_dir)
+    elf = build_elf(None, TARGET_DIR / "trace_check.c", work, use_float=False)
+    log = work / "exec.log"
+    lines = None
+    for single in (["-accel", "tcg,one-insn-per-tb=on"], ["-singlestep"]):  # QEMU >= 8.1, then older
+        try:
+            lines = run_elf(elf, timeout_s, extra=[*single, "-d", "exec,nochain", "-D", str(log)])
+            break
+        except TargetError as e:
+            if "one-insn-per-tb" not in str(e):
+                raise
+    x = next(ln.split() for ln in lines if ln.startswith("X "))
+    timer = (int(x[2]) - int(x[1])) * INSNS_PER_TICK
+    entry = _symbol(elf, "tgt_ticks")
+    pcs = re.compile(r"^Trace \d+: 0x[0-9a-f]+ \[[0-9a-f]+/([0-9a-f]+)/")
+    calls, n = [], 0
+    with open(log) as f:
+        for ln in f:
+            m = pcs.match(ln)
+            if not m:
+                continue
+            if int(m.group(1), 16) == entry:
+                calls.append(n)
+            n += 1
+    log.unlink()
+    if len(calls) < 2:
+        raise TargetError(f"the instruction trace shows {len(calls)} calls of tgt_ticks, not 2")
+    traced = calls[1] - calls[0]
+    return dict(traced_instructions=traced, timer_instructions=timer, difference=timer - traced,
+                resolution=INSNS_PER_TICK)
+
+
+# ---- states and the host reference ----
+def host_robot(desc):
+    from .robot import Robot
+
+    return Robot(desc)
+
+
+def draw_states(robot, n=3, seed=0, spread=1.0):
+    """Consistent states near home (random actuated coordinates, spring deflections and
+    velocities, dependent coordinates by the closure), random drive inputs, and for the inverse
+    the independent accelerations that SCDD gives for them."""
+    from .robot import ScddError
+
+    rng = np.random.default_rng(seed)
+    robot.reset()
+    pos = [list(robot.idx_ae).index(g) for g in robot.idx_a]
+    states = []
+    for _ in range(100 * n):
+        if len(states) == n:
+            break
+        q_ae = robot.home[robot.idx_ae].copy()
+        qd_ae = np.zeros(robot.n_ae)
+        for k, g in enumerate(robot.idx_ae):
+            j = robot.desc.joints[g]
+            lin = j.type == "prismatic"
+            if j.role == "elastic":
+                q_ae[k] = rng.uniform(-1, 1) * (2e-5 if lin else 2e-4)
+                qd_ae[k] = rng.uniform(-1, 1) * (0.02 if lin else 0.2)
+            else:
+                q_ae[k] += rng.uniform(-1, 1) * spread * (0.02 if lin else 0.1)
+                qd_ae[k] = rng.uniform(-1, 1) * (0.1 if lin else 1.0)
+        try:
+            q, qd = robot.assemble(q_ae, qd_ae)
+        except ScddError:
+            continue
+        tau = np.zeros(robot.n_ae)
+        tau[pos] = rng.uniform(-2, 2, len(pos))
+        qdd = robot.forward(q, qd, tau, method="scdd")
+        states.append(dict(q=np.array(q, float), qd=np.array(qd, float), tau=tau,
+                           qdd_ae=np.array(qdd, float)[robot.idx_ae]))
+    if len(states) < n:
+        raise TargetError(f"no {n} consistent random states of {robot.desc.name} found near its home pose")
+    return states
+
+
+def host_reference(robot, states, h, n_steps):
+    """The host's double results, tagged as the driver tags them."""
+    robot.reset()
+    ref = {f"forward_{m}": {s: robot.forward(st["q"], st["qd"], st["tau"], method=m) for s, st in enumerate(states)}
+           for m in METHODS}
+    ref["inverse"] = {s: robot.inverse(st["q"], st["qd"], st["qdd_ae"], form=INVERSE_FORM)
+                      for s, st in enumerate(states)}
+    robot.set_baumgarte(("default", h))
+    _, Q, QD = robot.simulate(states[0]["q"], states[0]["qd"], states[0]["tau"], h, n_steps, method="scdd",
+                              integrator="rk4")
+    robot.reset()
+    ref["step_q"], ref["step_qd"] = {0: Q[-1]}, {0: QD[-1]}
+    return ref
+
+
+def rel_error(x, ref):
+    x, ref = np.asarray(x, float), np.asarray(ref, float)
+    scale = np.max(np.abs(ref))
+    return float(np.max(np.abs(x - ref)) / (scale if scale > 0 else 1.0))
+
+
+def _max_err(res, ref, tags):
+    errs = [rel_error(res[t][s], ref[t][s]) for t in tags for s in ref[t]]
+    return max(errs)
+
+
+def default_step(desc):
+    from .reproduce import MOVES
+
+    return MOVES.get(desc.name, {}).get("h", 1e-5)
+
+
+def run_robot(desc, states=None, h=None, n_steps=10, timeout_s=120.0, work_dir=None, reals=("double", "float"),
+              n_states=3, seed=0, gen_dir=None):
+    """Generate, build and run the measuring driver of a robot in each precision; compare with
+    the host's double run. ``states``: dicts of q, qd, tau (n_ae) and qdd_ae (the inverse's
+    input); default: ``n_states`` drawn by draw_states. Forward and inverse run with Baumgarte
+    off (as from Python), the ``n_steps`` RK4 steps with the default gains of ``h``. Returns
+    {real: {'cases': [...], 'code': {...}, 'calibration': {...}, 'stack_high_water': ..., ...}}."""
+    from . import codegen, embedded
+
+    robot = host_robot(desc)
+    h = h or default_step(desc)
+    if states is None:
+        states = draw_states(robot, n_states, seed)
+    ref = host_reference(robot, states, h, n_steps)
+    tmp = None
+    if work_dir is None:
+        tmp = tempfile.TemporaryDirectory()
+        work_dir = tmp.name
+    work = Path(work_dir)
+    try:
+        if gen_dir is None:
+            gen_dir = work / "gen"
+            codegen.generate(desc, gen_dir)
+        drv = work / f"{desc.name}_target.c"
+        drv.write_text(driver_source(desc, states, h, n_steps))
+        res = {}
+        for real in reals:
+            elf = build_elf(gen_dir, drv, work / real, use_float=real == "float")
+            out = parse_output(run_elf(elf, timeout_s))
+            cal = calibration(out["cal"])
+            code = embedded.code_size(code_objects(elf), "arm-none-eabi-size")
+            cases = []
+            groups = [("forward", m, [f"forward_{m}"], f"forward_{m}") for m in METHODS]
+            groups += [("inverse", f"form {INVERSE_FORM}", ["inverse"], "inverse"),
+                       ("step", "rk4 scdd", ["step_q", "step_qd"], "step")]
+            for fn, method, tags, ttag in groups:
+                ticks, calls, stack = out["timing"][ttag]
+                insns = ticks * INSNS_PER_TICK / calls
+                cases.append(dict(real=real, function=fn, method=method,
+                                  max_rel_error_vs_host_double=_max_err(out["results"], ref, tags),
+                                  instructions_per_call=round(insns),
+                                  us_at_168mhz_estimate=round(insns / CLOCK_ESTIMATE_MHZ, 2),
+                                  code_bytes=code["text"], stack_bytes=stack))
+            res[real] = dict(cases=cases, code=code, calibration=cal, stack_high_water=out["stack"][0],
+                             stack_size=out["stack"][1], h=h, n_steps=n_steps, n_states=len(states))
+            if tmp is None:
+                res[real]["elf"] = str(elf)
+        return res
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+
+
+def report(desc, h=None, n_steps=10, timeout_s=120.0, work_dir=None, static=None, trace=True) -> dict:
+    """The JSON figures of a robot on the emulated Cortex-M4F: one case per precision and
+    function, the calibration (and, with ``trace``, its check against an instruction trace).
+    ``static``: the figures of embedded.report (computed when True), whose worst-stack estimate
+    each case carries beside the measured stack."""
+    from . import embedded
+
+    tmp = None
+    if work_dir is None:
+        tmp = tempfile.TemporaryDirectory()
+        work_dir = tmp.name
+    try:
+        res = run_robot(desc, h=h, n_steps=n_steps, timeout_s=timeout_s, work_dir=work_dir)
+        tr = trace_check(Path(work_dir) / "trace", timeout_s) if trace else None
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    st = embedded.report(desc) if static is True else static
+    cases = []
+    for real, r in res.items():
+        for c in r["cases"]:
+            if st:
+                c["static_stack_bytes"] = st[real]["stack"][c["function"]]
+            cases.append(c)
+    first = next(iter(res.values()))
+    cal = {real: r["calibration"] for real, r in res.items()}
+    if tr is not None:
+        cal["trace_check"] = tr
+    return {"target": TARGET, "clock_estimate_mhz": CLOCK_ESTIMATE_MHZ, "robot": desc.name,
+            "h": first["h"], "n_steps": first["n_steps"], "n_states": first["n_states"], "cases": cases,
+            "calibration": cal,
+            "memory": {real: dict(code=r["code"], stack_high_water=r["stack_high_water"], stack_size=r["stack_size"])
+                       for real, r in res.items()}}
