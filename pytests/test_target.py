@@ -17,8 +17,13 @@ except target_run.TargetError as e:
 
 needs_target = pytest.mark.skipif(MISSING is not None, reason=f"no emulated target: {MISSING}")
 
+# double: the same IEEE-754 arithmetic as the host (ISO C mode: no contraction into fused
+# multiply-adds), only libm's sin/cos may differ by an ulp, amplified by the problem's conditioning
+# (below 1e3, pytests/test_float.py): round-off level. float: the acceptance figure of the float
+# build; the host float build's errors are bounded function by function in pytests/test_float.py,
+# and the target's float arithmetic is the same
 DOUBLE_BOUND = 1e-12
-FLOAT_BOUND = 1e-3  # the project's current float bound
+FLOAT_BOUND = 1e-3
 
 
 @pytest.fixture(scope="module")
