@@ -14,27 +14,34 @@ set(CMAKE_C_EXTENSIONS OFF)
 set(SCDD_WARNINGS -Wall -Wextra -Werror -pedantic -Wvla -Wshadow)
 
 find_package(Python3 COMPONENTS Interpreter REQUIRED)
+include(GNUInstallDirs)
 
-# the hand-written core: an OBJECT library, then a static library
-add_library(scdd_core OBJECT lib/scdd_core.c lib/scdd_linalg.c)
-target_include_directories(scdd_core PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
-target_compile_options(scdd_core PRIVATE ${SCDD_WARNINGS} -fstack-usage)
+# the hand-written core, a static library in the configured precision (scdd::scdd) and, for
+# installing, in the other one too: scdd_double and scdd_float carry their SCDD_USE_FLOAT
+set(SCDD_CORE_SOURCES lib/scdd_core.c lib/scdd_linalg.c)
+foreach(prec double float)
+  add_library(scdd_${prec} STATIC ${SCDD_CORE_SOURCES})
+  target_include_directories(scdd_${prec} PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+                             $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+  target_compile_options(scdd_${prec} PRIVATE ${SCDD_WARNINGS} -fstack-usage)
+  target_link_libraries(scdd_${prec} PUBLIC m)
+  set_target_properties(scdd_${prec} PROPERTIES EXPORT_NAME ${prec})
+endforeach()
+target_compile_definitions(scdd_float PUBLIC SCDD_USE_FLOAT)
 if(SCDD_USE_FLOAT)
-  target_compile_definitions(scdd_core PUBLIC SCDD_USE_FLOAT)
+  set(SCDD_CORE scdd_float)
+else()
+  set(SCDD_CORE scdd_double)
 endif()
-add_library(scdd STATIC $<TARGET_OBJECTS:scdd_core>)
-add_library(scdd::scdd ALIAS scdd)
-target_link_libraries(scdd PUBLIC scdd_core m)
+add_library(scdd ALIAS ${SCDD_CORE})
+add_library(scdd::scdd ALIAS ${SCDD_CORE})
 
 # generated robots: build/gen/<robot>/, nothing generated in the source tree
 file(GLOB SCDD_GENERATOR_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/tools/scdd/*.py
      ${CMAKE_CURRENT_SOURCE_DIR}/tools/scdd/c_templates/*.in)
 foreach(robot IN LISTS SCDD_ROBOTS)
   set(gen ${CMAKE_CURRENT_BINARY_DIR}/gen/${robot})
-  set(srcs)
-  foreach(part chains common scdd dense inverse sim)
-    list(APPEND srcs ${gen}/${robot}_${part}.c)
-  endforeach()
+  set(srcs ${gen}/${robot}.c ${gen}/${robot}_kernels.c)
   add_custom_command(
     OUTPUT ${srcs} ${gen}/${robot}.h
     COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/tools
@@ -56,7 +63,7 @@ if(SCDD_BUILD_TESTS)
   add_test(NAME linalg COMMAND test_linalg)
   foreach(robot IN LISTS SCDD_ROBOTS)
     string(TOUPPER ${robot} upper)
-    add_executable(test_consistency_${robot} pytests/c/test_consistency.c)
+    add_executable(test_consistency_${robot} tools/scdd/c_templates/consistency.c)
     target_link_libraries(test_consistency_${robot} PRIVATE scdd_${robot})
     target_compile_options(test_consistency_${robot} PRIVATE ${SCDD_WARNINGS})
     target_compile_definitions(test_consistency_${robot} PRIVATE ROBOT_HEADER="${robot}.h"
@@ -75,10 +82,7 @@ if(SCDD_WITH_LCM)
     set(gen ${CMAKE_CURRENT_BINARY_DIR}/gen/${robot})
     set(rgen ${CMAKE_CURRENT_BINARY_DIR}/gen/${robot}_rigid)
     set(hil ${CMAKE_CURRENT_BINARY_DIR}/hil/${robot})
-    set(rsrcs)
-    foreach(part chains common scdd dense inverse sim)
-      list(APPEND rsrcs ${rgen}/${robot}_rigid_${part}.c)
-    endforeach()
+    set(rsrcs ${rgen}/${robot}_rigid.c ${rgen}/${robot}_rigid_kernels.c)
     add_custom_command(
       OUTPUT ${rsrcs} ${rgen}/${robot}_rigid.h
       COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/tools
@@ -111,3 +115,21 @@ if(SCDD_WITH_LCM)
     target_link_libraries(controller_${robot} PRIVATE scdd_${robot}_rigid lcm m)
   endforeach()
 endif()
+
+# install: the core (both precisions), its header, the generator, and a CMake package:
+#   cmake --install build --prefix P;  then in a project: find_package(scdd) with
+#   CMAKE_PREFIX_PATH=P and scdd_add_robot(<target> <description.toml> [FLOAT] [PREFIX name])
+install(TARGETS scdd_double scdd_float EXPORT scddTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(FILES include/scdd/scdd.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/scdd)
+# the generator with the resources it reads beside it (the layout of this repository)
+install(DIRECTORY tools/scdd DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd/tools
+        PATTERN "__pycache__" EXCLUDE PATTERN "*.pyc" EXCLUDE)
+install(FILES include/scdd/scdd.h DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd/include/scdd)
+install(FILES ${SCDD_CORE_SOURCES} DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd/lib)
+install(FILES LICENSE DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd)
+install(EXPORT scddTargets NAMESPACE scdd:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/scdd)
+include(CMakePackageConfigHelpers)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/scddConfigVersion.cmake
+                                 VERSION ${PROJECT_VERSION} COMPATIBILITY SameMajorVersion)
+install(FILES cmake/scddConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/scddConfigVersion.cmake
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/scdd)

@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: Apache-2.0 (the scdd core; see LICENSE) */
 /* scdd core: error table, finiteness check, vector and Baumgarte helpers. */
 #include "scdd/scdd.h"
 

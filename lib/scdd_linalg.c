@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: Apache-2.0 (the scdd core; see LICENSE) */
 /* scdd core: small dense linear algebra on caller-owned, row-major storage. */
 #include "scdd/scdd.h"
 

@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: Apache-2.0 (the scdd core; see LICENSE) */
 /* scdd: real-time dynamics of elastic parallel robots. The hand-written core API.
  *
  * Scalar type, error codes, and the small fixed-size dense linear algebra, integrator and
@@ -64,6 +65,12 @@ typedef enum {
     SCDD_INTEGRATOR_RK4 = 0,            /* classical explicit Runge-Kutta, 4th order */
     SCDD_INTEGRATOR_SEMI_IMPLICIT_EULER = 1 /* symplectic Euler: qd += h qdd(q, qd); q += h qd */
 } scdd_integrator;
+
+/* Forms of inverse dynamics (the chapter's equation numbers). */
+typedef enum {
+    SCDD_INVERSE_TREE = 17,   /* tree torques by RNEA, mapped to the independent coordinates by W^T */
+    SCDD_INVERSE_COMPACT = 20 /* the compact form M_c qdd_ae + ... */
+} scdd_inverse_form;
 
 /* Message for an error code (a static string; unknown codes get a generic message). */
 const char *scdd_error_message(int code);

@@ -14,20 +14,12 @@ def _gen(a):
     desc = _description.load(a.robot)
     if a.rigid:
         desc = desc.rigid()
-    m = codegen.generate(desc, a.out, prefix=a.prefix)
-    print(f"scdd gen: {desc.source} -> {a.out} ({', '.join(m['sources'])} and {m['prefix']}.h)")
+    m = codegen.generate(desc, a.out, prefix=a.prefix, standalone=a.standalone)
+    print(f"scdd gen: {desc.source} -> {a.out} ({', '.join(m['sources'])} and {m['prefix']}.h; "
+          f"CMakeLists.txt, Makefile, example/{m['prefix']}_example.c, test/{m['prefix']}_consistency.c)")
     if a.standalone:
-        import shutil
-        from pathlib import Path
-
-        from .build import INCLUDE, LIB_SOURCES
-
-        (Path(a.out) / "scdd").mkdir(exist_ok=True)
-        shutil.copy(INCLUDE / "scdd" / "scdd.h", Path(a.out) / "scdd" / "scdd.h")
-        for src in LIB_SOURCES:
-            shutil.copy(src, Path(a.out) / src.name)
-        print(f"standalone: added scdd/scdd.h and {', '.join(s.name for s in LIB_SOURCES)}; build with "
-              f"cc -std=c99 -I{a.out} {a.out}/*.c -lm")
+        print(f"standalone: the core in {a.out}/scdd/ (the same files in every robot's folder: build it once); "
+              f"build with: make -C {a.out} check, or cmake -S {a.out} -B {a.out}/build")
     print("sizes: " + ", ".join(f"{k}={v}" for k, v in m["sizes"].items()))
 
 
@@ -226,7 +218,8 @@ def main(argv=None):
     g.add_argument("--prefix", help="symbol prefix (default: the robot's name)")
     g.add_argument("--rigid", action="store_true", help="lock the elastic joints (rigid model)")
     g.add_argument("--standalone", action="store_true",
-                   help="also copy the core (scdd/scdd.h, scdd_*.c): a folder to drop into firmware")
+                   help="also copy the core into scdd/ (scdd.h, scdd_core.c, scdd_linalg.c): a folder that "
+                   "builds on its own, to drop into a firmware")
     g.set_defaults(fn=_gen)
     r = sub.add_parser("reproduce", help="the chapter's verification move (Figs. 2-4)")
     r.add_argument("robot", nargs="?", default="five_bar")

@@ -52,7 +52,7 @@ def build_robot_tools(name, folder: Path):
     gen = folder / f"gen_{name}"
     codegen.generate(desc, gen)
     srcs = sorted(gen.glob("*.c")) + LIB_SOURCES
-    cons = _cc([REPO / "pytests" / "c" / "test_consistency.c", *srcs], folder / f"consistency_{name}", [gen],
+    cons = _cc([codegen.TEMPLATE_DIR / "consistency.c", *srcs], folder / f"consistency_{name}", [gen],
                _robot_defines(name))
     fz = _cc([FUZZ / "fuzz_dynamics.c", *srcs], folder / f"fuzz_dynamics_{name}", [gen], _robot_defines(name))
     return cons, fz

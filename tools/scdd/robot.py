@@ -6,10 +6,9 @@ from cffi import FFI
 
 from . import build as _build
 from . import description as _description
+from .cenums import INTEGRATORS, INVERSE_FORMS, METHODS, STATUS, WARNINGS
 
-METHODS = {"scdd": 0, "scdd_paper": 1, "lda": 2, "kkt": 3}
-INTEGRATORS = {"rk4": 0, "semi_implicit_euler": 1}
-WARN_PASSIVE_SINGULAR = 1
+WARN_PASSIVE_SINGULAR = WARNINGS["passive_singular"]
 
 
 class ScddError(RuntimeError):
@@ -21,9 +20,10 @@ class ScddError(RuntimeError):
         self.where = where
 
 
-# error codes of include/scdd/scdd.h
-ERR_NULL, ERR_NONFINITE_INPUT, ERR_NOT_PD, ERR_SINGULAR, ERR_CLOSURE, ERR_BAD_ARGUMENT, ERR_NONFINITE_RESULT = \
-    -1, -2, -3, -4, -5, -6, -7
+# status codes of include/scdd/scdd.h
+ERR_NULL, ERR_NONFINITE_INPUT, ERR_NOT_PD, ERR_SINGULAR, ERR_CLOSURE, ERR_BAD_ARGUMENT, ERR_NONFINITE_RESULT = (
+    STATUS[k] for k in ("null", "nonfinite_input", "not_positive_definite", "singular", "closure", "bad_argument",
+                        "nonfinite_result"))
 
 
 class Robot:
@@ -66,6 +66,8 @@ class Robot:
         self.idx_d = np.array(desc.idx_d)
         self.slices = desc.chain_slices()
         self.home = np.array(desc.home, dtype=float)
+        self.joint_names = [j.name for j in desc.joints]  # tree order: q[k], qd[k], qdd[k]
+        self.input_names = [desc.joints[k].name for k in desc.idx_ae]  # tau, q_ae, qdd_ae slots
 
     # ---- helpers ----
     def _buf(self, a, n=None, what="array"):
@@ -185,6 +187,8 @@ class Robot:
     def inverse(self, q, qd, qdd_ae, form=17):
         """Inputs (n_ae) that produce the independent accelerations qdd_ae at a consistent state,
         by (17) (tree torques through W^T) or (20) (compact form)."""
+        if form not in INVERSE_FORMS:
+            raise ValueError(f"form must be one of {', '.join(map(str, INVERSE_FORMS))}, got {form!r}")
         q, qb = self._buf(q, self.n_q, "q")
         qd, qdb = self._buf(qd, self.n_v, "qd")
         a, ab = self._buf(qdd_ae, self.n_ae, "qdd_ae")

@@ -1,0 +1,53 @@
+# scdd's CMake package: the core libraries and scdd_add_robot.
+#   find_package(scdd REQUIRED)            (CMAKE_PREFIX_PATH = the install prefix)
+#   scdd_add_robot(my_robot robots/my_robot.toml [FLOAT] [PREFIX name])
+#   target_link_libraries(firmware PRIVATE my_robot)
+# Targets: scdd::double, scdd::float (the core in each precision), scdd::scdd (= scdd::double).
+include("${CMAKE_CURRENT_LIST_DIR}/scddTargets.cmake")
+if(NOT TARGET scdd::scdd)
+  add_library(scdd::scdd INTERFACE IMPORTED)
+  set_target_properties(scdd::scdd PROPERTIES INTERFACE_LINK_LIBRARIES scdd::double)
+endif()
+
+get_filename_component(SCDD_DATA_DIR "${CMAKE_CURRENT_LIST_DIR}/../../../share/scdd" ABSOLUTE)
+set(SCDD_PYTHON_EXECUTABLE "" CACHE FILEPATH
+    "a Python 3.11+ with numpy that runs the scdd generator (default: the one find_package(Python3) finds)")
+
+# scdd_add_robot(<target> <description.toml> [FLOAT] [PREFIX name]): generates the robot's C at
+# build time (again when the description changes) into the build tree and adds the static library
+# <target>, linked to the core in the chosen precision. PREFIX: the symbol prefix (default: <target>).
+function(scdd_add_robot target description)
+  cmake_parse_arguments(ARG "FLOAT" "PREFIX" "" ${ARGN})
+  if(ARG_UNPARSED_ARGUMENTS)
+    message(FATAL_ERROR "scdd_add_robot(${target}): unknown arguments ${ARG_UNPARSED_ARGUMENTS} "
+                        "(allowed: FLOAT, PREFIX name)")
+  endif()
+  set(prefix ${target})
+  if(ARG_PREFIX)
+    set(prefix ${ARG_PREFIX})
+  endif()
+  get_filename_component(desc "${description}" ABSOLUTE)
+  if(NOT EXISTS "${desc}")
+    message(FATAL_ERROR "scdd_add_robot(${target}): no robot description ${desc}")
+  endif()
+  set(python "${SCDD_PYTHON_EXECUTABLE}")
+  if(NOT python)
+    find_package(Python3 COMPONENTS Interpreter REQUIRED)
+    set(python "${Python3_EXECUTABLE}")
+  endif()
+  set(out "${CMAKE_CURRENT_BINARY_DIR}/scdd_gen/${target}")
+  set(srcs "${out}/${prefix}.c" "${out}/${prefix}_kernels.c")
+  add_custom_command(
+    OUTPUT ${srcs} "${out}/${prefix}.h" "${out}/${prefix}_kernels.h"
+    COMMAND ${CMAKE_COMMAND} -E env "PYTHONPATH=${SCDD_DATA_DIR}/tools"
+            "${python}" -m scdd gen "${desc}" -o "${out}" --prefix ${prefix}
+    DEPENDS "${desc}"
+    COMMENT "scdd gen ${description} (${target})")
+  add_library(${target} STATIC ${srcs})
+  target_include_directories(${target} PUBLIC "${out}")
+  if(ARG_FLOAT)
+    target_link_libraries(${target} PUBLIC scdd::float)
+  else()
+    target_link_libraries(${target} PUBLIC scdd::double)
+  endif()
+endfunction()

@@ -1,0 +1,145 @@
+"""The generated folder as a firmware product: it builds on its own with its CMakeLists.txt and its
+Makefile, in double and float, its example and its consistency test run; two robots link into one
+binary with the core once and no internal symbol exported; the installed package
+(cmake --install, find_package(scdd), scdd_add_robot) works from a separate project; the API is
+typed and names its input slots."""
+import re
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from scdd import codegen
+from scdd import description as D
+from scdd.build import REPO
+
+MAIN = r'''#include <stdio.h>
+#include "five_bar.h"
+#include "triglide.h"
+static five_bar_params pf; static five_bar_options of; static five_bar_data df;
+static triglide_params pt; static triglide_options ot; static triglide_data dt;
+int main(void)
+{
+    static const scdd_real hf[FIVE_BAR_NQ] = FIVE_BAR_HOME_Q, ht[TRIGLIDE_NQ] = TRIGLIDE_HOME_Q;
+    static const int af[FIVE_BAR_NAE] = FIVE_BAR_IDX_AE_INIT, at[TRIGLIDE_NAE] = TRIGLIDE_IDX_AE_INIT;
+    scdd_real q[TRIGLIDE_NQ], qd[TRIGLIDE_NT], y[TRIGLIDE_NAE], v[TRIGLIDE_NAE] = {0}, tau[TRIGLIDE_NAE] = {0};
+    scdd_real qdd[TRIGLIDE_NT], ref[TRIGLIDE_NT];
+    int k, bad = 0;
+    five_bar_default_params(&pf); five_bar_default_options(&of, 0);
+    triglide_default_params(&pt); triglide_default_options(&ot, 0);
+    for (k = 0; k < FIVE_BAR_NQ; ++k) q[k] = hf[k];
+    for (k = 0; k < FIVE_BAR_NAE; ++k) y[k] = hf[af[k]];
+    tau[FIVE_BAR_IN_TH_A1] = 0.2;
+    bad |= five_bar_assemble(&pf, &of, y, v, q, qd, &df) != SCDD_OK;
+    bad |= five_bar_forward(&pf, &of, SCDD_METHOD_SCDD, q, qd, tau, qdd, &df) != SCDD_OK;
+    bad |= five_bar_forward(&pf, &of, SCDD_METHOD_KKT, q, qd, tau, ref, &df) != SCDD_OK;
+    for (k = 0; k < FIVE_BAR_NT; ++k) bad |= qdd[k] - ref[k] > 1e-9 || ref[k] - qdd[k] > 1e-9;
+    for (k = 0; k < TRIGLIDE_NQ; ++k) q[k] = ht[k];
+    for (k = 0; k < TRIGLIDE_NAE; ++k) { y[k] = ht[at[k]]; tau[k] = 0; }
+    bad |= triglide_assemble(&pt, &ot, y, v, q, qd, &dt) != SCDD_OK;
+    bad |= triglide_forward(&pt, &ot, SCDD_METHOD_SCDD, q, qd, tau, qdd, &dt) != SCDD_OK;
+    bad |= triglide_forward(&pt, &ot, SCDD_METHOD_LDA, q, qd, tau, ref, &dt) != SCDD_OK;
+    for (k = 0; k < TRIGLIDE_NT; ++k) bad |= qdd[k] - ref[k] > 1e-9 || ref[k] - qdd[k] > 1e-9;
+    printf("two robots: %s\n", bad ? "FAIL" : "ok");
+    return bad;
+}
+'''
+
+
+def _run(cmd, **kw):
+    r = subprocess.run(cmd, capture_output=True, text=True, **kw)
+    assert r.returncode == 0, f"{' '.join(map(str, cmd))}:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+    return r.stdout
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory):
+    root = tmp_path_factory.mktemp("product")
+    for name in ("five_bar", "triglide"):
+        codegen.generate(D.load(name), root / name, standalone=True)
+    return root
+
+
+@pytest.mark.parametrize("flt", [False, True], ids=["double", "float"])
+def test_folder_builds_with_its_makefile(folders, tmp_path, flt):
+    d = tmp_path / "five_bar"
+    shutil.copytree(folders / "five_bar", d)
+    out = _run(["make", "-C", str(d), "check", *(["FLOAT=1"] if flt else []),
+                "CFLAGS=-std=c99 -O2 -Wall -Wextra -Werror -pedantic"])
+    # the example ends with the NaN input refused, the consistency test with its own count
+    assert "NaN input -> status -2" in out
+    assert "20 passed, 0 failed" in out
+
+
+@pytest.mark.parametrize("flt", [False, True], ids=["double", "float"])
+def test_folder_builds_with_its_cmakelists(folders, tmp_path, flt):
+    b = tmp_path / "b"
+    _run(["cmake", "-S", str(folders / "five_bar"), "-B", str(b), f"-DSCDD_USE_FLOAT={'ON' if flt else 'OFF'}",
+          "-DCMAKE_C_FLAGS=-Wall -Wextra -Werror -pedantic"])
+    _run(["cmake", "--build", str(b), "-j2"])
+    out = _run(["ctest", "--test-dir", str(b), "--output-on-failure"])
+    assert "100% tests passed" in out and "five_bar_example" in out and "five_bar_consistency" in out
+
+
+def test_two_robots_in_one_binary(folders, tmp_path):
+    """Both folders added to one project: the core is built once (by the first), the program
+    links and runs both robots, and only the API of each robot is exported."""
+    proj = tmp_path / "fw"
+    proj.mkdir()
+    (proj / "main.c").write_text(MAIN)
+    (proj / "CMakeLists.txt").write_text(
+        "cmake_minimum_required(VERSION 3.16)\nproject(fw C)\n"
+        f"add_subdirectory({folders / 'five_bar'} five_bar)\nadd_subdirectory({folders / 'triglide'} triglide)\n"
+        "add_executable(fw main.c)\ntarget_link_libraries(fw PRIVATE five_bar triglide)\n")
+    _run(["cmake", "-S", str(proj), "-B", str(proj / "b")])
+    _run(["cmake", "--build", str(proj / "b"), "-j2"])
+    assert "two robots: ok" in _run([str(proj / "b" / "fw")])
+    for name in ("five_bar", "triglide"):
+        lib = next((proj / "b" / name).glob(f"lib{name}.a"))
+        exported = {ln.split()[-1] for ln in _run(["nm", "-g", "--defined-only", str(lib)]).splitlines()
+                    if re.match(r"^[0-9a-f]+ [TDRB] ", ln)}
+        api = {f"{name}_{e}" for e in ("default_params", "default_options", "check_params", "forward", "inverse",
+                                       "assemble", "jacobian", "closure", "energy", "step", "simulate")}
+        kernels = {s for s in exported if re.fullmatch(rf"{name}_(chain\d+|platform)_[a-z]+", s)}
+        assert exported == api | kernels, exported - api - kernels
+
+
+def test_installed_package_from_another_project(tmp_path):
+    """cmake --install of this repository, then find_package(scdd) and scdd_add_robot in a
+    separate project generate, build and run a robot."""
+    b, prefix, proj = tmp_path / "b", tmp_path / "prefix", tmp_path / "proj"
+    _run(["cmake", "-S", str(REPO), "-B", str(b), f"-DPython3_EXECUTABLE={sys.executable}", "-DSCDD_BUILD_TESTS=OFF",
+          "-DSCDD_ROBOTS="])
+    _run(["cmake", "--build", str(b), "-j2"])
+    _run(["cmake", "--install", str(b), "--prefix", str(prefix)])
+    proj.mkdir()
+    (proj / "main.c").write_text(MAIN)
+    (proj / "CMakeLists.txt").write_text(
+        "cmake_minimum_required(VERSION 3.16)\nproject(user C)\nfind_package(scdd REQUIRED)\n"
+        f"scdd_add_robot(five_bar {REPO / 'robots' / 'five_bar.toml'})\n"
+        f"scdd_add_robot(triglide {REPO / 'robots' / 'triglide.toml'})\n"
+        "add_executable(user main.c)\ntarget_link_libraries(user PRIVATE five_bar triglide)\n")
+    _run(["cmake", "-S", str(proj), "-B", str(proj / "b"), f"-DCMAKE_PREFIX_PATH={prefix}",
+          f"-DSCDD_PYTHON_EXECUTABLE={sys.executable}"])
+    _run(["cmake", "--build", str(proj / "b"), "-j2"])
+    assert "two robots: ok" in _run([str(proj / "b" / "user")])
+
+
+def test_api_is_typed_and_names_the_slots(folders):
+    h = (folders / "five_bar" / "five_bar.h").read_text()
+    assert re.search(r"scdd_status five_bar_forward\(const five_bar_params \*p, const five_bar_options \*o, "
+                     r"scdd_method method,", h)
+    assert "scdd_status five_bar_inverse(" in h and "scdd_inverse_form form" in h
+    assert "scdd_integrator integrator" in h
+    # the input slots follow the independent coordinates in tree order: th_a1, e1, th_a2, e2
+    slots = dict(re.findall(r"FIVE_BAR_IN_([A-Z0-9_]+) = (\d+)", h))
+    assert slots == {"TH_A1": "0", "E1": "1", "TH_A2": "2", "E2": "3"}
+    # every parameter of every entry point is documented with its direction
+    assert h.count("@param[in]") > 30 and "@param[out] qdd" in h and "@param[in,out] q " in h
+    # a robot without a platform carries no platform code and no #if of the structure
+    for f in (folders / "five_bar").glob("*.c"):
+        text = f.read_text()
+        assert "#if" not in text and "platform_" not in text.replace("platform_kinematics", ""), f.name
+    assert "five_bar_chain0_dynamics" not in h  # the kernels have their own header
+    assert "five_bar_chain0_dynamics" in (folders / "five_bar" / "five_bar_kernels.h").read_text()
