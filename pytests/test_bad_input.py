@@ -200,3 +200,36 @@ def test_null_pointers(robot):
                                       robot.data) == ERR_NULL
     assert robot.lib.five_bar_check_params(N) == ERR_NULL
     assert robot.lib.five_bar_energy(robot.params, fb(q), N, fb(np.zeros(2))) == ERR_NULL
+
+
+def test_optional_arrays_are_size_checked(robot):
+    """Every array that reaches C is checked, the optional ones too: a guess of the wrong length
+    would let C write NQ entries into a shorter buffer."""
+    q, qd = robot.assemble([2.1, 0, 0.98, 0])
+    with pytest.raises(ValueError, match="guess"):
+        robot.assemble([2.1, 0, 0.98, 0], guess=q[:5])
+    with pytest.raises(ValueError, match="guess"):
+        robot.assemble([2.1, 0, 0.98, 0], guess=np.append(q, 0.0))
+    with pytest.raises(ValueError, match="guess"):
+        robot.forward(q, qd, [0.1, 0.2], method="scdd_paper", guess=[0.0, 0.0])
+
+
+def test_simulate_arguments_and_its_last_row(robot):
+    q, qd = robot.assemble([2.1, 0, 0.98, 0])
+    for bad in (dict(stride=0), dict(stride=-1), dict(n_steps=-1), dict(h=0.0), dict(h=float("nan"))):
+        args = dict(h=1e-5, n_steps=10, stride=1) | bad
+        with pytest.raises(ValueError):
+            robot.simulate(q, qd, [0.1, 0.0], args["h"], args["n_steps"], stride=args["stride"])
+    # 10 steps sampled every 4: rows at steps 0, 4, 8 and the final state at step 10
+    t, Q, _ = robot.simulate(q, qd, [0.1, 0.0], 1e-5, 10, stride=4)
+    t10, Q10, _ = robot.simulate(q, qd, [0.1, 0.0], 1e-5, 10, stride=10)
+    assert np.allclose(t, [0, 4e-5, 8e-5, 1e-4]) and (Q[-1] == Q10[-1]).all()
+
+
+def test_float_build_refuses_values_beyond_its_range():
+    r = scdd.load("five_bar", real="float")
+    q, qd = r.assemble([2.1, 0, 0.98, 0])
+    with pytest.raises(ValueError, match="float build's range"):
+        r.forward(q, qd, [1e-3, 1e50])
+    with pytest.raises(ValueError, match="float build represents"):
+        r.simulate(q, qd, [0.1, 0.0], 1e-50, 3)

@@ -112,3 +112,56 @@ def test_issue_state_20000_steps():
     el = np.abs(qf[rd.idx_e] - qd_[rd.idx_e])
     assert (el <= np.maximum(0.2 * np.abs(qd_[rd.idx_e]), 2e-9)).all()
     assert np.abs(rd.closure_error(qf)[0]).max() <= 1e-6
+
+
+def test_rotating_platform_float():
+    """The HEXA with its platform turning at 2.5 rad/s (no input, default options), 1e5 RK4 steps of
+    5e-6 s in both precisions: the orientation is summed with compensation and renormalized only
+    when it has left the unit sphere by more than its round-off, so float follows double as the
+    joints do, and the closure stays near its round-off. (A per-step renormalization or a plain
+    sum of the quaternion lost one rounding per step: 1.2e-6 m of closure error here.)"""
+    rd, rf = scdd.load("hexa"), scdd.load("hexa", real="float")
+    rng = np.random.default_rng(1)
+    q, qd = random_state(rd, rng)
+    q, qd = fc.f32(q), fc.f32(qd)
+    assert np.linalg.norm(qd[rd.n_j + 3:rd.n_j + 6]) > 2.0
+    end = {}
+    for r in (rd, rf):
+        r.set_baumgarte(("default", 5e-6))
+        _, Q, _ = r.simulate(q, qd, np.zeros(r.n_ae), 5e-6, 100_000, stride=100_000)
+        end[r.real] = Q[-1].astype(float)
+        r.set_baumgarte(None)
+    a, b = end["float"], end["double"]
+    dtheta = np.linalg.norm(rd.platform_pose_difference(a, b)[3:])
+    print(f"joints {np.abs(a[:rd.n_j] - b[:rd.n_j]).max():.2e}, orientation {dtheta:.2e} rad, "
+          f"closure {np.abs(rd.closure_error(a)[0]).max():.2e} m")
+    assert np.abs(a[:rd.n_j] - b[:rd.n_j]).max() <= 5e-5
+    assert dtheta <= 5e-5
+    assert np.abs(rd.closure_error(a)[0]).max() <= 1e-6
+
+
+def test_float_assemble_refuses_a_pose_outside_the_workspace():
+    """Elbows 1.09 um farther apart than the forearms reach: no closed pose exists. Near that fold
+    the Newton error stalls without reaching round-off; the float solve must not take the stall for
+    its round-off floor (its steps are far above round-off), like the double solve."""
+    q_ae = [3.113352060317993, -0.0003228012938052416, 1.1192200183868408, 0.00046459463192149997]
+    for real in ("double", "float"):
+        r = scdd.load("five_bar", real=real)
+        with pytest.raises(scdd.ScddError) as e:
+            r.assemble(q_ae)
+        assert e.value.code == scdd.robot.ERR_CLOSURE, real
+
+
+def test_compensation_state_is_clean_after_lda_and_reset():
+    """An L-D'A step re-solves the dependent coordinates: no compensation of theirs may carry into
+    the next tree step; reset() starts the compensated sum clean."""
+    r = scdd.load("five_bar", real="float")
+    q, qd = r.assemble([2.1, 0, 0.98, 0], [0.3, 0, -0.2, 0])
+    tau = np.array([0.5, 0, -0.3, 0])
+    _, Q, QD = r.simulate(q, qd, tau, 1e-5, 3, method="scdd", stride=3)
+    _, Q, QD = r.simulate(Q[-1], QD[-1], tau, 1e-5, 1, method="lda", stride=1)
+    comp = np.array([r.data.q_comp[k] for k in range(r.n_q)])
+    assert (comp[r.idx_d] == 0).all()
+    r.reset()
+    assert all(r.data.q_comp[k] == 0 and r.data.q_last[k] == 0 for k in range(r.n_q))
+    assert all(r.data.qd_comp[k] == 0 and r.data.qd_last[k] == 0 for k in range(r.n_v))

@@ -12,7 +12,10 @@ import pytest
 
 from scdd import codegen
 from scdd import description as D
-from scdd.build import REPO
+from scdd.build import REPO, STRICT_FLAGS
+
+# the generated files, the core, the example and the consistency test pass the strict warnings
+CFLAGS = " ".join(["-O2", *STRICT_FLAGS])
 
 MAIN = r'''#include <stdio.h>
 #include "five_bar.h"
@@ -66,7 +69,7 @@ def test_folder_builds_with_its_makefile(folders, tmp_path, flt):
     d = tmp_path / "five_bar"
     shutil.copytree(folders / "five_bar", d)
     out = _run(["make", "-C", str(d), "check", *(["FLOAT=1"] if flt else []),
-                "CFLAGS=-std=c99 -O2 -Wall -Wextra -Werror -pedantic"])
+                f"CFLAGS={CFLAGS}"])
     # the example ends with the NaN input refused, the consistency test with its own count
     assert "NaN input -> status -2" in out
     assert "20 passed, 0 failed" in out
@@ -76,7 +79,7 @@ def test_folder_builds_with_its_makefile(folders, tmp_path, flt):
 def test_folder_builds_with_its_cmakelists(folders, tmp_path, flt):
     b = tmp_path / "b"
     _run(["cmake", "-S", str(folders / "five_bar"), "-B", str(b), f"-DSCDD_USE_FLOAT={'ON' if flt else 'OFF'}",
-          "-DCMAKE_C_FLAGS=-Wall -Wextra -Werror -pedantic"])
+          f"-DCMAKE_C_FLAGS={CFLAGS}"])
     _run(["cmake", "--build", str(b), "-j2"])
     out = _run(["ctest", "--test-dir", str(b), "--output-on-failure"])
     assert "100% tests passed" in out and "five_bar_example" in out and "five_bar_consistency" in out

@@ -69,7 +69,7 @@ def test_count_matches_an_instruction_trace(tmp_path):
 
 def _elf(tmp_path, body):
     src = tmp_path / "bad.c"
-    src.write_text('#include <stdint.h>\n#include "target.h"\nvolatile uint32_t sink;\n' + body)
+    src.write_text('#include <stdint.h>\n#include "scdd_target.h"\nvolatile uint32_t sink;\n' + body)
     return target_run.build_elf(None, src, tmp_path / "build")
 
 
@@ -117,3 +117,19 @@ def test_missing_tools_are_named(monkeypatch, capsys):
     assert cli.main(["embedded", "five_bar", "--run"]) == 1
     err = capsys.readouterr().err
     assert "install" in err and "qemu-system-arm" in err and "Traceback" not in err
+
+
+@needs_target
+def test_cli_writes_the_json_into_a_new_folder(tmp_path, capsys):
+    out = tmp_path / "new" / "folder" / "five_bar.json"
+    assert cli.main(["embedded", "five_bar", "--run", "--json", str(out)]) == 0
+    import json
+
+    rep = json.loads(out.read_text())
+    assert {c["real"] for c in rep["cases"]} == {"float", "double"} and rep["static"]["float"]["text"] > 0
+
+
+def test_cli_refuses_a_bad_timeout(capsys):
+    for bad in ("nan", "-1", "0"):
+        assert cli.main(["embedded", "five_bar", "--run", "--timeout", bad]) == 2
+        assert "--timeout must be a positive number" in capsys.readouterr().err

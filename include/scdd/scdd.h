@@ -113,8 +113,11 @@ void scdd_baumgarte_target(scdd_real *gamma, const scdd_real *e, const scdd_real
  * its round-off, about SCDD_EPS * L for a robot of reach L (coordinates rounded to SCDD_EPS
  * relative, lever arms up to L): 8e-8 m in float and 1.4e-16 m in double for L = 0.65 m.
  *
- * Closure solve: Newton stops at SCDD_NEWTON_TOL_ULPS * SCDD_EPS * L, or, once the error has
- * stopped shrinking (the round-off floor), at up to SCDD_NEWTON_ACCEPT_ULPS * SCDD_EPS * L. */
+ * Closure solve: Newton stops at SCDD_NEWTON_TOL_ULPS * SCDD_EPS * L, or at the round-off floor,
+ * where the error has stopped halving while the Newton step is round-off too (at most
+ * SCDD_NEWTON_ACCEPT_ULPS * SCDD_EPS * max(1, |q|)), at up to SCDD_NEWTON_ACCEPT_ULPS * SCDD_EPS * L.
+ * (Near a fold of the workspace the error stalls too, but with steps far above round-off: that
+ * stays SCDD_ERR_CLOSURE.) */
 #define SCDD_NEWTON_TOL_ULPS ((scdd_real)4.0)
 #define SCDD_NEWTON_ACCEPT_ULPS ((scdd_real)16.0)
 

@@ -15,6 +15,9 @@ INCLUDE = REPO / "include"
 LIB_SOURCES = sorted((REPO / "lib").glob("*.c"))
 # the flags of the embedded rules (DESIGN.md section 4); -O2 for the host library
 WARN_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wvla", "-Wshadow"]
+# what the core and every generated file must also pass, in both precisions (harnesses and tests
+# need only WARN_FLAGS)
+STRICT_FLAGS = [*WARN_FLAGS, "-Wconversion", "-Wdouble-promotion", "-Wundef", "-Wmissing-prototypes"]
 
 
 class BuildError(RuntimeError):
@@ -57,7 +60,7 @@ def build(desc: Description, root: Path | None = None, real: str = "double",
     codegen.generate(desc, tmp / "gen")
     cc = os.environ.get("CC", "cc")
     srcs = [str(p) for p in sorted((tmp / "gen").glob("*.c"))] + [str(p) for p in LIB_SOURCES]
-    cmd = [cc, *WARN_FLAGS, "-O2", "-fPIC", "-shared",
+    cmd = [cc, *STRICT_FLAGS, "-O2", "-fPIC", "-shared",
            *(["-DSCDD_USE_FLOAT", "-Wdouble-promotion"] if real == "float" else []),
            *(f"-D{m}" for m in defines), f"-I{INCLUDE}", f"-I{tmp / 'gen'}", *srcs,
            "-o", str(tmp / so.name), "-lm"]

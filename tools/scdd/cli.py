@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -39,6 +40,9 @@ def _embedded(a):
     from . import embedded
 
     desc = _description.load(a.robot)
+    if not (a.timeout > 0 and math.isfinite(a.timeout)):
+        print(f"scdd embedded: --timeout must be a positive number of seconds, got {a.timeout}", file=sys.stderr)
+        return 2
     if a.run:
         from . import target_run
 
@@ -47,6 +51,10 @@ def _embedded(a):
         except target_run.TargetError as e:
             print(f"scdd embedded: {e}", file=sys.stderr)
             return 1
+    elif not embedded.have_cross():
+        print("scdd embedded: arm-none-eabi-gcc not found: install the Debian packages gcc-arm-none-eabi and "
+              "libnewlib-arm-none-eabi (scripts/setup.sh does)", file=sys.stderr)
+        return 1
     print(f"scdd embedded {desc.name}: Cortex-M4F ({' '.join(embedded.CORTEX_M4F)}), -O2")
     static = embedded.report(desc)
     for prec, r in static.items():
@@ -74,6 +82,7 @@ def _embedded(a):
                   f"{c['instructions_per_call']:12d} {c['us_at_168mhz_estimate']:9.1f} {c['stack_bytes']:7d} "
                   f"{c.get('static_stack_bytes', 0):8d}")
     if a.json:
+        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
         Path(a.json).write_text(json.dumps(out, indent=1))
         print(f"JSON: {a.json}")
     return 0

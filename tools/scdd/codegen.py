@@ -350,7 +350,8 @@ def _api_protos(P: str, U: str, numeric: bool, s):
           f"[in] qd_ae [{U}_NAE] their velocities",
           f"[in,out] q [{U}_NQ] on entry the guess of the dependent coordinates (e.g. {U}_HOME_Q), "
           "on return the solved configuration", f"[out] qd [{U}_NT] the consistent velocity", D_),
-         RET + " (SCDD_ERR_CLOSURE: no solution near the guess)",
+         "SCDD_OK, or a negative scdd_status (SCDD_ERR_CLOSURE: no solution near the guess); on error "
+         "q and qd are left as they were",
          f"scdd_status {P}_assemble({pp}, const scdd_real q_ae[{NAE}], const scdd_real qd_ae[{NAE}], "
          f"scdd_real q[{NQ}], scdd_real qd[{NT}], {P}_data *d)"),
         ("Jacobian of the parallel manipulator, xdot = G qd_ae, and the force map of (31), "
@@ -762,7 +763,7 @@ def generator_fingerprint() -> str:
     h = hashlib.sha256()
     here = Path(__file__).parent
     gen_modules = [here / f"{m}.py" for m in ("codegen", "description", "fixed_linalg", "kinematics", "sym", "build")]
-    for f in sorted(gen_modules + list(_TEMPLATE_DIR.glob("*.in"))):
+    for f in sorted(gen_modules + list(_TEMPLATE_DIR.glob("*.in")) + list(_TEMPLATE_DIR.glob("*.c"))):
         h.update(f.name.encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:16]

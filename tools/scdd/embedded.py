@@ -9,7 +9,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from .build import INCLUDE, LIB_SOURCES, WARN_FLAGS
+from .build import INCLUDE, LIB_SOURCES, STRICT_FLAGS
 
 CORTEX_M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
 # undefined symbols that break the rules: the heap, stdio, process exit
@@ -22,7 +22,7 @@ FORBIDDEN = re.compile(r"^(malloc|calloc|realloc|free|aligned_alloc|posix_memali
 def compile_objects(gen_dir: Path, out: Path, cc="cc", target=(), use_float=False, extra=()):
     """Compile lib/*.c and the generated folder, one object per file, into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
-    flags = [*WARN_FLAGS, "-O2", *target, f"-I{INCLUDE}", f"-I{gen_dir}", "-fstack-usage",
+    flags = [*STRICT_FLAGS, "-O2", *target, f"-I{INCLUDE}", f"-I{gen_dir}", "-fstack-usage",
              "-fcallgraph-info=su", *extra]
     if use_float:
         flags += ["-DSCDD_USE_FLOAT", "-Wdouble-promotion"]

@@ -71,9 +71,17 @@ class Robot:
 
     # ---- helpers ----
     def _buf(self, a, n=None, what="array"):
-        a = np.ascontiguousarray(a, dtype=self._dt)
-        if n is not None and a.size != n:
-            raise ValueError(f"{what} must have {n} entries, got shape {a.shape}")
+        src = np.asarray(a, dtype=float)
+        if n is not None and src.size != n:
+            raise ValueError(f"{what} must have {n} entries, got shape {src.shape}")
+        with np.errstate(over="ignore"):  # an overflow to float is reported below, by name
+            a = np.ascontiguousarray(src, dtype=self._dt)
+        if self.real == "float":
+            # a finite value beyond float's range would arrive as infinity, a tiny one as 0
+            big = np.isfinite(src) & ~np.isfinite(a)
+            if big.any():
+                raise ValueError(f"{what}: {src.ravel()[big.ravel()][0]!r} is outside the float build's range "
+                                 f"(|x| < {float(np.finfo(np.float32).max):.3g})")
         return a, self.ffi.from_buffer(self._ct, a)
 
 
@@ -111,6 +119,11 @@ class Robot:
         self.data.warnings = 0
         for k in range(self.n_ae):
             self.data.qdd_guess[k] = 0.0
+        # the integrators' compensated summation starts clean
+        for field, n in (("q_comp", self.n_q), ("qd_comp", self.n_v), ("q_last", self.n_q), ("qd_last", self.n_v)):
+            arr = getattr(self.data, field)
+            for k in range(n):
+                arr[k] = 0.0
         return self
 
     def q_add(self, q, dv, s=1.0):
@@ -164,6 +177,9 @@ class Robot:
             self.options.paper_sweeps = int(sweeps)
         if guess is not None:
             g = np.asarray(guess, dtype=float).ravel()
+            if g.size != self.n_ae:
+                raise ValueError(f"guess (previous qdd_ae of the chapter loop) must have {self.n_ae} entries, "
+                                 f"got shape {np.shape(guess)}")
             for k in range(self.n_ae):
                 self.data.qdd_guess[k] = g[k]
         out = np.zeros(self.n_v, dtype=self._dt)
@@ -203,7 +219,7 @@ class Robot:
         (default: the description's home pose)."""
         y, yb = self._buf(q_ae, self.n_ae, "q_ae")
         v, vb = self._buf(np.zeros(self.n_ae, dtype=self._dt) if qd_ae is None else qd_ae, self.n_ae, "qd_ae")
-        q = np.array(self.home if guess is None else guess, dtype=self._dt)
+        q = self._buf(self.home if guess is None else guess, self.n_q, "guess (tree configuration)")[0].copy()
         qd = np.zeros(self.n_v, dtype=self._dt)
         rc = self._fn("assemble")(self.params, self.options, yb, vb, self.ffi.from_buffer(self._ct, q),
                                   self.ffi.from_buffer(self._ct, qd), self.data)
@@ -244,7 +260,13 @@ class Robot:
 
     def simulate(self, q0, qd0, tau, h, n_steps, method="scdd", integrator="rk4", stride=1):
         """Run the C stepping loop. ``tau``: (n_ae,) constant, or (n_steps + 1, n_ae) samples at the
-        step boundaries (linear in between). Returns (t, q, qd) sampled every ``stride`` steps."""
+        step boundaries (linear in between). Returns (t, q, qd) sampled every ``stride`` steps, and
+        the final state as the last row also when ``n_steps`` is not a multiple of ``stride``."""
+        if int(n_steps) != n_steps or n_steps < 0 or int(stride) != stride or stride < 1:
+            raise ValueError(f"n_steps must be an integer >= 0 and stride >= 1, got {n_steps!r} and {stride!r}")
+        n_steps, stride = int(n_steps), int(stride)
+        if not (np.isfinite(h) and h > 0) or (self.real == "float" and not h >= np.finfo(np.float32).tiny):
+            raise ValueError(f"h must be a positive step (s) that the {self.real} build represents, got {h!r}")
         m = METHODS.get(method)
         if m is None:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
@@ -260,11 +282,9 @@ class Robot:
         if tau.shape[1] != self.n_ae or tau.shape[0] not in (1, n_steps + 1):
             raise ValueError(f"tau must be ({self.n_ae},) or ({n_steps + 1}, {self.n_ae}), got {tau.shape}")
         tau = np.ascontiguousarray(tau, dtype=self._dt)
-        q = np.array(q0, dtype=self._dt)
-        qd = np.array(qd0, dtype=self._dt)
+        q = self._buf(q0, self.n_q, "q0")[0].copy()
+        qd = self._buf(qd0, self.n_v, "qd0")[0].copy()
         rows = n_steps // stride + 1
-        if q.size != self.n_q or qd.size != self.n_v:
-            raise ValueError(f"q0 must have {self.n_q} entries and qd0 {self.n_v}")
         oq = np.zeros((rows, self.n_q), dtype=self._dt)
         oqd = np.zeros((rows, self.n_v), dtype=self._dt)
         done = self.ffi.new("int *")
@@ -273,6 +293,8 @@ class Robot:
                                   fb(tau), tau.shape[0], fb(q), fb(qd), fb(oq), fb(oqd), self.data, done)
         self._check(rc, f"simulate({method}, {integrator}) at step {done[0]}")
         t = np.arange(rows) * h * stride
+        if n_steps % stride:
+            t, oq, oqd = np.append(t, n_steps * h), np.vstack([oq, q]), np.vstack([oqd, qd])
         return t, oq, oqd
 
     # ---- per-chain kernels (chain-local coordinates) ----

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .build import INCLUDE, LIB_SOURCES, WARN_FLAGS
+from .build import INCLUDE, LIB_SOURCES, STRICT_FLAGS, WARN_FLAGS
 from .embedded import CORTEX_M4F
 
 TARGET_DIR = Path(__file__).resolve().parent / "target"
@@ -99,8 +99,11 @@ def build_elf(gen_dir, driver_c, out_dir, use_float=False, stack_size=None) -> P
     code = [] if gen_dir is None else LIB_SOURCES + sorted(Path(gen_dir).glob("*.c"))
     jobs = [(s, out / "code" / (s.stem + ".o")) for s in code]
     jobs += [(s, out / (s.stem + ".o")) for s in TARGET_SOURCES + [driver_c]]
+    # the core and the generated code under the strict warnings, the driver and startup under the basic ones
+    strict = [f for f in flags if f not in WARN_FLAGS] + STRICT_FLAGS
+    n_code = len(code)
     with ThreadPoolExecutor() as ex:
-        objs = list(ex.map(lambda j: _cc(j[0], j[1], flags), jobs))
+        objs = list(ex.map(lambda ij: _cc(ij[1][0], ij[1][1], strict if ij[0] < n_code else flags), enumerate(jobs)))
     elf = out / (driver_c.stem + ".elf")
     link = ["arm-none-eabi-gcc", *CORTEX_M4F, "-nostartfiles", "-T", str(LINKER_SCRIPT), "-Wl,--gc-sections",
             f"-Wl,-Map={out / (driver_c.stem + '.map')}"]
@@ -139,8 +142,8 @@ def run_elf(elf, timeout_s=30.0, extra=()):
     except subprocess.TimeoutExpired as e:
         out = e.stdout.decode(errors="replace") if isinstance(e.stdout, bytes) else (e.stdout or "")
         tail = " | ".join(out.strip().splitlines()[-3:]) or "no output"
-        raise TargetError(f"{elf.name} did not finish within {timeout_s:g} s on {MACHINE} (hang or fault loop); "
-                          f"last output: {tail}") from None
+        raise TargetError(f"{elf.name} did not finish within {timeout_s:g} s on {MACHINE} (hang or fault loop, "
+                          f"or a limit too short for this robot: scdd embedded --timeout); last output: {tail}") from None
     lines = r.stdout.splitlines()
     faults = [ln for ln in lines if ln.startswith("FAULT")]
     if faults:
@@ -186,7 +189,7 @@ def driver_source(desc, states, h, n_steps, reps=2) -> str:
 #include <string.h>
 
 #include "{P}.h"
-#include "target.h"
+#include "scdd_target.h"
 
 #define NS {ns}
 #define REPS {int(reps)}

@@ -51,10 +51,10 @@ int main(void)
             /* deterministic pseudo-random offsets */
             scdd_real r = (scdd_real)(((s * 7919 + k * 104729) % 2001) - 1000) / 1000;
             /* joints within 0.05 rad (0.01 m) of home, springs deflected by up to 20 um */
-            const scdd_real scale = role[idx_ae[k]] == 1 ? 2e-5 : 0.05;
+            const scdd_real scale = role[idx_ae[k]] == 1 ? SCDD_C(2e-5) : SCDD_C(0.05);
             y[k] = home[idx_ae[k]] + scale * r;
-            v[k] = 10 * scale * r;
-            tau[k] = 0.5 * r;
+            v[k] = SCDD_C(10.0) * scale * r;
+            tau[k] = SCDD_C(0.5) * r;
         }
         for (k = 0; k < NQ_; ++k) q[k] = home[k];
         if (ROBOT(assemble)(&p, &o, y, v, q, qd, &d) != SCDD_OK) continue;

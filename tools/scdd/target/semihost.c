@@ -3,7 +3,7 @@
 #include <stdint.h>
 #include <string.h>
 
-#include "target.h"
+#include "scdd_target.h"
 
 #define SYS_WRITE0 0x04u
 #define SYS_EXIT 0x18u

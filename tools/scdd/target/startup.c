@@ -4,7 +4,7 @@
  * semihosting and exit with a nonzero status. */
 #include <stdint.h>
 
-#include "target.h"
+#include "scdd_target.h"
 
 /* symbols of the linker script */
 extern uint32_t __data_start[], __data_end[], __data_load[], __bss_start[], __bss_end[];

@@ -4,7 +4,7 @@
 #include <math.h>
 #include <stdint.h>
 
-#include "target.h"
+#include "scdd_target.h"
 
 volatile double vd = 0.5;
 volatile float vf = 0.25f;
