@@ -120,24 +120,12 @@ def test_rotating_platform_float():
     when it has left the unit sphere by more than its round-off, so float follows double as the
     joints do, and the closure stays near its round-off. (A per-step renormalization or a plain
     sum of the quaternion lost one rounding per step: 1.2e-6 m of closure error here.)"""
-    rd, rf = scdd.load("hexa"), scdd.load("hexa", real="float")
-    rng = np.random.default_rng(1)
-    q, qd = random_state(rd, rng)
-    q, qd = fc.f32(q), fc.f32(qd)
-    assert np.linalg.norm(qd[rd.n_j + 3:rd.n_j + 6]) > 2.0
-    end = {}
-    for r in (rd, rf):
-        r.set_baumgarte(("default", 5e-6))
-        _, Q, _ = r.simulate(q, qd, np.zeros(r.n_ae), 5e-6, 100_000, stride=100_000)
-        end[r.real] = Q[-1].astype(float)
-        r.set_baumgarte(None)
-    a, b = end["float"], end["double"]
-    dtheta = np.linalg.norm(rd.platform_pose_difference(a, b)[3:])
-    print(f"joints {np.abs(a[:rd.n_j] - b[:rd.n_j]).max():.2e}, orientation {dtheta:.2e} rad, "
-          f"closure {np.abs(rd.closure_error(a)[0]).max():.2e} m")
-    assert np.abs(a[:rd.n_j] - b[:rd.n_j]).max() <= 5e-5
-    assert dtheta <= 5e-5
-    assert np.abs(rd.closure_error(a)[0]).max() <= 1e-6
+    r = fc.rotating_platform_run()
+    print(r)
+    assert r["platform_rate"] > 2.0
+    assert r["joint_err"] <= 5e-5
+    assert r["orientation_err_rad"] <= 5e-5
+    assert r["closure_float_m"] <= 1e-6
 
 
 def test_float_assemble_refuses_a_pose_outside_the_workspace():

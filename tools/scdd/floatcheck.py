@@ -160,6 +160,27 @@ def long_run(name="five_bar", t_end=None, h=None, gains="default", plain_sum=Fal
                 closure_double_m=float(np.abs(rd.closure_error(qd_)[0]).max()))
 
 
+def rotating_platform_run(h=5e-6, n_steps=100_000, seed=1):
+    """The HEXA from a random consistent state whose platform turns at about 2.5 rad/s, no input,
+    default options, in both precisions from the same start: the float run's errors against the
+    double run (joints, platform orientation) and its closure error."""
+    rd, rf = load("hexa"), load("hexa", real="float")
+    q, qd = random_state(rd, np.random.default_rng(seed))
+    q, qd = f32(q), f32(qd)
+    end = {}
+    for r in (rd, rf):
+        r.set_baumgarte(("default", h))
+        _, Q, _ = r.simulate(q, qd, np.zeros(r.n_ae), h, n_steps, stride=n_steps)
+        end[r.real] = Q[-1].astype(float)
+        r.set_baumgarte(None)
+    a, b = end["float"], end["double"]
+    nj = rd.n_j
+    return dict(robot="hexa", steps=n_steps, h=h, platform_rate=float(np.linalg.norm(qd[nj + 3:nj + 6])),
+                joint_err=float(np.abs(a[:nj] - b[:nj]).max()),
+                orientation_err_rad=float(np.linalg.norm(rd.platform_pose_difference(a, b)[3:])),
+                closure_float_m=float(np.abs(rd.closure_error(a)[0]).max()))
+
+
 CANDIDATES = (("Baumgarte 0.05 / h, plain sum (before)", "5000", True),
               ("Baumgarte 0.05 / h, compensated sum", "5000", False),
               ("capped Baumgarte, plain sum", "default", True),
@@ -192,6 +213,11 @@ def report(robots=("five_bar", "triglide", "hexa"), n_states=10) -> tuple[str, d
         figures["long_runs"].append(r)
         md.append(f"| {name} | {h:g} | {r['gain']:.4g} | {r['motor_err_rad']:.2e} | {r['elastic_err']:.2e} "
                   f"({r['elastic_double']:.2e}) | {r['closure_float_m']:.2e} |")
+    r = rotating_platform_run()
+    figures["rotating_platform"] = r
+    md += ["", f"HEXA with its platform turning at {r['platform_rate']:.2f} rad/s (no input), {r['steps']} steps of "
+           f"{r['h']:g} s: joints {r['joint_err']:.2e}, orientation {r['orientation_err_rad']:.2e} rad, "
+           f"closure (float) {r['closure_float_m']:.2e} m."]
     md += ["", f"## Entry points ({n_states} random consistent states per robot)", "",
            "Max norm-wise relative error float vs double; kappa the estimated condition number "
            "(double build), bound 8 NT kappa eps_float (closure rows: absolute).", "",
