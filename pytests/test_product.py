@@ -8,11 +8,13 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from scdd import codegen
 from scdd import description as D
 from scdd.build import REPO, STRICT_FLAGS
+from scdd.states import random_state
 
 # the generated files, the core, the example and the consistency test pass the strict warnings
 CFLAGS = " ".join(["-O2", *STRICT_FLAGS])
@@ -146,3 +148,62 @@ def test_api_is_typed_and_names_the_slots(folders):
         assert "#if" not in text and "platform_" not in text.replace("platform_kinematics", ""), f.name
     assert "five_bar_chain0_dynamics" not in h  # the kernels have their own header
     assert "five_bar_chain0_dynamics" in (folders / "five_bar" / "five_bar_kernels.h").read_text()
+
+
+def _m4f_float(desc, tmp, methods):
+    from scdd import embedded
+
+    g = tmp / "gen"
+    codegen.generate(desc, g, methods=methods)
+    objs = embedded.compile_objects(g, tmp / "obj", cc="arm-none-eabi-gcc", target=embedded.CORTEX_M4F, use_float=True)
+    return embedded.code_size(objs, "arm-none-eabi-size")["text"]
+
+
+@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="arm-none-eabi-gcc missing")
+def test_scdd_only_configuration_is_small(tmp_path):
+    """`--methods scdd` carries only SCDD's code and scratch: the HEXA on a Cortex-M4F in float in at
+    most a third of the all-methods build before this configuration existed (159 kB: <= 53 kB),
+    its data struct at most 12 kB; the dense scratch (KKT matrix, M_c) is gone."""
+    import scdd
+
+    code = _m4f_float(D.load("hexa"), tmp_path, ["scdd"])
+    r = scdd.load("hexa", real="float", methods=["scdd"])
+    data = r.ffi.sizeof("hexa_data")
+    print(f"hexa --methods scdd, Cortex-M4F float: code {code} B, hexa_data {data} B")
+    assert code <= 53_000 and data <= 12_000
+    assert not hasattr(r.data, "kkt") and not hasattr(r.data, "Mc") and not hasattr(r.data, "qdd_guess")
+    with pytest.raises(ValueError, match="not generated into this build"):
+        r.forward(*r.assemble(r.home[r.idx_ae]), np.zeros(r.n_ae), method="lda")
+    # the C entry point itself refuses a method it does not carry
+    q, qd = r.assemble(r.home[r.idx_ae])
+    out = np.zeros(r.n_v, dtype=np.float32)
+    fb = lambda a: r.ffi.from_buffer("float[]", a)  # noqa: E731
+    tau = np.zeros(r.n_ae, dtype=np.float32)
+    rc = r.lib.hexa_forward(r.params, r.options, 2, fb(q), fb(qd), fb(tau), fb(out), r.data)
+    assert rc == scdd.robot.ERR_BAD_ARGUMENT and (out == 0).all()
+
+
+def test_shared_kernels_equal_the_per_chain_ones():
+    """The HEXA's six chains (one structure) share one kernel with their base placement applied
+    after it; it must give what six per-chain kernels give, to round-off, for every kernel."""
+    import scdd
+    from scdd.robot import Robot
+
+    desc = D.load("hexa")
+    shared, own = Robot(desc), Robot(desc, share_min=99)
+    assert "hexa_class0_dynamics" in (shared.gen_dir / "hexa_kernels.c").read_text()
+    assert "class0" not in (own.gen_dir / "hexa_kernels.c").read_text()
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q, qd = random_state(shared, rng)
+        qdd = rng.uniform(-5, 5, shared.n_v)
+        for i, sl in enumerate(shared.slices):
+            for kernel in ("dynamics", "kinematics", "rnea", "coriolis", "energy"):
+                a = shared.chain(i, kernel, q[sl], qd[sl], qdd[sl])
+                b = own.chain(i, kernel, q[sl], qd[sl], qdd[sl])
+                for k in (a if isinstance(a, dict) else {"out": a}):
+                    x = a[k] if isinstance(a, dict) else a
+                    y = b[k] if isinstance(b, dict) else b
+                    assert np.allclose(x, y, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(y).max())), (i, kernel, k)
+        assert np.allclose(shared.forward(q, qd, np.zeros(shared.n_ae)), own.forward(q, qd, np.zeros(own.n_ae)),
+                           rtol=1e-11, atol=1e-11)

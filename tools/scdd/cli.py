@@ -15,7 +15,13 @@ def _gen(a):
     desc = _description.load(a.robot)
     if a.rigid:
         desc = desc.rigid()
-    m = codegen.generate(desc, a.out, prefix=a.prefix, standalone=a.standalone)
+    try:
+        methods = None if a.methods is None else [m.strip() for m in a.methods.split(",") if m.strip()]
+        codegen.check_methods(methods)
+    except ValueError as e:
+        print(f"scdd gen: --{e}", file=sys.stderr)
+        return 2
+    m = codegen.generate(desc, a.out, prefix=a.prefix, standalone=a.standalone, methods=methods)
     print(f"scdd gen: {desc.source} -> {a.out} ({', '.join(m['sources'])} and {m['prefix']}.h; "
           f"CMakeLists.txt, Makefile, example/{m['prefix']}_example.c, test/{m['prefix']}_consistency.c)")
     if a.standalone:
@@ -57,19 +63,24 @@ def _embedded(a):
         return 1
     print(f"scdd embedded {desc.name}: Cortex-M4F ({' '.join(embedded.CORTEX_M4F)}), -O2")
     static = embedded.report(desc)
+    configurations = static.pop("configurations")
+    for label, c in configurations.items():
+        print(f"  configuration {label} ({', '.join(c['methods'])}): code float {c['float']['code']} B / double "
+              f"{c['double']['code']} B, {desc.name}_data float {c['float']['data_struct']} B / double "
+              f"{c['double']['data_struct']} B")
     for prec, r in static.items():
         print(f"  {prec:6s}: code {r['text']} B, data {r['data']} B, bss {r['bss']} B, "
               f"heap/stdio symbols: {r['forbidden'] or 'none'}, recursion: {r['recursion'] or 'none'}")
         for e, v in r["stack"].items():
             print(f"          worst stack {desc.name}_{e}: {v} B")
-    out = {"robot": desc.name, "static": static}
+    out = {"robot": desc.name, "static": static, "configurations": configurations}
     if a.run:
         try:
             rep = target_run.report(desc, static=static, timeout_s=a.timeout)
         except target_run.TargetError as e:
             print(f"scdd embedded: {e}", file=sys.stderr)
             return 1
-        out = {**rep, "static": static}
+        out = {**rep, "static": static, "configurations": configurations}
         cal = rep["calibration"]
         worst = max(abs(c["relative_error"]) for k, c in cal.items() if k != "trace_check")
         trace = cal.get("trace_check")
@@ -226,6 +237,8 @@ def main(argv=None):
     g.add_argument("-o", "--out", required=True, help="output folder")
     g.add_argument("--prefix", help="symbol prefix (default: the robot's name)")
     g.add_argument("--rigid", action="store_true", help="lock the elastic joints (rigid model)")
+    g.add_argument("--methods", help="direct-dynamics methods to generate, comma-separated from scdd, paper, lda, "
+                   "kkt (default all); the data struct holds only their scratch (e.g. --methods scdd for a firmware)")
     g.add_argument("--standalone", action="store_true",
                    help="also copy the core into scdd/ (scdd.h, scdd_core.c, scdd_linalg.c): a folder that "
                    "builds on its own, to drop into a firmware")

@@ -23,13 +23,16 @@ import numpy as np
 
 from . import fixed_linalg, sym
 from .description import Description
-from .kinematics import ChainModel, SymParams
+from .description import rpy_matrix
+from .kinematics import ChainModel, ChainParams, SymParams, chain_classes
 
 GENERATOR_VERSION = "1"
 # the Coriolis matrix kernel (for the skew-symmetry check only) grows as n^4: longer chains
 # get the passivity check qd^T (M' - 2C) qd = 0 instead, from the bias alone
 CORIOLIS_MAX_JOINTS = 8
 _TEMPLATE_DIR = Path(__file__).with_name("c_templates")
+# the direct-dynamics methods a build can carry (scdd_method order); a configuration picks some
+ALL_METHODS = ("scdd", "scdd_paper", "lda", "kkt")
 TEMPLATE_DIR = _TEMPLATE_DIR
 
 
@@ -52,53 +55,44 @@ def _sizes(desc: Description):
 # per-chain kernels
 
 
-def _chain_kernels(desc: Description, P: str, i: int):
-    """C source of chain i's kernels and their operation counts."""
-    n = len(desc.chains[i].joints)
+# chains of the same structure share one kernel (placement as data) when a class has at least
+# this many members: the per-call cost of the shared form is the base transform of the outputs,
+# about 5% of a FIVE-BAR forward, paid back in code only when there are several copies to save
+SHARE_MIN_CHAINS = 3
+
+
+def _kernel_bodies(desc: Description, i: int, n: int):
+    """The per-chain kernels as (name, outputs from a ChainModel) builders and their uses."""
     dims = desc.closure.dims
-    funcs, counts = [], {}
-
-    def kernel(name, sig_doc, params, body_fn, uses):
-        tape = sym.Tape()
-        par = SymParams(desc, tape)
-        q = [tape.input(f"q[{k}]") for k in range(n)]
-        qd = [tape.input(f"qd[{k}]") for k in range(n)] if "qd" in uses else None
-        qdd = [tape.input(f"qdd[{k}]") for k in range(n)] if "qdd" in uses else None
-        cm = ChainModel(desc, i, par)
-        outputs = body_fn(cm, q, qd, qdd)
-        lines, cnt = sym.emit(outputs)
-        counts[name] = cnt
-        fname = f"{P}_chain{i}_{name}"
-        text = [f"/* {name}:{sig_doc} */", f"void {fname}({params})", "{"]
-        text.append("    (void)p;")
-        text += lines
-        text.append("}")
-        funcs.append("\n".join(text))
-        return fname
-
     passive = [k for k, j in enumerate(desc.chains[i].joints) if j.role == "passive"]
     kp = passive[-1] if passive else n - 1
+
+    def rows(cm):
+        # base-frame kernels give all three rows of J and Jdot qd (the base rotation mixes them)
+        return [0, 1, 2] if cm.base_frame else list(dims)
 
     def dyn(cm, q, qd, _):
         fk = cm.fk(q)
         M = cm.mass_matrix(q, fk)
         bias, jdqd = cm.bias(q, qd, fk)
         Jv, _ = cm.jac_point(fk, fk["tip"], n - 1)
+        rs = rows(cm)
         out = [(f"pivot[{c}]", fk["o"][kp][c]) for c in range(3)]
         for r in range(n):
             for c in range(n):
                 out.append((f"M[{r * n + c}]", M[r][c]))
         out += [(f"bias[{k}]", bias[k]) for k in range(n)]
         out += [(f"tip[{c}]", fk["tip"][c]) for c in range(3)]
-        out += [(f"J[{x * n + k}]", Jv[dims[x]][k]) for x in range(len(dims)) for k in range(n)]
-        out += [(f"jdqd[{x}]", jdqd[dims[x]]) for x in range(len(dims))]
+        out += [(f"J[{x * n + k}]", Jv[rs[x]][k]) for x in range(len(rs)) for k in range(n)]
+        out += [(f"jdqd[{x}]", jdqd[rs[x]]) for x in range(len(rs))]
         return out
 
     def kin(cm, q, _, __):
         fk = cm.fk(q)
         Jv, _ = cm.jac_point(fk, fk["tip"], n - 1)
+        rs = rows(cm)
         out = [(f"tip[{c}]", fk["tip"][c]) for c in range(3)]
-        out += [(f"J[{x * n + k}]", Jv[dims[x]][k]) for x in range(len(dims)) for k in range(n)]
+        out += [(f"J[{x * n + k}]", Jv[rs[x]][k]) for x in range(len(rs)) for k in range(n)]
         out += [(f"pivot[{c}]", fk["o"][kp][c]) for c in range(3)]
         return out
 
@@ -114,21 +108,115 @@ def _chain_kernels(desc: Description, P: str, i: int):
         T, V = cm.energy(q, qd)
         return [("e[0]", T), ("e[1]", V)]
 
-    pp = f"const {P}_params *p, const scdd_real q[{n}]"
     nx = len(dims)
-    kernel("dynamics", f"(p,q[{n}],qd[{n}])->(M[{n * n}],bias[{n}],tip[3],J[{nx * n}],jdqd[{nx}],pivot[3])",
-           f"{pp}, const scdd_real qd[{n}], scdd_real M[{n * n}], scdd_real bias[{n}], scdd_real tip[3], "
-           f"scdd_real J[{nx * n}], scdd_real jdqd[{nx}], scdd_real pivot[3]", dyn, ("qd",))
-    kernel("kinematics", f"(p,q[{n}])->(tip[3],J[{nx * n}],pivot[3])",
-           f"{pp}, scdd_real tip[3], scdd_real J[{nx * n}], scdd_real pivot[3]", kin, ())
-    kernel("rnea", f"(p,q[{n}],qd[{n}],qdd[{n}])->(tau[{n}])",
-           f"{pp}, const scdd_real qd[{n}], const scdd_real qdd[{n}], scdd_real tau[{n}]", rnea, ("qd", "qdd"))
-    if n <= CORIOLIS_MAX_JOINTS:
-        kernel("coriolis", f"(p,q[{n}],qd[{n}])->(C[{n * n}])",
-               f"{pp}, const scdd_real qd[{n}], scdd_real C[{n * n}]", cor, ("qd",))
-    kernel("energy", f"(p,q[{n}],qd[{n}])->(e[2]: kinetic, potential)",
-           f"{pp}, const scdd_real qd[{n}], scdd_real e[2]", energy, ("qd",))
-    protos = [f.split("\n")[1] + ";" for f in funcs]
+    sig = {"dynamics": (f"(p,q[{n}],qd[{n}])->(M[{n * n}],bias[{n}],tip[3],J[{nx * n}],jdqd[{nx}],pivot[3])",
+                        f"const scdd_real qd[{n}], scdd_real M[{n * n}], scdd_real bias[{n}], scdd_real tip[3], "
+                        f"scdd_real J[{{J}}], scdd_real jdqd[{{R}}], scdd_real pivot[3]", dyn, ("qd",)),
+           "kinematics": (f"(p,q[{n}])->(tip[3],J[{nx * n}],pivot[3])",
+                          "scdd_real tip[3], scdd_real J[{J}], scdd_real pivot[3]", kin, ()),
+           "rnea": (f"(p,q[{n}],qd[{n}],qdd[{n}])->(tau[{n}])",
+                    f"const scdd_real qd[{n}], const scdd_real qdd[{n}], scdd_real tau[{n}]", rnea, ("qd", "qdd")),
+           "coriolis": (f"(p,q[{n}],qd[{n}])->(C[{n * n}])", f"const scdd_real qd[{n}], scdd_real C[{n * n}]", cor,
+                        ("qd",)),
+           "energy": (f"(p,q[{n}],qd[{n}])->(e[2]: kinetic, potential)", f"const scdd_real qd[{n}], scdd_real e[2]",
+                      energy, ("qd",))}
+    if n > CORIOLIS_MAX_JOINTS:
+        del sig["coriolis"]
+    return sig
+
+
+def _record(desc, i, n, body_fn, uses, shared):
+    tape = sym.Tape()
+    par = ChainParams(desc, tape, i) if shared else SymParams(desc, tape)
+    q = [tape.input(f"q[{k}]") for k in range(n)]
+    qd = [tape.input(f"qd[{k}]") for k in range(n)] if "qd" in uses else None
+    qdd = [tape.input(f"qdd[{k}]") for k in range(n)] if "qdd" in uses else None
+    cm = ChainModel(desc, i, par, base_frame=shared)
+    return sym.emit(body_fn(cm, q, qd, qdd))
+
+
+def _to_world(desc: Description, i: int, n: int, name: str):
+    """The public wrapper's work around a shared kernel: gravity into chain i's base frame before,
+    tip, pivot, J and Jdot qd into the world frame after (the base rotation and offset folded in),
+    the potential energy's offset -(g . base) (sum of the chain's masses). Returns (before lines,
+    after lines, op counts)."""
+    ch = desc.chains[i]
+    R = rpy_matrix(ch.base_rpy)
+    b = [float(x) for x in ch.base_xyz]
+    dims = desc.closure.dims
+    tape = sym.Tape()
+    g = [tape.input(f"p->gravity[{c}]") for c in range(3)]
+    before = [(f"gb[{c}]", sum(R[r][c] * g[r] for r in range(3))) for c in range(3)]
+    after = []
+    if name in ("dynamics", "kinematics"):
+        tb = [tape.input(f"tb[{c}]") for c in range(3)]
+        pb = [tape.input(f"pb[{c}]") for c in range(3)]
+        Jb = [[tape.input(f"Jb[{r * n + k}]") for k in range(n)] for r in range(3)]
+        after += [(f"tip[{c}]", b[c] + sum(R[c][r] * tb[r] for r in range(3))) for c in range(3)]
+        after += [(f"pivot[{c}]", b[c] + sum(R[c][r] * pb[r] for r in range(3))) for c in range(3)]
+        after += [(f"J[{x * n + k}]", sum(R[dims[x]][r] * Jb[r][k] for r in range(3)))
+                  for x in range(len(dims)) for k in range(n)]
+        if name == "dynamics":
+            jb = [tape.input(f"jb[{r}]") for r in range(3)]
+            after += [(f"jdqd[{x}]", sum(R[dims[x]][r] * jb[r] for r in range(3))) for x in range(len(dims))]
+    if name == "energy":
+        g0 = desc.chain_slices()[i].start
+        masses = [tape.input(f"p->mass[{g0 + k}]") for k, j in enumerate(ch.joints) if j.link is not None]
+        m = tape.input(f"p->tip_mass[{i}]")
+        for x in masses:
+            m = m + x
+        after.append(("e[1]", tape.input("eb[1]") - m * sum(g[c] * b[c] for c in range(3))))
+        after.append(("e[0]", tape.input("eb[0]")))
+    lines_b, cb = sym.emit(before, prefix="g") if name in ("dynamics", "rnea", "energy") else ([], {})
+    lines_a, ca = sym.emit(after, prefix="w") if after else ([], {})
+    counts = {k: cb.get(k, 0) + ca.get(k, 0) for k in set(cb) | set(ca)}
+    return lines_b, lines_a, counts
+
+
+def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN_CHAINS):
+    """C source of chain i's kernels and their operation counts. A chain in a class of at least
+    SHARE_MIN_CHAINS chains of the same structure gets thin public wrappers around the class's
+    static base-frame kernel (emitted with the class's first chain)."""
+    n = len(desc.chains[i].joints)
+    nx = len(desc.closure.dims)
+    cls = next(c for c in chain_classes(desc) if i in c)
+    shared = len(cls) >= share_min
+    funcs, counts = [], {}
+    pp = f"const {P}_params *p, const scdd_real q[{n}]"
+    g0 = desc.chain_slices()[i].start
+    for name, (sig_doc, tail, body_fn, uses) in _kernel_bodies(desc, i, n).items():
+        fname = f"{P}_chain{i}_{name}"
+        public_tail = tail.replace("{J}", str(nx * n)).replace("{R}", str(nx))
+        if not shared:
+            lines, cnt = _record(desc, i, n, body_fn, uses, shared=False)
+            counts[name] = cnt
+            funcs.append("\n".join([f"/* {name}:{sig_doc} */", f"void {fname}({pp}, {public_tail})", "{",
+                                     "    (void)p;", *lines, "}"]))
+            continue
+        kname = f"{P}_class{cls[0]}_{name}"
+        lines, cnt = _record(desc, cls[0], n, body_fn, uses, shared=True)
+        if i == cls[0]:
+            ktail = tail.replace("{J}", str(3 * n)).replace("{R}", "3")
+            grav = ", const scdd_real gb[3]" if name in ("dynamics", "rnea", "energy") else ""
+            funcs.append("\n".join([
+                f"/* {name} of the chains {', '.join(map(str, cls))} (one structure), in the chain's base frame: "
+                f"joint parameters at offset o, chain entries at ic{', gravity gb in the base frame' if grav else ''} */",
+                f"static void {kname}(const {P}_params *p, int o, int ic{grav}, const scdd_real q[{n}], {ktail})",
+                "{", "    (void)p;", "    (void)o;", "    (void)ic;", *lines, "}"]))
+        before, after, wcnt = _to_world(desc, i, n, name)
+        counts[name] = {k: cnt.get(k, 0) + wcnt.get(k, 0) for k in set(cnt) | set(wcnt)}
+        args = {"dynamics": "qd, M, bias, tb, Jb, jb, pb", "kinematics": "tb, Jb, pb", "rnea": "qd, qdd, tau",
+                "coriolis": "qd, C", "energy": "qd, eb"}[name]
+        decl = {"dynamics": [f"scdd_real tb[3], Jb[{3 * n}], jb[3], pb[3];"], "kinematics": [f"scdd_real tb[3], Jb[{3 * n}], pb[3];"],
+                "energy": ["scdd_real eb[2];"], "rnea": [], "coriolis": []}[name]
+        if name in ("dynamics", "rnea", "energy"):
+            decl = ["scdd_real gb[3];", *decl]
+        grav = ", gb" if name in ("dynamics", "rnea", "energy") else ""
+        funcs.append("\n".join([f"/* {name}:{sig_doc} (chain {i}: the shared kernel of its class, then its base "
+                                 f"placement) */", f"void {fname}({pp}, {public_tail})", "{",
+                                 *(f"    {d_}" for d_ in decl), *before,
+                                 f"    {kname}(p, {g0}, {i}{grav}, q, {args});", *after, "}"]))
+    protos = [f.split("\n")[1] + ";" for f in funcs if f.split("\n")[1].startswith("void ")]
     return "\n\n".join(funcs), protos, counts
 
 
@@ -191,7 +279,7 @@ def _platform_kernels(desc: Description, P: str):
 # header
 
 
-def _structs(desc: Description, P: str, U: str, numeric: bool):
+def _structs(desc: Description, P: str, U: str, numeric: bool, methods=ALL_METHODS):
     s = _sizes(desc)
 
     def d(name):
@@ -226,6 +314,23 @@ def _structs(desc: Description, P: str, U: str, numeric: bool):
     scdd_real axd[{prod('NB', 3)}];        /* Adot_b nu (NB x 3) */
     scdd_real lam_A[{NB}][{prod(3, 'DX')}]; /* Lambda_b A_b (SCDD platform solve) */
     scdd_real lam_r[{NB}][3];      /* Lambda_b r_b */"""
+    scdd_data = f"""
+    scdd_real a_free[{NT}];        /* M_i^-1 (tau_i - bias_i) */
+    scdd_real Y[{NCH}][{prod('NMAX', 'NX')}]; /* M_i^-1 J_i^T (n_i x NX) */
+    scdd_real coupling[{prod('NC', 'NC')}]; /* A M^-1 A^T from the chains' tip mobilities */""" if "scdd" in methods else ""
+    lda_data = f"""    scdd_real Mc[{prod('NAE', 'NAE')}]; /* W^T M_t W (21) */
+    scdd_real Lc[{prod('NAE', 'NAE')}]; /* its Cholesky factor */
+""" if "lda" in methods else ""
+    kkt_data = f"""    scdd_real kkt[{nkkt}];         /* KKT matrix, LU factors */
+    int kkt_piv[{ntc}];
+""" if "kkt" in methods else ""
+    paper_data = f"""    /* CHAPTER LOOP */
+    scdd_real qdd_guess[{NAE}];    /* accelerations of the previous evaluation (k = 0 input) */
+    scdd_real tau_p[{NP}];         /* virtual passive torques (35) of the last sweep */
+    scdd_real paper_change;        /* max abs change of qdd_ae in the last sweep */
+""" if "scdd_paper" in methods else ""
+    if "scdd" not in methods:
+        pf_data = pf_data.split("    scdd_real lam_A")[0].rstrip()
     return f"""
 /* Physical parameters, runtime (defaults from the description: {P}_default_params).
  * Indices: joints in tree order ({U}_J_*), chains in file order. Zeros of joint_xyz, com, tip,
@@ -273,10 +378,7 @@ typedef struct {{
     scdd_real jdqd[{NCH}][{NX}];   /* Jdot_i qd_i */
     scdd_real closure_err[{NC}];   /* h(q) */
     scdd_real closure_rate[{NC}];  /* dh/dt = A qd */{pf_data}
-    /* ACCELERATION level */
-    scdd_real a_free[{NT}];        /* M_i^-1 (tau_i - bias_i) */
-    scdd_real Y[{NCH}][{prod('NMAX', 'NX')}]; /* M_i^-1 J_i^T (n_i x NX) */
-    scdd_real coupling[{prod('NC', 'NC')}]; /* A M^-1 A^T from the chains' tip mobilities */
+    /* ACCELERATION level */{scdd_data}
     scdd_real lambda[{NC}];        /* closure multipliers: M qdd + bias = tau + A^T lambda */
     scdd_real f_tip[{NCH}][{NX}];  /* force that each chain's tip exerts on the closure, N */
     /* DENSE references */
@@ -285,22 +387,14 @@ typedef struct {{
     int Ap_piv[{ND}];
     scdd_real W[{prod('NT', 'NAE')}]; /* dq_t/dq_ae (18) */
     scdd_real w0[{NT}];            /* Wdot qd_ae: qdd_t when qdd_ae = 0 */
-    scdd_real Mc[{prod('NAE', 'NAE')}]; /* W^T M_t W (21) */
-    scdd_real Lc[{prod('NAE', 'NAE')}]; /* its Cholesky factor */
-    scdd_real kkt[{nkkt}];         /* KKT matrix, LU factors */
-    int kkt_piv[{ntc}];
-    scdd_real q_assembled[{NQ}];   /* configuration with the dependent coordinates solved */
+{lda_data}{kkt_data}    scdd_real q_assembled[{NQ}];   /* configuration with the dependent coordinates solved */
     scdd_real qd_assembled[{NT}];  /* its velocity, qd = W qd_ae */
     /* INTEGRATOR: compensated summation of the state (scdd_add_compensated) */
     scdd_real q_comp[{NQ}];        /* low-order parts lost by the last q update */
     scdd_real qd_comp[{NT}];       /* and by the last qd update */
     scdd_real q_last[{NQ}];        /* the state the last step returned: the compensation applies */
     scdd_real qd_last[{NT}];       /* only when the next step starts from it unchanged */
-    /* CHAPTER LOOP */
-    scdd_real qdd_guess[{NAE}];    /* accelerations of the previous evaluation (k = 0 input) */
-    scdd_real tau_p[{NP}];         /* virtual passive torques (35) of the last sweep */
-    scdd_real paper_change;        /* max abs change of qdd_ae in the last sweep */
-    /* STATUS */
+{paper_data}    /* STATUS */
     unsigned warnings;             /* SCDD_WARN_* bits, sticky until cleared by the caller */
     int newton_iterations;         /* iterations of the last closure solve */
 }} {P}_data;
@@ -404,7 +498,7 @@ def _api_protos(P: str, U: str, numeric: bool, s):
     return out
 
 
-def _header(desc: Description, P: str, U: str, chain_protos):
+def _header(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS):
     s = _sizes(desc)
     lines = [_banner(desc, "sizes, structs and prototypes"), f"#ifndef {U}_H", f"#define {U}_H", "",
              '#include "scdd/scdd.h"', "", "#ifdef __cplusplus", 'extern "C" {', "#endif", ""]
@@ -444,7 +538,10 @@ def _header(desc: Description, P: str, U: str, chain_protos):
     lines.append("/* reach of the largest chain from the world origin, m: the scale of the closure error's")
     lines.append(" * round-off (SCDD_EPS times it), from which the Newton tolerance and the Baumgarte cap follow */")
     lines.append(f"#define {U}_LENGTH_SCALE SCDD_C({length_scale(desc)!r})")
-    lines.append(_structs(desc, P, U, numeric=False))
+    lines.append("/* the direct-dynamics methods this build carries (scdd gen --methods) */")
+    for m in ALL_METHODS:
+        lines.append(f"#define {U}_HAS_{m.upper()} {int(m in methods)}")
+    lines.append(_structs(desc, P, U, numeric=False, methods=methods))
     for docs, proto in _api_protos(P, U, False, s):
         lines.append(f"/**\n * {docs}\n */")
         lines.append(_wrap_proto(proto + ";"))
@@ -493,12 +590,12 @@ def _wrap_proto(proto: str, width: int = 100) -> str:
     return "\n".join(lines)
 
 
-def _cdef(desc: Description, P: str, U: str, chain_protos):
+def _cdef(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS):
     s = _sizes(desc)
     text = ["typedef double scdd_real;", "typedef int scdd_status;", "typedef int scdd_method;",
             "typedef int scdd_integrator;", "typedef int scdd_inverse_form;",
             "const char *scdd_error_message(int code);",
-            _structs(desc, P, U, numeric=True)]
+            _structs(desc, P, U, numeric=True, methods=methods)]
     for _, proto in _api_protos(P, U, True, s):
         text.append(proto + ";")
     for cp in chain_protos:
@@ -619,30 +716,54 @@ def _defaults(desc: Description, P: str):
     return "\n".join(lines)
 
 
-def _linalg_sizes(desc: Description):
-    """Every size the methods factorize: chains, closure blocks, coupling, platform, L-D'A."""
+def _linalg_sizes(desc: Description, methods=ALL_METHODS):
+    """Every size this configuration factorizes: chains; with SCDD the closure blocks and the
+    platform (a platform robot) or the coupling (chains meeting at a point); with L-D'A its NAE.
+    Only these get unrolled routines and a case in the dispatchers."""
     s = _sizes(desc)
-    return [x.stop - x.start for x in desc.chain_slices()] + [s["NX"], s["NC"], s["DX"], s["NAE"]]
+    sizes = [x.stop - x.start for x in desc.chain_slices()]
+    if "scdd" in methods:
+        sizes += [s["NX"], s["DX"]] if desc.platform is not None else [s["NC"]]
+    if "lda" in methods:
+        sizes.append(s["NAE"])
+    return sizes
 
 
-def template_flags(desc: Description) -> dict:
-    """The structure switches of the templates' @if NAME@ ... @else@ ... @endif@ blocks."""
+def check_methods(methods) -> tuple:
+    """The methods of a configuration in scdd_method order ("paper" is scdd_paper); ValueError
+    naming the allowed ones."""
+    ms = tuple(ALL_METHODS) if methods is None else tuple("scdd_paper" if m == "paper" else m for m in methods)
+    bad = [m for m in ms if m not in ALL_METHODS]
+    if bad or not ms:
+        raise ValueError(f"methods: {', '.join(bad) or 'none given'}: allowed are {', '.join(ALL_METHODS)} (or paper)")
+    if set(ms) == {"scdd_paper"}:
+        raise ValueError("methods: scdd_paper alone: the chapter's lagged loop is a reproduction that diverges on "
+                         "the platform robots; build it beside scdd, lda or kkt")
+    return tuple(m for m in ALL_METHODS if m in ms)
+
+
+def template_flags(desc: Description, methods=ALL_METHODS) -> dict:
+    """The switches of the templates' @if NAME@ ... @else@ ... @endif@ blocks: the robot's structure
+    and the configuration's methods (method_scdd, method_scdd_paper, method_lda, method_kkt)."""
     pf = desc.platform
-    return {"platform": pf is not None, "free_platform": pf is not None and pf.type == "free"}
+    return {"platform": pf is not None, "free_platform": pf is not None and pf.type == "free",
+            **{f"method_{m}": m in methods for m in ALL_METHODS}}
 
 
 def select_branches(text: str, flags: dict, where: str = "template") -> str:
-    """Keep only the branches of @if NAME@ / @if !NAME@ ... [@else@ ...] @endif@ (each directive on
-    a line of its own, nestable) that ``flags`` select: the generated C carries no #if of the
+    """Keep only the branches of @if NAME@ / @if !NAME@ / @if NAME|NAME2@ (any of them) ... [@else@
+    ...] @endif@ (each directive on a line of its own, nestable) that ``flags`` select: the generated C carries no #if of the
     robot's structure, only the code that this robot needs."""
     out, stack = [], []  # per open @if@: is its current branch selected
     for n, line in enumerate(text.split("\n"), 1):
         s = line.strip()
-        m = re.fullmatch(r"@if (!?)([a-z_]+)@", s)
+        m = re.fullmatch(r"@if (!?)([a-z_|]+)@", s)
         if m:
-            if m.group(2) not in flags:
-                raise ValueError(f"{where}:{n}: unknown template switch {m.group(2)!r} (have: {', '.join(flags)})")
-            stack.append(bool(flags[m.group(2)]) != (m.group(1) == "!"))
+            names = m.group(2).split("|")
+            for name in names:
+                if name not in flags:
+                    raise ValueError(f"{where}:{n}: unknown template switch {name!r} (have: {', '.join(flags)})")
+            stack.append(any(flags[x] for x in names) != (m.group(1) == "!"))
         elif s in ("@else@", "@endif@"):
             if not stack:
                 raise ValueError(f"{where}:{n}: {s} without @if@")
@@ -656,9 +777,9 @@ def select_branches(text: str, flags: dict, where: str = "template") -> str:
     return "\n".join(out)
 
 
-def _render(name, desc, P, U, extra):
+def _render(name, desc, P, U, extra, methods=ALL_METHODS):
     text = (_TEMPLATE_DIR / name).read_text()
-    text = select_branches(text, template_flags(desc), name)
+    text = select_branches(text, template_flags(desc, methods), name)
     text = text.replace("@P@", P).replace("@U@", U)
     for k, v in extra.items():
         text = text.replace(f"@{k}@", v)
@@ -676,14 +797,16 @@ def _drop_unused_tables(text: str, P: str) -> str:
     return text
 
 
-def _product_files(desc: Description, P: str, U: str, sources) -> dict:
+def _product_files(desc: Description, P: str, U: str, sources, methods=ALL_METHODS) -> dict:
     """What makes the folder a product: its CMakeLists.txt and Makefile, an example and the
     consistency test (forward by every method against each other, inverse against forward)."""
     first_in = desc.joints[desc.idx_ae[0]].name.upper()
-    sub = {"@P@": P, "@U@": U, "@SOURCES@": " ".join(sources), "@FIRST_IN@": first_in}
+    label = {"scdd": "SCDD", "scdd_paper": "the chapter's SCDD loop", "lda": "L-D'A", "kkt": "KKT"}
+    sub = {"@P@": P, "@U@": U, "@SOURCES@": " ".join(sources), "@FIRST_IN@": first_in,
+           "@METHOD@": f"SCDD_METHOD_{methods[0].upper()}", "@METHOD_NAME@": label[methods[0]]}
 
     def fill(name):
-        text = (_TEMPLATE_DIR / name).read_text()
+        text = select_branches((_TEMPLATE_DIR / name).read_text(), template_flags(desc, methods), name)
         for k, v in sub.items():
             text = text.replace(k, v)
         return text
@@ -699,17 +822,21 @@ def _product_files(desc: Description, P: str, U: str, sources) -> dict:
             f"test/{P}_consistency.c": consistency}
 
 
-def generate(desc: Description, outdir, prefix: str | None = None, standalone: bool = False) -> dict:
+def generate(desc: Description, outdir, prefix: str | None = None, standalone: bool = False,
+             methods=None, share_min: int = SHARE_MIN_CHAINS) -> dict:
     """Write the robot's C folder: sources, header, build files, example and consistency test;
     with ``standalone`` also the core in scdd/ (the same files in every robot's folder, built once).
-    Returns the manifest (files, sizes, operation counts)."""
+    ``methods``: the direct-dynamics methods to carry (default all of ALL_METHODS); the data struct
+    holds only their scratch. ``share_min``: chains of one structure share a kernel when there are at
+    least this many of them. Returns the manifest (files, sizes, methods, operation counts)."""
+    methods = check_methods(methods)
     P = prefix or desc.name
     U = P.upper()
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     chain_src, chain_protos, counts = [], [], {}
     for i in range(len(desc.chains)):
-        src, protos, cnt = _chain_kernels(desc, P, i)
+        src, protos, cnt = _chain_kernels(desc, P, i, share_min)
         chain_src.append(src)
         chain_protos += protos
         counts[f"chain{i}"] = cnt
@@ -718,29 +845,29 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
         counts["platform"] = pf_counts
     chain_protos += pf_protos
     files = {}
-    files[f"{P}.h"] = _header(desc, P, U, chain_protos)
+    files[f"{P}.h"] = _header(desc, P, U, chain_protos, methods)
     files[f"{P}_kernels.h"] = _kernels_header(desc, P, U, chain_protos)
     files[f"{P}_kernels.c"] = (_banner(desc, "per-chain (and platform) kinematics and dynamics kernels") +
                                f'#include "{P}_kernels.h"\n\n' + "\n\n".join(chain_src + ([pf_src] if pf_src else [])) + "\n")
     extra = {"TABLES": _tables(desc, P, U), "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"),
              "CALL_KINEMATICS": _chain_calls(desc, P, "kinematics"), "CALL_RNEA": _chain_calls(desc, P, "rnea"),
              "CALL_ENERGY": _chain_calls(desc, P, "energy"), "DEFAULTS": _defaults(desc, P),
-             "FIXED_LINALG": fixed_linalg.source(_linalg_sizes(desc))}
+             "FIXED_LINALG": fixed_linalg.source(_linalg_sizes(desc, methods))}
     # one translation unit: every internal function is static, only the API is exported
     parts = [_banner(desc, "the dynamics: closure and Newton solve, SCDD, dense references, inverse dynamics, "
                            "Jacobian, integrators; one translation unit, internals static"),
-             f'#include "{P}_kernels.h"\n', _render("internal.h.in", desc, P, U, extra)]
+             f'#include "{P}_kernels.h"\n', _render("internal.h.in", desc, P, U, extra, methods)]
     for tmpl, what in (("common.c.in", "tables, closure, Newton solve and W shared by the methods"),
                        ("scdd.c.in", "SCDD direct dynamics, exact per-chain form and the chapter's loop"),
                        ("dense.c.in", "L-D'A and Lagrange-first-type dense references"),
                        ("inverse.c.in", "inverse dynamics (17)/(20), Jacobian G (31), closure, energy"),
                        ("sim.c.in", "defaults, integrators and the simulation loop")):
-        parts.append(f"\n/* {'=' * 92}\n * {what}\n * {'=' * 92} */\n" + _render(tmpl, desc, P, U, extra))
+        parts.append(f"\n/* {'=' * 92}\n * {what}\n * {'=' * 92} */\n" + _render(tmpl, desc, P, U, extra, methods))
     files[f"{P}.c"] = _drop_unused_tables("".join(parts), P)
     if not standalone:
-        files[f"{P}_cdef.h"] = _cdef(desc, P, U, chain_protos)
+        files[f"{P}_cdef.h"] = _cdef(desc, P, U, chain_protos, methods)
     sources = sorted(f for f in files if f.endswith(".c"))
-    files.update(_product_files(desc, P, U, sources))
+    files.update(_product_files(desc, P, U, sources, methods))
     for name, text in files.items():
         (out / name).parent.mkdir(parents=True, exist_ok=True)
         (out / name).write_text(text)
@@ -751,7 +878,7 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
         for src in [INCLUDE / "scdd" / "scdd.h", *LIB_SOURCES]:
             shutil.copy(src, out / "scdd" / src.name)
     manifest = {"robot": desc.name, "prefix": P, "generator_version": GENERATOR_VERSION,
-                "sizes": _sizes(desc), "sources": sources,
+                "sizes": _sizes(desc), "sources": sources, "methods": list(methods),
                 "op_counts": counts}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return manifest

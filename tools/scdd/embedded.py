@@ -127,10 +127,26 @@ def have_cross():
 ENTRIES = ("forward", "step", "simulate", "inverse", "jacobian", "assemble")
 
 
+def data_size(gen_dir: Path, prefix: str, out: Path, use_float=False) -> int:
+    """sizeof(<prefix>_data) on the Cortex-M4F: a probe object whose bss is one such struct."""
+    out.mkdir(parents=True, exist_ok=True)
+    probe = out / "data_probe.c"
+    probe.write_text(f'#include "{prefix}.h"\n{prefix}_data scdd_data_probe;\n')
+    obj = out / "data_probe.o"
+    flags = [*CORTEX_M4F, "-O2", f"-I{INCLUDE}", f"-I{gen_dir}", *(["-DSCDD_USE_FLOAT"] if use_float else [])]
+    subprocess.run(["arm-none-eabi-gcc", *flags, "-fno-common", "-c", str(probe), "-o", str(obj)], check=True,
+                   capture_output=True)
+    return code_size([obj], "arm-none-eabi-size")["bss"]
+
+
+CONFIGURATIONS = {"all": None, "scdd": ("scdd",)}
+
+
 def report(desc) -> dict:
     """Cortex-M4F figures of one robot in double and float: code/data/bss bytes of lib/ plus the
     generated folder (arm-none-eabi-size), rule violations, and the worst stack use of each entry
-    point (static frames from -fstack-usage summed along the call graph)."""
+    point (static frames from -fstack-usage summed along the call graph); under "configurations"
+    the code and sizeof(<robot>_data) of each configuration (all methods, `--methods scdd`)."""
     import tempfile
 
     from . import codegen
@@ -148,4 +164,15 @@ def report(desc) -> dict:
                              forbidden={o.name: v for o, v in forbidden_symbols(objs, "arm-none-eabi-nm").items()},
                              recursion=find_cycle(g),
                              stack={e: worst_stack(g, su, f"{desc.name}_{e}") for e in ENTRIES})
+        res["configurations"] = {}
+        for label, methods in CONFIGURATIONS.items():
+            cg = Path(tmp) / f"gen_{label}"
+            codegen.generate(desc, cg, methods=methods)
+            cfg = {}
+            for prec in ("double", "float"):
+                out = Path(tmp) / f"{label}_{prec}"
+                objs = compile_objects(cg, out, cc="arm-none-eabi-gcc", target=CORTEX_M4F, use_float=prec == "float")
+                cfg[prec] = dict(code=code_size(objs, "arm-none-eabi-size")["text"],
+                                 data_struct=data_size(cg, desc.name, out, prec == "float"))
+            res["configurations"][label] = dict(methods=list(codegen.check_methods(methods)), **cfg)
     return res

@@ -208,23 +208,101 @@ def _const_mat(R):
     return [[float(R[r][c]) for c in range(3)] for r in range(3)]
 
 
-class ChainModel:
-    """Chain ``i`` of a description; ``g0`` its first global joint index."""
+class ChainParams(SymParams):
+    """The parameters of a kernel shared by chains of the same structure: joint ``g`` of chain ``i``
+    is read at the runtime joint offset ``o`` (``p->mass[o + 1]``), the chain's own entries at
+    ``ic``, and gravity in the chain's base frame from the argument ``gb``. Structural zeros are
+    those of chain ``i``, which a class shares with every member (``chain_classes``)."""
 
-    def __init__(self, desc: Description, i: int, P):
+    def __init__(self, desc: Description, tape: sym.Tape, i: int, ptr="p"):
+        super().__init__(desc, tape, ptr)
+        self.g0 = desc.chain_slices()[i].start
+
+    def _j(self, g):
+        return "o" if g == self.g0 else f"o + {g - self.g0}"
+
+    def joint_xyz(self, g, c):
+        return 0.0 if NumParams.joint_xyz(self, g, c) == 0 else self._in(f"joint_xyz[{self._j(g)}][{c}]")
+
+    def mass(self, g):
+        return self._in(f"mass[{self._j(g)}]")
+
+    def com(self, g, c):
+        return 0.0 if NumParams.com(self, g, c) == 0 else self._in(f"com[{self._j(g)}][{c}]")
+
+    def inertia(self, g, c):
+        if c >= 3 and NumParams.inertia(self, g, c) == 0:
+            return 0.0
+        return self._in(f"inertia[{self._j(g)}][{c}]")
+
+    def rotor(self, g):
+        return self._in(f"rotor_inertia[{self._j(g)}]")
+
+    def stiffness(self, g):
+        return self._in(f"stiffness[{self._j(g)}]") if self.joints[g].role == "elastic" else 0.0
+
+    def damping(self, g):
+        return self._in(f"damping[{self._j(g)}]") if self.joints[g].role == "elastic" else 0.0
+
+    def coulomb(self, g):
+        return self._in(f"coulomb[{self._j(g)}]")
+
+    def viscous(self, g):
+        return self._in(f"viscous[{self._j(g)}]")
+
+    def tip(self, i, c):
+        return 0.0 if NumParams.tip(self, i, c) == 0 else self._in(f"tip[ic][{c}]")
+
+    def tip_mass(self, i):
+        return self._in("tip_mass[ic]")
+
+    def grav(self, c):
+        return self.t.input(f"gb[{c}]")
+
+
+def structure_key(desc: Description, i: int):
+    """What a chain's generated kernels depend on besides its base placement and parameter
+    values: joint types, roles, axes and orientations, the structural zeros of the folded
+    parameters, link presence. Chains with equal keys can share one kernel."""
+    ch = desc.chains[i]
+    z = lambda v: tuple(x == 0 for x in v)  # noqa: E731
+    joints = tuple((j.type, j.role, tuple(j.axis), tuple(j.rpy), z(j.xyz), j.link is not None,
+                    z(j.link.com) if j.link else (), z(j.link.inertia[3:]) if j.link else ()) for j in ch.joints)
+    return joints, z(ch.tip)
+
+
+def chain_classes(desc: Description) -> list:
+    """Chains grouped by structure_key, in order of their first member: [[i, ...], ...]."""
+    classes: dict = {}
+    for i in range(len(desc.chains)):
+        classes.setdefault(structure_key(desc, i), []).append(i)
+    return list(classes.values())
+
+
+class ChainModel:
+    """Chain ``i`` of a description; ``g0`` its first global joint index. ``base_frame``: positions
+    and axes in the chain's base frame (the kernels shared by a class of chains) instead of the
+    world frame."""
+
+    def __init__(self, desc: Description, i: int, P, base_frame: bool = False):
         self.desc = desc
         self.i = i
         self.chain: Chain = desc.chains[i]
         self.n = len(self.chain.joints)
         self.g0 = desc.chain_slices()[i].start
         self.P = P
+        self.base_frame = base_frame
 
     # --- positions ---
     def fk(self, q):
         """Joint origins o, axes a (world), link rotations R, link origins ol, coms c, tip."""
         ch, P = self.chain, self.P
-        R = _const_mat(rpy_matrix(ch.base_rpy))
-        ol = [float(x) for x in ch.base_xyz]
+        if self.base_frame:
+            R = _const_mat(rpy_matrix((0.0, 0.0, 0.0)))
+            ol = [0.0, 0.0, 0.0]
+        else:
+            R = _const_mat(rpy_matrix(ch.base_rpy))
+            ol = [float(x) for x in ch.base_xyz]
         out = dict(o=[], a=[], R=[], ol=[], c=[])
         for k, j in enumerate(ch.joints):
             g = self.g0 + k

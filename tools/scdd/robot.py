@@ -1,6 +1,8 @@
 """The generated C of one robot, through cffi, with numpy arrays in and out."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 from cffi import FFI
 
@@ -29,11 +31,14 @@ ERR_NULL, ERR_NONFINITE_INPUT, ERR_NOT_PD, ERR_SINGULAR, ERR_CLOSURE, ERR_BAD_AR
 class Robot:
     """One robot's generated dynamics. ``params``, ``options`` and ``data`` are the C structs."""
 
-    def __init__(self, desc: _description.Description, real: str = "double", defines=()):
+    def __init__(self, desc: _description.Description, real: str = "double", defines=(), methods=None,
+                 share_min=None):
         self.desc = desc
         self.real = real
-        so, gen = _build.build(desc, real=real, defines=defines)
+        extra = {} if share_min is None else {"share_min": share_min}
+        so, gen = _build.build(desc, real=real, defines=defines, methods=methods, **extra)
         self.gen_dir = gen
+        self.methods = json.loads((gen / "manifest.json").read_text())["methods"]
         # arrays cross into C, and results come back, in the build's scalar type
         self._ct = f"{real}[]"
         self._dt = np.float32 if real == "float" else np.float64
@@ -98,6 +103,15 @@ class Robot:
             tau = full
         return self._buf(tau, self.n_ae, "tau (actuated + elastic inputs)")
 
+    def _method(self, method):
+        m = METHODS.get(method)
+        if m is None:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        if method not in self.methods:
+            raise ValueError(f"method {method!r} is not generated into this build (it has {', '.join(self.methods)}; "
+                             f"scdd.load(..., methods=...))")
+        return m
+
     def set_baumgarte(self, gains):
         """None: off; "default": from the step size h via ``set_baumgarte(("default", h))``;
         (alpha, beta): explicit gains (1/s)."""
@@ -117,8 +131,9 @@ class Robot:
         self._fn("default_params")(self.params)
         self._fn("default_options")(self.options, 0.0)
         self.data.warnings = 0
-        for k in range(self.n_ae):
-            self.data.qdd_guess[k] = 0.0
+        if "scdd_paper" in self.methods:
+            for k in range(self.n_ae):
+                self.data.qdd_guess[k] = 0.0
         # the integrators' compensated summation starts clean
         for field, n in (("q_comp", self.n_q), ("qd_comp", self.n_v), ("q_last", self.n_q), ("qd_last", self.n_v)):
             arr = getattr(self.data, field)
@@ -167,15 +182,15 @@ class Robot:
     def forward(self, q, qd, tau, method="scdd", sweeps=None, guess=None):
         """Tree accelerations (n_t) from a consistent tree state and the inputs. ``tau``: the
         actuated inputs (n_a) or actuated + elastic (n_ae, tree order)."""
-        m = METHODS.get(method)
-        if m is None:
-            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        m = self._method(method)
         q, qb = self._buf(q, self.n_q, "q")
         qd, qdb = self._buf(qd, self.n_v, "qd")
         tau, tb = self._tau(tau)
         if sweeps is not None:
             self.options.paper_sweeps = int(sweeps)
         if guess is not None:
+            if "scdd_paper" not in self.methods:
+                raise ValueError("guess is the chapter loop's previous accelerations: this build has no scdd_paper")
             g = np.asarray(guess, dtype=float).ravel()
             if g.size != self.n_ae:
                 raise ValueError(f"guess (previous qdd_ae of the chapter loop) must have {self.n_ae} entries, "
@@ -267,9 +282,7 @@ class Robot:
         n_steps, stride = int(n_steps), int(stride)
         if not (np.isfinite(h) and h > 0) or (self.real == "float" and not h >= np.finfo(np.float32).tiny):
             raise ValueError(f"h must be a positive step (s) that the {self.real} build represents, got {h!r}")
-        m = METHODS.get(method)
-        if m is None:
-            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        m = self._method(method)
         it = INTEGRATORS.get(integrator)
         if it is None:
             raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
@@ -345,13 +358,14 @@ class Robot:
         return dict(M=Mx, bias=bx, adot_nu=axd, att=att, A=Ax)
 
 
-def load(robot="five_bar", rigid=False, n_ek=1, real="double") -> Robot:
+def load(robot="five_bar", rigid=False, n_ek=1, real="double", methods=None) -> Robot:
     """Load a robot by name (``robots/NAME.toml``) or path. ``n_ek``: elastic coordinates per chain
     (the arm split into segments with bending springs); ``rigid=True`` locks every elastic joint;
-    ``real="float"`` builds the single-precision code (what a Cortex-M4F runs) instead of double."""
+    ``real="float"`` builds the single-precision code (what a Cortex-M4F runs) instead of double;
+    ``methods``: the direct-dynamics methods to generate (default all: scdd, scdd_paper, lda, kkt)."""
     desc = _description.load(robot)
     if n_ek != 1:
         desc = desc.with_elastic_dof(n_ek)
     if rigid:
         desc = desc.rigid()
-    return Robot(desc, real=real)
+    return Robot(desc, real=real, methods=methods)

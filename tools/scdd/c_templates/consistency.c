@@ -44,6 +44,9 @@ int main(void)
     static ROBOT(data) d;
     scdd_real q[NQ_], qd[NT_], y[NAE_], v[NAE_], tau[NAE_], ref[NT_], qdd[NT_], tau2[NAE_];
     int s, k, m, fails = 0, runs = 0;
+    /* the methods this build carries; the reference is the densest of them */
+    static const int has[SCDD_METHOD_COUNT] = {RU(HAS_SCDD), RU(HAS_SCDD_PAPER), RU(HAS_LDA), RU(HAS_KKT)};
+    const scdd_method refm = RU(HAS_LDA) ? SCDD_METHOD_LDA : RU(HAS_KKT) ? SCDD_METHOD_KKT : SCDD_METHOD_SCDD;
     ROBOT(default_params)(&p);
     ROBOT(default_options)(&o, 0);
     for (s = 0; s < 20; ++s) {
@@ -59,10 +62,13 @@ int main(void)
         for (k = 0; k < NQ_; ++k) q[k] = home[k];
         if (ROBOT(assemble)(&p, &o, y, v, q, qd, &d) != SCDD_OK) continue;
         ++runs;
-        if (ROBOT(forward)(&p, &o, SCDD_METHOD_LDA, q, qd, tau, ref, &d) != SCDD_OK) { ++fails; continue; }
+        if (ROBOT(forward)(&p, &o, refm, q, qd, tau, ref, &d) != SCDD_OK) { ++fails; continue; }
         for (m = 0; m < SCDD_METHOD_COUNT; ++m) {
+            if (!has[m]) continue;
+#if RU(HAS_SCDD_PAPER)
             /* the chapter loop from the exact accelerations: its fixed point */
             for (k = 0; k < NAE_; ++k) d.qdd_guess[k] = ref[idx_ae[k]];
+#endif
             o.paper_sweeps = 0;
             if (ROBOT(forward)(&p, &o, m, q, qd, tau, qdd, &d) != SCDD_OK ||
                 maxdiff(qdd, ref, NT_) > TOL) {
