@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import fixed_linalg, sym
+from . import fixed_linalg, schema, sym
 from .description import Description
 from .description import rpy_matrix
 from .kinematics import ChainModel, ChainParams, SymParams, chain_classes
@@ -280,125 +280,25 @@ def _platform_kernels(desc: Description, P: str):
 
 
 def _structs(desc: Description, P: str, U: str, numeric: bool, methods=ALL_METHODS):
-    s = _sizes(desc)
-
-    def d(name):
-        return str(s[name]) if numeric else f"{U}_{name}"
-
-    def prod(*names):
-        if numeric:
-            v = 1
-            for n in names:
-                v *= s[n] if isinstance(n, str) else n
-            return str(v)
-        return " * ".join(f"{U}_{n}" if isinstance(n, str) else str(n) for n in names)
-
-    NT, NQ, NJ, NC, NX, NCH, NP, ND, NAE, DX, NB = (
-        d(k) for k in ("NT", "NQ", "NJ", "NC", "NX", "NCH", "NP", "ND", "NAE", "DX", "NB"))
-    ntc = str(s["NT"] + s["NC"]) if numeric else f"({U}_NT + {U}_NC)"
-    nkkt = str((s["NT"] + s["NC"]) ** 2) if numeric else f"{ntc} * {ntc}"
-    nlk = max(s["NC"], s["DX"])
-    pf_params = pf_data = ""
-    if desc.platform is not None:
-        pf_params = f"""
-    scdd_real platform_mass;       /* kg */
-    scdd_real platform_com[3];     /* platform frame, m */
-    scdd_real platform_inertia[6]; /* about its com, platform frame, kg m^2 */
-    scdd_real platform_attach[{NCH}][3]; /* attachment point of each closure block, platform frame, m */"""
-        pf_data = f"""
-    /* PLATFORM: twist nu = (v, w) of its frame origin, world frame */
-    scdd_real Mx[{prod('DX', 'DX')}];     /* platform inertia M_x */
-    scdd_real bx[{DX}];            /* platform bias: M_x nudot + b_x = sum A_b^T (chain forces) */
-    scdd_real att[{prod('NB', 3)}];        /* attachment points, world frame (NB x 3) */
-    scdd_real Ax[{prod('NB', 3, 'DX')}];  /* attachment velocity = A_b nu (NB blocks of 3 x DX) */
-    scdd_real axd[{prod('NB', 3)}];        /* Adot_b nu (NB x 3) */
-    scdd_real lam_A[{NB}][{prod(3, 'DX')}]; /* Lambda_b A_b (SCDD platform solve) */
-    scdd_real lam_r[{NB}][3];      /* Lambda_b r_b */"""
-    scdd_data = f"""
-    scdd_real a_free[{NT}];        /* M_i^-1 (tau_i - bias_i) */
-    scdd_real Y[{NCH}][{prod('NMAX', 'NX')}]; /* M_i^-1 J_i^T (n_i x NX) */
-    scdd_real coupling[{prod('NC', 'NC')}]; /* A M^-1 A^T from the chains' tip mobilities */""" if "scdd" in methods else ""
-    lda_data = f"""    scdd_real Mc[{prod('NAE', 'NAE')}]; /* W^T M_t W (21) */
-    scdd_real Lc[{prod('NAE', 'NAE')}]; /* its Cholesky factor */
-""" if "lda" in methods else ""
-    kkt_data = f"""    scdd_real kkt[{nkkt}];         /* KKT matrix, LU factors */
-    int kkt_piv[{ntc}];
-""" if "kkt" in methods else ""
-    paper_data = f"""    /* CHAPTER LOOP */
-    scdd_real qdd_guess[{NAE}];    /* accelerations of the previous evaluation (k = 0 input) */
-    scdd_real tau_p[{NP}];         /* virtual passive torques (35) of the last sweep */
-    scdd_real paper_change;        /* max abs change of qdd_ae in the last sweep */
-""" if "scdd_paper" in methods else ""
-    if "scdd" not in methods:
-        pf_data = pf_data.split("    scdd_real lam_A")[0].rstrip()
-    return f"""
-/* Physical parameters, runtime (defaults from the description: {P}_default_params).
- * Indices: joints in tree order ({U}_J_*), chains in file order. Zeros of joint_xyz, com, tip,
- * platform_com, platform_attach and of the products of inertia in the description are
- * structural: folded into the code, so changing them here has no effect. */
-typedef struct {{
-    scdd_real mass[{NJ}];          /* link mass moved by each joint, kg (0: massless connector) */
-    scdd_real com[{NJ}][3];        /* link centre of mass, link frame, m */
-    scdd_real inertia[{NJ}][6];    /* ixx iyy izz ixy ixz iyz about the com, link frame, kg m^2 */
-    scdd_real rotor_inertia[{NJ}]; /* rotor inertia on the joint coordinate, kg m^2 (or kg) */
-    scdd_real stiffness[{NJ}];     /* spring stiffness of elastic joints, N/m or N m/rad */
-    scdd_real damping[{NJ}];       /* spring damping of elastic joints, N s/m or N m s/rad */
-    scdd_real coulomb[{NJ}];       /* Coulomb friction, N or N m (smoothed, see friction_eps) */
-    scdd_real viscous[{NJ}];       /* viscous friction, N s/m or N m s/rad */
-    scdd_real joint_xyz[{NJ}][3];  /* joint origin in the parent link frame, m */
-    scdd_real tip[{NCH}][3];       /* tip point of each chain, last link frame, m */
-    scdd_real tip_mass[{NCH}];     /* point mass at each chain's tip (tool, payload), kg */
-    scdd_real gravity[3];          /* gravity vector, world frame, m/s^2 */
-    scdd_real friction_eps;        /* Coulomb smoothing: c qd / sqrt(qd^2 + eps^2), 1/s or m/s */
-    scdd_real actuator_gain[{NJ}]; /* applied input = gain x commanded input (active joints; 1 elsewhere) */{pf_params}
-}} {P}_params;
-
-/* Runtime options (defaults: {P}_default_options). */
-typedef struct {{
-    scdd_real baumgarte_alpha;     /* closure target -2 alpha e' - beta^2 e (0, 0: off), 1/s */
-    scdd_real baumgarte_beta;      /* 1/s */
-    int paper_sweeps;              /* chapter loop: extra sweeps k (0: lagged, previous accelerations) */
-    int newton_max_iter;           /* closure Newton solve: iteration limit */
-    scdd_real newton_tol;          /* closure Newton solve: max abs closure error, m (default
-                                    * SCDD_NEWTON_TOL_ULPS * SCDD_EPS * LENGTH_SCALE; at the round-off
-                                    * floor up to SCDD_NEWTON_ACCEPT_ULPS / SCDD_NEWTON_TOL_ULPS times it) */
-}} {P}_options;
-
-/* Caller-owned data: scratch and side outputs of every entry point. Zero it once before use.
- * Tree vectors have NT entries (joints, then the platform twist); configurations NQ (joints,
- * then the platform position and, for a free platform, its quaternion w x y z). */
-typedef struct {{
-    /* POSITION and VELOCITY dependent; chain i uses the leading n_i x n_i block */
-    scdd_real M[{NCH}][{prod('NMAX', 'NMAX')}]; /* chain inertia matrices M_i (n_i x n_i) */
-    scdd_real L[{NCH}][{prod('NMAX', 'NMAX')}]; /* their Cholesky factors */
-    scdd_real bias[{NT}];          /* C qd + eta + K q + D qd + friction (joints) */
-    scdd_real tip[{NCH}][3];       /* tip positions, world frame */
-    scdd_real pivot[{NCH}][3];     /* origin of each chain's last passive joint, world frame */
-    scdd_real J[{NCH}][{prod('NMAX', 'NX')}]; /* tip Jacobians in the closure directions (NX x n_i) */
-    scdd_real jdqd[{NCH}][{NX}];   /* Jdot_i qd_i */
-    scdd_real closure_err[{NC}];   /* h(q) */
-    scdd_real closure_rate[{NC}];  /* dh/dt = A qd */{pf_data}
-    /* ACCELERATION level */{scdd_data}
-    scdd_real lambda[{NC}];        /* closure multipliers: M qdd + bias = tau + A^T lambda */
-    scdd_real f_tip[{NCH}][{NX}];  /* force that each chain's tip exerts on the closure, N */
-    /* DENSE references */
-    scdd_real A[{prod('NC', 'NT')}]; /* closure Jacobian dh/dq_t (NC x NT) */
-    scdd_real Ap[{prod('ND', 'ND')}]; /* its dependent columns (passive joints, platform), LU */
-    int Ap_piv[{ND}];
-    scdd_real W[{prod('NT', 'NAE')}]; /* dq_t/dq_ae (18) */
-    scdd_real w0[{NT}];            /* Wdot qd_ae: qdd_t when qdd_ae = 0 */
-{lda_data}{kkt_data}    scdd_real q_assembled[{NQ}];   /* configuration with the dependent coordinates solved */
-    scdd_real qd_assembled[{NT}];  /* its velocity, qd = W qd_ae */
-    /* INTEGRATOR: compensated summation of the state (scdd_add_compensated) */
-    scdd_real q_comp[{NQ}];        /* low-order parts lost by the last q update */
-    scdd_real qd_comp[{NT}];       /* and by the last qd update */
-    scdd_real q_last[{NQ}];        /* the state the last step returned: the compensation applies */
-    scdd_real qd_last[{NT}];       /* only when the next step starts from it unchanged */
-{paper_data}    /* STATUS */
-    unsigned warnings;             /* SCDD_WARN_* bits, sticky until cleared by the caller */
-    int newton_iterations;         /* iterations of the last closure solve */
-}} {P}_data;
-""".replace("@NLK@", str(nlk))
+    """The params, options and data structs from the one table of scdd.schema; ``numeric``: sizes
+    as numbers (the cffi declarations) instead of the header's macros."""
+    sizes = _sizes(desc)
+    u = None if numeric else U
+    params = schema.struct_text(
+        schema.PARAMS, f"{P}_params", sizes, u, desc, methods,
+        f"/* Physical parameters, runtime (defaults from the description: {P}_default_params).\n"
+        f" * Indices: joints in tree order ({U}_J_*), chains in file order. Zeros of joint_xyz, com, tip,\n"
+        " * platform_com, platform_attach and of the products of inertia in the description are\n"
+        " * structural: folded into the code, so changing them here has no effect. */")
+    options = schema.struct_text(schema.OPTIONS, f"{P}_options", sizes, u, desc, methods,
+                                 f"/* Runtime options (defaults: {P}_default_options). */")
+    data = schema.struct_text(
+        schema.DATA, f"{P}_data", sizes, u, desc, methods,
+        "/* Caller-owned data: scratch and side outputs of every entry point, grouped by stage, each\n"
+        " * field with what fills it [in brackets]. Zero it once before use. Tree vectors have NT\n"
+        " * entries (joints, then the platform twist); configurations NQ (joints, then the platform\n"
+        " * position and, for a free platform, its quaternion w x y z). */", staged=True)
+    return f"\n{params}\n\n{options}\n\n{data}\n"
 
 
 def _api_protos(P: str, U: str, numeric: bool, s):
@@ -677,43 +577,9 @@ def _chain_calls(desc: Description, P: str, kind: str):
     return "\n".join(out)
 
 
-def _defaults(desc: Description, P: str):
-    lines = [f"void {P}_default_params({P}_params *p)", "{"]
-    for g, j in enumerate(desc.joints):
-        lk = j.link
-        lines.append(f"    /* {j.name} */")
-        lines.append(f"    p->mass[{g}] = SCDD_C({lk.mass if lk else 0.0!r});")
-        for c in range(3):
-            lines.append(f"    p->com[{g}][{c}] = SCDD_C({(lk.com[c] if lk else 0.0)!r});")
-        for c in range(6):
-            lines.append(f"    p->inertia[{g}][{c}] = SCDD_C({(lk.inertia[c] if lk else 0.0)!r});")
-        for fld, v in (("rotor_inertia", j.rotor_inertia), ("stiffness", j.stiffness), ("damping", j.damping),
-                       ("coulomb", j.coulomb), ("viscous", j.viscous)):
-            lines.append(f"    p->{fld}[{g}] = SCDD_C({v!r});")
-        for c in range(3):
-            lines.append(f"    p->joint_xyz[{g}][{c}] = SCDD_C({j.xyz[c]!r});")
-    for i, c in enumerate(desc.chains):
-        for k in range(3):
-            lines.append(f"    p->tip[{i}][{k}] = SCDD_C({c.tip[k]!r});")
-        lines.append(f"    p->tip_mass[{i}] = SCDD_C({c.tip_mass!r});")
-    for k in range(3):
-        lines.append(f"    p->gravity[{k}] = SCDD_C({desc.gravity[k]!r});")
-    lines.append("    p->friction_eps = SCDD_C(1e-3);")
-    gain = dict(zip(desc.idx_a, desc.actuator_gain or [1.0] * len(desc.idx_a)))
-    for g in range(desc.n_t):
-        lines.append(f"    p->actuator_gain[{g}] = SCDD_C({float(gain.get(g, 1.0))!r});")
-    pf = desc.platform
-    if pf is not None:
-        lines.append(f"    p->platform_mass = SCDD_C({pf.mass!r});")
-        for c in range(3):
-            lines.append(f"    p->platform_com[{c}] = SCDD_C({pf.com[c]!r});")
-        for c in range(6):
-            lines.append(f"    p->platform_inertia[{c}] = SCDD_C({pf.inertia[c]!r});")
-        for b, a in enumerate(pf.attach):
-            for c in range(3):
-                lines.append(f"    p->platform_attach[{b}][{c}] = SCDD_C({a[c]!r});")
-    lines.append("}")
-    return "\n".join(lines)
+def _defaults(desc: Description, P: str, methods=ALL_METHODS):
+    schema.check_all_real([f for f in schema.PARAMS if f.present(desc, methods)])
+    return schema.default_params_c(P, desc, _sizes(desc), methods)
 
 
 def _linalg_sizes(desc: Description, methods=ALL_METHODS):
@@ -851,7 +717,7 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
                                f'#include "{P}_kernels.h"\n\n' + "\n\n".join(chain_src + ([pf_src] if pf_src else [])) + "\n")
     extra = {"TABLES": _tables(desc, P, U), "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"),
              "CALL_KINEMATICS": _chain_calls(desc, P, "kinematics"), "CALL_RNEA": _chain_calls(desc, P, "rnea"),
-             "CALL_ENERGY": _chain_calls(desc, P, "energy"), "DEFAULTS": _defaults(desc, P),
+             "CALL_ENERGY": _chain_calls(desc, P, "energy"), "DEFAULTS": _defaults(desc, P, methods),
              "FIXED_LINALG": fixed_linalg.source(_linalg_sizes(desc, methods))}
     # one translation unit: every internal function is static, only the API is exported
     parts = [_banner(desc, "the dynamics: closure and Newton solve, SCDD, dense references, inverse dynamics, "
@@ -889,7 +755,8 @@ def generator_fingerprint() -> str:
     modules that decide what C is written, not the analysis tools around them."""
     h = hashlib.sha256()
     here = Path(__file__).parent
-    gen_modules = [here / f"{m}.py" for m in ("codegen", "description", "fixed_linalg", "kinematics", "sym", "build")]
+    gen_modules = [here / f"{m}.py" for m in ("codegen", "description", "fixed_linalg", "kinematics", "schema", "sym",
+                                             "build")]
     for f in sorted(gen_modules + list(_TEMPLATE_DIR.glob("*.in")) + list(_TEMPLATE_DIR.glob("*.c"))):
         h.update(f.name.encode())
         h.update(f.read_bytes())

@@ -8,6 +8,7 @@ from cffi import FFI
 
 from . import build as _build
 from . import description as _description
+from . import schema as _schema
 from .cenums import INTEGRATORS, INVERSE_FORMS, METHODS, STATUS, WARNINGS
 
 WARN_PASSIVE_SINGULAR = WARNINGS["passive_singular"]
@@ -38,7 +39,9 @@ class Robot:
         extra = {} if share_min is None else {"share_min": share_min}
         so, gen = _build.build(desc, real=real, defines=defines, methods=methods, **extra)
         self.gen_dir = gen
-        self.methods = json.loads((gen / "manifest.json").read_text())["methods"]
+        manifest = json.loads((gen / "manifest.json").read_text())
+        self.methods = manifest["methods"]
+        self._sizes = manifest["sizes"]
         # arrays cross into C, and results come back, in the build's scalar type
         self._ct = f"{real}[]"
         self._dt = np.float32 if real == "float" else np.float64
@@ -173,6 +176,15 @@ class Robot:
         th = np.arccos(np.clip((np.trace(D) - 1) / 2, -1, 1))
         v = np.array([D[2, 1] - D[1, 2], D[0, 2] - D[2, 0], D[1, 0] - D[0, 1]]) / 2
         return np.concatenate([dp, v * (th / np.sin(th) if th > 1e-12 else 1.0)])
+
+    def param(self, name):
+        """A numpy view (shared with the C struct) of the parameter array ``name`` (scdd.schema.PARAMS),
+        e.g. ``robot.param("tip_mass")[0] = 0.5``; scalars are attributes of ``robot.params``."""
+        return _schema.view(self, self.params, _schema.PARAMS, name)
+
+    def data_view(self, name):
+        """A numpy view of a data-struct array (scdd.schema.DATA), e.g. ``robot.data_view("W")``."""
+        return _schema.view(self, self.data, _schema.DATA, name)
 
     @property
     def warnings(self):
