@@ -3,7 +3,7 @@
  * (on_state) allocates nothing and prints nothing; the table is loaded once at start into static
  * storage. Built per robot with the rigid model's ROBOT_HEADER / ROBOT_PREFIX / ROBOT_UPPER and
  * HIL_HEADER of scdd hilgen. */
-#define _POSIX_C_SOURCE 200809L
+#define _GNU_SOURCE /* sched_setaffinity, CPU_SET */
 #include "hil_common.h"
 
 #define MAX_SAMPLES 120000
@@ -74,13 +74,16 @@ static void on_state(const lcm_recv_buf_t *rbuf, const char *channel, void *user
 int main(int argc, char **argv)
 {
     const char *table_file = NULL, *stats_file = "controller_stats.json";
-    int i;
+    int i, rt_priority = 0, cpu = -1;
+    static char rt_note[256];
     for (i = 1; i + 1 < argc; i += 2) {
         if (!strcmp(argv[i], "--table")) table_file = argv[i + 1];
         else if (!strcmp(argv[i], "--dt")) dt = atof(argv[i + 1]);
         else if (!strcmp(argv[i], "--kp")) kp = atof(argv[i + 1]);
         else if (!strcmp(argv[i], "--kd")) kd = atof(argv[i + 1]);
         else if (!strcmp(argv[i], "--stats")) stats_file = argv[i + 1];
+        else if (!strcmp(argv[i], "--rt-priority")) rt_priority = atoi(argv[i + 1]);
+        else if (!strcmp(argv[i], "--cpu")) cpu = atoi(argv[i + 1]);
         else {
             fprintf(stderr, "controller: unknown option %s\n", argv[i]);
             return 2;
@@ -107,6 +110,13 @@ int main(int argc, char **argv)
     }
     ROBOT(default_params)(&p);
     ROBOT(default_options)(&o, 0);
+    if (rt_priority < 0 || rt_priority > 99) {
+        fprintf(stderr, "controller: --rt-priority must be in 0..99\n");
+        return 2;
+    }
+    rt_setup(rt_priority, cpu, rt_note, sizeof rt_note);
+    printf("controller: %s\n", rt_note);
+    fflush(stdout);
     lcm = lcm_create(NULL);
     if (!lcm) {
         fprintf(stderr, "controller: lcm_create failed\n");
@@ -123,8 +133,8 @@ int main(int argc, char **argv)
         FILE *f = fopen(stats_file, "w");
         if (!f) return 1;
         fprintf(f, "{\"steps\": %ld, \"lost_states\": %ld, \"inverse_errors\": %ld, \"decode_errors\": %ld, "
-                   "\"tracking_error_rms\": %.9g}\n",
-                n_steps, n_lost_states, n_id_err, n_decode_err, n_steps ? sqrt(err2 / n_steps) : 0.0);
+                   "\"tracking_error_rms\": %.9g, \"rt\": \"%s\"}\n",
+                n_steps, n_lost_states, n_id_err, n_decode_err, n_steps ? sqrt(err2 / n_steps) : 0.0, rt_note);
         fclose(f);
     }
     return 0;

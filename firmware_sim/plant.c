@@ -8,7 +8,7 @@
  * decoded from static buffers, statistics go to static arrays, printed once at exit.
  *
  * Built per robot with HIL_HEADER (scdd hilgen), ROBOT_HEADER, ROBOT_PREFIX and ROBOT_UPPER. */
-#define _POSIX_C_SOURCE 200809L
+#define _GNU_SOURCE /* sched_setaffinity, CPU_SET */
 #include <poll.h>
 #include <time.h>
 
@@ -107,11 +107,12 @@ static void pct(float *v, long n, const char *name, FILE *f)
 
 int main(int argc, char **argv)
 {
-    double rate = 1000.0, watchdog_ms = 20.0;
-    int substeps = 10, k, s, i;
+    double rate = 1000.0, watchdog_ms = 20.0, max_seconds = 3600.0;
+    int substeps = 10, k, s, i, rt_priority = 0, cpu = -1;
+    static char rt_note[256];
     const char *q0_file = NULL, *stats_file = "plant_stats.json";
     lcm_t *lcm;
-    int64_t period, next, prev = 0;
+    int64_t period, next, prev = 0, end_ns;
     long tick = 0;
     struct pollfd pfd;
     for (i = 1; i + 1 < argc; i += 2) {
@@ -121,6 +122,9 @@ int main(int argc, char **argv)
         else if (!strcmp(argv[i], "--tau-limit")) tau_limit = atof(argv[i + 1]);
         else if (!strcmp(argv[i], "--q0")) q0_file = argv[i + 1];
         else if (!strcmp(argv[i], "--stats")) stats_file = argv[i + 1];
+        else if (!strcmp(argv[i], "--rt-priority")) rt_priority = atoi(argv[i + 1]);
+        else if (!strcmp(argv[i], "--cpu")) cpu = atoi(argv[i + 1]);
+        else if (!strcmp(argv[i], "--max-seconds")) max_seconds = atof(argv[i + 1]);
         else {
             fprintf(stderr, "plant: unknown option %s\n", argv[i]);
             return 2;
@@ -130,6 +134,13 @@ int main(int argc, char **argv)
         fprintf(stderr, "plant: rate must be in (0, 20000] Hz and substeps >= 1\n");
         return 2;
     }
+    if (!(max_seconds > 0) || rt_priority < 0 || rt_priority > 99) {
+        fprintf(stderr, "plant: --max-seconds must be > 0 and --rt-priority in 0..99\n");
+        return 2;
+    }
+    rt_setup(rt_priority, cpu, rt_note, sizeof rt_note);
+    printf("plant: %s\n", rt_note);
+    fflush(stdout);
     stale_us = (int64_t)(watchdog_ms * 1e3);
     ROBOT(default_params)(&p);
     ROBOT(default_options)(&o, 1.0 / (rate * substeps));
@@ -155,7 +166,9 @@ int main(int argc, char **argv)
     pfd.events = POLLIN;
     period = (int64_t)(1e9 / rate);
     next = now_ns();
-    while (!stop_flag) {
+    /* a limit of its own: the plant ends even if nobody stops it (--max-seconds) */
+    end_ns = next + (int64_t)(max_seconds * 1e9);
+    while (!stop_flag && next < end_ns) {
         struct timespec ts;
         int64_t start, late;
         next += period;
@@ -240,9 +253,9 @@ int main(int argc, char **argv)
         fprintf(f, "{\"ticks\": %ld, \"deadline_misses\": %ld, \"rejected_commands\": %ld, "
                    "\"decode_errors\": %ld, \"lost_commands\": %ld, \"watchdog_trips\": %ld, "
                    "\"accepted_commands\": %ld, \"dynamics_errors\": %ld, \"stale_commands\": %ld, "
-                   "\"rate_hz\": %.3f, \"substeps\": %d, ",
+                   "\"rate_hz\": %.3f, \"substeps\": %d, \"rt\": \"%s\", ",
                 tick, n_misses, n_rejected, n_decode_err, n_lost_cmd, n_trips, n_accepted, n_dyn_err, n_stale, rate,
-                substeps);
+                substeps, rt_note);
         for (k = 0; k < n - 1; ++k) period_us[k] = (float)fabs(period_us[k] - 1e6 / rate);
         pct(period_us, n > 1 ? n - 1 : 0, "period_jitter_us", f);
         fprintf(f, ", ");

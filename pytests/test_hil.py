@@ -168,3 +168,24 @@ def test_plant_started_in_a_singular_configuration(tmp_path):
         assert all(math.isfinite(v) for v in vals), s.seq
         assert s.status & ~7 == 0
     assert abs(states[0].q_a[0] - q0[0]) < 1e-3  # it did start there
+
+
+def test_real_time_scheduling_by_role(run5, tmp_path):
+    """Plant, controller and logger ask for SCHED_FIFO by role (80 / 70 / 60), lock memory and pin
+    to one CPU, and say what they got; with rt_priority 0 all three stay SCHED_OTHER and say so."""
+    import os
+
+    _, m = run5
+    rt = m["rt"]
+    assert set(rt) == {"plant", "controller", "logger"}
+    if os.geteuid() == 0:  # the privilege is there: granted
+        assert rt["plant"].startswith("SCHED_FIFO 80,") and rt["controller"].startswith("SCHED_FIFO 70,")
+        assert rt["logger"] == "SCHED_FIFO 60"
+        assert "memory locked" in rt["plant"] and f"CPU {hil.default_cpu()}" in rt["plant"]
+    else:  # not granted: the loop runs and the note says why
+        assert "refused" in rt["plant"] or rt["plant"].startswith("SCHED_FIFO")
+    m0 = hil.run("five_bar", duration=1.0, out=tmp_path, rate=RATE, watchdog_ms=300.0, quiet=True, rt_priority=0, cpu=-1)
+    assert all(v.startswith("SCHED_OTHER") for v in m0["rt"].values()), m0["rt"]
+    assert "no CPU pinning" in m0["rt"]["plant"]
+    with pytest.raises(hil.HilError, match="rt_priority"):
+        hil.run("five_bar", duration=1.0, out=tmp_path, rt_priority=5)

@@ -113,7 +113,7 @@ def _hil(a):
         inject.append(("kill_controller", a.kill_controller_at))
     try:
         hil.run(a.robot, duration=a.duration, out=a.out, rate=a.rate, trajectory=a.trajectory,
-                watchdog_ms=a.watchdog_ms, inject=inject)
+                watchdog_ms=a.watchdog_ms, inject=inject, rt_priority=a.rt_priority, cpu=a.cpu)
     except hil.HilError as e:
         print(f"scdd hil: {e}", file=sys.stderr)
         return 1
@@ -273,6 +273,11 @@ def main(argv=None):
     h.add_argument("--trajectory", default="reference", choices=["reference", "sines"])
     h.add_argument("--watchdog-ms", type=float, default=20.0, help="command age that trips safe mode")
     h.add_argument("--kill-controller-at", type=float, default=None, help="fault injection, s")
+    h.add_argument("--rt-priority", type=int, default=80,
+                   help="SCHED_FIFO priority of the plant (controller 10 below, logger 20 below), where permitted; "
+                   "0: all SCHED_OTHER (default 80)")
+    h.add_argument("--cpu", type=int, default=None,
+                   help="CPU of plant and controller (default: the last one; -1: no pinning)")
     h.set_defaults(fn=_hil)
     hg = sub.add_parser("hilgen", help="the loop's LCM types and configuration header for a robot")
     hg.add_argument("robot")

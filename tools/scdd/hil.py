@@ -211,10 +211,26 @@ def trajectory_table(robot_name, duration, rate, kind="reference"):
     return np.array(rows), rigid
 
 
+RT_PRIORITY = 80  # the plant's SCHED_FIFO priority; the controller runs 10 below, the logger 20 below
+
+
+def default_cpu() -> int:
+    """The CPU the plant and the controller are pinned to: the last one this process may use."""
+    return max(os.sched_getaffinity(0))
+
+
 def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, trajectory="reference",
-        watchdog_ms=20.0, inject=(), quiet=False, q0=None, sanitize=False):
+        watchdog_ms=20.0, inject=(), quiet=False, q0=None, sanitize=False, rt_priority=RT_PRIORITY, cpu=None):
     """Run the loop; returns the metrics dict (also written to out/metrics.json). ``q0``: the
-    plant's start configuration instead of the move's static equilibrium (fault injection)."""
+    plant's start configuration instead of the move's static equilibrium (fault injection).
+    ``rt_priority``: SCHED_FIFO priority of the plant (controller 10 below, logger 20 below; 0: all
+    SCHED_OTHER), granted where the process may; ``cpu``: the CPU of plant and controller (default
+    the last one; -1: no pinning). metrics["rt"] says what each process got."""
+    if not (0 <= int(rt_priority) <= 99) or (rt_priority and rt_priority < 21):
+        raise HilError(f"rt_priority must be 0 (off) or in 21..99, got {rt_priority}")
+    cpu = default_cpu() if cpu is None else int(cpu)
+    if cpu >= 0 and cpu not in os.sched_getaffinity(0):
+        raise HilError(f"cpu {cpu} is not available to this process (have: {sorted(os.sched_getaffinity(0))})")
     if shutil.which("unshare") is None or shutil.which("ip") is None:
         raise HilError("unshare and ip are needed for the private network namespace (scripts/setup.sh)")
     if not (0 < rate <= 10000):
@@ -243,13 +259,17 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     cfg = dict(duration=duration, out=str(out.resolve()), logger=str(lcm_root() / "bin" / "lcm-logger"),
                plant=[str(plant), "--rate", str(rate), "--substeps", str(sub), "--watchdog-ms", str(watchdog_ms),
                       "--tau-limit", repr(tau_limit),
-                      "--q0", str((out / "q0.bin").resolve()), "--stats", str((out / "plant_stats.json").resolve())],
+                      "--q0", str((out / "q0.bin").resolve()), "--stats", str((out / "plant_stats.json").resolve()),
+                      "--rt-priority", str(int(rt_priority)), "--cpu", str(cpu),
+                      "--max-seconds", repr(float(duration) + 30.0)],
                controller=[str(ctrl), "--table", str((out / "trajectory.bin").resolve()), "--dt", str(1.0 / rate),
-                           "--kp", str(kp), "--kd", str(kd), "--stats", str((out / "controller_stats.json").resolve())],
+                           "--kp", str(kp), "--kd", str(kd), "--stats", str((out / "controller_stats.json").resolve()),
+                           "--rt-priority", str(max(0, int(rt_priority) - 10) if rt_priority else 0), "--cpu", str(cpu)],
+               logger_priority=max(0, int(rt_priority) - 20) if rt_priority else 0,
                pydir=str(pydir), robot=desc.name, inject=list(inject), channel_command=CHANNEL_COMMAND)
     (out / "hil_config.json").write_text(json.dumps(cfg, indent=1))
     for f in ("run.lcmlog", "plant_stats.json", "controller_stats.json", "namespace_links.txt",
-              "plant.stderr", "controller.stderr", "logger.stderr"):
+              "plant.stderr", "controller.stderr", "logger.stderr", "logger_rt.txt"):
         (out / f).unlink(missing_ok=True)
     env = dict(os.environ, PYTHONPATH=str(REPO / "tools") + os.pathsep + os.environ.get("PYTHONPATH", ""))
     if sanitize:  # a report ends the process with exit 23 and goes to its .stderr file (LCM's leaks are not ours)
@@ -260,14 +280,41 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
         raise HilError(f"the loop failed (exit {r.returncode}):\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
     metrics = _metrics(out, desc, rate, sub, pydir)
     metrics["tau_limit"] = tau_limit
+    metrics["rt"] = _rt_notes(out)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     _plots(out, desc, pydir, table, rate)
     if not quiet:
         print(f"scdd hil {desc.name}: {duration:g} s at {rate:g} Hz ({sub} RK4 substeps per tick), log {out / 'run.lcmlog'}")
+        print("  real-time: " + "; ".join(f"{k} {v}" for k, v in metrics["rt"].items()))
         for k in ("ticks", "deadline_misses", "period_jitter_us", "compute_us", "lost_states", "lost_commands",
                   "rejected_commands", "watchdog_trips", "tracking_error_rms"):
             print(f"  {k:20s} {metrics[k]}")
     return metrics
+
+
+def _rt_logger(pid, priority):
+    """SCHED_FIFO for lcm-logger (not ours to build): set from outside, below plant and controller."""
+    if not priority:
+        return "SCHED_OTHER"
+    try:
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
+        return f"SCHED_FIFO {priority}"
+    except OSError as e:
+        return f"SCHED_FIFO {priority} refused ({e.strerror}: needs root, CAP_SYS_NICE or an rtprio limit): SCHED_OTHER"
+
+
+def _rt_notes(out):
+    notes = {}
+    for name in ("plant", "controller"):
+        try:
+            notes[name] = json.loads((out / f"{name}_stats.json").read_text()).get("rt", "unknown")
+        except (OSError, ValueError):
+            notes[name] = "unknown (no statistics)"
+    try:
+        notes["logger"] = (out / "logger_rt.txt").read_text().strip()
+    except OSError:
+        notes["logger"] = "unknown"
+    return notes
 
 
 # LCM's default multicast group and port (ttl 0: never routed), with a larger receive buffer so
@@ -289,6 +336,7 @@ def _inner(cfg_path):
         logs[name] = open(out / f"{name}.stderr", "w")  # files, never a pipe nobody reads
     procs["logger"] = subprocess.Popen([cfg["logger"], "-f", str(out / "run.lcmlog")],
                                        stdout=logs["logger"], stderr=logs["logger"])
+    (out / "logger_rt.txt").write_text(_rt_logger(procs["logger"].pid, cfg.get("logger_priority", 0)))
     time.sleep(0.3)
     # the controller first, so that it answers the plant's first state (a platform robot in safe
     # mode, zero torque, falls under gravity)
