@@ -7,7 +7,7 @@ setup:
 
 run: setup
 	.venv/bin/scdd reproduce five_bar --out out/five_bar
-	.venv/bin/scdd hil five_bar --duration 3 --out out/hil
+	.venv/bin/scdd hil five_bar --duration 3 --out out/hil --force
 
 test: setup
 	.venv/bin/python -m pytest -q pytests
@@ -23,7 +23,7 @@ longrun: setup
 	.venv/bin/scdd longrun --robots five_bar,hexa --steps 10000000 --out out/longrun.json
 
 soak: setup
-	.venv/bin/scdd hil five_bar --duration 600 --out out/soak
+	.venv/bin/scdd hil five_bar --duration 600 --out out/soak --force
 
 clean:
 	rm -rf build out

@@ -75,7 +75,7 @@ int main(int argc, char **argv)
 {
     const char *table_file = NULL, *stats_file = "controller_stats.json";
     int i, rt_priority = 0, cpu = -1;
-    static char rt_note[256];
+    static char rt_note[512];
     for (i = 1; i + 1 < argc; i += 2) {
         if (!strcmp(argv[i], "--table")) table_file = argv[i + 1];
         else if (!strcmp(argv[i], "--dt")) dt = atof(argv[i + 1]);

@@ -51,7 +51,7 @@ static void rt_prefault_stack(void)
 
 static void rt_setup(int priority, int cpu, char *note, size_t n)
 {
-    char sched[96] = "SCHED_OTHER", pin[64] = "no CPU pinning", mem[64] = "memory locked";
+    char sched[160] = "SCHED_OTHER", pin[64] = "no CPU pinning", mem[64] = "memory locked";
     char idle[96] = "CPU idle states as they are";
     if (priority > 0) {
         /* as cyclictest: a 0 us latency request keeps the CPUs out of deep idle states (their

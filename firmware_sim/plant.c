@@ -109,7 +109,7 @@ int main(int argc, char **argv)
 {
     double rate = 1000.0, watchdog_ms = 20.0, max_seconds = 3600.0;
     int substeps = 10, k, s, i, rt_priority = 0, cpu = -1;
-    static char rt_note[256];
+    static char rt_note[512];
     const char *q0_file = NULL, *stats_file = "plant_stats.json";
     lcm_t *lcm;
     int64_t period, next, prev = 0, end_ns;

@@ -104,6 +104,16 @@ MALFORMED = [
      "actuation.delay", "must be >= 0"),
     ("home of the wrong length", lambda t: _mutate(t, "q = [2.101853128183469, 0.0,", "q = ["),
      "home.q", "list of 6 numbers"),
+    ("robot name a C keyword", lambda t: _mutate(t, 'name = "five_bar"', 'name = "int"'),
+     "robot.name", "is a C keyword"),
+    ("robot name too long", lambda t: _mutate(t, 'name = "five_bar"', f'name = "{"r" * 60}"'),
+     "robot.name", "at most 48"),
+    ("robot name reserved", lambda t: _mutate(t, 'name = "five_bar"', 'name = "__fb"'),
+     "robot.name", "reserved in C"),
+    ("joint name not an identifier", lambda t: _mutate(t, 'name = "th_a1"', 'name = "th-a1"'),
+     "chain[0].joint[0].name", "must be a C identifier"),
+    ("joint names equal after upper-casing", lambda t: _mutate(t, 'name = "th_p1"', 'name = "TH_A1"'),
+     "chain[0].joint[2].name", "compared upper-cased"),
 ]
 
 
@@ -257,3 +267,33 @@ def test_home_poses_are_away_from_singularities(capsys):
         print(f"{name}: cond(A_d) = {cond_d:.1f} ({nd} x {nd}), cond(J_ap) per chain = "
               f"{', '.join(f'{c:.1f}' for c in conds)}")
         assert cond_d < 1e3 and max(conds) < 1e3
+
+
+def test_prefix_is_checked_before_anything_is_written(tmp_path, capsys):
+    """--prefix becomes file names and symbols: a path separator or a non-identifier is refused
+    (nothing is written outside -o, or at all)."""
+    from scdd import codegen
+    from scdd.cli import main
+
+    for bad in ("../evil", "a/b", "int", "9lives", "x" * 60):
+        assert main(["gen", "five_bar", "-o", str(tmp_path / "g"), "--prefix", bad]) == 2
+        assert "--prefix" in capsys.readouterr().err
+        with pytest.raises(ValueError, match="prefix"):
+            codegen.generate(D.load("five_bar"), tmp_path / "g2", prefix=bad)
+    assert not (tmp_path / "g").exists() and not (tmp_path / "evil.h").exists() and not (tmp_path / "g2").exists()
+
+
+def test_simulate_step_count_at_int_max():
+    """n_steps = INT_MAX with a 2-row input table: refused, no signed overflow in the check."""
+    import numpy as np
+    import scdd
+
+    r = scdd.load("five_bar")
+    q, qd = r.assemble([2.1, 0, 0.98, 0])
+    fb = lambda a: r.ffi.from_buffer("double[]", a)  # noqa: E731
+    tau = np.zeros((2, r.n_ae))
+    oq, oqd = np.zeros((2, r.n_q)), np.zeros((2, r.n_v))
+    done = r.ffi.new("int *")
+    rc = r.lib.five_bar_simulate(r.params, r.options, 0, 0, 1e-5, 2**31 - 1, 1, fb(tau), 2, fb(q.copy()),
+                                 fb(qd.copy()), fb(oq), fb(oqd), r.data, done)
+    assert rc == scdd.robot.ERR_BAD_ARGUMENT and done[0] == 0

@@ -3,6 +3,8 @@ import csv
 import json
 import math
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -189,3 +191,119 @@ def test_real_time_scheduling_by_role(run5, tmp_path):
     assert "no CPU pinning" in m0["rt"]["plant"]
     with pytest.raises(hil.HilError, match="rt_priority"):
         hil.run("five_bar", duration=1.0, out=tmp_path, rt_priority=5)
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
+def test_stopped_launcher_stops_its_processes(tmp_path, sig):
+    """A signal to `scdd hil` stops logger, plant and controller (by their process group) and still
+    writes metrics.json for what ran; nothing is left running."""
+    import os
+    import signal as signal_
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "scdd", "hil", "five_bar", "--duration", "60", "--out", str(out)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t = time.monotonic()
+    while not (out / "plant.stderr").exists() or "plant:" not in (out / "plant.stderr").read_text():
+        assert time.monotonic() - t < 120 and p.poll() is None, p.communicate()
+        time.sleep(0.2)
+    time.sleep(1.0)
+    p.send_signal(getattr(signal_, sig))
+    _, err = p.communicate(timeout=60)
+    assert p.returncode != 0 and "stopped" in err and "Traceback" not in err, err
+    left = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True).stdout.split()
+    assert [x for x in left if int(x) != os.getpid()] == [], left
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["interrupted"] and m.get("ticks", 0) > 100
+
+
+def test_loop_arguments_are_checked(tmp_path):
+    for kw, what in ((dict(rate=20.0), "watchdog"), (dict(watchdog_ms=float("nan")), "watchdog"),
+                     (dict(watchdog_ms=1e30), "watchdog"), (dict(duration=-1.0), "duration"),
+                     (dict(duration=float("nan")), "duration")):
+        with pytest.raises(hil.HilError, match=what):
+            hil.run("five_bar", out=tmp_path / "x", quiet=True, **kw)
+    # an earlier run's log is not overwritten unless asked
+    (tmp_path / "y").mkdir()
+    (tmp_path / "y" / "run.lcmlog").write_bytes(b"earlier")
+    with pytest.raises(hil.HilError, match="--force"):
+        hil.run("five_bar", duration=1.0, out=tmp_path / "y", quiet=True)
+    assert (tmp_path / "y" / "run.lcmlog").read_bytes() == b"earlier"
+
+
+def test_corrupt_logs_are_errors_with_the_offset(run5, tmp_path):
+    """The log reader checks every event header against the file before using it: a huge length is
+    an error naming the byte offset (LCM's own reader crashed on it), one flipped sync byte costs one
+    event and is reported, corruption beyond 0.1% of the file is refused."""
+    from scdd import lcmlog
+    from scdd.measured import MeasuredDataError
+
+    out, _ = run5
+    good = (out / "run.lcmlog").read_bytes()
+    events, rep = lcmlog.read(out / "run.lcmlog")
+    assert rep.skipped_bytes == 0 and rep.events == len(events) > 1000
+    third = events[len(events) // 3].offset
+    # a data length of 2^31 in one header
+    bad = bytearray(good)
+    bad[third + 24:third + 28] = (2 ** 31).to_bytes(4, "big")
+    (tmp_path / "huge.lcmlog").write_bytes(bytes(bad))
+    ev2, rep2 = lcmlog.read(tmp_path / "huge.lcmlog")
+    assert rep2.first_bad_offset == third and len(ev2) == len(events) - 1
+    # one flipped byte in a sync word: one event skipped, reported, the rest read
+    bad = bytearray(good)
+    bad[third] ^= 0xFF
+    (tmp_path / "sync.lcmlog").write_bytes(bytes(bad))
+    ev3, rep3 = lcmlog.read(tmp_path / "sync.lcmlog")
+    assert len(ev3) == len(events) - 1 and rep3.skipped_regions == 1 and rep3.first_bad_offset == third
+    # a tenth of the sync words flipped: refused with the offset
+    bad = bytearray(good)
+    for e in events[1::10]:
+        bad[e.offset] ^= 0xFF
+    (tmp_path / "many.lcmlog").write_bytes(bytes(bad))
+    with pytest.raises(MeasuredDataError, match=f"first bad header at byte {events[1].offset}"):
+        lcmlog.read(tmp_path / "many.lcmlog")
+    # the command line says so and exits non-zero, for log2csv as for diagnose
+    import subprocess
+    import sys
+
+    for cmd in (["log2csv", str(tmp_path / "many.lcmlog"), "-o", str(tmp_path / "x.csv"), "--robot", "five_bar"],
+                ["diagnose", "five_bar", str(tmp_path / "many.lcmlog"), "--out", str(tmp_path / "d"), "--no-plots"]):
+        r = subprocess.run([sys.executable, "-m", "scdd", *cmd], capture_output=True, text=True)
+        assert r.returncode != 0 and "corrupt LCM log" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    # a log given as its own output is refused before anything is written
+    before = (tmp_path / "sync.lcmlog").read_bytes()
+    r = subprocess.run([sys.executable, "-m", "scdd", "log2csv", str(tmp_path / "sync.lcmlog"), "-o",
+                        str(tmp_path / "sync.lcmlog"), "--robot", "five_bar"], capture_output=True, text=True)
+    assert r.returncode == 2 and (tmp_path / "sync.lcmlog").read_bytes() == before
+
+
+def test_plant_without_the_privilege_runs_and_says_so(tmp_path):
+    """Run as an unprivileged user (setpriv), the plant's SCHED_FIFO request is refused: it runs
+    SCHED_OTHER and says why, on stdout and in its statistics (inside a private network namespace,
+    so its messages stay on that namespace's loopback)."""
+    import os
+    import shutil
+    import subprocess
+
+    if os.geteuid() != 0 or shutil.which("setpriv") is None:
+        pytest.skip("needs root to drop privileges with setpriv")
+    import tempfile
+
+    _, plant, _, _ = hil.build("five_bar")
+    # a folder the unprivileged user can write (pytest's are root's only)
+    shared = Path(tempfile.mkdtemp(prefix="scdd-unpriv-"))
+    os.chmod(shared, 0o777)
+    stats = shared / "stats.json"
+    script = ("ip link set lo up && ip route add 224.0.0.0/4 dev lo && "
+              f"setpriv --reuid=65534 --regid=65534 --clear-groups --inh-caps=-all {plant} --rate 1000 "
+              f"--rt-priority 80 --cpu -1 --max-seconds 0.5 --stats {stats}")
+    r = subprocess.run(["unshare", "--net", "--", "sh", "-c", script], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "plant: SCHED_FIFO 80 refused (Operation not permitted" in r.stdout, r.stdout
+    note = json.loads(stats.read_text())["rt"]
+    assert note.startswith("SCHED_FIFO 80 refused") and "SCHED_OTHER" in note
+    assert json.loads(stats.read_text())["ticks"] > 300  # it ran its half second
+    shutil.rmtree(shared)

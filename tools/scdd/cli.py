@@ -21,6 +21,11 @@ def _gen(a):
     except ValueError as e:
         print(f"scdd gen: --{e}", file=sys.stderr)
         return 2
+    if a.prefix is not None:
+        problem = _description.c_name_problem(a.prefix)
+        if problem:
+            print(f"scdd gen: --prefix {problem}", file=sys.stderr)
+            return 2
     m = codegen.generate(desc, a.out, prefix=a.prefix, standalone=a.standalone, methods=methods)
     print(f"scdd gen: {desc.source} -> {a.out} ({', '.join(m['sources'])} and {m['prefix']}.h; "
           f"CMakeLists.txt, Makefile, example/{m['prefix']}_example.c, test/{m['prefix']}_consistency.c)")
@@ -113,7 +118,7 @@ def _hil(a):
         inject.append(("kill_controller", a.kill_controller_at))
     try:
         hil.run(a.robot, duration=a.duration, out=a.out, rate=a.rate, trajectory=a.trajectory,
-                watchdog_ms=a.watchdog_ms, inject=inject, rt_priority=a.rt_priority, cpu=a.cpu)
+                watchdog_ms=a.watchdog_ms, inject=inject, rt_priority=a.rt_priority, cpu=a.cpu, force=a.force)
     except hil.HilError as e:
         print(f"scdd hil: {e}", file=sys.stderr)
         return 1
@@ -130,9 +135,14 @@ def _hilgen(a):
 def _log2csv(a):
     from . import hil
 
+    if Path(a.out).resolve() == Path(a.log).resolve():
+        print(f"scdd log2csv: the output {a.out} is the log itself: give another -o", file=sys.stderr)
+        return 2
+    from .measured import MeasuredDataError
+
     try:
         n = hil.log2csv(a.log, a.out, a.robot)
-    except hil.HilError as e:
+    except (hil.HilError, MeasuredDataError) as e:
         print(f"scdd log2csv: {e}", file=sys.stderr)
         return 1
     print(f"scdd log2csv: {n} states -> {a.out}")
@@ -276,6 +286,7 @@ def main(argv=None):
     h.add_argument("--rt-priority", type=int, default=80,
                    help="SCHED_FIFO priority of the plant (controller 10 below, logger 20 below), where permitted; "
                    "0: all SCHED_OTHER (default 80)")
+    h.add_argument("--force", action="store_true", help="replace the log of an earlier run in --out")
     h.add_argument("--cpu", type=int, default=None,
                    help="CPU of plant and controller (default: the last one; -1: no pinning)")
     h.set_defaults(fn=_hil)

@@ -696,6 +696,12 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     holds only their scratch. ``share_min``: chains of one structure share a kernel when there are at
     least this many of them. Returns the manifest (files, sizes, methods, operation counts)."""
     methods = check_methods(methods)
+    if prefix is not None:
+        from .description import c_name_problem
+
+        problem = c_name_problem(prefix)
+        if problem:
+            raise ValueError(f"prefix {problem}")
     P = prefix or desc.name
     U = P.upper()
     out = Path(outdir)

@@ -486,14 +486,35 @@ def _chain(ctx, d, fld):
     return Chain(name, bxyz, brpy, tip, tip_mass, joints)
 
 
+C_KEYWORDS = frozenset("""auto break case char const continue default do double else enum extern float for goto if
+inline int long register restrict return short signed sizeof static struct switch typedef union unsigned void
+volatile while _Bool _Complex _Imaginary _Alignas _Alignof _Atomic _Generic _Noreturn _Static_assert
+_Thread_local""".split())
+NAME_MAX = 48  # a prefix and the longest generated suffix stay well inside C's 63 significant characters
+
+
+def c_name_problem(name) -> str | None:
+    """Why ``name`` cannot be a prefix of generated C symbols and file names, or None."""
+    if not isinstance(name, str) or not name.isascii() or not name.isidentifier():
+        return f"must be a C identifier (ASCII letters, digits, '_', not starting with a digit), got {name!r}"
+    if name in C_KEYWORDS:
+        return f"{name!r} is a C keyword"
+    if len(name) > NAME_MAX:
+        return f"is {len(name)} characters long, at most {NAME_MAX} are allowed"
+    if name.startswith("__") or (name.startswith("_") and name[1:2].isupper()):
+        return f"{name!r} is reserved in C (leading double underscore or underscore and capital)"
+    return None
+
+
 def parse(data: dict, source: str = "<string>") -> Description:
     """Build a validated :class:`Description` from a parsed TOML document."""
     ctx = _Ctx(source)
     ctx.table(data, "", {"robot", "chain", "closure", "home", "platform", "actuation"}, ("robot", "chain", "closure"))
     robot = ctx.table(data["robot"], "robot", {"name", "summary", "gravity"}, ("name",))
     name = ctx.string(robot, "name", "robot")
-    if not name.isidentifier() or not name.isascii():
-        ctx.fail("robot.name", f"must be a C identifier (letters, digits, '_'), got {name!r}")
+    problem = c_name_problem(name)
+    if problem:
+        ctx.fail("robot.name", problem)
     gravity = ctx.vector(robot, "gravity", "robot", 3, (0, 0, -9.81))
     summary = robot.get("summary", "")
     chains_d = data["chain"]
@@ -508,9 +529,15 @@ def parse(data: dict, source: str = "<string>") -> Description:
     jseen = {}
     for k, c in enumerate(chains):
         for m, j in enumerate(c.joints):
-            if j.name in jseen:
-                ctx.fail(f"chain[{k}].joint[{m}].name", f"duplicate joint name {j.name!r}")
-            jseen[j.name] = (k, m)
+            # joint names become macros (<ROBOT>_J_<NAME>, <ROBOT>_IN_<NAME>): identifiers, unique
+            # also after upper-casing
+            problem = c_name_problem(j.name)
+            if problem:
+                ctx.fail(f"chain[{k}].joint[{m}].name", problem)
+            if j.name.upper() in jseen:
+                ctx.fail(f"chain[{k}].joint[{m}].name", f"duplicate joint name {j.name!r} (names are compared "
+                         f"upper-cased: they become the macros <ROBOT>_J_{j.name.upper()})")
+            jseen[j.name.upper()] = (k, m)
 
     cl = ctx.table(data["closure"], "closure", {"type", "chains", "plane"}, ("type", "chains"))
     ctype = ctx.string(cl, "type", "closure", CLOSURE_TYPES)

@@ -220,7 +220,8 @@ def default_cpu() -> int:
 
 
 def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, trajectory="reference",
-        watchdog_ms=20.0, inject=(), quiet=False, q0=None, sanitize=False, rt_priority=RT_PRIORITY, cpu=None):
+        watchdog_ms=20.0, inject=(), quiet=False, q0=None, sanitize=False, rt_priority=RT_PRIORITY, cpu=None,
+        force=False):
     """Run the loop; returns the metrics dict (also written to out/metrics.json). ``q0``: the
     plant's start configuration instead of the move's static equilibrium (fault injection).
     ``rt_priority``: SCHED_FIFO priority of the plant (controller 10 below, logger 20 below; 0: all
@@ -235,10 +236,20 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
         raise HilError("unshare and ip are needed for the private network namespace (scripts/setup.sh)")
     if not (0 < rate <= 10000):
         raise HilError(f"rate must be in (0, 10000] Hz, got {rate}")
+    if not (math.isfinite(duration) and duration > 0):
+        raise HilError(f"duration must be a positive number of seconds, got {duration}")
+    if not (math.isfinite(watchdog_ms) and 2000.0 / rate <= watchdog_ms <= 60000.0):
+        raise HilError(f"watchdog_ms must be at least two periods ({2000.0 / rate:g} ms at {rate:g} Hz) and at most "
+                       f"60000, got {watchdog_ms}: a watchdog shorter than the period trips on every tick")
     if duration * rate > (1 << 20) - 1000:
         raise HilError("duration x rate is limited to about 1e6 ticks (the plant's static statistics)")
     desc = _description.load(robot_name)
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise HilError(f"--out {out} is a file, not a folder")
+    if (out / "run.lcmlog").exists() and not force:
+        raise HilError(f"{out} holds the log of an earlier run (run.lcmlog): give another --out, or --force to "
+                       f"replace it")
     out.mkdir(parents=True, exist_ok=True)
     folder, plant, ctrl, pydir = build(robot_name, sanitize=sanitize)
     # two rows per tick: at the state's time (PD) and half a tick later (feedforward, see controller.c)
@@ -274,10 +285,18 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     env = dict(os.environ, PYTHONPATH=str(REPO / "tools") + os.pathsep + os.environ.get("PYTHONPATH", ""))
     if sanitize:  # a report ends the process with exit 23 and goes to its .stderr file (LCM's leaks are not ours)
         env.update(ASAN_OPTIONS="detect_leaks=0:exitcode=23", UBSAN_OPTIONS="halt_on_error=1:exitcode=23:print_stacktrace=1")
-    r = subprocess.run(["unshare", "--net", "--", sys.executable, "-m", "scdd.hil", "--inner", str(out / "hil_config.json")],
-                       capture_output=True, text=True, env=env, timeout=duration + 60)
-    if r.returncode != 0:
-        raise HilError(f"the loop failed (exit {r.returncode}):\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
+    rc, so, se, interrupted = _run_inner(out, env, duration + 60)
+    if interrupted:
+        # every child stopped; what ran is measured and kept
+        try:
+            metrics = _metrics(out, desc, rate, sub, pydir)
+        except Exception:  # noqa: BLE001 (a partial run may lack any part)
+            metrics = {}
+        metrics.update(interrupted=interrupted, rt=_rt_notes(out))
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=1, default=str))
+        raise HilError(f"the loop was stopped ({interrupted}); its processes are stopped, metrics.json has what ran")
+    if rc != 0:
+        raise HilError(f"the loop failed (exit {rc}):\n{so[-2000:]}\n{se[-2000:]}")
     metrics = _metrics(out, desc, rate, sub, pydir)
     metrics["tau_limit"] = tau_limit
     metrics["rt"] = _rt_notes(out)
@@ -290,6 +309,68 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
                   "rejected_commands", "watchdog_trips", "tracking_error_rms"):
             print(f"  {k:20s} {metrics[k]}")
     return metrics
+
+
+class _Stop(Exception):
+    pass
+
+
+def _run_inner(out, env, timeout):
+    """The namespace's launcher in a process group of its own, so that every exit path (a timeout,
+    SIGINT or SIGTERM to this process, an exception) stops logger, plant and controller too:
+    SIGTERM to the group (they write their statistics), SIGKILL to what is left after 5 s.
+    Returns (exit code, stdout, stderr, None or what stopped it)."""
+    def on_term(signum, frame):
+        raise _Stop(f"signal {signal.Signals(signum).name}")
+
+    old = signal.signal(signal.SIGTERM, on_term) if threading_main() else None
+    proc = subprocess.Popen(["unshare", "--net", "--", sys.executable, "-m", "scdd.hil", "--inner",
+                             str(out / "hil_config.json")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env, start_new_session=True)
+    reason = None
+    try:
+        so, se = proc.communicate(timeout=timeout)
+        return proc.returncode, so, se, None
+    except subprocess.TimeoutExpired:
+        reason = f"timeout after {timeout:g} s"
+    except KeyboardInterrupt:
+        reason = "SIGINT"
+    except _Stop as e:
+        reason = str(e)
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
+        if proc.poll() is None or reason is not None:
+            _stop_group(proc)
+    return proc.returncode, "", "", reason
+
+
+def threading_main() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def _stop_group(proc):
+    for sig, wait in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        t = time.monotonic()
+        while time.monotonic() - t < wait:
+            try:
+                os.killpg(proc.pid, 0)  # anyone left in the group?
+            except ProcessLookupError:
+                break
+            time.sleep(0.05)
+        else:
+            continue
+        break
+    try:
+        proc.communicate(timeout=5)
+    except (subprocess.TimeoutExpired, ValueError):
+        pass
 
 
 def _rt_logger(pid, priority):
@@ -421,13 +502,14 @@ def _inner(cfg_path):
 
 def read_log(path, robot_name, pydir):
     """(states, commands): the messages of a run's log, decoded, in log order."""
-    import lcm
+    from . import lcmlog
 
     sys.path.insert(0, str(pydir))
     st_cls = getattr(__import__(f"scdd_msgs.{robot_name}_state", fromlist=["x"]), f"{robot_name}_state")
     cm_cls = getattr(__import__(f"scdd_msgs.{robot_name}_command", fromlist=["x"]), f"{robot_name}_command")
     states, commands, bad = [], [], 0
-    for ev in lcm.EventLog(str(path), "r"):
+    events, _ = lcmlog.read(path)  # every header checked before it is used (LCM's reader trusts them)
+    for ev in events:
         try:
             if ev.channel == CHANNEL_STATE:
                 states.append(st_cls.decode(ev.data))
@@ -512,7 +594,10 @@ def log2csv(log, out_csv, robot_name=None):
         robot_name = json.loads(cfgp.read_text())["robot"]
     desc = _description.load(robot_name)
     _, _, _, pydir = build(robot_name)
-    states, _, _ = read_log(log, desc.name, pydir)
+    states, commands, bad = read_log(log, desc.name, pydir)
+    if not states:
+        raise HilError(f"{log}: no state of {desc.name} in the log ({len(commands)} commands, {bad} messages that do "
+                       f"not decode as {desc.name}'s: a log of another robot, or not of scdd hil?)")
     na = len(desc.idx_a)
     dims = "xyz" if desc.platform is not None or desc.closure.type != "point2d" else "xy"
     with open(out_csv, "w", newline="") as f:
