@@ -1,6 +1,6 @@
 # scdd's CMake package: the core libraries and scdd_add_robot.
 #   find_package(scdd REQUIRED)            (CMAKE_PREFIX_PATH = the install prefix)
-#   scdd_add_robot(my_robot robots/my_robot.toml [FLOAT] [PREFIX name])
+#   scdd_add_robot(my_robot robots/my_robot.toml [FLOAT] [PREFIX name] [METHODS scdd lda ...])
 #   target_link_libraries(firmware PRIVATE my_robot)
 # Targets: scdd::double, scdd::float (the core in each precision), scdd::scdd (= scdd::double).
 include("${CMAKE_CURRENT_LIST_DIR}/scddTargets.cmake")
@@ -13,14 +13,21 @@ get_filename_component(SCDD_DATA_DIR "${CMAKE_CURRENT_LIST_DIR}/../../../share/s
 set(SCDD_PYTHON_EXECUTABLE "" CACHE FILEPATH
     "a Python 3.11+ with numpy that runs the scdd generator (default: the one find_package(Python3) finds)")
 
-# scdd_add_robot(<target> <description.toml> [FLOAT] [PREFIX name]): generates the robot's C at
-# build time (again when the description changes) into the build tree and adds the static library
-# <target>, linked to the core in the chosen precision. PREFIX: the symbol prefix (default: <target>).
+# scdd_add_robot(<target> <description.toml> [FLOAT] [PREFIX name] [METHODS m ...]): generates the
+# robot's C at build time (again when the description changes) into the build tree and adds the
+# static library <target>, linked to the core in the chosen precision. PREFIX: the symbol prefix
+# (default: <target>); METHODS: the direct-dynamics methods to carry (scdd, paper, lda, kkt;
+# default all), as scdd gen --methods.
 function(scdd_add_robot target description)
-  cmake_parse_arguments(ARG "FLOAT" "PREFIX" "" ${ARGN})
+  cmake_parse_arguments(ARG "FLOAT" "PREFIX" "METHODS" ${ARGN})
   if(ARG_UNPARSED_ARGUMENTS)
     message(FATAL_ERROR "scdd_add_robot(${target}): unknown arguments ${ARG_UNPARSED_ARGUMENTS} "
-                        "(allowed: FLOAT, PREFIX name)")
+                        "(allowed: FLOAT, PREFIX name, METHODS m ...)")
+  endif()
+  set(methods_arg)
+  if(ARG_METHODS)
+    string(REPLACE ";" "," methods "${ARG_METHODS}")
+    set(methods_arg --methods ${methods})
   endif()
   set(prefix ${target})
   if(ARG_PREFIX)
@@ -40,7 +47,7 @@ function(scdd_add_robot target description)
   add_custom_command(
     OUTPUT ${srcs} "${out}/${prefix}.h" "${out}/${prefix}_kernels.h"
     COMMAND ${CMAKE_COMMAND} -E env "PYTHONPATH=${SCDD_DATA_DIR}/tools"
-            "${python}" -m scdd gen "${desc}" -o "${out}" --prefix ${prefix}
+            "${python}" -m scdd gen "${desc}" -o "${out}" --prefix ${prefix} ${methods_arg}
     DEPENDS "${desc}"
     COMMENT "scdd gen ${description} (${target})")
   add_library(${target} STATIC ${srcs})

@@ -122,13 +122,16 @@ def test_installed_package_from_another_project(tmp_path):
     (proj / "main.c").write_text(MAIN)
     (proj / "CMakeLists.txt").write_text(
         "cmake_minimum_required(VERSION 3.16)\nproject(user C)\nfind_package(scdd REQUIRED)\n"
-        f"scdd_add_robot(five_bar {REPO / 'robots' / 'five_bar.toml'})\n"
-        f"scdd_add_robot(triglide {REPO / 'robots' / 'triglide.toml'})\n"
+        f"scdd_add_robot(five_bar {REPO / 'robots' / 'five_bar.toml'} METHODS scdd kkt)\n"
+        f"scdd_add_robot(triglide {REPO / 'robots' / 'triglide.toml'} METHODS scdd lda)\n"
         "add_executable(user main.c)\ntarget_link_libraries(user PRIVATE five_bar triglide)\n")
     _run(["cmake", "-S", str(proj), "-B", str(proj / "b"), f"-DCMAKE_PREFIX_PATH={prefix}",
           f"-DSCDD_PYTHON_EXECUTABLE={sys.executable}"])
     _run(["cmake", "--build", str(proj / "b"), "-j2"])
     assert "two robots: ok" in _run([str(proj / "b" / "user")])
+    # METHODS reached the generator: the five_bar carries no L-D'A
+    h = (proj / "b" / "scdd_gen" / "five_bar" / "five_bar.h").read_text()
+    assert "#define FIVE_BAR_HAS_LDA 0" in h and "#define FIVE_BAR_HAS_KKT 1" in h
 
 
 def test_api_is_typed_and_names_the_slots(folders):
