@@ -239,6 +239,24 @@ def _longrun(a):
         Path(a.out).write_text(json.dumps(res, indent=1))
 
 
+def _number(kind, low, strict):
+    """An argparse type: a finite number (int or float) above ``low`` (or at least ``low``)."""
+    def conv(text):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a{'n integer' if kind is int else ' number'}: {text!r}") from None
+        if not math.isfinite(v) or (v <= low if strict else v < low):
+            raise argparse.ArgumentTypeError(f"must be a finite number {'>' if strict else '>='} {low:g}, got {text!r}")
+        return v
+    conv.__name__ = kind.__name__
+    return conv
+
+
+_pos_float, _nonneg_float = _number(float, 0.0, True), _number(float, 0.0, False)
+_pos_int, _nonneg_int = _number(int, 0, True), _number(int, 0, False)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="scdd", description="real-time dynamics of elastic parallel robots")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -256,12 +274,12 @@ def main(argv=None):
     r = sub.add_parser("reproduce", help="the chapter's verification move (Figs. 2-4)")
     r.add_argument("robot", nargs="?", default="five_bar")
     r.add_argument("--out", default="out/five_bar")
-    r.add_argument("--step", type=float, default=None, help="RK4 step, s (default: the robot's, see scdd/reproduce.py)")
+    r.add_argument("--step", type=_pos_float, default=None, help="RK4 step, s (default: the robot's, see scdd/reproduce.py)")
     r.set_defaults(fn=_reproduce)
     t = sub.add_parser("timing", help="quick ns per call of each direct-dynamics method")
     t.add_argument("robot", nargs="?", default="five_bar")
-    t.add_argument("--sweeps", type=int, default=0, help="chapter loop sweeps k")
-    t.add_argument("--calls", type=int, default=20000)
+    t.add_argument("--sweeps", type=_nonneg_int, default=0, help="chapter loop sweeps k")
+    t.add_argument("--calls", type=_pos_int, default=20000, help="calls per method")
     t.set_defaults(fn=_timing)
     e = sub.add_parser("embedded", help="Cortex-M4F code size, stack use and rule checks")
     e.add_argument("robot", nargs="?", default="five_bar")
@@ -277,12 +295,12 @@ def main(argv=None):
     x.set_defaults(fn=_complexity)
     h = sub.add_parser("hil", help="the simulated real-time loop: plant and controller over LCM")
     h.add_argument("robot", nargs="?", default="five_bar")
-    h.add_argument("--duration", type=float, default=5.0, help="s")
+    h.add_argument("--duration", type=_pos_float, default=5.0, help="s")
     h.add_argument("--out", default="out/hil")
-    h.add_argument("--rate", type=float, default=1000.0, help="plant and controller rate, Hz (up to 10000)")
+    h.add_argument("--rate", type=_pos_float, default=1000.0, help="plant and controller rate, Hz (up to 10000)")
     h.add_argument("--trajectory", default="reference", choices=["reference", "sines"])
-    h.add_argument("--watchdog-ms", type=float, default=20.0, help="command age that trips safe mode")
-    h.add_argument("--kill-controller-at", type=float, default=None, help="fault injection, s")
+    h.add_argument("--watchdog-ms", type=_pos_float, default=20.0, help="command age that trips safe mode")
+    h.add_argument("--kill-controller-at", type=_nonneg_float, default=None, help="fault injection, s")
     h.add_argument("--rt-priority", type=int, default=80,
                    help="SCHED_FIFO priority of the plant (controller 10 below, logger 20 below), where permitted; "
                    "0: all SCHED_OTHER (default 80)")
@@ -302,7 +320,7 @@ def main(argv=None):
     ex = sub.add_parser("export", help="the robot for a peer: MuJoCo XML")
     ex.add_argument("robot")
     ex.add_argument("--mjcf", required=True, help="output file")
-    ex.add_argument("--n-ek", type=int, default=1)
+    ex.add_argument("--n-ek", type=_pos_int, default=1, help="elastic coordinates per chain")
     ex.set_defaults(fn=_export)
     b = sub.add_parser("bench", help="ns, heap calls and instructions per call: the generated methods against "
                        "Pinocchio and MuJoCo, and Cortex-M4F figures (writes docs/benchmarks.md and .json)")
@@ -310,7 +328,7 @@ def main(argv=None):
     b.add_argument("--json", help="also write the figures as JSON to this file")
     b.add_argument("--cases", help="ROBOT:N_EK,... instead of the default set (e.g. five_bar:1,hexa:1)")
     b.add_argument("--no-embedded", action="store_true", help="leave out the Cortex-M4F figures")
-    b.add_argument("--calls", type=int, default=20000)
+    b.add_argument("--calls", type=_pos_int, default=20000, help="calls per timing run")
     b.set_defaults(fn=_bench)
     dg = sub.add_parser("diagnose", help="what the model gets wrong on measured data, the cause, the extended model "
                         "and the gain on held-out data")
@@ -325,8 +343,8 @@ def main(argv=None):
                     "actuator_gain, torque_delay, gravity_tilt")
     sy.add_argument("--param", action="append", help="NAME=VALUE[,VALUE...] of the effect (else drawn at random)")
     sy.add_argument("--seed", type=int, default=0)
-    sy.add_argument("--duration", type=float, default=8.0, help="s")
-    sy.add_argument("--noise-scale", type=float, default=1.0, help="multiplies every sensor noise")
+    sy.add_argument("--duration", type=_pos_float, default=8.0, help="s")
+    sy.add_argument("--noise-scale", type=_nonneg_float, default=1.0, help="multiplies every sensor noise")
     sy.add_argument("-o", "--out", required=True, help="CSV file (the truth goes to FILE.truth.json)")
     sy.set_defaults(fn=_synth)
     fz = sub.add_parser("fuzz", help="sanitizer builds and fuzzing: descriptions, loop messages, dynamics entries")
@@ -336,7 +354,7 @@ def main(argv=None):
     fz.set_defaults(fn=_fuzz)
     lr = sub.add_parser("longrun", help="closure error and energy over many RK4 steps with Baumgarte")
     lr.add_argument("--robots", default="five_bar,hexa")
-    lr.add_argument("--steps", type=int, default=10_000_000)
+    lr.add_argument("--steps", type=_pos_int, default=10_000_000, help="RK4 steps per robot")
     lr.add_argument("--out", help="JSON file")
     lr.set_defaults(fn=_longrun)
     fl = sub.add_parser("float", help="the float build against double: stabilization candidates, long runs, "
@@ -348,11 +366,20 @@ def main(argv=None):
     c.add_argument("robot")
     c.set_defaults(fn=_check)
     a = ap.parse_args(argv)
+    from .robot import ScddError
+
     try:
         rc = a.fn(a)
     except _description.DescriptionError as e:
         print(f"scdd: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # an output or input path of the wrong kind, missing, not permitted, too long
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        print(f"scdd {a.cmd}: {where}{e.strerror or e}", file=sys.stderr)
+        return 2
+    except ScddError as e:  # the dynamics refused a state the inputs led to
+        print(f"scdd {a.cmd}: {e}", file=sys.stderr)
+        return 1
     except ValueError as e:  # malformed measured data, unknown effect or parameter
         from .measured import MeasuredDataError
         from .diagnose import DiagnoseError

@@ -490,6 +490,9 @@ C_KEYWORDS = frozenset("""auto break case char const continue default do double 
 inline int long register restrict return short signed sizeof static struct switch typedef union unsigned void
 volatile while _Bool _Complex _Imaginary _Alignas _Alignof _Atomic _Generic _Noreturn _Static_assert
 _Thread_local""".split())
+MAX_FILE_BYTES = 1 << 20  # a description is text of a few kB; refused before any work above this
+MAX_CHAINS = 64
+MAX_JOINTS_PER_CHAIN = 64
 NAME_MAX = 48  # a prefix and the longest generated suffix stay well inside C's 63 significant characters
 
 
@@ -520,6 +523,12 @@ def parse(data: dict, source: str = "<string>") -> Description:
     chains_d = data["chain"]
     if not isinstance(chains_d, list) or len(chains_d) < 2:
         ctx.fail("chain", "must be an array of at least two chains ([[chain]]): a parallel robot closes loops")
+    if len(chains_d) > MAX_CHAINS:
+        ctx.fail("chain", f"{len(chains_d)} chains: at most {MAX_CHAINS} are allowed")
+    for k, c in enumerate(chains_d):
+        js = c.get("joint") if isinstance(c, dict) else None
+        if isinstance(js, list) and len(js) > MAX_JOINTS_PER_CHAIN:
+            ctx.fail(f"chain[{k}].joint", f"{len(js)} joints: at most {MAX_JOINTS_PER_CHAIN} per chain are allowed")
     chains = tuple(_chain(ctx, c, f"chain[{k}]") for k, c in enumerate(chains_d))
     seen = {}
     for k, c in enumerate(chains):
@@ -634,6 +643,12 @@ def load(robot) -> Description:
     """Load and validate a description by name or path."""
     path = resolve(robot)
     try:
+        size = path.stat().st_size
+    except OSError as e:
+        raise DescriptionError(f"{path}: cannot read: {e.strerror}") from None
+    if size > MAX_FILE_BYTES:
+        raise DescriptionError(f"{path}: {size} bytes: a robot description is at most {MAX_FILE_BYTES} bytes")
+    try:
         text = path.read_bytes().decode("utf-8")
     except UnicodeDecodeError as e:
         raise DescriptionError(f"{path}: not valid TOML: not UTF-8 text at byte {e.start}") from None
@@ -643,4 +658,9 @@ def load(robot) -> Description:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise DescriptionError(f"{path}: not valid TOML: {e}") from None
-    return parse(data, str(path))
+    except RecursionError:
+        raise DescriptionError(f"{path}: not valid TOML for a description: arrays or tables nested too deeply") from None
+    try:
+        return parse(data, str(path))
+    except (OverflowError, RecursionError) as e:
+        raise DescriptionError(f"{path}: a number or a nesting beyond what a description can hold ({e})") from None

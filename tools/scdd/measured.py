@@ -97,8 +97,14 @@ def read_csv(path, desc) -> Measured:
     path = Path(path)
     if not path.is_file():
         raise MeasuredDataError(f"{path}: no such file")
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
+    try:
+        # utf-8-sig: a byte-order mark (spreadsheet exports) is not part of the first column's name
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            rows = list(csv.reader(f))
+    except UnicodeDecodeError as e:
+        raise MeasuredDataError(f"{path}: not UTF-8 text (byte {e.start}): save the CSV as UTF-8") from None
+    except OSError as e:
+        raise MeasuredDataError(f"{path}: cannot read: {e.strerror}") from None
     if not rows:
         raise MeasuredDataError(f"{path}: empty file (needs a header row and data)")
     head = [h.strip() for h in rows[0]]

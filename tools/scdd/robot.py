@@ -199,6 +199,8 @@ class Robot:
         qd, qdb = self._buf(qd, self.n_v, "qd")
         tau, tb = self._tau(tau)
         if sweeps is not None:
+            if int(sweeps) != sweeps or not 0 <= sweeps <= 10_000:
+                raise ValueError(f"sweeps (extra sweeps of the chapter loop) must be an integer in 0..10000, got {sweeps!r}")
             self.options.paper_sweeps = int(sweeps)
         if guess is not None:
             if "scdd_paper" not in self.methods:
@@ -324,6 +326,10 @@ class Robot:
 
     # ---- per-chain kernels (chain-local coordinates) ----
     def chain(self, i, kernel, q, qd=None, qdd=None):
+        """Chain i's kernel ("dynamics", "kinematics", "rnea", "coriolis", "energy") in its own
+        coordinates (q, qd, qdd of the chain's n_i joints)."""
+        if not (isinstance(i, (int, np.integer)) and 0 <= i < len(self.desc.chains)):
+            raise ValueError(f"chain index must be in 0..{len(self.desc.chains) - 1}, got {i!r}")
         n = len(self.desc.chains[i].joints)
         f = self._fn(f"chain{i}_{kernel}")
         qb = self._buf(q, n, "q")[1]

@@ -72,6 +72,17 @@ def draw_params(desc, effect, rng, given=None):
         raise ValueError(f"unknown effect {effect!r}; allowed: {', '.join(EFFECTS)}")
     if given:
         raise ValueError(f"effect {effect!r} has no parameter(s) {', '.join(given)}")
+    # what the physics allows: finite values, masses and friction >= 0, factors and gains > 0
+    bounds = {"coulomb": (0.0, False), "viscous": (0.0, False), "mass": (0.0, False), "delay": (0.0, False),
+              "factor": (0.0, True), "gain": (0.0, True)}
+    for name, v in p.items():
+        vals = np.atleast_1d(np.asarray(v, dtype=float))
+        if not np.isfinite(vals).all():
+            raise ValueError(f"--param {name}: must be finite, got {v!r}")
+        if name in bounds:
+            lo, strict = bounds[name]
+            if (vals <= lo).any() if strict else (vals < lo).any():
+                raise ValueError(f"--param {name}: must be {'>' if strict else '>='} {lo:g}, got {v!r}")
     return p
 
 

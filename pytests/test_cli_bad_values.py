@@ -1,0 +1,81 @@
+"""Every subcommand's numeric and path options with bad values, table-driven: each gives a message
+and a non-zero exit, never a traceback and never exit 0; the same for descriptions that are too
+large or too deep and for CSV files in another encoding."""
+import subprocess
+import sys
+
+import pytest
+
+import scdd
+from scdd.build import REPO
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bad")
+    (d / "latin1.csv").write_bytes("t,tau_1\n0,1\n".encode("latin-1") + "\xe9".encode("latin-1"))
+    fb = (REPO / "robots" / "five_bar.toml").read_text()
+    (d / "huge_number.toml").write_text(fb.replace("gravity = [0.0, 0.0, -9.81]", "gravity = [0.0, 0.0, -" + "9" * 400 + "]"))
+    (d / "nested.toml").write_text("a = " + "[" * 5000 + "]" * 5000 + "\n")
+    chains = "".join(fb[fb.index("[[chain]]"):fb.index("[closure]")] for _ in range(70))
+    (d / "many_chains.toml").write_text(fb[:fb.index("[[chain]]")] + chains.replace('name = "left"', 'name = "c"')
+                                        + fb[fb.index("[closure]"):])
+    (d / "big.toml").write_text(fb + "#" * (1 << 20) + "\n")
+    (d / "a_dir").mkdir()
+    (d / "a_file").write_text("x")
+    return d
+
+
+CASES = [
+    ("synth", ["five_bar", "--effect", "payload", "--duration", "-1", "-o", "{d}/s.csv"], "--duration"),
+    ("synth", ["five_bar", "--effect", "payload", "--duration", "nan", "-o", "{d}/s.csv"], "--duration"),
+    ("synth", ["five_bar", "--effect", "payload", "--noise-scale", "-2", "-o", "{d}/s.csv"], "--noise-scale"),
+    ("synth", ["five_bar", "--effect", "payload", "--param", "mass=-5", "-o", "{d}/s.csv"], "mass"),
+    ("synth", ["five_bar", "--effect", "actuator_gain", "--param", "gain=0", "-o", "{d}/s.csv"], "gain"),
+    ("synth", ["five_bar", "--effect", "stiffness", "--param", "factor=0", "-o", "{d}/s.csv"], "factor"),
+    ("synth", ["five_bar", "--effect", "torque_delay", "--param", "delay=-0.01", "-o", "{d}/s.csv"], "delay"),
+    ("synth", ["five_bar", "--effect", "payload", "--param", "mass=nan", "-o", "{d}/s.csv"], "finite"),
+    ("synth", ["five_bar", "--effect", "payload", "-o", "{d}/a_dir"], "Is a directory"),
+    ("reproduce", ["five_bar", "--step", "-1", "--out", "{d}/r"], "--step"),
+    ("reproduce", ["five_bar", "--step", "nan", "--out", "{d}/r"], "--step"),
+    ("reproduce", ["five_bar", "--out", "{d}/a_file"], "File exists"),
+    ("hil", ["five_bar", "--duration", "-1", "--out", "{d}/h"], "--duration"),
+    ("hil", ["five_bar", "--rate", "0", "--out", "{d}/h"], "--rate"),
+    ("hil", ["five_bar", "--watchdog-ms", "nan", "--out", "{d}/h"], "--watchdog-ms"),
+    ("hil", ["five_bar", "--rate", "20", "--out", "{d}/h"], "watchdog"),
+    ("hil", ["five_bar", "--rt-priority", "5", "--out", "{d}/h"], "rt_priority"),
+    ("hil", ["five_bar", "--out", "{d}/a_file"], "is a file"),
+    ("timing", ["five_bar", "--calls", "-5"], "--calls"),
+    ("timing", ["five_bar", "--sweeps", "-1"], "--sweeps"),
+    ("export", ["five_bar", "--mjcf", "/nonexistent/x.xml"], "No such file"),
+    ("export", ["five_bar", "--mjcf", "{d}/a_dir"], "Is a directory"),
+    ("export", ["five_bar", "--mjcf", "{d}/x.xml", "--n-ek", "0"], "--n-ek"),
+    ("gen", ["five_bar", "-o", "{d}/a_file"], "File exists"),
+    ("gen", ["five_bar", "-o", "{d}/g", "--methods", "foo"], "methods"),
+    ("longrun", ["--steps", "0"], "--steps"),
+    ("bench", ["--calls", "0"], "--calls"),
+    ("embedded", ["five_bar", "--timeout", "nan"], "--timeout"),
+    ("diagnose", ["five_bar", "{d}/latin1.csv", "--out", "{d}/dg"], "not UTF-8"),
+    ("check", ["{d}/huge_number.toml"], "huge_number.toml"),
+    ("check", ["{d}/nested.toml"], "nested too deeply"),
+    ("check", ["{d}/many_chains.toml"], "at most 64"),
+    ("check", ["{d}/big.toml"], "at most"),
+]
+
+
+@pytest.mark.parametrize("cmd,args,says", CASES, ids=[f"{c[0]}-{i}" for i, c in enumerate(CASES)])
+def test_bad_value_is_a_message_and_a_nonzero_exit(files, cmd, args, says):
+    argv = [a.format(d=files) for a in args]
+    r = subprocess.run([sys.executable, "-m", "scdd", cmd, *argv], capture_output=True, text=True, timeout=300)
+    assert r.returncode != 0, r.stdout[-500:]
+    assert "Traceback" not in r.stderr, r.stderr[-2000:]
+    assert says in r.stderr, r.stderr[-1000:]
+
+
+def test_python_api_bad_counts():
+    r = scdd.load("five_bar")
+    q, qd = r.assemble([2.1, 0, 0.98, 0])
+    with pytest.raises(ValueError, match="sweeps"):
+        r.forward(q, qd, [0.1, 0.0], method="scdd_paper", sweeps=2**40)
+    with pytest.raises(ValueError, match="chain index"):
+        r.chain(5, "kinematics", q[:3])
