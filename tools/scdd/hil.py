@@ -192,11 +192,19 @@ def trajectory_table(robot_name, duration, rate, kind="reference"):
     if kind == "reference":
         X, Xd, Xdd = line(pA, pE, mv["T"], t)
     elif kind == "sines":
+        # sines about the middle of the move, faded in over the first 0.5 s (a quintic ramp), so
+        # that the move starts at rest: the plant starts from a static equilibrium, which a robot
+        # with no gravity in its plane (the FIVE-BAR) has only for zero inputs
+        from .trajectory import quintic
+
         amp = (pE - pA) / 4
         f = np.array([1.3, 1.9, 2.3][:len(pA)])
-        X = (pA + pE) / 2 + amp * np.sin(2 * np.pi * np.outer(t, f))
-        Xd = amp * 2 * np.pi * f * np.cos(2 * np.pi * np.outer(t, f))
-        Xdd = -amp * (2 * np.pi * f) ** 2 * np.sin(2 * np.pi * np.outer(t, f))
+        w = 2 * np.pi * f
+        sn, cs = np.sin(np.outer(t, w)), np.cos(np.outer(t, w))
+        r, rd, rdd = (v[:, None] for v in quintic(t, 0.5))
+        X = (pA + pE) / 2 + amp * r * sn
+        Xd = amp * (rd * sn + r * w * cs)
+        Xdd = amp * (rdd * sn + 2 * rd * w * cs - r * w ** 2 * sn)
     else:
         raise ValueError(f"trajectory must be 'reference' or 'sines', got {kind!r}")
     q = rigid.home.copy()
@@ -430,9 +438,7 @@ def _inner(cfg_path):
     if events:
         import lcm
 
-        sys.path.insert(0, cfg["pydir"])
-        mod = __import__(f"scdd_msgs.{cfg['robot']}_command", fromlist=["x"])
-        msg_cls = getattr(mod, f"{cfg['robot']}_command")
+        msg_cls = _msg_class(cfg["pydir"], cfg["robot"], "command")
         lc = lcm.LCM()
         if any(k == "replay" for k, _ in events):  # keep a real command to send again later
             lc.subscribe(cfg["channel_command"], lambda ch, data: captured.append(data) if len(captured) < 50 else None)
@@ -500,13 +506,28 @@ def _inner(cfg_path):
     return 0
 
 
+def _msg_class(pydir, robot_name, kind):
+    """The lcm-gen Python class of a robot's message: every robot's types are a package scdd_msgs
+    in its own build folder, so a package imported from another robot's folder is dropped first."""
+    import importlib
+
+    pydir = str(pydir)
+    pkg = sys.modules.get("scdd_msgs")
+    if pkg is not None and not any(str(p).startswith(pydir) for p in getattr(pkg, "__path__", [])):
+        for name in [m for m in sys.modules if m == "scdd_msgs" or m.startswith("scdd_msgs.")]:
+            del sys.modules[name]
+    if pydir in sys.path:
+        sys.path.remove(pydir)
+    sys.path.insert(0, pydir)
+    importlib.invalidate_caches()
+    return getattr(importlib.import_module(f"scdd_msgs.{robot_name}_{kind}"), f"{robot_name}_{kind}")
+
+
 def read_log(path, robot_name, pydir):
     """(states, commands): the messages of a run's log, decoded, in log order."""
     from . import lcmlog
 
-    sys.path.insert(0, str(pydir))
-    st_cls = getattr(__import__(f"scdd_msgs.{robot_name}_state", fromlist=["x"]), f"{robot_name}_state")
-    cm_cls = getattr(__import__(f"scdd_msgs.{robot_name}_command", fromlist=["x"]), f"{robot_name}_command")
+    st_cls, cm_cls = (_msg_class(pydir, robot_name, kind) for kind in ("state", "command"))
     states, commands, bad = [], [], 0
     events, _ = lcmlog.read(path)  # every header checked before it is used (LCM's reader trusts them)
     for ev in events:
