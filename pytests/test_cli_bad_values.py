@@ -21,6 +21,30 @@ def files(tmp_path_factory):
     (d / "many_chains.toml").write_text(fb[:fb.index("[[chain]]")] + chains.replace('name = "left"', 'name = "c"')
                                         + fb[fb.index("[closure]"):])
     (d / "big.toml").write_text(fb + "#" * (1 << 20) + "\n")
+    # measured data: a valid nominal dataset, then the same with no motion, a scaled command, t in ms
+    subprocess.run([sys.executable, "-m", "scdd", "synth", "five_bar", "--effect", "none", "--duration", "3",
+                    "-o", str(d / "ok.csv")], check=True, capture_output=True)
+    import numpy as np
+
+    head = (d / "ok.csv").read_text().splitlines()[0].split(",")
+    data = np.loadtxt(d / "ok.csv", delimiter=",", skiprows=1)
+
+    def write(name, arr):
+        np.savetxt(d / name, arr, delimiter=",", header=",".join(head), comments="", fmt="%.17g")
+
+    frozen = data.copy()
+    for k, h in enumerate(head):
+        if h.startswith("q_"):
+            frozen[:, k] = frozen[0, k]
+        if h.startswith("tau_"):
+            frozen[:, k] = 0.0
+    write("frozen.csv", frozen)
+    scaled = data.copy()
+    scaled[:, head.index("tau_1")] *= 1e300
+    write("scaled.csv", scaled)
+    ms = data.copy()
+    ms[:, 0] *= 1000.0
+    write("ms.csv", ms)
     (d / "a_dir").mkdir()
     (d / "a_file").write_text("x")
     return d
@@ -56,6 +80,9 @@ CASES = [
     ("bench", ["--calls", "0"], "--calls"),
     ("embedded", ["five_bar", "--timeout", "nan"], "--timeout"),
     ("diagnose", ["five_bar", "{d}/latin1.csv", "--out", "{d}/dg"], "not UTF-8"),
+    ("diagnose", ["five_bar", "{d}/frozen.csv", "--out", "{d}/dg"], "do not move"),
+    ("diagnose", ["five_bar", "{d}/scaled.csv", "--out", "{d}/dg"], "scaling error"),
+    ("diagnose", ["five_bar", "{d}/ms.csv", "--out", "{d}/dg"], "is t in seconds"),
     ("check", ["{d}/huge_number.toml"], "huge_number.toml"),
     ("check", ["{d}/nested.toml"], "nested too deeply"),
     ("check", ["{d}/many_chains.toml"], "at most 64"),

@@ -18,6 +18,11 @@ MIN_DURATION = 2.0  # s: shorter data cannot separate effects that act at motion
 MIN_SAMPLES = 200
 
 
+MIN_RATE = 100.0  # Hz: the Savitzky-Golay filters span 11 ms
+MAX_ABS_VALUE = 1e6  # no torque (N m), angle (rad), position (m) or force (N) of a robot is beyond this
+MIN_MOTION = 1e-4  # rad or m, peak to peak of the most moving actuated joint: 25 encoder steps at 20 bit
+
+
 class MeasuredDataError(ValueError):
     """Malformed measured data; the message names the file and what is wrong."""
 
@@ -86,6 +91,22 @@ def from_columns(cols: dict, desc, source="<data>") -> Measured:
                                 f"{k + 2}, median {med!r} s (1% allowed); resample first")
     if t[-1] - t[0] < MIN_DURATION:
         raise MeasuredDataError(f"{source}: {t[-1] - t[0]:.3g} s of data; at least {MIN_DURATION} s are needed")
+    if 1.0 / med < MIN_RATE:
+        raise MeasuredDataError(f"{source}: sampled at {1.0 / med:.3g} Hz; the diagnosis needs at least {MIN_RATE:g} Hz "
+                                "(its filters span about 11 ms; is t in seconds?)")
+    for name, c in cols.items():
+        if name == "t":
+            continue
+        c = np.asarray(c, float)
+        k = int(np.argmax(np.abs(c)))
+        if abs(c[k]) > MAX_ABS_VALUE:
+            raise MeasuredDataError(f"{source}: column {name!r} is {c[k]!r} in data row {k + 1}: beyond "
+                                    f"{MAX_ABS_VALUE:g}, no robot's torque, angle or force: a unit or scaling error?")
+    moves = [float(np.ptp(np.asarray(cols[f"q_{k + 1}"], float))) for k in range(n_a)]
+    if max(moves) < MIN_MOTION:
+        raise MeasuredDataError(f"{source}: the actuated joints do not move (peak-to-peak at most {max(moves):.3g} rad "
+                                f"or m, below {MIN_MOTION:g}): a diagnosis needs motion that excites the model "
+                                "(a move or the excitation of `scdd synth`)")
     tau = np.column_stack([np.asarray(cols[f"tau_{k + 1}"], float) for k in range(n_a)])
     q = np.column_stack([np.asarray(cols[f"q_{k + 1}"], float) for k in range(n_a)])
     ee = np.column_stack([np.asarray(cols[c], float) for c in dims]) if all(has_ee) else None
