@@ -90,3 +90,23 @@ def test_short_simulation_agrees_with_pinocchio_stepping(robot):
     # to ~1e-15: the trajectories differ by round-off carried through 2000 steps of a lightly damped
     # 600 Hz mode; 1e-8 rad (m) and 1e-5 rad/s (m/s) leave a wide margin above it
     assert np.abs(Q[-1] - q).max() < 1e-8 and np.abs(QD[-1] - v).max() < 1e-5
+
+
+def test_mjcf_escapes_free_text_names(tmp_path):
+    """Chain names are free text in a description: the MuJoCo export escapes them, and MuJoCo loads
+    the file."""
+    import mujoco
+
+    from scdd import description as D
+    from scdd import peers
+    from scdd.build import REPO
+
+    text = (REPO / "robots" / "five_bar.toml").read_text().replace('name = "left"', 'name = "left <arm> & \\"1\\""')
+    text = text.replace('chains = ["left", "right"]', 'chains = ["left <arm> & \\"1\\"", "right"]')
+    (tmp_path / "fb.toml").write_text(text)
+    desc = D.load(str(tmp_path / "fb.toml"))
+    assert desc.chains[0].name == 'left <arm> & "1"'
+    out = tmp_path / "fb.xml"
+    out.write_text(peers.mjcf(desc))
+    m = mujoco.MjModel.from_xml_path(str(out))
+    assert m.nsite >= 2

@@ -2,9 +2,16 @@
 constraints, built from the same description."""
 from __future__ import annotations
 
+from xml.sax.saxutils import escape as xml_escape
+
 import numpy as np
 
 from .description import Description, inertia_matrix, rpy_matrix
+
+
+def _xml(name: str) -> str:
+    """A name as an XML attribute value (chain names are free text in a description)."""
+    return xml_escape(str(name), {'"': "&quot;"})
 
 
 def pinocchio_model(desc: Description):
@@ -178,7 +185,7 @@ def mjcf(desc: Description, timestep=1e-5) -> str:
     """The robot as MuJoCo XML: bodies and joints (stiffness, damping, armature), tip masses, the
     platform (slide joints or a free joint), the closures as equality/connect between sites, and
     motors on the actuated joints."""
-    L = [f'<mujoco model="{desc.name}">', '  <compiler angle="radian" autolimits="true"/>',
+    L = [f'<mujoco model="{_xml(desc.name)}">', '  <compiler angle="radian" autolimits="true"/>',
          f'  <option gravity="{_fmt(desc.gravity)}" timestep="{timestep!r}" integrator="RK4"/>',
          "  <worldbody>"]
     for ci, c in enumerate(desc.chains):
@@ -189,19 +196,19 @@ def mjcf(desc: Description, timestep=1e-5) -> str:
             if k == 0:
                 R, p = Rb @ R, pb + Rb @ p
             ind = "    " + "  " * depth
-            L.append(f'{ind}<body name="{j.name}_body" pos="{_fmt(p)}" quat="{_fmt(_quat_wxyz(R))}">')
+            L.append(f'{ind}<body name="{_xml(j.name)}_body" pos="{_fmt(p)}" quat="{_fmt(_quat_wxyz(R))}">')
             jt = "hinge" if j.type == "revolute" else "slide"
-            L.append(f'{ind}  <joint name="{j.name}" type="{jt}" axis="{_fmt(j.axis)}" armature="{j.rotor_inertia!r}" '
+            L.append(f'{ind}  <joint name="{_xml(j.name)}" type="{jt}" axis="{_fmt(j.axis)}" armature="{j.rotor_inertia!r}" '
                      f'stiffness="{j.stiffness!r}" damping="{j.damping!r}" limited="false"/>')
             lk = j.link
             L.append(ind + "  " + (_inertial(lk.mass, lk.com, lk.inertia) if lk else _inertial(0.0, (0, 0, 0), (0,) * 6)))
             depth += 1
         ind = "    " + "  " * depth
         if c.tip_mass > 0:
-            L.append(f'{ind}<body name="{c.name}_tool" pos="{_fmt(c.tip)}">')
+            L.append(f'{ind}<body name="{_xml(c.name)}_tool" pos="{_fmt(c.tip)}">')
             L.append(ind + "  " + _inertial(c.tip_mass, (0, 0, 0), (0,) * 6))
             L.append(f"{ind}</body>")
-        L.append(f'{ind}<site name="{c.name}_tip" pos="{_fmt(c.tip)}"/>')
+        L.append(f'{ind}<site name="{_xml(c.name)}_tip" pos="{_fmt(c.tip)}"/>')
         for d_ in range(depth - 1, -1, -1):
             L.append("    " + "  " * d_ + "</body>")
     pf = desc.platform
@@ -221,16 +228,16 @@ def mjcf(desc: Description, timestep=1e-5) -> str:
     cl = desc.closure.chains
     if pf is not None:
         for b, i in enumerate(cl):
-            L.append(f'    <connect site1="{desc.chains[i].name}_tip" site2="attach{b}" solimp="{MJ_SOLIMP}" solref="{MJ_SOLREF}"/>')
+            L.append(f'    <connect site1="{_xml(desc.chains[i].name)}_tip" site2="attach{b}" solimp="{MJ_SOLIMP}" solref="{MJ_SOLREF}"/>')
     else:
         for b in range(1, len(cl)):
-            L.append(f'    <connect site1="{desc.chains[cl[0]].name}_tip" site2="{desc.chains[cl[b]].name}_tip" '
+            L.append(f'    <connect site1="{_xml(desc.chains[cl[0]].name)}_tip" site2="{_xml(desc.chains[cl[b]].name)}_tip" '
                      f'solimp="{MJ_SOLIMP}" solref="{MJ_SOLREF}"/>')
     L.append("  </equality>")
     L.append("  <actuator>")
     for j in desc.joints:
         if j.role == "active":
-            L.append(f'    <motor name="{j.name}_motor" joint="{j.name}"/>')
+            L.append(f'    <motor name="{_xml(j.name)}_motor" joint="{_xml(j.name)}"/>')
     L.append("  </actuator>")
     L.append("</mujoco>")
     return "\n".join(L) + "\n"
