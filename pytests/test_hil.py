@@ -318,3 +318,68 @@ def test_sines_trajectory_on_two_robots_in_one_process(tmp_path):
                     trajectory="sines")
         assert m["ticks"] > 1900 and m["logged_states"] == m["ticks"], (name, m)
         assert m["tracking_error_rms"] < 1e-5, (name, m["tracking_error_rms"])
+
+
+def test_lcm_log_mutation_fuzz(run5):
+    """300 seeded mutations of a real log (bytes of headers flipped, length fields set to random
+    values, sync words broken, the file cut anywhere): the checked reader returns only events that
+    lie inside the file, with their sync word, or raises MeasuredDataError; nothing else."""
+    import random
+
+    from scdd import lcmlog
+    from scdd.measured import MeasuredDataError
+
+    out, _ = run5
+    good = (out / "run.lcmlog").read_bytes()
+    events, _ = lcmlog.read(out / "run.lcmlog")
+    offsets = [e.offset for e in events]
+    rng = random.Random(7)
+    path = out / "fuzz.lcmlog"
+    outcomes = {"read": 0, "refused": 0}
+    for _ in range(300):
+        b = bytearray(good)
+        for _ in range(rng.randint(1, 20)):
+            off = rng.choice(offsets)
+            kind = rng.randrange(4)
+            if kind == 0:  # a header byte
+                b[off + rng.randrange(lcmlog.HEADER.size)] ^= 1 << rng.randrange(8)
+            elif kind == 1:  # a length field
+                pos = off + (20 if rng.random() < 0.5 else 24)
+                b[pos:pos + 4] = rng.randrange(2 ** 32).to_bytes(4, "big")
+            elif kind == 2:  # the sync word
+                b[off:off + 4] = rng.randbytes(4)
+        if rng.random() < 0.3:
+            b = b[:rng.randrange(len(b))]
+        path.write_bytes(bytes(b))
+        try:
+            evs, rep = lcmlog.read(path)
+        except MeasuredDataError as e:
+            assert "byte" in str(e)
+            outcomes["refused"] += 1
+            continue
+        outcomes["read"] += 1
+        for e in evs:
+            assert 0 <= e.offset and e.offset + lcmlog.HEADER.size + len(e.channel) + len(e.data) <= len(b)
+            assert b[e.offset:e.offset + 4] == lcmlog.SYNC_BYTES
+    print(outcomes)
+    assert outcomes["read"] > 0 and outcomes["refused"] > 0  # both paths were reached
+
+
+def test_c_name_check_against_an_independent_rule():
+    """Random strings: c_name_problem accepts exactly the ASCII C identifiers that are no keyword,
+    not reserved and at most 48 long (checked here with a regular expression)."""
+    import random
+    import re as re_
+
+    from scdd.description import C_KEYWORDS, c_name_problem
+
+    rng = random.Random(3)
+    alphabet = "aZ_9/.-é $\\\"'<>" + "".join(chr(c) for c in range(ord("a"), ord("e")))
+    ok_rule = re_.compile(r"[A-Za-z_][A-Za-z0-9_]{0,47}")
+    for _ in range(3000):
+        name = "".join(rng.choice(alphabet) for _ in range(rng.randint(0, 52)))
+        if rng.random() < 0.05:
+            name = rng.choice(sorted(C_KEYWORDS))
+        valid = (ok_rule.fullmatch(name) is not None and name not in C_KEYWORDS and not name.startswith("__")
+                 and not (name.startswith("_") and name[1:2].isupper()))
+        assert (c_name_problem(name) is None) == valid, name
