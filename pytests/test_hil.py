@@ -383,3 +383,13 @@ def test_c_name_check_against_an_independent_rule():
         valid = (ok_rule.fullmatch(name) is not None and name not in C_KEYWORDS and not name.startswith("__")
                  and not (name.startswith("_") and name[1:2].isupper()))
         assert (c_name_problem(name) is None) == valid, name
+
+
+def test_diagnose_names_a_log_of_another_robot(run5, tmp_path):
+    import subprocess
+    import sys
+
+    out, _ = run5
+    r = subprocess.run([sys.executable, "-m", "scdd", "diagnose", "triglide", str(out / "run.lcmlog"), "--out",
+                        str(tmp_path / "d"), "--no-plots"], capture_output=True, text=True)
+    assert r.returncode != 0 and "no state of triglide in the log" in r.stderr and "Traceback" not in r.stderr, r.stderr

@@ -177,8 +177,13 @@ def read(path, desc) -> Measured:
 
     with tempfile.TemporaryDirectory() as tmp:
         csv_path = Path(tmp) / "log.csv"
-        hil.log2csv(path, csv_path, desc.name)
-        m = read_csv(csv_path, desc)
+        try:
+            hil.log2csv(path, csv_path, desc.name)
+            m = read_csv(csv_path, desc)
+        except hil.HilError as e:  # e.g. a log of another robot
+            raise MeasuredDataError(str(e)) from None
+        except MeasuredDataError as e:  # said of the temporary CSV: say it of the log
+            raise MeasuredDataError(str(e).replace(str(csv_path), f"{path} (as CSV)")) from None
     m.source = str(path)
     return m
 
