@@ -107,3 +107,19 @@ def test_python_api_bad_counts():
         r.forward(q, qd, [0.1, 0.0], method="scdd_paper", sweeps=2**40)
     with pytest.raises(ValueError, match="chain index"):
         r.chain(5, "kinematics", q[:3])
+
+
+def test_cli_usage_version_and_help_texts(capsys):
+    """--version; an unknown option shows the subcommand's own usage; every option of every
+    subcommand has a help text."""
+    from scdd import cli
+
+    r = subprocess.run([sys.executable, "-m", "scdd", "--version"], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.strip() == f"scdd {scdd.__version__}"
+    r = subprocess.run([sys.executable, "-m", "scdd", "gen", "five_bar", "-o", "x", "--bogus"], capture_output=True,
+                       text=True)
+    assert r.returncode == 2 and "usage: scdd gen" in r.stderr and "--bogus" in r.stderr
+    _, sub = cli.build_parser()
+    missing = [f"{name} {a.dest}" for name, p in sub.choices.items() for a in p._actions
+               if a.dest != "help" and not a.help]
+    assert not missing, missing

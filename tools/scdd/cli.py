@@ -257,8 +257,12 @@ _pos_float, _nonneg_float = _number(float, 0.0, True), _number(float, 0.0, False
 _pos_int, _nonneg_int = _number(int, 0, True), _number(int, 0, False)
 
 
-def main(argv=None):
+def build_parser():
+    """The command line: (parser, subparsers)."""
+    from . import __version__
+
     ap = argparse.ArgumentParser(prog="scdd", description="real-time dynamics of elastic parallel robots")
+    ap.add_argument("--version", action="version", version=f"scdd {__version__}")
     sub = ap.add_subparsers(dest="cmd", required=True)
     g = sub.add_parser("gen", help="generate the C code of a robot")
     g.add_argument("robot", help="a name in robots/ or a path to a .toml description")
@@ -272,17 +276,17 @@ def main(argv=None):
                    "builds on its own, to drop into a firmware")
     g.set_defaults(fn=_gen)
     r = sub.add_parser("reproduce", help="the chapter's verification move (Figs. 2-4)")
-    r.add_argument("robot", nargs="?", default="five_bar")
-    r.add_argument("--out", default="out/five_bar")
+    r.add_argument("robot", nargs="?", default="five_bar", help="a name in robots/ or a path to a .toml description")
+    r.add_argument("--out", default="out/five_bar", help="folder for the CSV, summary.json and plots")
     r.add_argument("--step", type=_pos_float, default=None, help="RK4 step, s (default: the robot's, see scdd/reproduce.py)")
     r.set_defaults(fn=_reproduce)
     t = sub.add_parser("timing", help="quick ns per call of each direct-dynamics method")
-    t.add_argument("robot", nargs="?", default="five_bar")
+    t.add_argument("robot", nargs="?", default="five_bar", help="a name in robots/ or a path to a .toml description")
     t.add_argument("--sweeps", type=_nonneg_int, default=0, help="chapter loop sweeps k")
     t.add_argument("--calls", type=_pos_int, default=20000, help="calls per method")
     t.set_defaults(fn=_timing)
     e = sub.add_parser("embedded", help="Cortex-M4F code size, stack use and rule checks")
-    e.add_argument("robot", nargs="?", default="five_bar")
+    e.add_argument("robot", nargs="?", default="five_bar", help="a name in robots/ or a path to a .toml description")
     e.add_argument("--run", action="store_true",
                    help="also run forward, inverse and RK4 steps on an emulated Cortex-M4F (QEMU mps2-an386): "
                    "errors against the host's double run, instructions per call, measured stack")
@@ -294,11 +298,12 @@ def main(argv=None):
     x.add_argument("--no-time", action="store_true", help="operation counts only, no timing runs")
     x.set_defaults(fn=_complexity)
     h = sub.add_parser("hil", help="the simulated real-time loop: plant and controller over LCM")
-    h.add_argument("robot", nargs="?", default="five_bar")
+    h.add_argument("robot", nargs="?", default="five_bar", help="a name in robots/ or a path to a .toml description")
     h.add_argument("--duration", type=_pos_float, default=5.0, help="s")
-    h.add_argument("--out", default="out/hil")
+    h.add_argument("--out", default="out/hil", help="folder for run.lcmlog, metrics.json and the plot")
     h.add_argument("--rate", type=_pos_float, default=1000.0, help="plant and controller rate, Hz (up to 10000)")
-    h.add_argument("--trajectory", default="reference", choices=["reference", "sines"])
+    h.add_argument("--trajectory", default="reference", choices=["reference", "sines"],
+                   help="the reference move of scdd reproduce, or sines about its middle (excitation)")
     h.add_argument("--watchdog-ms", type=_pos_float, default=20.0, help="command age that trips safe mode")
     h.add_argument("--kill-controller-at", type=_nonneg_float, default=None, help="fault injection, s")
     h.add_argument("--rt-priority", type=int, default=80,
@@ -309,22 +314,22 @@ def main(argv=None):
                    help="CPU of plant and controller (default: the last one; -1: no pinning)")
     h.set_defaults(fn=_hil)
     hg = sub.add_parser("hilgen", help="the loop's LCM types and configuration header for a robot")
-    hg.add_argument("robot")
-    hg.add_argument("-o", "--out", required=True)
+    hg.add_argument("robot", help="a name in robots/ or a path to a .toml description")
+    hg.add_argument("-o", "--out", required=True, help="output folder")
     hg.set_defaults(fn=_hilgen)
     lg = sub.add_parser("log2csv", help="a run's LCM log as the measured-data CSV")
-    lg.add_argument("log")
-    lg.add_argument("-o", "--out", required=True)
+    lg.add_argument("log", help="the run.lcmlog of scdd hil")
+    lg.add_argument("-o", "--out", required=True, help="the CSV file to write")
     lg.add_argument("--robot", default=None, help="default: from hil_config.json beside the log")
     lg.set_defaults(fn=_log2csv)
     ex = sub.add_parser("export", help="the robot for a peer: MuJoCo XML")
-    ex.add_argument("robot")
+    ex.add_argument("robot", help="a name in robots/ or a path to a .toml description")
     ex.add_argument("--mjcf", required=True, help="output file")
     ex.add_argument("--n-ek", type=_pos_int, default=1, help="elastic coordinates per chain")
     ex.set_defaults(fn=_export)
     b = sub.add_parser("bench", help="ns, heap calls and instructions per call: the generated methods against "
                        "Pinocchio and MuJoCo, and Cortex-M4F figures (writes docs/benchmarks.md and .json)")
-    b.add_argument("--out", default="docs/benchmarks.md")
+    b.add_argument("--out", default="docs/benchmarks.md", help="markdown file")
     b.add_argument("--json", help="also write the figures as JSON to this file")
     b.add_argument("--cases", help="ROBOT:N_EK,... instead of the default set (e.g. five_bar:1,hexa:1)")
     b.add_argument("--no-embedded", action="store_true", help="leave out the Cortex-M4F figures")
@@ -335,25 +340,25 @@ def main(argv=None):
     dg.add_argument("robot", help="a name in robots/ or a path to a .toml description")
     dg.add_argument("data", help="measured data: a CSV (t, tau_i, q_i[, x, y[, z]][, F_i]) or an LCM log of scdd hil")
     dg.add_argument("--out", required=True, help="folder for diagnosis.json, extended.toml, report.txt, plots")
-    dg.add_argument("--no-plots", action="store_true")
+    dg.add_argument("--no-plots", action="store_true", help="skip the three PNG plots (faster)")
     dg.set_defaults(fn=_diagnose)
     sy = sub.add_parser("synth", help="measured data with a hidden effect (PD + feedforward tracking, sensor model)")
-    sy.add_argument("robot")
+    sy.add_argument("robot", help="a name in robots/ or a path to a .toml description")
     sy.add_argument("--effect", required=True, help="none, friction_active, friction_passive, payload, stiffness, "
                     "actuator_gain, torque_delay, gravity_tilt")
     sy.add_argument("--param", action="append", help="NAME=VALUE[,VALUE...] of the effect (else drawn at random)")
-    sy.add_argument("--seed", type=int, default=0)
+    sy.add_argument("--seed", type=int, default=0, help="seed of the drawn parameters and the sensor noise")
     sy.add_argument("--duration", type=_pos_float, default=8.0, help="s")
     sy.add_argument("--noise-scale", type=_nonneg_float, default=1.0, help="multiplies every sensor noise")
     sy.add_argument("-o", "--out", required=True, help="CSV file (the truth goes to FILE.truth.json)")
     sy.set_defaults(fn=_synth)
     fz = sub.add_parser("fuzz", help="sanitizer builds and fuzzing: descriptions, loop messages, dynamics entries")
     fz.add_argument("--long", action="store_true", help="the long run (about 30 min) instead of the test budget")
-    fz.add_argument("--seed", type=int, default=1)
+    fz.add_argument("--seed", type=int, default=1, help="seed of the mutations (runs are reproducible)")
     fz.add_argument("--out", help="JSON report")
     fz.set_defaults(fn=_fuzz)
     lr = sub.add_parser("longrun", help="closure error and energy over many RK4 steps with Baumgarte")
-    lr.add_argument("--robots", default="five_bar,hexa")
+    lr.add_argument("--robots", default="five_bar,hexa", help="comma-separated robot names")
     lr.add_argument("--steps", type=_pos_int, default=10_000_000, help="RK4 steps per robot")
     lr.add_argument("--out", help="JSON file")
     lr.set_defaults(fn=_longrun)
@@ -363,9 +368,16 @@ def main(argv=None):
     fl.add_argument("--json", help="also write the figures as JSON to this file")
     fl.set_defaults(fn=_float)
     c = sub.add_parser("check", help="validate a robot description")
-    c.add_argument("robot")
+    c.add_argument("robot", help="a name in robots/ or a path to a .toml description")
     c.set_defaults(fn=_check)
-    a = ap.parse_args(argv)
+    return ap, sub
+
+
+def main(argv=None):
+    ap, sub = build_parser()
+    a, extra = ap.parse_known_args(argv)
+    if extra:  # the subcommand's own usage, not the top-level one
+        sub.choices[a.cmd].error(f"unrecognized arguments: {' '.join(extra)}")
     from .robot import ScddError
 
     try:
