@@ -1,4 +1,4 @@
-"""Robot descriptions: the reference file is DESIGN.md's FIVE-BAR, and every malformed file
+"""Robot descriptions: the reference file is robots/five_bar.toml, and every malformed file
 gets an error that names the file, the field and what is allowed."""
 import math
 import re

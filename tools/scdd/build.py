@@ -13,7 +13,7 @@ from .description import Description
 REPO = Path(__file__).resolve().parents[2]
 INCLUDE = REPO / "include"
 LIB_SOURCES = sorted((REPO / "lib").glob("*.c"))
-# the flags of the embedded rules (DESIGN.md section 4); -O2 for the host library
+# the flags of the embedded rules (C99, warnings as errors, no VLAs); -O2 for the host library
 WARN_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wvla", "-Wshadow"]
 # what the core and every generated file must also pass, in both precisions (harnesses and tests
 # need only WARN_FLAGS)
