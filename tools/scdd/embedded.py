@@ -1,7 +1,7 @@
 """Embedded-rule checks of the C library and a robot's generated code (no heap, no stdio, no
-VLAs, no recursion, warnings as errors): compile every file alone, with the project's warnings as errors, for the host and for a
-Cortex-M4F in double and float; then read the objects (nm), the stack-usage files and the call
-graph. Used by the tests and by `scdd embedded`."""
+VLAs, no recursion, warnings as errors): compile every file alone, with the project's warnings as
+errors, for the host and for a Cortex-M4F in double and float; then read the objects (nm), the
+stack-usage files and the call graph. Used by the tests and by `scdd embedded`."""
 from __future__ import annotations
 
 import re
