@@ -169,7 +169,7 @@ def _to_world(desc: Description, i: int, n: int, name: str):
         after.append(("e[0]", tape.input("eb[0]")))
     lines_b, cb = sym.emit(before, prefix="g") if name in ("dynamics", "rnea", "energy") else ([], {})
     lines_a, ca = sym.emit(after, prefix="w") if after else ([], {})
-    counts = {k: cb.get(k, 0) + ca.get(k, 0) for k in set(cb) | set(ca)}
+    counts = {k: cb.get(k, 0) + ca.get(k, 0) for k in sorted(set(cb) | set(ca))}
     return lines_b, lines_a, counts
 
 
@@ -204,7 +204,7 @@ def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN
                 f"static void {kname}(const {P}_params *p, int o, int ic{grav}, const scdd_real q[{n}], {ktail})",
                 "{", "    (void)p;", "    (void)o;", "    (void)ic;", *lines, "}"]))
         before, after, wcnt = _to_world(desc, i, n, name)
-        counts[name] = {k: cnt.get(k, 0) + wcnt.get(k, 0) for k in set(cnt) | set(wcnt)}
+        counts[name] = {k: cnt.get(k, 0) + wcnt.get(k, 0) for k in sorted(set(cnt) | set(wcnt))}
         args = {"dynamics": "qd, M, bias, tb, Jb, jb, pb", "kinematics": "tb, Jb, pb", "rnea": "qd, qdd, tau",
                 "coriolis": "qd, C", "energy": "qd, eb"}[name]
         decl = {"dynamics": [f"scdd_real tb[3], Jb[{3 * n}], jb[3], pb[3];"], "kinematics": [f"scdd_real tb[3], Jb[{3 * n}], pb[3];"],

@@ -77,7 +77,9 @@ class NumParams:
 
 
 class SymParams(NumParams):
-    """Runtime parameters read from the ``params`` struct; structural zeros folded."""
+    """Runtime parameters read from the ``params`` struct; structural zeros folded. How a joint
+    ``g`` and a chain ``i`` index the struct's arrays, and where gravity comes from, are the hooks
+    ``_j``, ``_ic`` and ``grav`` (ChainParams changes them for kernels shared by several chains)."""
 
     def __init__(self, desc: Description, tape: sym.Tape, ptr="p"):
         super().__init__(desc)
@@ -87,47 +89,53 @@ class SymParams(NumParams):
     def _in(self, text):
         return self.t.input(f"{self.ptr}->{text}")
 
+    def _j(self, g):
+        return str(g)
+
+    def _ic(self, i):
+        return str(i)
+
     def joint_xyz(self, g, c):
         v = super().joint_xyz(g, c)
-        return 0.0 if v == 0 else self._in(f"joint_xyz[{g}][{c}]")
+        return 0.0 if v == 0 else self._in(f"joint_xyz[{self._j(g)}][{c}]")
 
     def mass(self, g):
-        return self._in(f"mass[{g}]")
+        return self._in(f"mass[{self._j(g)}]")
 
     def com(self, g, c):
         v = super().com(g, c)
-        return 0.0 if v == 0 else self._in(f"com[{g}][{c}]")
+        return 0.0 if v == 0 else self._in(f"com[{self._j(g)}][{c}]")
 
     def inertia(self, g, c):
         v = super().inertia(g, c)
         if c >= 3 and v == 0:
             return 0.0
-        return self._in(f"inertia[{g}][{c}]")
+        return self._in(f"inertia[{self._j(g)}][{c}]")
 
     def rotor(self, g):
-        return self._in(f"rotor_inertia[{g}]")
+        return self._in(f"rotor_inertia[{self._j(g)}]")
 
     def stiffness(self, g):
-        return self._in(f"stiffness[{g}]") if self.joints[g].role == "elastic" else 0.0
+        return self._in(f"stiffness[{self._j(g)}]") if self.joints[g].role == "elastic" else 0.0
 
     def damping(self, g):
-        return self._in(f"damping[{g}]") if self.joints[g].role == "elastic" else 0.0
+        return self._in(f"damping[{self._j(g)}]") if self.joints[g].role == "elastic" else 0.0
 
     def coulomb(self, g):
-        return self._in(f"coulomb[{g}]")
+        return self._in(f"coulomb[{self._j(g)}]")
 
     def viscous(self, g):
-        return self._in(f"viscous[{g}]")
+        return self._in(f"viscous[{self._j(g)}]")
 
     def friction_eps(self):
         return self._in("friction_eps")
 
     def tip(self, i, c):
         v = super().tip(i, c)
-        return 0.0 if v == 0 else self._in(f"tip[{i}][{c}]")
+        return 0.0 if v == 0 else self._in(f"tip[{self._ic(i)}][{c}]")
 
     def tip_mass(self, i):
-        return self._in(f"tip_mass[{i}]")
+        return self._in(f"tip_mass[{self._ic(i)}]")
 
     def grav(self, c):
         return self._in(f"gravity[{c}]")
@@ -221,40 +229,8 @@ class ChainParams(SymParams):
     def _j(self, g):
         return "o" if g == self.g0 else f"o + {g - self.g0}"
 
-    def joint_xyz(self, g, c):
-        return 0.0 if NumParams.joint_xyz(self, g, c) == 0 else self._in(f"joint_xyz[{self._j(g)}][{c}]")
-
-    def mass(self, g):
-        return self._in(f"mass[{self._j(g)}]")
-
-    def com(self, g, c):
-        return 0.0 if NumParams.com(self, g, c) == 0 else self._in(f"com[{self._j(g)}][{c}]")
-
-    def inertia(self, g, c):
-        if c >= 3 and NumParams.inertia(self, g, c) == 0:
-            return 0.0
-        return self._in(f"inertia[{self._j(g)}][{c}]")
-
-    def rotor(self, g):
-        return self._in(f"rotor_inertia[{self._j(g)}]")
-
-    def stiffness(self, g):
-        return self._in(f"stiffness[{self._j(g)}]") if self.joints[g].role == "elastic" else 0.0
-
-    def damping(self, g):
-        return self._in(f"damping[{self._j(g)}]") if self.joints[g].role == "elastic" else 0.0
-
-    def coulomb(self, g):
-        return self._in(f"coulomb[{self._j(g)}]")
-
-    def viscous(self, g):
-        return self._in(f"viscous[{self._j(g)}]")
-
-    def tip(self, i, c):
-        return 0.0 if NumParams.tip(self, i, c) == 0 else self._in(f"tip[ic][{c}]")
-
-    def tip_mass(self, i):
-        return self._in("tip_mass[ic]")
+    def _ic(self, i):
+        return "ic"
 
     def grav(self, c):
         return self.t.input(f"gb[{c}]")
