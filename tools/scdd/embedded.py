@@ -139,7 +139,7 @@ def data_size(gen_dir: Path, prefix: str, out: Path, use_float=False) -> int:
     return code_size([obj], "arm-none-eabi-size")["bss"]
 
 
-CONFIGURATIONS = {"all": None, "scdd": ("scdd",)}
+CONFIGURATIONS = {"all": None, "scdd": ("scdd",)}  # "all" first: report()'s rule checks use it
 
 
 def report(desc) -> dict:
@@ -151,28 +151,24 @@ def report(desc) -> dict:
 
     from . import codegen
 
-    res = {}
+    res = {"configurations": {}}
     with tempfile.TemporaryDirectory() as tmp:
-        gen = Path(tmp) / "gen"
-        codegen.generate(desc, gen)
-        for prec in ("double", "float"):
-            out = Path(tmp) / prec
-            objs = compile_objects(gen, out, cc="arm-none-eabi-gcc", target=CORTEX_M4F, use_float=prec == "float")
-            su = stack_usage(out)
-            g = call_graph(out)
-            res[prec] = dict(**code_size(objs, "arm-none-eabi-size"),
-                             forbidden={o.name: v for o, v in forbidden_symbols(objs, "arm-none-eabi-nm").items()},
-                             recursion=find_cycle(g),
-                             stack={e: worst_stack(g, su, f"{desc.name}_{e}") for e in ENTRIES})
-        res["configurations"] = {}
+        # the first configuration (all methods) is also the one the rule checks and stacks are of
         for label, methods in CONFIGURATIONS.items():
-            cg = Path(tmp) / f"gen_{label}"
-            codegen.generate(desc, cg, methods=methods)
+            gen = Path(tmp) / f"gen_{label}"
+            codegen.generate(desc, gen, methods=methods)
             cfg = {}
             for prec in ("double", "float"):
                 out = Path(tmp) / f"{label}_{prec}"
-                objs = compile_objects(cg, out, cc="arm-none-eabi-gcc", target=CORTEX_M4F, use_float=prec == "float")
-                cfg[prec] = dict(code=code_size(objs, "arm-none-eabi-size")["text"],
-                                 data_struct=data_size(cg, desc.name, out, prec == "float"))
+                objs = compile_objects(gen, out, cc="arm-none-eabi-gcc", target=CORTEX_M4F, use_float=prec == "float")
+                size = code_size(objs, "arm-none-eabi-size")
+                cfg[prec] = dict(code=size["text"], data_struct=data_size(gen, desc.name, out, prec == "float"))
+                if methods is None:
+                    su = stack_usage(out)
+                    g = call_graph(out)
+                    res[prec] = dict(**size,
+                                     forbidden={o.name: v for o, v in forbidden_symbols(objs, "arm-none-eabi-nm").items()},
+                                     recursion=find_cycle(g),
+                                     stack={e: worst_stack(g, su, f"{desc.name}_{e}") for e in ENTRIES})
             res["configurations"][label] = dict(methods=list(codegen.check_methods(methods)), **cfg)
     return res

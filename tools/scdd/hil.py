@@ -331,7 +331,7 @@ def _run_inner(out, env, timeout):
     def on_term(signum, frame):
         raise _Stop(f"signal {signal.Signals(signum).name}")
 
-    old = signal.signal(signal.SIGTERM, on_term) if threading_main() else None
+    old = signal.signal(signal.SIGTERM, on_term) if _in_main_thread() else None
     proc = subprocess.Popen(["unshare", "--net", "--", sys.executable, "-m", "scdd.hil", "--inner",
                              str(out / "hil_config.json")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env, start_new_session=True)
@@ -353,28 +353,33 @@ def _run_inner(out, env, timeout):
     return proc.returncode, "", "", reason
 
 
-def threading_main() -> bool:
+def _in_main_thread() -> bool:
     import threading
 
     return threading.current_thread() is threading.main_thread()
 
 
+def _group_gone(pgid, wait):
+    """True once no process of the group is left, polling for up to ``wait`` s."""
+    t = time.monotonic()
+    while time.monotonic() - t < wait:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
 def _stop_group(proc):
-    for sig, wait in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+    """SIGTERM to the launcher's process group, SIGKILL to what is left after 5 s."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
         try:
             os.killpg(proc.pid, sig)
         except ProcessLookupError:
             break
-        t = time.monotonic()
-        while time.monotonic() - t < wait:
-            try:
-                os.killpg(proc.pid, 0)  # anyone left in the group?
-            except ProcessLookupError:
-                break
-            time.sleep(0.05)
-        else:
-            continue
-        break
+        if _group_gone(proc.pid, 5.0):
+            break
     try:
         proc.communicate(timeout=5)
     except (subprocess.TimeoutExpired, ValueError):

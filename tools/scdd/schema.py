@@ -30,23 +30,18 @@ class Field:
     def present(self, desc, methods) -> bool:
         return True if self.when is None else bool(self.when(desc, methods))
 
+    @staticmethod
+    def _size(x, sizes: dict) -> int:
+        return sum(sizes[t] for t in x.split("+")) if isinstance(x, str) else x
+
+    def factors(self, sizes: dict) -> list:
+        """Every dimension as a number, a product's factors each on its own (the numpy view's shape)."""
+        return [self._size(x, sizes) for s in self.shape for x in (s if isinstance(s, tuple) else (s,))]
+
     def dims(self, sizes: dict) -> list:
         """The C array dimensions as numbers (a tuple is a product, "A+B" a sum of sizes)."""
-        def one(x):
-            if isinstance(x, str):
-                return sum(sizes[t] for t in x.split("+"))
-            return x
-
-        out = []
-        for s in self.shape:
-            if isinstance(s, tuple):
-                v = 1
-                for x in s:
-                    v *= one(x)
-                out.append(v)
-            else:
-                out.append(one(s))
-        return out
+        return [int(np.prod([self._size(x, sizes) for x in s])) if isinstance(s, tuple) else self._size(s, sizes)
+                for s in self.shape]
 
     def cdims(self, sizes: dict, U: str | None) -> str:
         """The array declarator: macros of the header (U given) or numbers (cffi)."""
@@ -270,12 +265,8 @@ def view(robot, struct, fields, name: str):
     if f is None or not hasattr(struct, name):
         have = [x.name for x in fields if hasattr(struct, x.name)]
         raise KeyError(f"no field {name!r} in this build (have: {', '.join(have)})")
-    sizes = robot._sizes
     # a flat C product (NT * NAE) is viewed with its factors: W as (NT, NAE), M as (NCH, NMAX, NMAX)
-    dims = []
-    for s in f.shape:
-        for x in (s if isinstance(s, tuple) else (s,)):
-            dims += Field("", (x,)).dims(sizes)
+    dims = f.factors(robot._sizes)
     dtype = {"scdd_real": robot._dt, "int": np.int32, "unsigned": np.uint32}[f.ctype]
     if not dims:
         raise KeyError(f"{name!r} is a scalar: read or set it as an attribute")
