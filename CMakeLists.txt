@@ -8,6 +8,10 @@ option(SCDD_USE_FLOAT "scdd_real is float (single-precision FPU) instead of doub
 option(SCDD_BUILD_TESTS "build the C tests" ON)
 set(SCDD_ROBOTS five_bar triglide hexa CACHE STRING "reference robots generated into the build tree")
 
+# the Python package carries the C core, the reference robots and the loop's sources (one copy,
+# shipped by pip install as well): tools/scdd/{include,lib,robots,firmware_sim}
+set(SCDD_PKG ${CMAKE_CURRENT_SOURCE_DIR}/tools/scdd)
+
 set(CMAKE_C_STANDARD 99)
 set(CMAKE_C_STANDARD_REQUIRED ON)
 set(CMAKE_C_EXTENSIONS OFF)
@@ -20,10 +24,10 @@ include(GNUInstallDirs)
 
 # the hand-written core, a static library in the configured precision (scdd::scdd) and, for
 # installing, in the other one too: scdd_double and scdd_float carry their SCDD_USE_FLOAT
-set(SCDD_CORE_SOURCES lib/scdd_core.c lib/scdd_linalg.c)
+set(SCDD_CORE_SOURCES ${SCDD_PKG}/lib/scdd_core.c ${SCDD_PKG}/lib/scdd_linalg.c)
 foreach(prec double float)
   add_library(scdd_${prec} STATIC ${SCDD_CORE_SOURCES})
-  target_include_directories(scdd_${prec} PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  target_include_directories(scdd_${prec} PUBLIC $<BUILD_INTERFACE:${SCDD_PKG}/include>
                              $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
   target_compile_options(scdd_${prec} PRIVATE ${SCDD_WARNINGS} -fstack-usage)
   target_link_libraries(scdd_${prec} PUBLIC m)
@@ -39,16 +43,15 @@ add_library(scdd ALIAS ${SCDD_CORE})
 add_library(scdd::scdd ALIAS ${SCDD_CORE})
 
 # generated robots: build/gen/<robot>/, nothing generated in the source tree
-file(GLOB SCDD_GENERATOR_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/tools/scdd/*.py
-     ${CMAKE_CURRENT_SOURCE_DIR}/tools/scdd/c_templates/*.in)
+file(GLOB SCDD_GENERATOR_SOURCES ${SCDD_PKG}/*.py ${SCDD_PKG}/c_templates/*.in)
 foreach(robot IN LISTS SCDD_ROBOTS)
   set(gen ${CMAKE_CURRENT_BINARY_DIR}/gen/${robot})
   set(srcs ${gen}/${robot}.c ${gen}/${robot}_kernels.c)
   add_custom_command(
     OUTPUT ${srcs} ${gen}/${robot}.h
     COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/tools
-            ${Python3_EXECUTABLE} -m scdd gen ${CMAKE_CURRENT_SOURCE_DIR}/robots/${robot}.toml -o ${gen}
-    DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
+            ${Python3_EXECUTABLE} -m scdd gen ${SCDD_PKG}/robots/${robot}.toml -o ${gen}
+    DEPENDS ${SCDD_PKG}/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
     COMMENT "scdd gen ${robot}")
   add_library(scdd_${robot} STATIC ${srcs})
   add_library(scdd::${robot} ALIAS scdd_${robot})
@@ -59,13 +62,13 @@ endforeach()
 
 if(SCDD_BUILD_TESTS)
   enable_testing()
-  add_executable(test_linalg pytests/c/test_linalg.c)
+  add_executable(test_linalg ${SCDD_PKG}/fuzz/test_linalg.c)
   target_link_libraries(test_linalg PRIVATE scdd)
   target_compile_options(test_linalg PRIVATE ${SCDD_TEST_WARNINGS})
   add_test(NAME linalg COMMAND test_linalg)
   foreach(robot IN LISTS SCDD_ROBOTS)
     string(TOUPPER ${robot} upper)
-    add_executable(test_consistency_${robot} tools/scdd/c_templates/consistency.c)
+    add_executable(test_consistency_${robot} ${SCDD_PKG}/c_templates/consistency.c)
     target_link_libraries(test_consistency_${robot} PRIVATE scdd_${robot})
     target_compile_options(test_consistency_${robot} PRIVATE ${SCDD_TEST_WARNINGS})
     target_compile_definitions(test_consistency_${robot} PRIVATE ROBOT_HEADER="${robot}.h"
@@ -74,9 +77,9 @@ if(SCDD_BUILD_TESTS)
   endforeach()
 endif()
 
-# the simulated real-time loop (firmware_sim/): plant and controller per robot, over LCM.
+# the simulated real-time loop (tools/scdd/firmware_sim/): plant and controller per robot, over LCM.
 # LCM comes from the pinned PyPI package: -DCMAKE_PREFIX_PATH=<venv site-packages>
-option(SCDD_WITH_LCM "build the LCM plant and controller of firmware_sim/" OFF)
+option(SCDD_WITH_LCM "build the LCM plant and controller of tools/scdd/firmware_sim/" OFF)
 if(SCDD_WITH_LCM)
   find_package(lcm REQUIRED)
   foreach(robot IN LISTS SCDD_ROBOTS)
@@ -88,8 +91,8 @@ if(SCDD_WITH_LCM)
     add_custom_command(
       OUTPUT ${rsrcs} ${rgen}/${robot}_rigid.h
       COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/tools
-              ${Python3_EXECUTABLE} -m scdd gen ${CMAKE_CURRENT_SOURCE_DIR}/robots/${robot}.toml --rigid -o ${rgen}
-      DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
+              ${Python3_EXECUTABLE} -m scdd gen ${SCDD_PKG}/robots/${robot}.toml --rigid -o ${rgen}
+      DEPENDS ${SCDD_PKG}/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
       COMMENT "scdd gen --rigid ${robot}")
     add_library(scdd_${robot}_rigid STATIC ${rsrcs})
     target_include_directories(scdd_${robot}_rigid PUBLIC ${rgen})
@@ -99,12 +102,12 @@ if(SCDD_WITH_LCM)
     add_custom_command(
       OUTPUT ${msgs} ${hil}/${robot}_hil.h
       COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/tools
-              ${Python3_EXECUTABLE} -m scdd hilgen ${CMAKE_CURRENT_SOURCE_DIR}/robots/${robot}.toml -o ${hil}
+              ${Python3_EXECUTABLE} -m scdd hilgen ${SCDD_PKG}/robots/${robot}.toml -o ${hil}
       COMMAND lcm-gen -c --c-cpath ${hil} --c-hpath ${hil} ${hil}/${robot}.lcm
-      DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
+      DEPENDS ${SCDD_PKG}/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
       COMMENT "lcm types of ${robot}")
     foreach(prog plant controller)
-      add_executable(${prog}_${robot} firmware_sim/${prog}.c ${msgs})
+      add_executable(${prog}_${robot} ${SCDD_PKG}/firmware_sim/${prog}.c ${msgs})
       target_include_directories(${prog}_${robot} PRIVATE ${hil})
       target_compile_definitions(${prog}_${robot} PRIVATE HIL_HEADER="${robot}_hil.h")
       target_compile_options(${prog}_${robot} PRIVATE -Wall -Wextra -Werror)
@@ -122,12 +125,10 @@ endif()
 #   cmake --install build --prefix P;  then in a project: find_package(scdd) with
 #   CMAKE_PREFIX_PATH=P and scdd_add_robot(<target> <description.toml> [FLOAT] [PREFIX name])
 install(TARGETS scdd_double scdd_float EXPORT scddTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
-install(FILES include/scdd/scdd.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/scdd)
-# the generator with the resources it reads beside it (the layout of this repository)
+install(FILES ${SCDD_PKG}/include/scdd/scdd.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/scdd)
+# the generator, with the resources it carries inside the package (core, robots, templates)
 install(DIRECTORY tools/scdd DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd/tools
         PATTERN "__pycache__" EXCLUDE PATTERN "*.pyc" EXCLUDE)
-install(FILES include/scdd/scdd.h DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd/include/scdd)
-install(FILES ${SCDD_CORE_SOURCES} DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd/lib)
 install(FILES LICENSE DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd)
 install(EXPORT scddTargets NAMESPACE scdd:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/scdd)
 include(CMakePackageConfigHelpers)

@@ -7,14 +7,14 @@ import sys
 import pytest
 
 import scdd
-from scdd.build import REPO
+from scdd import description as D
 
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     d = tmp_path_factory.mktemp("bad")
     (d / "latin1.csv").write_bytes("t,tau_1\n0,1\n".encode("latin-1") + "\xe9".encode("latin-1"))
-    fb = (REPO / "robots" / "five_bar.toml").read_text()
+    fb = (D.ROBOTS_DIR / "five_bar.toml").read_text()
     (d / "huge_number.toml").write_text(fb.replace("gravity = [0.0, 0.0, -9.81]", "gravity = [0.0, 0.0, -" + "9" * 400 + "]"))
     (d / "nested.toml").write_text("a = " + "[" * 5000 + "]" * 5000 + "\n")
     chains = "".join(fb[fb.index("[[chain]]"):fb.index("[closure]")] for _ in range(70))

@@ -2,10 +2,14 @@
 no heap or stdio symbol, no VLA (-Wvla -Werror), no recursion (call graph), bounded static stack
 frames, and a Cortex-M4F cross build in double and in float from include/, lib/*.c and the
 generated folder alone."""
+from pathlib import Path
+
 import pytest
 
 from scdd import codegen, embedded
 from scdd import description as D
+
+REPO = Path(__file__).resolve().parents[1]  # the checkout (its root CMakeLists.txt)
 
 
 @pytest.fixture(scope="module", params=["five_bar", "triglide", "hexa"])
@@ -94,7 +98,6 @@ def test_cmake_build_and_c_tests(tmp_path):
     import subprocess
     import sys
 
-    from scdd.build import REPO
     from scdd.hil import lcm_root
 
     b = tmp_path / "cmake"
@@ -106,7 +109,7 @@ def test_cmake_build_and_c_tests(tmp_path):
         assert (b / "gen" / robot / f"{robot}.h").is_file()
         # find_package(lcm): the loop's plant and controller build too
         assert (b / f"plant_{robot}").is_file() and (b / f"controller_{robot}").is_file()
-    assert not list((REPO / "robots").glob("*.c")), "nothing generated in the source tree"
+    assert not list(D.ROBOTS_DIR.glob("*.c")), "nothing generated in the source tree"
     r = subprocess.run(["ctest", "--test-dir", str(b), "--output-on-failure"], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout[-3000:]
 
@@ -118,7 +121,6 @@ def test_cmake_float_build_runs_the_c_tests(tmp_path):
     import subprocess
     import sys
 
-    from scdd.build import REPO
 
     b = tmp_path / "cmake-float"
     subprocess.run(["cmake", "-S", str(REPO), "-B", str(b), f"-DPython3_EXECUTABLE={sys.executable}",

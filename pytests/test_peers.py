@@ -99,9 +99,8 @@ def test_mjcf_escapes_free_text_names(tmp_path):
 
     from scdd import description as D
     from scdd import peers
-    from scdd.build import REPO
 
-    text = (REPO / "robots" / "five_bar.toml").read_text().replace('name = "left"', 'name = "left <arm> & \\"1\\""')
+    text = (D.ROBOTS_DIR / "five_bar.toml").read_text().replace('name = "left"', 'name = "left <arm> & \\"1\\""')
     text = text.replace('chains = ["left", "right"]', 'chains = ["left <arm> & \\"1\\"", "right"]')
     (tmp_path / "fb.toml").write_text(text)
     desc = D.load(str(tmp_path / "fb.toml"))

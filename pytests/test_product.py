@@ -7,14 +7,17 @@ import re
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from scdd import codegen
 from scdd import description as D
-from scdd.build import REPO, STRICT_FLAGS
+from scdd.build import STRICT_FLAGS
 from scdd.states import random_state
+
+REPO = Path(__file__).resolve().parents[1]  # the checkout (its root CMakeLists.txt)
 
 # the generated files, the core, the example and the consistency test pass the strict warnings
 CFLAGS = " ".join(["-O2", *STRICT_FLAGS])
@@ -122,8 +125,8 @@ def test_installed_package_from_another_project(tmp_path):
     (proj / "main.c").write_text(MAIN)
     (proj / "CMakeLists.txt").write_text(
         "cmake_minimum_required(VERSION 3.16)\nproject(user C)\nfind_package(scdd REQUIRED)\n"
-        f"scdd_add_robot(five_bar {REPO / 'robots' / 'five_bar.toml'} METHODS scdd kkt)\n"
-        f"scdd_add_robot(triglide {REPO / 'robots' / 'triglide.toml'} METHODS scdd lda)\n"
+        f"scdd_add_robot(five_bar {D.ROBOTS_DIR / 'five_bar.toml'} METHODS scdd kkt)\n"
+        f"scdd_add_robot(triglide {D.ROBOTS_DIR / 'triglide.toml'} METHODS scdd lda)\n"
         "add_executable(user main.c)\ntarget_link_libraries(user PRIVATE five_bar triglide)\n")
     _run(["cmake", "-S", str(proj), "-B", str(proj / "b"), f"-DCMAKE_PREFIX_PATH={prefix}",
           f"-DSCDD_PYTHON_EXECUTABLE={sys.executable}"])

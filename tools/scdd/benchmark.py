@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
@@ -16,6 +15,7 @@ from . import description as _description
 from . import peers, timing
 from .complexity import machine
 from .robot import Robot
+from .resources import BENCH, cache_dir
 
 CASES = [("five_bar", 1), ("five_bar", 2), ("five_bar", 4), ("five_bar", 8), ("five_bar", 16),
          ("triglide", 1), ("hexa", 1)]
@@ -27,19 +27,19 @@ def _mujoco_harness(tmp: Path):
     root = Path(mujoco.__file__).parent
     exe = tmp / "mujoco_harness"
     lib = sorted(root.glob("libmujoco.so*"))[0]
-    subprocess.run(["cc", "-O2", "-std=c99", f"-I{root / 'include'}", str(Path(__file__).parent / "bench" / "mujoco_harness.c"),
+    subprocess.run(["cc", "-O2", "-std=c99", f"-I{root / 'include'}", str(BENCH / "mujoco_harness.c"),
                     str(lib), f"-Wl,-rpath,{root}", "-o", str(exe), "-lm"], check=True)
     return exe
 
 
 def _pinocchio_harness(tmp: Path):
-    """Compiled once into build/bench (38 s): Pinocchio's headers from the wheel, Eigen from Debian."""
-    from .build import REPO
+    """Compiled once into the cache's bench/ folder (38 s): Pinocchio's headers from the wheel,
+    Eigen from Debian."""
 
     sp = Path(np.__file__).resolve().parents[1]
     prefix = sp / "cmeel.prefix"
-    src = Path(__file__).parent / "bench" / "pinocchio_harness.cpp"
-    out = REPO / "build" / "bench"
+    src = BENCH / "pinocchio_harness.cpp"
+    out = cache_dir("bench")
     out.mkdir(parents=True, exist_ok=True)
     exe = out / "pinocchio_harness"
     if exe.is_file() and exe.stat().st_mtime > src.stat().st_mtime:
@@ -81,7 +81,7 @@ def _pin(exe, robot, tmp, st, calls, method):
 
 def _malloc_counter(tmp: Path) -> Path:
     so = tmp / "malloc_count.so"
-    subprocess.run(["cc", "-O2", "-shared", "-fPIC", str(Path(__file__).parent / "bench" / "malloc_count.c"),
+    subprocess.run(["cc", "-O2", "-shared", "-fPIC", str(BENCH / "malloc_count.c"),
                     "-o", str(so), "-ldl"], check=True)
     return so
 
@@ -107,8 +107,7 @@ def _per_call(cmd_of, n1, n2, tmp: Path, counter: Path):
 
 def _states(robot: Robot, n=32, seed=0):
     """Consistent random states near home (the tests' generator), as (q, qd, tau) rows."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "pytests"))
-    from conftest import random_inputs, random_state  # the tests' own generator
+    from .states import random_inputs, random_state  # the tests' own generator
 
     rng = np.random.default_rng(seed)
     out = []

@@ -10,9 +10,8 @@ from pathlib import Path
 from . import codegen
 from .description import Description
 
-REPO = Path(__file__).resolve().parents[2]
-INCLUDE = REPO / "include"
-LIB_SOURCES = sorted((REPO / "lib").glob("*.c"))
+from .resources import INCLUDE, LIB_SOURCES, cache_dir
+
 # the flags of the embedded rules (C99, warnings as errors, no VLAs); -O2 for the host library
 WARN_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wvla", "-Wshadow"]
 # what the core and every generated file must also pass, in both precisions (harnesses and tests
@@ -25,7 +24,9 @@ class BuildError(RuntimeError):
 
 
 def build_root() -> Path:
-    return Path(os.environ.get("SCDD_BUILD_DIR", REPO / "build" / "py"))
+    """The cache of built libraries (resources.cache_dir: $SCDD_BUILD_DIR, else $SCDD_CACHE/py,
+    else $XDG_CACHE_HOME/scdd/py, else ~/.cache/scdd/py)."""
+    return cache_dir("py")
 
 
 REALS = ("double", "float")

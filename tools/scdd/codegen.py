@@ -25,12 +25,13 @@ from . import fixed_linalg, schema, sym
 from .description import Description
 from .description import rpy_matrix
 from .kinematics import ChainModel, ChainParams, SymParams, chain_classes
+from .resources import TEMPLATES
 
 GENERATOR_VERSION = "1"
 # the Coriolis matrix kernel (for the skew-symmetry check only) grows as n^4: longer chains
 # get the passivity check qd^T (M' - 2C) qd = 0 instead, from the bias alone
 CORIOLIS_MAX_JOINTS = 8
-_TEMPLATE_DIR = Path(__file__).with_name("c_templates")
+_TEMPLATE_DIR = TEMPLATES
 # the direct-dynamics methods a build can carry (scdd_method order); a configuration picks some
 ALL_METHODS = ("scdd", "scdd_paper", "lda", "kkt")
 TEMPLATE_DIR = _TEMPLATE_DIR

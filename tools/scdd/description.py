@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROBOTS_DIR = Path(__file__).resolve().parents[2] / "robots"
+from .resources import ROBOTS as ROBOTS_DIR
 
 JOINT_TYPES = ("revolute", "prismatic")
 ROLES = ("active", "passive", "elastic")

@@ -27,11 +27,12 @@ import numpy as np
 
 from . import codegen
 from . import description as _description
-from .build import INCLUDE, LIB_SOURCES, REPO
+from .build import INCLUDE, LIB_SOURCES
+from .resources import FIRMWARE_SIM, PYTHONPATH_ROOT, cache_dir
 from .robot import Robot
 from .trajectory import chain_ik, elastic_state_from_rigid, line, static_equilibrium
 
-FW = REPO / "firmware_sim"
+FW = FIRMWARE_SIM
 CHANNEL_STATE = "SCDD_STATE"
 CHANNEL_COMMAND = "SCDD_COMMAND"
 # PD gains on the actuated joints (rad or m): stiff enough to track, soft against the arm modes
@@ -134,7 +135,7 @@ def build(robot_name: str, sanitize=False):
     desc = _description.load(robot_name)
     rigid = desc.rigid()
     root = lcm_root()
-    out = REPO / "build" / "hil" / f"{desc.name}-{_key(repr(desc))}{'-asan' if sanitize else ''}"
+    out = cache_dir("hil") / f"{desc.name}-{_key(repr(desc))}{'-asan' if sanitize else ''}"
     plant, ctrl = out / "plant", out / "controller"
     if plant.is_file() and ctrl.is_file():
         return out, plant, ctrl, out / "py"
@@ -290,7 +291,7 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     for f in ("run.lcmlog", "plant_stats.json", "controller_stats.json", "namespace_links.txt",
               "plant.stderr", "controller.stderr", "logger.stderr", "logger_rt.txt"):
         (out / f).unlink(missing_ok=True)
-    env = dict(os.environ, PYTHONPATH=str(REPO / "tools") + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env = dict(os.environ, PYTHONPATH=str(PYTHONPATH_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     if sanitize:  # a report ends the process with exit 23 and goes to its .stderr file (LCM's leaks are not ours)
         env.update(ASAN_OPTIONS="detect_leaks=0:exitcode=23", UBSAN_OPTIONS="halt_on_error=1:exitcode=23:print_stacktrace=1")
     rc, so, se, interrupted = _run_inner(out, env, duration + 60)

@@ -20,10 +20,10 @@ import numpy as np
 
 from . import codegen
 from . import description as _description
-from .build import INCLUDE, LIB_SOURCES, REPO, WARN_FLAGS
+from .build import INCLUDE, LIB_SOURCES, WARN_FLAGS
+from .resources import FIRMWARE_SIM, FUZZ
 
 SAN = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g", "-O1"]
-FUZZ = Path(__file__).parent / "fuzz"
 ROBOTS = ("five_bar", "triglide", "hexa")
 # the generated code and the core never touch the heap: leaks would be ours; LCM's are not
 SAN_ENV = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1", "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1"}
@@ -68,7 +68,7 @@ def build_message_fuzzer(name, folder: Path):
     root = hil.lcm_root()
     srcs = [FUZZ / "fuzz_messages.c", *sorted(msg.glob("*.c"))]
     m = f"scdd_msgs_{name}"
-    return _cc(srcs, folder / f"fuzz_messages_{name}", [msg, REPO / "firmware_sim", root / "include"],
+    return _cc(srcs, folder / f"fuzz_messages_{name}", [msg, FIRMWARE_SIM, root / "include"],
                [f'HIL_HEADER="{name}_hil.h"', f"MSG_PREFIX={m}", f'MSG_STATE_HEADER="{m}_state.h"',
                 f'MSG_COMMAND_HEADER="{m}_command.h"'],
                [f"-L{root / 'lib'}", "-llcm", f"-Wl,-rpath,{root / 'lib'}"], flags=["-Wno-unused-function"])
@@ -200,7 +200,7 @@ def fuzz(short=True, seed=1, quiet=False, out=None):
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        linalg = _cc([REPO / "pytests" / "c" / "test_linalg.c", *LIB_SOURCES], tmp / "test_linalg")
+        linalg = _cc([FUZZ / "test_linalg.c", *LIB_SOURCES], tmp / "test_linalg")
         run_checked([linalg], "test_linalg under ASan+UBSan")
         rep["targets"]["c_tests"] = dict(programs=["test_linalg"] + [f"test_consistency ({r})" for r in ROBOTS])
         for r in ROBOTS:

@@ -28,9 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from .build import INCLUDE, LIB_SOURCES, STRICT_FLAGS, WARN_FLAGS
+from .resources import TARGET
 from .embedded import CORTEX_M4F
 
-TARGET_DIR = Path(__file__).resolve().parent / "target"
+TARGET_DIR = TARGET
 TARGET_SOURCES = [TARGET_DIR / "startup.c", TARGET_DIR / "semihost.c"]
 LINKER_SCRIPT = TARGET_DIR / "mps2_an386.ld"
 MACHINE = "mps2-an386"

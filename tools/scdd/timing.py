@@ -12,6 +12,7 @@ from pathlib import Path
 from . import codegen
 from . import description as _description
 from .build import INCLUDE, LIB_SOURCES
+from .resources import BENCH
 
 HARNESS = r"""
 #define _POSIX_C_SOURCE 199309L
@@ -75,7 +76,7 @@ def build_harness(desc, folder: Path) -> Path:
     exe = folder / "harness"
     srcs = [str(s) for s in sorted((folder / "gen").glob("*.c"))] + [str(s) for s in LIB_SOURCES]
     subprocess.run([os.environ.get("CC", "cc"), "-O2", "-std=c99", f"-I{INCLUDE}", f"-I{folder / 'gen'}",
-                    f"-I{Path(__file__).parent / 'bench'}", str(folder / "harness.c"), *srcs, "-o", str(exe), "-lm"],
+                    f"-I{BENCH}", str(folder / "harness.c"), *srcs, "-o", str(exe), "-lm"],
                    check=True)
     return exe
 
