@@ -1,0 +1,100 @@
+"""scdd as an installed package, outside its checkout: a fresh venv (no system site-packages) with
+the pinned core dependencies, `pip install` of the package (not editable), then from a folder
+outside the checkout the command line, the standalone generated folder (built with its own
+Makefile) and the Python binding on a reference robot and on a robot file of the user's. Every
+build lands in the cache folder ($SCDD_CACHE), nothing in the checkout or in the installed package."""
+import os
+import re
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+# the core dependencies of tools/pyproject.toml, at the exact pins of requirements.txt
+CORE = ("numpy", "cffi", "pycparser", "tomli_w", "tomlkit")
+
+
+def _pins():
+    pins = {}
+    for ln in (REPO / "requirements.txt").read_text().splitlines():
+        m = re.match(r"^([A-Za-z0-9_.-]+)==(\S+)", ln.strip())
+        if m:
+            pins[m.group(1).lower()] = f"{m.group(1)}=={m.group(2)}"
+    return [pins[n] for n in CORE]
+
+
+def _run(cmd, **kw):
+    r = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, **kw)
+    assert r.returncode == 0, f"{cmd}:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+    return r.stdout
+
+
+def _status(*extra):
+    return _run(["git", "-C", REPO, "status", "--porcelain", "--untracked-files=all", *extra])
+
+
+def _tree(folder: Path):
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+
+
+@pytest.mark.skipif(shutil.which("git") is None or not (REPO / ".git").exists(), reason="needs the git checkout")
+def test_installed_package_outside_the_checkout(tmp_path):
+    before = _status()
+    venv, work, cache = tmp_path / "venv", tmp_path / "work", tmp_path / "cache"
+    _run([sys.executable, "-m", "venv", venv])  # no --system-site-packages
+    py = venv / "bin" / "python"
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PYTHONPATH", "SCDD_BUILD_DIR", "SCDD_CACHE", "XDG_CACHE_HOME", "VIRTUAL_ENV", "PYTHONHOME")}
+    env.update(PATH=f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}", SCDD_CACHE=str(cache),
+               PIP_DISABLE_PIP_VERSION_CHECK="1")
+    _run([py, "-m", "pip", "install", "-q", *_pins()], env=env)
+    # the package itself: without build isolation when the venv can build a wheel (setuptools, and
+    # before setuptools 70.1 the wheel package), else pip fetches setuptools (from its cache)
+    can_build = ("import importlib.util as u; import setuptools; "
+                 "assert u.find_spec('setuptools.command.bdist_wheel') or u.find_spec('wheel')")
+    isolation = [] if subprocess.run([py, "-c", can_build], env=env, capture_output=True).returncode \
+        else ["--no-build-isolation"]
+    _run([py, "-m", "pip", "install", "-q", *isolation, REPO / "tools"], env=env)
+    installed = Path(_run([py, "-c", "import scdd, pathlib; print(pathlib.Path(scdd.__file__).parent)"],
+                          env=env, cwd=tmp_path).strip())
+    assert installed.is_relative_to(venv), installed
+    package_before = _tree(installed)
+    after_install = _status("--ignored")
+
+    work.mkdir()
+    from scdd import __version__
+
+    assert _run(["scdd", "--version"], env=env, cwd=work).strip() == f"scdd {__version__}"
+    assert _run([py, "-c", "import importlib.metadata as m; print(m.version('scdd'))"], env=env).strip() == __version__
+
+    # the standalone generated folder carries the core and builds with its own Makefile
+    _run(["scdd", "gen", "five_bar", "-o", "fw", "--standalone"], env=env, cwd=work)
+    assert (work / "fw" / "scdd" / "scdd.h").is_file()
+    _run(["make", "-C", "fw", "-j2", "check"], env=env, cwd=work)
+
+    # the binding: a reference robot by name, and a user's robot file
+    shutil.copy(installed / "robots" / "five_bar.toml", work / "my_robot.toml")
+    text = (work / "my_robot.toml").read_text()
+    (work / "my_robot.toml").write_text(text.replace('name = "five_bar"', 'name = "my_robot"', 1))
+    out = _run([py, "-c", textwrap.dedent("""
+        import numpy as np, scdd
+        for name in ("five_bar", "my_robot.toml"):
+            r = scdd.load(name)
+            q, qd = r.assemble([2.1, 0.0, 0.98, 0.0], [0.3, 0.0, -0.2, 0.0])
+            qdd = r.forward(q, qd, [0.5, -0.3], method="scdd")
+            assert np.all(np.isfinite(qdd)) and np.allclose(qdd, r.forward(q, qd, [0.5, -0.3], method="lda"))
+            print(r.desc.name, "ok")
+        """)], env=env, cwd=work)
+    assert out.count("ok") == 2, out
+
+    # the builds went to the cache folder, nothing into the checkout or the installed package
+    built = sorted(p.parent.name.split("-")[0] for p in (cache / "py").glob("*/libscdd_*.so"))
+    assert built == ["five_bar", "my_robot"], built
+    assert _status("--ignored") == after_install
+    assert _status() == before
+    assert _tree(installed) == package_before
+    assert sorted(p.name for p in work.iterdir()) == ["fw", "my_robot.toml"]
