@@ -373,6 +373,10 @@ def build_parser():
     return ap, sub
 
 
+# the optional dependencies by the extra of tools/pyproject.toml that installs them
+_EXTRAS = {"matplotlib": "plots", "lcm": "loop", "pinocchio": "peers", "mujoco": "peers"}
+
+
 def main(argv=None):
     ap, sub = build_parser()
     a, extra = ap.parse_known_args(argv)
@@ -392,6 +396,12 @@ def main(argv=None):
     except ScddError as e:  # the dynamics refused a state the inputs led to
         print(f"scdd {a.cmd}: {e}", file=sys.stderr)
         return 1
+    except ModuleNotFoundError as e:  # an optional dependency (pyproject extras) not installed
+        extra = _EXTRAS.get((e.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(f"scdd {a.cmd}: needs the Python package {e.name}: pip install 'scdd[{extra}]'", file=sys.stderr)
+        return 2
     except ValueError as e:  # malformed measured data, unknown effect or parameter
         from .measured import MeasuredDataError
         from .diagnose import DiagnoseError
