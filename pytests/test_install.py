@@ -76,6 +76,16 @@ def test_installed_package_outside_the_checkout(tmp_path):
     assert (work / "fw" / "scdd" / "scdd.h").is_file()
     _run(["make", "-C", "fw", "-j2", "check"], env=env, cwd=work)
 
+    # every module imports in the core install (matplotlib, lcm, Pinocchio, MuJoCo only where used)
+    out = _run([py, "-c", textwrap.dedent("""
+        import importlib, importlib.util as u, pkgutil, scdd
+        for m in pkgutil.walk_packages(scdd.__path__, "scdd."):
+            if m.name != "scdd.__main__":  # (runs the command line)
+                importlib.import_module(m.name)
+        print([n for n in ("matplotlib", "lcm", "pinocchio", "mujoco") if u.find_spec(n)])
+        """)], env=env, cwd=work)
+    assert out.strip() == "[]", out
+
     # the binding: a reference robot by name, and a user's robot file
     shutil.copy(installed / "robots" / "five_bar.toml", work / "my_robot.toml")
     text = (work / "my_robot.toml").read_text()
