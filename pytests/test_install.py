@@ -2,7 +2,8 @@
 the pinned core dependencies, `pip install` of the package (not editable), then from a folder
 outside the checkout the command line, the standalone generated folder (built with its own
 Makefile) and the Python binding on a reference robot and on a robot file of the user's. Every
-build lands in the cache folder ($SCDD_CACHE), nothing in the checkout or in the installed package."""
+build lands in the cache folder ($SCDD_CACHE); nothing appears in the checkout (not even files git
+ignores) or in the installed package."""
 import os
 import re
 import shutil
@@ -43,7 +44,7 @@ def _tree(folder: Path):
 
 @pytest.mark.skipif(shutil.which("git") is None or not (REPO / ".git").exists(), reason="needs the git checkout")
 def test_installed_package_outside_the_checkout(tmp_path):
-    before = _status()
+    before = _status("--ignored")
     venv, work, cache = tmp_path / "venv", tmp_path / "work", tmp_path / "cache"
     _run([sys.executable, "-m", "venv", venv])  # no --system-site-packages
     py = venv / "bin" / "python"
@@ -58,12 +59,15 @@ def test_installed_package_outside_the_checkout(tmp_path):
                  "assert u.find_spec('setuptools.command.bdist_wheel') or u.find_spec('wheel')")
     isolation = [] if subprocess.run([py, "-c", can_build], env=env, capture_output=True).returncode \
         else ["--no-build-isolation"]
-    _run([py, "-m", "pip", "install", "-q", *isolation, REPO / "tools"], env=env)
+    # from a copy of tools/ as it is in the working tree: an in-tree build would leave build/ and
+    # scdd.egg-info/ in the checkout (ignored by git), and a stale build/lib/ would ship in the wheel
+    src = shutil.copytree(REPO / "tools", tmp_path / "src",
+                          ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__", "*.pyc"))
+    _run([py, "-m", "pip", "install", "-q", *isolation, src], env=env)
     installed = Path(_run([py, "-c", "import scdd, pathlib; print(pathlib.Path(scdd.__file__).parent)"],
                           env=env, cwd=tmp_path).strip())
     assert installed.is_relative_to(venv), installed
     package_before = _tree(installed)
-    after_install = _status("--ignored")
 
     work.mkdir()
     from scdd import __version__
@@ -104,7 +108,6 @@ def test_installed_package_outside_the_checkout(tmp_path):
     # the builds went to the cache folder, nothing into the checkout or the installed package
     built = sorted(p.parent.name.split("-")[0] for p in (cache / "py").glob("*/libscdd_*.so"))
     assert built == ["five_bar", "my_robot"], built
-    assert _status("--ignored") == after_install
-    assert _status() == before
+    assert _status("--ignored") == before
     assert _tree(installed) == package_before
     assert sorted(p.name for p in work.iterdir()) == ["fw", "my_robot.toml"]
