@@ -47,6 +47,20 @@ class Joint:
     coulomb: float = 0.0
     viscous: float = 0.0
     bending: "Bending | None" = None
+    # friction = coulomb s + coulomb_asymmetry s^2 + viscous qd, s = qd / sqrt(qd^2 + eps^2): the
+    # Coulomb level is coulomb + coulomb_asymmetry moving forward, coulomb - coulomb_asymmetry back
+    coulomb_asymmetry: float = 0.0
+    ripple: "Ripple | None" = None  # torque ripple of an active joint's drive (None: none)
+
+
+@dataclass(frozen=True)
+class Ripple:
+    """Torque ripple (cogging) of an actuated joint: the input acting on the joint is
+    actuator_gain x command + amplitude sin(periods q + phase)."""
+
+    amplitude: float  # N m or N, >= 0
+    periods: float  # N in sin(N q + phase), > 0: periods per revolution (revolute); rad/m (prismatic)
+    phase: float = 0.0  # rad
 
 
 @dataclass(frozen=True)
@@ -114,6 +128,13 @@ class Description:
     # the delay between a command and its effect (s), a property of the signal path
     actuator_gain: tuple = ()
     torque_delay: float = 0.0
+    # [calibration]: joint coordinate = encoder reading + offset, per actuated joint (tree order)
+    encoder_offset: tuple = ()
+
+    @property
+    def has_ripple(self) -> bool:
+        """Some joint has a torque ripple (the generated code then carries its parameters)."""
+        return any(j.ripple is not None for j in self.joints)
 
     # ---- index bookkeeping (tree order: chain by chain, joints in chain order) ----
     @property
@@ -392,7 +413,7 @@ class _Ctx:
 
 
 _JOINT_KEYS = {"name", "type", "role", "xyz", "rpy", "axis", "link", "rotor_inertia", "stiffness",
-               "damping", "coulomb", "viscous", "bending"}
+               "damping", "coulomb", "viscous", "bending", "coulomb_asymmetry", "ripple"}
 
 
 def _unit(ctx, d, key, fld):
@@ -419,6 +440,32 @@ def _bending(ctx, d, fld, link):
         ctx.fail(fld, f"the link must be a uniform rod: its com must be at length/2 along the axis, "
                  f"{tuple(length / 2 * a for a in axis)}, got {link.com}")
     return Bending(length, axis, bend, k, dps)
+
+
+def _ripple(ctx, d, fld):
+    ctx.table(d, fld, {"amplitude", "periods", "phase"}, ("amplitude", "periods"))
+    return Ripple(ctx.number(d, "amplitude", fld, None, 0.0), ctx.number(d, "periods", fld, None, 0.0, strict=True),
+                  ctx.number(d, "phase", fld, 0.0))
+
+
+def _calibration(ctx, data, desc):
+    """[calibration] encoder_offset = { <actuated joint> = offset }: one offset per actuated joint
+    (tree order), 0 for those not listed."""
+    cal = data.get("calibration", {})
+    ctx.table(cal, "calibration", {"encoder_offset"})
+    off = cal.get("encoder_offset", {})
+    fld = "calibration.encoder_offset"
+    if not isinstance(off, dict):
+        ctx.fail(fld, f"must be a table {{ <actuated joint name> = offset, ... }}, got {type(off).__name__}")
+    active = [desc.joints[g].name for g in desc.idx_a]
+    roles = {j.name: j.role for j in desc.joints}
+    for k in off:
+        if k not in roles:
+            ctx.fail(f"{fld}.{k}", f"no joint named {k!r}; actuated joints: {', '.join(active)}")
+        if roles[k] != "active":
+            ctx.fail(f"{fld}.{k}", f"joint {k!r} is {roles[k]!r}: only actuated joints have encoders here "
+                     f"({', '.join(active)})")
+    return tuple(ctx.number(off, n, fld, 0.0) for n in active)
 
 
 def _link(ctx, d, fld):
@@ -453,7 +500,12 @@ def _joint(ctx, d, fld):
     bending = _bending(ctx, d["bending"], f"{fld}.bending", link) if "bending" in d else None
     kw = dict(rotor_inertia=ctx.number(d, "rotor_inertia", fld, 0.0, 0.0),
               coulomb=ctx.number(d, "coulomb", fld, 0.0, 0.0),
-              viscous=ctx.number(d, "viscous", fld, 0.0, 0.0))
+              viscous=ctx.number(d, "viscous", fld, 0.0, 0.0),
+              coulomb_asymmetry=ctx.number(d, "coulomb_asymmetry", fld, 0.0))
+    if "ripple" in d:
+        if role != "active":
+            ctx.fail(f"{fld}.ripple", f"only an active joint has a torque ripple; joint {name!r} is {role!r}")
+        kw["ripple"] = _ripple(ctx, d["ripple"], f"{fld}.ripple")
     if role == "elastic":
         kw["stiffness"] = ctx.number(d, "stiffness", fld, None, 0.0, strict=True)
         kw["damping"] = ctx.number(d, "damping", fld, 0.0, 0.0)
@@ -512,7 +564,8 @@ def c_name_problem(name) -> str | None:
 def parse(data: dict, source: str = "<string>") -> Description:
     """Build a validated :class:`Description` from a parsed TOML document."""
     ctx = _Ctx(source)
-    ctx.table(data, "", {"robot", "chain", "closure", "home", "platform", "actuation"}, ("robot", "chain", "closure"))
+    ctx.table(data, "", {"robot", "chain", "closure", "home", "platform", "actuation",
+                           "calibration"}, ("robot", "chain", "closure"))
     robot = ctx.table(data["robot"], "robot", {"name", "summary", "gravity"}, ("name",))
     name = ctx.string(robot, "name", "robot")
     problem = c_name_problem(name)
@@ -597,7 +650,8 @@ def parse(data: dict, source: str = "<string>") -> Description:
         if not v > 0:
             ctx.fail(f"actuation.gain[{k}]", f"must be > 0 (applied = gain x commanded), got {v}")
     delay = ctx.number(act, "delay", "actuation", 0.0, minimum=0.0)
-    desc = replace(desc, actuator_gain=tuple(gain), torque_delay=float(delay))
+    desc = replace(desc, actuator_gain=tuple(gain), torque_delay=float(delay),
+                   encoder_offset=_calibration(ctx, data, desc))
     home = data.get("home", {})
     ctx.table(home, "home", {"q"})
     default = [0.0] * desc.n_q

@@ -50,6 +50,9 @@ class NumParams:
     def viscous(self, g):
         return self.joints[g].viscous
 
+    def coulomb_asymmetry(self, g):
+        return self.joints[g].coulomb_asymmetry
+
     def friction_eps(self):
         return 1e-3
 
@@ -126,6 +129,9 @@ class SymParams(NumParams):
 
     def viscous(self, g):
         return self._in(f"viscous[{self._j(g)}]")
+
+    def coulomb_asymmetry(self, g):
+        return self._in(f"coulomb_asymmetry[{self._j(g)}]")
 
     def friction_eps(self):
         return self._in("friction_eps")
@@ -464,6 +470,8 @@ class ChainModel:
             if elastic:
                 t = t + P.stiffness(gk) * q[k] + P.damping(gk) * qd[k]
             t = t + P.viscous(gk) * qd[k] + P.coulomb(gk) * qd[k] / sym.sqrt(qd[k] * qd[k] + P.friction_eps() * P.friction_eps())
+            # asymmetric Coulomb friction a s^2, s the smoothed sign above: s^2 = qd^2 / (qd^2 + eps^2)
+            t = t + P.coulomb_asymmetry(gk) * (qd[k] * qd[k] / (qd[k] * qd[k] + P.friction_eps() * P.friction_eps()))
             tau[k] = t
         return tau, acc_tip
 

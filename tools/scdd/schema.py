@@ -75,6 +75,14 @@ def _platform(desc, methods):
     return desc.platform is not None
 
 
+def _ripple(desc, methods):
+    return desc.has_ripple
+
+
+def _ripple_of(desc, attr):
+    return _joint(desc, lambda j: getattr(j.ripple, attr) if j.ripple is not None else 0.0)
+
+
 PARAMS = (
     Field("mass", ("NJ",), "link mass moved by each joint (0: massless connector)", "kg",
           default=lambda d: _joint(d, lambda j: j.link.mass if j.link else 0.0)),
@@ -92,6 +100,8 @@ PARAMS = (
           default=lambda d: _joint(d, lambda j: j.coulomb)),
     Field("viscous", ("NJ",), "viscous friction", "N s/m or N m s/rad",
           default=lambda d: _joint(d, lambda j: j.viscous)),
+    Field("coulomb_asymmetry", ("NJ",), "asymmetric Coulomb friction a s^2 (level c + a forward, c - a back)",
+          "N or N m", default=lambda d: _joint(d, lambda j: j.coulomb_asymmetry)),
     Field("joint_xyz", ("NJ", 3), "joint origin in the parent link frame", "m", folded=True,
           default=lambda d: np.array([j.xyz for j in d.joints], dtype=float)),
     Field("tip", ("NCH", 3), "tip point of each chain, last link frame", "m", folded=True,
@@ -104,6 +114,11 @@ PARAMS = (
           default=lambda d: np.array(1e-3)),
     Field("actuator_gain", ("NJ",), "applied input = gain x commanded input (active joints; 1 elsewhere)", "",
           default=_gain),
+    Field("ripple_amplitude", ("NJ",), "torque ripple A sin(N q + phi) added to the applied input (active joints)",
+          "N m or N", when=_ripple, default=lambda d: _ripple_of(d, "amplitude")),
+    Field("ripple_periods", ("NJ",), "ripple frequency N: periods per revolution (revolute); rad/m (prismatic)",
+          "", when=_ripple, default=lambda d: _ripple_of(d, "periods")),
+    Field("ripple_phase", ("NJ",), "ripple phase phi", "rad", when=_ripple, default=lambda d: _ripple_of(d, "phase")),
     Field("platform_mass", (), "platform mass", "kg", when=_platform,
           default=lambda d: np.array(d.platform.mass)),
     Field("platform_com", (3,), "platform centre of mass, platform frame", "m", folded=True, when=_platform,
