@@ -307,7 +307,7 @@ def _api_protos(P: str, U: str, numeric: bool, s):
     def d(name):
         return str(s[name]) if numeric else f"{U}_{name}"
 
-    NT, NQ, NAE, NE, NC = d("NT"), d("NQ"), d("NAE"), d("NE"), d("NC")
+    NT, NQ, NAE, NE, NC, NA = d("NT"), d("NQ"), d("NAE"), d("NE"), d("NC"), d("NA")
     pp = f"const {P}_params *p, const {P}_options *o"
     P_ = ("[in] p parameters (" + P + "_default_params)", "[in] o options (" + P + "_default_options)")
     D_ = "[in,out] d caller-owned data: scratch and side outputs (zeroed once before first use)"
@@ -385,6 +385,19 @@ def _api_protos(P: str, U: str, numeric: bool, s):
          f"scdd_status {P}_simulate({pp}, scdd_method method, scdd_integrator integrator, scdd_real h, int n_steps, "
          f"int stride, const scdd_real *tau_table, int tau_rows, scdd_real q[{NQ}], scdd_real qd[{NT}], "
          f"scdd_real *out_q, scdd_real *out_qd, {P}_data *d, int *done)"),
+        ("Encoder calibration ([calibration] encoder_offset of the description, folded in as "
+         f"{U}_ENCODER_OFFSET_INIT): joint coordinates of the actuated joints from their encoder readings, "
+         "q_a = enc + offset.",
+         (f"[in] enc [{U}_NA] encoder readings of the actuated joints (tree order: {U}_J_* of the active "
+          "joints), rad or m", f"[out] q_a [{U}_NA] their joint coordinates"),
+         "SCDD_OK, SCDD_ERR_NULL or SCDD_ERR_NONFINITE_INPUT (a reading not finite; q_a is then zeroed)",
+         f"scdd_status {P}_joints_from_encoders(const scdd_real enc[{NA}], scdd_real q_a[{NA}])"),
+        ("The inverse of the calibration: encoder readings of the actuated joints at their joint "
+         "coordinates, enc = q_a - offset.",
+         (f"[in] q_a [{U}_NA] joint coordinates of the actuated joints (tree order)",
+          f"[out] enc [{U}_NA] their encoder readings"),
+         "SCDD_OK, SCDD_ERR_NULL or SCDD_ERR_NONFINITE_INPUT (a coordinate not finite; enc is then zeroed)",
+         f"scdd_status {P}_encoders_from_joints(const scdd_real q_a[{NA}], scdd_real enc[{NA}])"),
     ]
     out = []
     for brief, params, ret, proto in entries:
@@ -435,6 +448,9 @@ def _header(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS
     lines.append("/* delay between a command and its effect, s ([actuation] delay): a property of the signal")
     lines.append(" * path that the dynamics does not model; a plant simulation applies commands this late */")
     lines.append(f"#define {U}_TORQUE_DELAY SCDD_C({float(desc.torque_delay)!r})")
+    lines.append("/* encoder offsets of the actuated joints, tree order ([calibration] encoder_offset): joint")
+    lines.append(f" * coordinate = encoder reading + offset, rad or m ({P}_joints_from_encoders) */")
+    lines.append(f"#define {U}_ENCODER_OFFSET_INIT {{{', '.join(f'SCDD_C({v!r})' for v in encoder_offsets(desc))}}}")
     lines.append("/* reach of the largest chain from the world origin, m: the scale of the closure error's")
     lines.append(" * round-off (SCDD_EPS times it), from which the Newton tolerance and the Baumgarte cap follow */")
     lines.append(f"#define {U}_LENGTH_SCALE SCDD_C({length_scale(desc)!r})")
@@ -457,6 +473,11 @@ def _kernels_header(desc: Description, P: str, U: str, chain_protos):
              f"{U}_J_* of the chain); the platform's in its pose and twist */", *chain_protos, "",
              "#ifdef __cplusplus", "}", "#endif", f"#endif /* {U}_KERNELS_H */", ""]
     return "\n".join(lines)
+
+
+def encoder_offsets(desc: Description) -> list:
+    """Per actuated joint (tree order): joint coordinate = encoder reading + this."""
+    return [float(x) for x in desc.encoder_offset] if desc.encoder_offset else [0.0] * len(desc.idx_a)
 
 
 def length_scale(desc: Description) -> float:
@@ -609,10 +630,12 @@ def check_methods(methods) -> tuple:
 
 
 def template_flags(desc: Description, methods=ALL_METHODS) -> dict:
-    """The switches of the templates' @if NAME@ ... @else@ ... @endif@ blocks: the robot's structure
-    and the configuration's methods (method_scdd, method_scdd_paper, method_lda, method_kkt)."""
+    """The switches of the templates' @if NAME@ ... @else@ ... @endif@ blocks: the robot's structure,
+    its model extensions (ripple: some drive has a torque ripple) and the configuration's methods
+    (method_scdd, method_scdd_paper, method_lda, method_kkt)."""
     pf = desc.platform
     return {"platform": pf is not None, "free_platform": pf is not None and pf.type == "free",
+            "ripple": desc.has_ripple,
             **{f"method_{m}": m in methods for m in ALL_METHODS}}
 
 

@@ -324,6 +324,23 @@ class Robot:
             t, oq, oqd = np.append(t, n_steps * h), np.vstack([oq, q]), np.vstack([oqd, qd])
         return t, oq, oqd
 
+    # ---- encoder calibration ([calibration] encoder_offset) ----
+    def _calibration(self, fn, x, what):
+        n = len(self.idx_a)
+        x, xb = self._buf(x, n, what)
+        out = np.zeros(n, dtype=self._dt)
+        self._check(self._fn(fn)(xb, self.ffi.from_buffer(self._ct, out)), fn)
+        return out
+
+    def joints_from_encoders(self, enc):
+        """Joint coordinates of the actuated joints (tree order, n_a) from their encoder readings:
+        q_a = enc + encoder_offset."""
+        return self._calibration("joints_from_encoders", enc, "enc (encoder readings of the actuated joints)")
+
+    def encoders_from_joints(self, q_a):
+        """Encoder readings of the actuated joints (n_a) at their joint coordinates: enc = q_a - encoder_offset."""
+        return self._calibration("encoders_from_joints", q_a, "q_a (actuated joint coordinates)")
+
     # ---- per-chain kernels (chain-local coordinates) ----
     def chain(self, i, kernel, q, qd=None, qdd=None):
         """Chain i's kernel ("dynamics", "kinematics", "rnea", "coriolis", "energy") in its own
