@@ -1,59 +1,121 @@
 """`scdd diagnose ROBOT DATA --out DIR`: what the nominal model gets wrong on measured data, which
-effect causes it, the extended model, its identified parameters and the gain on held-out data.
+effects cause it (several at once), the extended model, its identified parameters and the gain on
+held-out data; and, when no effect of the menu explains a misfit, where the misfit lives.
 
 Method (documented in the README, "Analysing measured data"):
 
-1. States from the data. Actuated positions from the encoders and, per chain, the elastic
-   coordinate from the arm force (gauge force / nominal stiffness = the true elongation);
-   velocities and accelerations by a Savitzky-Golay filter (order 4, WINDOW_S long); the passive
-   joints (and platform) by the closure (assemble). Commands are held for one sample by the
-   controller, so the torque acting at sample k is the command smoothed by the same filter and
-   taken half a sample earlier.
-2. Residual of the inverse model: the inputs that the nominal model needs for the measured motion
-   minus those applied (actuated rows: the commands; elastic rows: zero, a spring has no input).
-3. Candidate effects, each a model extension with parameters. The residual is affine in the
-   parameters of friction (Coulomb, viscous), payload mass, stiffness (the elongation is
-   measured), gravity and 1 / actuator gain: their regressors are exact differences of the model
-   itself (the generated inverse dynamics with one parameter changed). The delay is not linear:
-   a 1-D search.
-4. Selection by the Bayesian information criterion on the first part of the data (FIT_FRACTION),
-   with the residual's noise level per row and its correlation time estimated from the richest
-   model (all effects at once): score = chi^2 / tau_c + p ln(n_eff). `none` competes like any
-   other candidate; the confidence is the chosen candidate's BIC weight.
-5. The gain on the last part, not used for fitting: the RMS of the inverse model's residual in
-   units of each row's noise level, before (nominal) and after (the extended description, loaded
-   from the written extended.toml).
+1. Sensor noise, from what the sensors can do: each measured channel's noise level is the RMS of
+   its high band (the signal minus its local order-4 polynomial fit over NOISE_WINDOW_S, divided by
+   the share of white noise such a fit leaves), i.e. quantization and sensor noise, never the
+   model's misfit. The noise of the inverse-dynamics residual is that sensor noise carried through
+   the whole pipeline (states, filters, inverse model): the diagnosis runs once more on the data
+   with a second draw of noise of the same levels added, and the difference of the two residuals is
+   a sample of the residual's noise (its level per row and its correlation time).
+2. The kinematic channel (when the tip or platform centre is measured): measured position against
+   the forward kinematics of the measured joints through the closure. Geometric candidates:
+   encoder offsets, base positions, link lengths (scdd.geometry); fitted by Gauss-Newton,
+   selected like the dynamic effects (step 4). Named ones correct the description (and, for
+   encoder offsets, the joint readings) before step 3.
+3. The dynamic channel. States from the data: actuated positions from the encoders and, per
+   chain, the elastic coordinate from the arm force (gauge force / nominal stiffness); velocities
+   and accelerations by a Savitzky-Golay filter; the passive joints (and platform) by the closure.
+   Residual: the inputs the model needs for the measured motion minus those applied, smoothed like
+   the commands (the command acts half a sample late, zero-order hold). Every dynamic effect is a
+   block of regressors: exact differences of the generated inverse dynamics for friction
+   (Coulomb, its asymmetry, viscous), payload, stiffness (instrumental variables: the gauge noise
+   is in the regressor too), gravity; the applied input for the actuator gain; sin/cos of periods
+   x position for torque ripple (periods found by a search); the delay by a 1-D search.
+4. Selection, several effects at once: forward selection adds the effect that lowers the
+   Bayesian information criterion most (chi^2 in noise units per correlation time + p ln n_eff)
+   and refits all selected effects jointly, while an effect (a) lowers the criterion, (b) removes at
+   least REL_MIN of the cross-validated misfit of the model without it (two halves of the fitting
+   part), (c) is physical (no negative mass or friction) and (d) differs from nominal by more than
+   three standard errors (a Wald test on its parameters). Standard errors: heteroskedasticity- and
+   autocorrelation-consistent (Newey-West, Bartlett weights over 3 correlation times of the final
+   residual), so correlated residuals and leftover misfit widen them honestly. Effects that fail
+   (c) or (d) are reported as candidates, not findings.
+5. Unexplained: if the final model leaves a residual row (or the tip channel) significantly above
+   its noise level, the verdict includes ``unexplained`` with the channel and rows, the frequency
+   band of its spectral peak and the measured signal it correlates with best.
+6. The gain on the last part (not used for fitting): the RMS of the residual in units of each
+   row's noise level, before (nominal) and after (the extended description, loaded from the
+   written extended.toml).
 """
 from __future__ import annotations
 
 import json
 import math
+import sys
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from . import description as _description
+from . import effects as _effects
+from . import geometry as _geometry
 from . import measured as _measured
-from . import synth as _synth
 from .robot import Robot
 
 WINDOW_S = 0.1  # s, the main Savitzky-Golay window (order 4) for the commands and the inverse model
 ORDER = 4
 WINDOW_FINE = 0.011  # s, the light filter of the states at which the inverse model is evaluated
 ORDER_FINE = 4
+NOISE_WINDOW_S = 0.021  # s, the local fit whose remainder is a channel's high band (sensor noise)
 FIT_FRACTION = 0.7
 STRIDE_S = 0.005  # s between the samples used (the filtered signals are smooth over the window)
 DELAY_MAX = 0.05  # s, the delay search range
-REL_MIN = 0.05  # an extension must remove 5% of the cross-validated misfit to count (all effects alike)
+RIPPLE_PERIODS_MAX = 60  # periods per revolution searched (revolute motors)
+RIPPLE_PITCH = (0.005, 0.1)  # m, pole pitches searched (linear motors)
+REL_MIN = 0.05  # an added effect must remove 5% of the cross-validated misfit of the model without it
+WALD_Z = 3.0  # named only if the parameters differ from nominal by more than 3 standard errors
+UNEXPLAINED_RATIO = 1.5  # a residual row's mean square above 1.5 noise levels^2 (and significant)
+UNEXPLAINED_SHARE = 0.02  # ... and above 2% of the nominal model's excess mean square
+SPECTRAL_RATIO = 200.0  # a spectral line's power over the noise's (averaged over SPECTRAL_BINS bins)
+SPECTRAL_BINS = 41
+SPECTRAL_FMAX = 0.1  # of the sample rate: above it the light state filter itself distorts the residual
+KIN_STRIDE_S = 0.004  # s between the tip samples of the kinematic fit
 METRIC = ("RMS over the held-out samples and all rows of the inverse-dynamics residual (inputs the "
           "model needs for the measured motion minus the applied ones), each row in units of its noise "
-          "level estimated on the fitting part (1 = explained down to the noise)")
+          "level (the sensors' noise carried through the pipeline; 1 = explained down to the noise); "
+          "gain: the share of the error above that noise floor the extended model removes, "
+          "1 - sqrt(after^2 - 1) / sqrt(before^2 - 1) (gain_rms: 1 - after / before)")
 
 
 class DiagnoseError(ValueError):
     """The data or the robot does not allow a diagnosis; the message says why."""
+
+
+def _progress(quiet, msg):
+    if not quiet:
+        print(f"scdd diagnose: {msg}", file=sys.stderr, flush=True)
+
+
+def _fft_smooth(X, w, sel, hw):
+    """sum_i w_i X[k - hw + i] at k in sel, along axis 0, by FFT convolution (X: (n, ...))."""
+    n = X.shape[0]
+    flat = X.reshape(n, -1)
+    L = 1 << int(math.ceil(math.log2(n + w.size)))
+    F = np.fft.rfft(flat, L, axis=0) * np.fft.rfft(w[::-1], L)[:, None]
+    full = np.fft.irfft(F, L, axis=0)  # full[m] = sum_i w_rev[i] flat[m - i]
+    out = full[sel + hw]  # = sum_i w[i] flat[k - hw + i]
+    return out.reshape((sel.size,) + X.shape[1:])
+
+
+# ---- sensors --------------------------------------------------------------------------------------
+
+def channel_noise(x, rate):
+    """Noise level of each column of x from its high band (see the module's step 1)."""
+    w = max(int(round(NOISE_WINDOW_S * rate)) | 1, ORDER + 3 | 1)
+    c = _measured.savgol_coeffs(w, ORDER, 0, 1.0)
+    hp = np.asarray(x, float)[w // 2: len(x) - w // 2] - _measured.savgol(x, w, ORDER, 0, 1.0)
+    return np.sqrt(np.mean(hp**2, axis=0) / (1.0 - c[w // 2]))
+
+
+def sensor_noise(m: _measured.Measured):
+    """Noise levels of the encoder, gauge and tip channels."""
+    return dict(q=channel_noise(m.q, m.rate), F=channel_noise(m.F, m.rate) if m.F is not None else None,
+                ee=channel_noise(m.ee, m.rate) if m.ee is not None else None)
 
 
 # ---- states and residuals -----------------------------------------------------------------------
@@ -66,7 +128,7 @@ class Prepared:
     then smoothed by the same filter as the commands (WINDOW_S): smoothing after the nonlinearity,
     as the commands were. The used samples are every STRIDE_S of the smoothed series."""
 
-    def __init__(self, robot: Robot, m: _measured.Measured):
+    def __init__(self, robot: Robot, m: _measured.Measured, k_gauge=None):
         desc = robot.desc
         rate = m.rate
         T = 1.0 / rate
@@ -76,7 +138,7 @@ class Prepared:
             raise DiagnoseError(f"{m.source}: {len(m)} samples; at least {4 * (w + wf)} are needed at {rate:.0f} Hz "
                                 f"(four filter windows of {WINDOW_S + WINDOW_FINE:.3g} s)")
         hf, hw = wf // 2, w // 2
-        self.robot, self.T, self.window = robot, T, w
+        self.robot, self.T, self.window, self.m = robot, T, w, m
         stride = max(1, int(round(STRIDE_S * rate)))
         idx_f = np.arange(hf, len(m) - hf)  # samples of the fine states
         ae = list(robot.idx_ae)
@@ -85,7 +147,8 @@ class Prepared:
         n = idx_f.size
         Y = np.zeros((n, robot.n_ae))
         V, A = np.zeros_like(Y), np.zeros_like(Y)
-        k_nom = np.array([desc.joints[g].stiffness for g in desc.idx_e])
+        # the gauges were calibrated with the nominal stiffness: elongation = F / k_gauge
+        k_nom = np.array([desc.joints[g].stiffness for g in desc.idx_e]) if k_gauge is None else np.asarray(k_gauge)
         for d, out in ((0, Y), (1, V), (2, A)):
             out[:, self.pos_a] = _measured.savgol(m.q, wf, ORDER_FINE, d, T)
             if self.pos_e:
@@ -112,119 +175,214 @@ class Prepared:
         self._tau_s = _measured.savgol(m.tau, w, ORDER, 0, T)  # on raw samples hw .. N - 1 - hw
         self._tau_idx = raw - hw
         self.tau_dot = _measured.savgol(m.tau, w, ORDER, 1, T)[self._tau_idx]
+        self._applied = {}
 
     def smooth(self, X):
         """The main filter applied along the fine samples, at the used samples."""
-        hw = self._w.size // 2
-        out = np.zeros((self.n,) + X.shape[1:])
-        for j, k in enumerate(self._sel):
-            out[j] = np.tensordot(self._w, X[k - hw:k + hw + 1], axes=(0, 0))
-        return out
+        return _fft_smooth(X, self._w, self._sel, self._w.size // 2)
 
-    def tau_applied(self, delay=0.0, gain=1.0):
-        """Actuated inputs acting at the used samples: the smoothed command half a sample (zero-
-        order hold) plus ``delay`` earlier, times ``gain``."""
-        src = self._tau_idx - (0.5 + delay / self.T)
-        x = np.arange(self._tau_s.shape[0], dtype=float)
-        return gain * np.column_stack([np.interp(src, x, c) for c in self._tau_s.T])
+    def tau_applied(self, delay=0.0):
+        """Commanded inputs acting at the used samples: the smoothed command half a sample (zero-
+        order hold) plus ``delay`` earlier."""
+        key = round(float(delay), 12)
+        if key not in self._applied:
+            src = self._tau_idx - (0.5 + delay / self.T)
+            x = np.arange(self._tau_s.shape[0], dtype=float)
+            self._applied[key] = np.column_stack([np.interp(src, x, c) for c in self._tau_s.T])
+        return self._applied[key]
+
+    def needed_raw(self, robot: Robot | None = None, with_w=False):
+        """Inputs (n_ae per fine sample) the model needs for the measured motion; with ``with_w``
+        also the map W^T from tree forces to them at every sample (n, n_v, n_ae), divided by the
+        actuator gains: a force f at tree coordinate g adds W[g] f to the needed inputs."""
+        r = robot or self.robot
+        n = self._Q.shape[0]
+        out = np.zeros((n, r.n_ae))
+        Ws = np.zeros((n, r.n_v, r.n_ae)) if with_w else None
+        if with_w:
+            W = r.data_view("W")
+            gain = np.array([r.params.actuator_gain[g] for g in r.idx_ae])
+        for k in range(n):
+            out[k] = r.inverse(self._Q[k], self._QD[k], self._A[k])
+            if with_w:
+                Ws[k] = np.asarray(W).reshape(r.n_v, r.n_ae) / gain
+        return (out, Ws) if with_w else out
 
     def needed(self, robot: Robot | None = None):
-        """Inputs (n_ae per used sample) the model needs for the measured motion, smoothed."""
-        r = robot or self.robot
-        raw = np.array([r.inverse(self._Q[k], self._QD[k], self._A[k]) for k in range(self._Q.shape[0])])
-        return self.smooth(raw)
+        return self.smooth(self.needed_raw(robot))
+
+    def target(self, delay=0.0):
+        """The applied inputs at the used samples as full n_ae rows (elastic rows: zero)."""
+        t = np.zeros((self.n, self.robot.n_ae))
+        t[:, self.pos_a] = self.tau_applied(delay)
+        return t
 
     def residual(self, needed, delay=0.0):
-        target = np.zeros_like(needed)
-        target[:, self.pos_a] = self.tau_applied(delay)
-        return needed - target
+        return needed - self.target(delay)
 
 
-def _columns(prep: Prepared, effect, base):
-    """Regressor columns (n, n_ae, p) of a linear effect and their parameter names: residual =
-    base + X theta for the extended model. Exact differences: the inverse model is affine in them."""
+# ---- the dynamic effects' regressors ---------------------------------------------------------------
+
+class Block:
+    """One effect's regressor columns X (n, n_ae, p) with parameter names; ``Z`` instruments
+    (same shape) where the regressor carries the residual's noise; ``nonlinear``: torque_delay
+    (a search) or torque_ripple (periods found by a search)."""
+
+    def __init__(self, effect, X, names, Z=None):
+        self.effect, self.X, self.names, self.Z = effect, X, names, Z
+
+    @property
+    def p(self):
+        return self.X.shape[-1]
+
+
+def _blocks(prep: Prepared, base_raw, W, progress):
+    """Regressor blocks of the linear dynamic effects (residual = base + X theta, torque units)."""
     r, d = prep.robot, prep.robot.desc
-    cols, names = [], []
+    base = prep.smooth(base_raw)
+    eps = float(r.params.friction_eps)
+    out = {}
 
-    def diff(setter, step, name):
+    def diff_raw(setter, step):
         setter(step)
-        cols.append((prep.needed() - base) / step)
+        col = (prep.needed_raw() - base_raw) / step
         setter(-step)
-        names.append(name)
+        return col
 
     def add(arr, i):
         return lambda s: arr.__setitem__(i, arr[i] + s)
 
-    if effect in ("friction_active", "friction_passive"):
-        joints = d.idx_a if effect == "friction_active" else d.idx_p
-        for g in joints:
-            diff(add(r.params.coulomb, g), 1.0, f"coulomb[{d.joints[g].name}]")
-        for g in joints:
-            diff(add(r.params.viscous, g), 1.0, f"viscous[{d.joints[g].name}]")
-    elif effect == "payload":
-        kind, i = _synth.payload_target(d)
-        if kind == "platform":
-            def set_m(s):
-                r.params.platform_mass += s
-        else:
-            set_m = add(r.params.tip_mass, i)
-        diff(set_m, 1.0, "mass")
-    elif effect == "stiffness":
-        for g in d.idx_e:
-            diff(add(r.params.stiffness, g), 0.1 * d.joints[g].stiffness, f"stiffness[{d.joints[g].name}]")
+    for effect, joints in (("friction_active", d.idx_a), ("friction_passive", d.idx_p)):
+        if not joints:
+            continue
+        # a friction force f at joint g adds W[g] f to the needed inputs (the inverse model is
+        # affine in the friction coefficients): Coulomb f = s, asymmetry s^2, viscous qd, with
+        # s = qd / sqrt(qd^2 + eps^2)
+        cols, names = [], []
+        for kind in ("coulomb", "viscous", "asymmetry"):
+            for g in joints:
+                qd = prep._QD[:, g]
+                s = qd / np.sqrt(qd * qd + eps * eps)
+                f = dict(coulomb=s, viscous=qd, asymmetry=s * s)[kind]
+                cols.append(prep.smooth(W[:, g, :] * f[:, None]))
+                names.append(f"{kind}[{d.joints[g].name}]")
+        out[effect] = Block(effect, np.stack(cols, -1), names)
+    progress("regressors: friction")
+    kind, i = _effects.payload_target(d)
+    if kind == "platform":
+        def set_m(s):
+            r.params.platform_mass += s
+    else:
+        set_m = add(r.params.tip_mass, i)
+    out["payload"] = Block("payload", prep.smooth(diff_raw(set_m, 1.0))[..., None], ["mass"])
+    if d.idx_e:
+        cols = [prep.smooth(diff_raw(add(r.params.stiffness, g), 0.1 * d.joints[g].stiffness)) for g in d.idx_e]
+        X = np.stack(cols, -1)
         # the column is the measured elongation in the spring's row, which carries the gauge noise
         # that is also in the residual (errors in variables: a plain fit pulls the stiffness down by
         # var(noise) / var(elongation)); instrument: the elongation the motion needs, -(needed
         # input without the spring term) / k, free of the gauge noise
-        Z = np.stack(cols, axis=-1).copy()
+        Z = X.copy()
         res = prep.residual(base)
         for j, g in enumerate(d.idx_e):
             row = list(r.idx_ae).index(g)
-            k = d.joints[g].stiffness
-            Z[:, row, j] = Z[:, row, j] - res[:, row] / k
-        return np.stack(cols, axis=-1), names, Z
-    elif effect == "gravity_tilt":
-        g0 = np.array(d.gravity)
-        e1, e2 = _synth._perp_basis(g0)
-        for k, e in enumerate((e1, e2)):
-            def set_g(s, e=e):
-                for c in range(3):
-                    r.params.gravity[c] += s * e[c]
-            diff(set_g, 1.0, f"dg{k + 1}")
-    elif effect == "actuator_gain":
-        # command = needed / k: residual = needed (1/k) - tau = base + (1/k - 1) needed (actuated rows)
-        X = np.zeros_like(base)
-        X[:, prep.pos_a] = base[:, prep.pos_a]
-        cols.append(X)
-        names.append("1/gain - 1")
-    if not cols:
-        return np.zeros(base.shape + (0,)), [], None
-    return np.stack(cols, axis=-1), names, None
+            Z[:, row, j] = Z[:, row, j] - res[:, row] / d.joints[g].stiffness
+        out["stiffness"] = Block("stiffness", X, [f"stiffness[{d.joints[g].name}]" for g in d.idx_e], Z)
+    g0 = np.array(d.gravity)
+    e1, e2 = _effects.perp_basis(g0)
+    cols = []
+    for e in (e1, e2):
+        def set_g(s, e=e):
+            for c in range(3):
+                r.params.gravity[c] += s * e[c]
+        cols.append(prep.smooth(diff_raw(set_g, 1.0)))
+    out["gravity_tilt"] = Block("gravity_tilt", np.stack(cols, -1), ["dg1", "dg2"])
+    progress("regressors: payload, stiffness, gravity")
+    return base, out
 
 
-# ---- fitting and selection ----------------------------------------------------------------------
+class Ripple:
+    """Torque-ripple regressors of each motor for every searched number of periods:
+    -sin(N q), -cos(N q) in the motor's row, smoothed (n, n_N, 2)."""
 
-def _wls(res, X, w, rows, Z=None):
-    """theta minimizing sum over the used samples of ((res + X theta) / sigma)^2; chi^2 and the
-    normal matrix. With instruments Z (same shape as X): the instrumental-variable estimate
-    (Z^T X) theta = -Z^T res, for regressors that carry the same noise as the residual."""
-    r = (res[rows] / w).reshape(-1)
-    if X.shape[-1] == 0:
-        return np.zeros(0), float(r @ r), np.zeros((0, 0))
-    A = (X[rows] / w[:, None]).reshape(-1, X.shape[-1])
-    if Z is None:
-        theta, *_ = np.linalg.lstsq(A, -r, rcond=None)
-        NM = A.T @ A
-    else:
-        B = (Z[rows] / w[:, None]).reshape(-1, Z.shape[-1])
-        theta = np.linalg.solve(B.T @ A, -B.T @ r)
-        NM = B.T @ A
-    e = r + A @ theta
-    return theta, float(e @ e), NM
+    def __init__(self, prep: Prepared):
+        d = prep.robot.desc
+        self.grids, self.cols = [], []
+        for a, g in enumerate(d.idx_a):
+            if d.joints[g].type == "revolute":
+                grid = np.arange(1.0, RIPPLE_PERIODS_MAX + 1.0)
+            else:
+                grid = np.linspace(2 * math.pi / RIPPLE_PITCH[1], 2 * math.pi / RIPPLE_PITCH[0], 300)
+            q = prep._Y[:, prep.pos_a[a]]
+            raw = np.concatenate([-np.sin(np.outer(q, grid))[..., None], -np.cos(np.outer(q, grid))[..., None]], -1)
+            self.grids.append(grid)
+            self.cols.append(prep.smooth(raw))
+        self.pos_a, self.n_ae = prep.pos_a, prep.robot.n_ae
+        self.integer = [d.joints[g].type == "revolute" for g in d.idx_a]
+        self.nbase = [g.size for g in self.grids]  # refined values are appended after the grid
+        self._prep = prep
+
+    def refine(self, a, k, r, rows, w):
+        """Golden-section search of motor a's periods between the grid neighbours of index k for
+        the largest chi^2 reduction on the residual r (fitting rows, noise units); the refined
+        value is appended to the grid and its index returned."""
+        grid = self.grids[a]
+        q = self._prep._Y[:, self.pos_a[a]]
+
+        def cols(N):
+            raw = np.stack([-np.sin(N * q), -np.cos(N * q)], -1)
+            return self._prep.smooth(raw)
+
+        def red(N):
+            C = cols(N)[rows] / w
+            b = C.T @ r
+            return float(b @ np.linalg.solve(C.T @ C, b))
+
+        lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+        g = (math.sqrt(5) - 1) / 2
+        c, d = hi - g * (hi - lo), lo + g * (hi - lo)
+        fc, fd = red(c), red(d)
+        for _ in range(20):
+            if fc > fd:
+                hi, d, fd = d, c, fc
+                c = hi - g * (hi - lo)
+                fc = red(c)
+            else:
+                lo, c, fc = c, d, fd
+                d = lo + g * (hi - lo)
+                fd = red(d)
+        N = 0.5 * (lo + hi)
+        self.grids[a] = np.append(grid, N)
+        self.cols[a] = np.concatenate([self.cols[a], cols(N)[:, None, :]], 1)
+        return self.grids[a].size - 1
+
+    def block(self, which, only=None):
+        """The block for grid indices ``which`` (one per motor; ``only``: those motors)."""
+        n = self.cols[0].shape[0]
+        motors = range(len(which)) if only is None else only
+        X = np.zeros((n, self.n_ae, 2 * len(motors)))
+        names = []
+        for j, a in enumerate(motors):
+            X[:, self.pos_a[a], 2 * j:2 * j + 2] = self.cols[a][:, which[a], :]
+            names += [f"ripple_sin[{a}]", f"ripple_cos[{a}]"]
+        return Block("torque_ripple", X, names)
+
+
+# ---- fitting ------------------------------------------------------------------------------------
+
+def _newey_west(A, e, rows_per, lag):
+    """Sum of the per-sample scores' autocovariances with Bartlett weights (p x p)."""
+    p = A.shape[1]
+    S = (A * e[:, None]).reshape(-1, rows_per, p).sum(1)  # scores per sample
+    O = S.T @ S
+    for l in range(1, lag + 1):
+        G = S[l:].T @ S[:-l]
+        O += (1.0 - l / (lag + 1)) * (G + G.T)
+    return O
 
 
 def _corr_time(e):
-    """Integrated autocorrelation time (in used samples) of the residual rows (n, rows)."""
+    """Integrated autocorrelation time (in used samples) of residual rows e (n, rows)."""
     e = e - e.mean(0)
     num = np.zeros(min(200, e.shape[0] // 4))
     for lag in range(num.size):
@@ -238,156 +396,573 @@ def _corr_time(e):
     return tc
 
 
-def _delay_fit(prep, base, w, rows):
-    def chi(d):
-        return _wls(prep.residual(base, d), np.zeros(base.shape + (0,)), w, rows)[1]
+class Fit:
+    """A joint fit of a set of effects: parameters per block, chi^2, covariance, residual."""
 
-    grid = np.arange(0.0, DELAY_MAX + 1e-12, 0.5e-3)
-    vals = [chi(d) for d in grid]
-    k = int(np.argmin(vals))
-    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
-    g = (math.sqrt(5) - 1) / 2
-    a, b = lo, hi
-    c, d = b - g * (b - a), a + g * (b - a)
-    fc, fd = chi(c), chi(d)
-    for _ in range(30):
-        if fc < fd:
-            b, d, fd = d, c, fc
-            c = b - g * (b - a)
-            fc = chi(c)
+    def __init__(self, blocks, theta, chi2, cov, res, delay, ripple_idx):
+        self.blocks, self.theta, self.chi2, self.cov, self.res = blocks, theta, chi2, cov, res
+        self.delay, self.ripple_idx = delay, ripple_idx
+
+    @property
+    def effects(self):
+        return [b.effect for b in self.blocks] + (["torque_delay"] if self.delay is not None else [])
+
+    @property
+    def p(self):
+        return sum(b.p for b in self.blocks) + (1 if self.delay is not None else 0)
+
+    def block_slice(self, effect):
+        k = 0
+        for b in self.blocks:
+            if b.effect == effect:
+                return slice(k, k + b.p)
+            k += b.p
+        raise KeyError(effect)
+
+
+class Engine:
+    """Joint least-squares fits of sets of dynamic effects on the fitting rows."""
+
+    def __init__(self, prep, base, blocks, ripple, sigma, tau):
+        self.prep, self.base, self.blocks, self.ripple = prep, base, blocks, ripple
+        self.sigma, self.tau = sigma, tau
+        self.n_ae = prep.robot.n_ae
+        self.gain_cache = {}
+
+    def res0(self, delay):
+        return self.base - self.prep.target(delay)
+
+    def gain_block(self, delay):
+        key = round(float(delay), 12)
+        if key not in self.gain_cache:
+            self.gain_cache[key] = Block("actuator_gain", -self.prep.target(delay)[..., None], ["gain - 1"])
+        return self.gain_cache[key]
+
+    def _solve(self, blocks, res, rows, cov=False):
+        w = self.sigma
+        r = (res[rows] / w).reshape(-1)
+        if not blocks:
+            return np.zeros(0), float(r @ r), np.zeros((0, 0)), res
+        X = np.concatenate([b.X for b in blocks], -1)
+        Z = np.concatenate([b.Z if b.Z is not None else b.X for b in blocks], -1)
+        A = (X[rows] / w[:, None]).reshape(-1, X.shape[-1])
+        B = (Z[rows] / w[:, None]).reshape(-1, X.shape[-1])
+        D = np.linalg.norm(A, axis=0) + 1e-300  # columns scaled to unit norm (stiffness vs gain: 1e6 apart)
+        A, B = A / D, B / D
+        BA = B.T @ A
+        try:
+            theta = np.linalg.solve(BA, -B.T @ r)
+        except np.linalg.LinAlgError:
+            theta = np.linalg.lstsq(BA, -B.T @ r, rcond=None)[0]
+        e = r + A @ theta
+        C = None
+        if cov:
+            full = res + X @ (theta / D)
+            tc = max(self.tau, _corr_time(full[rows] / w))
+            O = _newey_west(B, e, self.n_ae, int(math.ceil(3 * tc)))
+            Bi = np.linalg.pinv(BA)
+            C = (Bi @ O @ Bi.T) / np.outer(D, D)
+        return theta / D, float(e @ e), C, None
+
+    def fit(self, effects, rows, cov=False):
+        """Fit the set ``effects`` jointly on ``rows``; delay and ripple periods by search."""
+        lin = [e for e in effects if e in self.blocks]
+        has_gain, has_delay, has_rip = ("actuator_gain" in effects, "torque_delay" in effects,
+                                        "torque_ripple" in effects)
+        rip = None
+
+        def chi(delay, rip_idx):
+            bl = [self.blocks[e] for e in lin]
+            if has_gain:
+                bl.append(self.gain_block(delay))
+            if rip_idx is not None:
+                bl.append(self.ripple.block(rip_idx))
+            return self._solve(bl, self.res0(delay), rows)[1], bl
+
+        def best_delay(rip_idx):
+            grid = np.arange(0.0, DELAY_MAX + 1e-12, 1e-3)
+            vals = [chi(dd, rip_idx)[0] for dd in grid]
+            k = int(np.argmin(vals))
+            a, b = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+            g = (math.sqrt(5) - 1) / 2
+            c, dd = b - g * (b - a), a + g * (b - a)
+            fc, fd = chi(c, rip_idx)[0], chi(dd, rip_idx)[0]
+            for _ in range(24):
+                if fc < fd:
+                    b, dd, fd = dd, c, fc
+                    c = b - g * (b - a)
+                    fc = chi(c, rip_idx)[0]
+                else:
+                    a, c, fc = c, dd, fd
+                    dd = a + g * (b - a)
+                    fd = chi(dd, rip_idx)[0]
+            return 0.5 * (a + b)
+
+        def best_ripple(delay, start):
+            """Periods per motor: the largest chi^2 reduction of that motor's two columns on the
+            residual of the other effects (every grid value at once), then refined in turn."""
+            idx = list(start)
+            w = self.sigma
+            for a in range(len(idx)):
+                others = [self.blocks[e] for e in lin] + ([self.gain_block(delay)] if has_gain else [])
+                if a:  # the motors chosen so far, fitted with the others
+                    others.append(self.ripple.block(idx, only=list(range(a))))
+                th, _, _, _ = self._solve(others, self.res0(delay), rows)
+                X = np.concatenate([b.X for b in others], -1) if others else None
+                e = self.res0(delay) + (X @ th if others else 0.0)
+                pa = self.ripple.pos_a[a]
+                C = self.ripple.cols[a][rows, :self.ripple.nbase[a]] / w[pa]  # (n, nN, 2): the searched grid
+                r = e[rows, pa] / w[pa]
+                b = np.einsum("nkc,n->kc", C, r)
+                G = np.einsum("nkc,nkd->kcd", C, C)
+                red = np.einsum("kc,kc->k", b, np.linalg.solve(G + 1e-300 * np.eye(2), b[..., None])[..., 0])
+                idx[a] = int(np.argmax(red))
+                if not self.ripple.integer[a]:  # a linear motor's pitch is any number: refine
+                    idx[a] = self.ripple.refine(a, idx[a], r, rows, w[pa])
+            return idx
+
+        delay = 0.0
+        if has_rip:
+            rip = best_ripple(0.0, [0] * len(self.ripple.grids))
+        if has_delay:
+            delay = best_delay(rip)
+            if has_rip:
+                rip = best_ripple(delay, rip)
+                delay = best_delay(rip)
+        _, bl = chi(delay, rip)
+        theta, chi2, C, _ = self._solve(bl, self.res0(delay), rows, cov=cov)
+        X = np.concatenate([b.X for b in bl], -1) if bl else np.zeros(self.base.shape + (0,))
+        res = self.res0(delay) + (X @ theta if bl else 0.0)
+        if cov and has_delay:
+            # the delay's variance from the curvature of chi^2 (in noise units, per correlation time)
+            s = 2e-4
+            fp = chi(delay + s, rip)[0]
+            fm = chi(max(delay - s, 0.0), rip)[0]
+            curv = max((fp - 2 * chi2 + fm) / s**2, 1e-30)
+            C2 = np.zeros((C.shape[0] + 1,) * 2)
+            C2[:-1, :-1] = C
+            C2[-1, -1] = 2.0 * max(self.tau, _corr_time(res[rows] / self.sigma)) / curv
+            C = C2
+            theta = np.append(theta, delay)
+        elif has_delay:
+            theta = np.append(theta, delay)
+        return Fit(bl, theta, chi2, C, res, delay if has_delay else None, rip)
+
+    def score(self, f, n_eff):
+        return f.chi2 / self.tau + f.p * math.log(n_eff)
+
+
+def _wald_threshold(p):
+    """The chi^2_p quantile with the tail of three standard errors of one parameter (0.27%),
+    by the Wilson-Hilferty approximation (9.1 for p = 1)."""
+    z = 2.7822
+    return p * (1 - 2 / (9 * p) + z * math.sqrt(2 / (9 * p))) ** 3
+
+
+def _wald(theta, C):
+    if theta.size == 0:
+        return 0.0
+    return float(theta @ np.linalg.pinv(C) @ theta)
+
+
+# ---- the dynamic effects' parameters ---------------------------------------------------------------
+
+def _dyn_parameters(desc, f: Fit, effect, engine):
+    """(parameters, standard errors, the deviation from nominal and its covariance, physical)."""
+    th, C = f.theta, f.cov
+    if effect == "torque_delay":
+        d, v = float(th[-1]), float(C[-1, -1])
+        return dict(delay=d), dict(delay=math.sqrt(v)), np.array([d]), np.array([[v]]), 0 <= d < DELAY_MAX - 1e-3
+    sl = f.block_slice(effect)
+    t, Cb = th[sl], C[sl, sl]
+    sd = np.sqrt(np.maximum(np.diag(Cb), 0))
+    if effect in ("friction_active", "friction_passive"):
+        joints = desc.idx_a if effect == "friction_active" else desc.idx_p
+        n = len(joints)
+        c, v, a = t[:n], t[n:2 * n], t[2 * n:]
+        c0 = np.array([desc.joints[g].coulomb for g in joints])
+        v0 = np.array([desc.joints[g].viscous for g in joints])
+        a0 = np.array([getattr(desc.joints[g], "coulomb_asymmetry", 0.0) for g in joints])
+        # physical: friction levels of the extended model not below zero beyond 2 standard errors,
+        # the asymmetry not beyond the Coulomb level (friction never pushes)
+        ok = bool(np.all(c0 + c >= -2 * sd[:n]) and np.all(v0 + v >= -2 * sd[n:2 * n])
+                  and np.all(np.abs(a0 + a) <= np.maximum(c0 + c, 0) + 2 * sd[2 * n:] + 2 * sd[:n]))
+        fl = lambda x: [float(y) for y in x]  # noqa: E731
+        return (dict(joints=[desc.joints[g].name for g in joints], coulomb=fl(c), viscous=fl(v), asymmetry=fl(a)),
+                dict(coulomb=fl(sd[:n]), viscous=fl(sd[n:2 * n]), asymmetry=fl(sd[2 * n:])), t, Cb, ok)
+    if effect == "payload":
+        kind, i = _effects.payload_target(desc)
+        m0 = desc.platform.mass if kind == "platform" else desc.chains[i].tip_mass
+        return dict(mass=float(t[0])), dict(mass=float(sd[0])), t, Cb, bool(m0 + t[0] >= -2 * sd[0])
+    if effect == "stiffness":
+        k0 = np.array([desc.joints[g].stiffness for g in desc.idx_e])
+        k = k0 + t
+        return (dict(joints=[desc.joints[g].name for g in desc.idx_e], stiffness=[float(x) for x in k],
+                     factor=[float(x) for x in k / k0]),
+                dict(stiffness=[float(x) for x in sd], factor=[float(x) for x in sd / k0]), t, Cb, bool(np.all(k > 0)))
+    if effect == "actuator_gain":
+        return dict(gain=1.0 + float(t[0])), dict(gain=float(sd[0])), t, Cb, bool(1.0 + t[0] > 0)
+    if effect == "gravity_tilt":
+        g0 = np.array(desc.gravity)
+        e1, e2 = _effects.perp_basis(g0)
+        dg = t[0] * e1 + t[1] * e2
+        g = g0 + dg
+        g = g / np.linalg.norm(g) * np.linalg.norm(g0)
+        ang = math.atan2(np.linalg.norm(dg), np.linalg.norm(g0))
+        ax = np.cross(g0, dg)  # the tilt's rotation axis: dg = angle (ax x g0) for a small tilt
+        return (dict(angle=ang, azimuth=math.atan2(ax @ e2, ax @ e1) % (2 * math.pi), gravity=[float(x) for x in g]),
+                dict(angle=float(np.sqrt(np.mean(sd**2))) / np.linalg.norm(g0)), t, Cb, True)
+    if effect == "torque_ripple":
+        amp, ph, per, sda = [], [], [], []
+        for a, k in enumerate(f.ripple_idx):
+            s, c = t[2 * a], t[2 * a + 1]
+            A = math.hypot(s, c)
+            amp.append(A)
+            ph.append(math.atan2(c, s) % (2 * math.pi))
+            per.append(float(engine.ripple.grids[a][k]))
+            u = np.array([s, c]) / max(A, 1e-300)
+            sda.append(float(math.sqrt(max(u @ Cb[2 * a:2 * a + 2, 2 * a:2 * a + 2] @ u, 0.0))))
+        return (dict(joints=[desc.joints[g].name for g in desc.idx_a], amplitude=amp, periods=per, phase=ph),
+                dict(amplitude=sda), t, Cb, True)
+    raise ValueError(effect)
+
+
+# ---- the kinematic channel ------------------------------------------------------------------------
+
+class Kinematic:
+    """The tip channel: residual, sensitivities and the joint fits of sets of geometric groups."""
+
+    def __init__(self, desc, robot, m, sens):
+        self.geo = _geometry.Geometry(desc)
+        stride = max(1, int(round(KIN_STRIDE_S * m.rate)))
+        idx = np.arange(0, len(m), stride)
+        self.idx = idx
+        self.t = m.t[idx]
+        # joint states at the tip samples: encoders and gauge elongations, passive by the closure
+        ae = list(robot.idx_ae)
+        k_nom = np.array([desc.joints[g].stiffness for g in desc.idx_e])
+        Q = np.zeros((idx.size, robot.n_q))
+        guess = np.array(robot.home)
+        for j, k in enumerate(idx):
+            y = np.zeros(robot.n_ae)
+            y[[ae.index(g) for g in desc.idx_a]] = m.q[k]
+            if desc.idx_e:
+                y[[ae.index(g) for g in desc.idx_e]] = m.F[k] / k_nom
+            try:
+                q, _ = robot.assemble(y, guess=guess)
+            except Exception as e:  # noqa: BLE001
+                raise DiagnoseError(f"{m.source}: at t = {m.t[k]:.4f} s the measured positions do not close the "
+                                    f"loops of {desc.name!r} ({e}); is this the right robot?") from None
+            Q[j] = q
+            guess = q
+        self.Q0 = Q
+        self.meas = m.ee[idx]
+        S = self.geo.sensitivity(Q)
+        self.S0 = S
+        # noise per sample and dimension: the tip sensor's and the encoders' carried by the kinematics
+        enc = [k for k, p in enumerate(self.geo.params) if p.kind == "encoder_offset"]
+        var = sens["ee"][None, :] ** 2 + np.einsum("nda,a->nd", S[..., enc] ** 2, sens["q"] ** 2)
+        self.sigma = np.sqrt(var)
+        self.res0 = self.meas - self.geo.end_effector(Q)
+        self.groups = {g: [k for k, p in enumerate(self.geo.params) if p.group == g] for g in self.geo.groups}
+        self.n = idx.size
+        fit_n = int(FIT_FRACTION * self.n)
+        self.fit_rows, self.test_rows = np.arange(fit_n), np.arange(fit_n, self.n)
+        self._lin = {}
+
+    def linearize(self, groups):
+        """(theta, Q, residual, sensitivity) with the groups' corrections fitted by Gauss-Newton on
+        the fitting rows (the loops re-closed and the kinematics re-linearized each iteration)."""
+        key = tuple(sorted(groups))
+        if key not in self._lin:
+            th = np.zeros(len(self.geo.params))
+            S, res, Q = self.S0, self.res0, self.Q0
+            cols = [k for g in groups for k in self.groups[g]]
+            rows = self.fit_rows
+            for _ in range(3 if cols else 0):
+                A = (S[rows][..., cols] / self.sigma[rows][..., None]).reshape(-1, len(cols))
+                r = (res[rows] / self.sigma[rows]).reshape(-1)
+                D = np.linalg.norm(A, axis=0) + 1e-300
+                th[cols] += np.linalg.lstsq(A / D, r, rcond=None)[0] / D
+                Q = self.geo.solve(Q, th)
+                res = self.meas - self.geo.end_effector(Q, th)
+                S = self.geo.sensitivity(Q, th)
+            self._lin[key] = (th, Q, res, S)
+        return self._lin[key]
+
+    def fit(self, groups, rows, cov=False, about=None):
+        """Fit of the groups on ``rows``: one Gauss-Newton step from the refined fit of ``about``
+        (default: all groups but the last, the one being tried)."""
+        about = list(groups[:-1]) if about is None else about
+        th0, _, res, S = self.linearize(about)
+        cols = [k for g in groups for k in self.groups[g]]
+        th = th0.copy()
+        if cols:
+            A = (S[rows][..., cols] / self.sigma[rows][..., None]).reshape(-1, len(cols))
+            r = (res[rows] / self.sigma[rows]).reshape(-1)
+            D = np.linalg.norm(A, axis=0) + 1e-300
+            d = np.linalg.lstsq(A / D, r, rcond=None)[0] / D
+            th[cols] += d
+            e_all = res - S[..., cols] @ d
         else:
-            a, c, fc = c, d, fd
-            d = a + g * (b - a)
-            fd = chi(d)
-    dh = 0.5 * (a + b)
-    # curvature of chi^2 for the uncertainty
-    s = 1e-4
-    f0, fp, fm = chi(dh), chi(dh + s), chi(max(dh - s, 0.0))
-    curv = max((fp - 2 * f0 + fm) / s**2, 1e-30)
-    return dh, f0, curv
+            e_all = res
+        e = (e_all[rows] / self.sigma[rows]).reshape(-1)
+        C = None
+        if cov and cols:
+            A = (S[rows][..., cols] / self.sigma[rows][..., None]).reshape(-1, len(cols))
+            D = np.linalg.norm(A, axis=0) + 1e-300
+            Ai = np.linalg.pinv((A / D).T @ (A / D))
+            tc = _corr_time(e_all[rows] / self.sigma[rows])
+            C = (Ai @ _newey_west(A / D, e, self.geo.ee_dims, int(math.ceil(3 * tc))) @ Ai.T) / np.outer(D, D)
+        return dict(groups=list(groups), cols=cols, theta=th, chi2=float(e @ e), cov=C, res=e_all)
 
+    def parameters(self, f, group):
+        ks = self.groups[group]
+        pos = [f["cols"].index(k) for k in ks]
+        t = f["theta"][ks]
+        C = f["cov"][np.ix_(pos, pos)]
+        sd = np.sqrt(np.maximum(np.diag(C), 0))
+        p0 = self.geo.params[ks[0]]
+        desc = self.geo.desc
+        if p0.kind == "encoder_offset":
+            par = dict(joint=desc.joints[p0.joint].name, offset=float(t[0]))
+            unc = dict(offset=float(sd[0]))
+        elif p0.kind == "base_position":
+            off = np.zeros(3)
+            u = np.zeros(3)
+            for k, v, s in zip(ks, t, sd):
+                off += v * np.asarray(self.geo.params[k].vec)
+                u += s * np.abs(np.asarray(self.geo.params[k].vec))
+            par = dict(chain=desc.chains[p0.chain].name, offset=[float(x) for x in off])
+            unc = dict(offset=[float(x) for x in u])
+        else:
+            L = self.geo.link_lengths()[p0.name]
+            par = dict(joint=desc.joints[p0.joint].name, delta=float(t[0]), factor=float(1 + t[0] / L))
+            unc = dict(delta=float(sd[0]), factor=float(sd[0] / L))
+        return par, unc, t, C
+
+
+# ---- forward selection ------------------------------------------------------------------------------
+
+def _select(cands, fit_fn, score_fn, judge_fn, cv_fn, progress, label):
+    """Forward selection (see the module's step 4). Returns (chosen, final fit, candidate table)."""
+    chosen = []
+    cur = fit_fn([], cov=False)
+    table = {}
+    while True:
+        trials = []
+        for e in cands:
+            if e in chosen:
+                continue
+            f = fit_fn(chosen + [e], cov=True)
+            W, thr, phys = judge_fn(f, e)
+            trials.append((score_fn(f), e, f, W, thr, phys))
+            table[e] = dict(effect=e, score_change=float(score_fn(f) - score_fn(cur)), wald=float(W),
+                            wald_threshold=float(thr), physical=bool(phys), cv_gain=None, named=False,
+                            step=len(chosen) + 1)
+        trials.sort(key=lambda x: x[0])
+        added = False
+        for sc, e, f, W, thr, phys in trials:
+            if not (sc < score_fn(cur) and phys and W > thr):
+                continue
+            gain = 1.0 - cv_fn(chosen + [e]) / cv_fn(chosen)
+            table[e]["cv_gain"] = float(gain)
+            if gain < REL_MIN:
+                continue
+            chosen.append(e)
+            table[e]["named"] = True
+            cur = fit_fn(chosen, cov=False, final=True)
+            added = True
+            progress(f"{label}: {e} added (score {sc:.1f}, Wald {W:.1f} > {thr:.1f}, cross-validated gain {gain:.1%})")
+            break
+        if not added or len(chosen) == len(cands):
+            return chosen, fit_fn(chosen, cov=True, final=True), table
+
+
+# ---- the diagnosis ----------------------------------------------------------------------------------
 
 def diagnose(robot_name, data, out=None, quiet=False, plots=True):
     """Run the diagnosis; returns the diagnosis dict (also written to out/diagnosis.json)."""
     t0 = time.perf_counter()
+    say = lambda msg: _progress(quiet, f"{msg} ({time.perf_counter() - t0:.1f} s)")  # noqa: E731
     desc = _description.load(robot_name)
     if len(desc.idx_e) not in (0, len(desc.chains)) or any(
             sum(j.role == "elastic" for j in c.joints) > 1 for c in desc.chains):
         raise DiagnoseError(f"{desc.source}: diagnose needs at most one elastic coordinate per chain, the one "
                             "its arm-force gauge measures (load the description as written, n_ek = 1)")
     m = data if isinstance(data, _measured.Measured) else _measured.read(data, desc)
+    sens = sensor_noise(m)
+    notes = []
     robot = Robot(desc)
-    prep = Prepared(robot, m)
+    # ---- kinematic channel
+    kin_effects, kin_out = [], None
+    if m.ee is None:
+        notes.append("the tip (platform) channel is missing: kinematic errors (encoder offsets, base positions, "
+                     "link lengths) cannot be checked; the dynamic diagnosis assumes the nominal geometry")
+    else:
+        say("kinematic channel")
+        K = Kinematic(desc, robot, m, sens)
+        n_eff_k = K.fit_rows.size * K.geo.ee_dims
+
+        def kjudge(f, g):
+            _, _, t, C = K.parameters(f, g)
+            return _wald(t, C), _wald_threshold(t.size), True
+
+        def kcv(groups):
+            h = K.fit_rows.size // 2
+            a, b = K.fit_rows[:h], K.fit_rows[h:]
+            tot = 0.0
+            for x, y in ((a, b), (b, a)):  # one Gauss-Newton step on x from the groups' own fit
+                f = K.fit(groups, x, about=groups)
+                tot += float(np.mean((f["res"][y] / K.sigma[y]) ** 2))
+            return math.sqrt(0.5 * tot)
+
+        kchosen, kf, ktable = _select(
+            K.geo.groups, lambda g, cov=False, final=False: K.fit(g, K.fit_rows, cov=cov, about=g if final else None),
+            lambda f: f["chi2"] + len(f["cols"]) * math.log(n_eff_k), kjudge, kcv, say, "kinematic")
+        kf = K.fit(kchosen, K.fit_rows, cov=True, about=kchosen)
+        chi0 = K.fit([], K.fit_rows)["chi2"]
+        for g in kchosen:
+            par, unc, _, _ = K.parameters(kf, g)
+            rest = [x for x in kchosen if x != g]
+            drop = K.fit(rest, K.fit_rows, about=rest)["chi2"]
+            kin_effects.append(dict(effect=K.geo.params[K.groups[g][0]].kind, parameters=par, uncertainty=unc,
+                                    share=float((drop - kf["chi2"]) / chi0), channel="tip"))
+
+        def kmetric(res):
+            return float(np.sqrt(np.mean((res[K.test_rows] / K.sigma[K.test_rows]) ** 2)))
+
+        kin_out = dict(error_before=kmetric(K.res0), error_after=kmetric(kf["res"]),
+                       gain=_gain(kmetric(K.res0), kmetric(kf["res"])) if kin_effects else 0.0,
+                       misfit_before=float(np.sqrt(np.mean((K.res0 / K.sigma) ** 2))),
+                       rms_before_m=float(np.sqrt(np.mean(K.res0**2))), rms_after_m=float(np.sqrt(np.mean(kf["res"]**2))),
+                       noise_level_m=[float(x) for x in sens["ee"]], samples=int(K.n),
+                       candidates=sorted(ktable.values(), key=lambda c: c["score_change"]))
+        kin_out["unexplained"] = _unexplained_kin(K, kf)
+    # ---- the corrected geometry for the dynamics
+    geo_eff = [(e["effect"], e["parameters"]) for e in kin_effects]
+    offsets = np.zeros(len(desc.idx_a))
+    names_a = [desc.joints[g].name for g in desc.idx_a]
+    for e, p in geo_eff:
+        if e == "encoder_offset":
+            offsets[names_a.index(p["joint"])] += p["offset"]
+    struct = [(e, p) for e, p in geo_eff if e != "encoder_offset"]
+    desc_k = _effects.describe(desc, struct) if struct else desc
+    robot_k = Robot(desc_k) if struct else robot
+    m_k = m if not offsets.any() else _measured.Measured(m.source, m.t, m.tau, m.q + offsets, m.ee, m.F)
+    # ---- dynamic channel
+    say("states and inverse model")
+    k_gauge = [desc.joints[g].stiffness for g in desc.idx_e]
+    prep = Prepared(robot_k, m_k, k_gauge)
+    base_raw, W = prep.needed_raw(with_w=True)
+    base, blocks = _blocks(prep, base_raw, W, say)
+    ripple = Ripple(prep)
+    # the residual's noise: the sensors' noise carried through the pipeline (module step 1)
+    rng = np.random.default_rng(12345)
+    qn = m_k.q + sens["q"] * rng.standard_normal(m_k.q.shape)
+    Fn = m_k.F + sens["F"] * rng.standard_normal(m_k.F.shape) if m_k.F is not None else None
+    prep_n = Prepared(robot_k, _measured.Measured(m.source, m.t, m.tau, qn, m.ee, Fn), k_gauge)
+    noise_raw = prep_n.needed_raw()
+    noise = prep.smooth(noise_raw) - base  # the applied inputs are the same in both
+    sigma = np.sqrt(np.mean(noise**2, axis=0)) + 1e-300
+    tau_n = _corr_time(noise / sigma)
+    say("noise levels")
     n_fit = int(FIT_FRACTION * prep.n)
     fit, test = np.arange(n_fit), np.arange(n_fit, prep.n)
-    base = prep.needed()
-    res0 = prep.residual(base)
-    cols = {e: _columns(prep, e, base) for e in _synth.EFFECTS if e not in ("none", "torque_delay")}
-    # the richest model: every linear column and the delay's linearization (tau rate)
-    Xd = np.zeros_like(base)
-    Xd[:, prep.pos_a] = prep.tau_dot
-    allX = np.concatenate([c[0] for c in cols.values()] + [Xd[..., None]], axis=-1)
-    w_rows = np.ones(robot.n_ae)
-    for _ in range(2):  # noise level per row from the richest model's residual (reweighted once)
-        th, _, _ = _wls(res0, allX, w_rows, fit)
-        e_all = res0[fit] + allX[fit] @ th
-        w_rows = np.sqrt(np.mean(e_all**2, axis=0)) + 1e-300
-    tc = _corr_time(e_all / w_rows)
-    n_eff = fit.size * robot.n_ae / tc
+    eng = Engine(prep, base, blocks, ripple, sigma, tau_n)
+    n_eff = fit.size * robot.n_ae / tau_n
+    cands = [e for e in _effects.DYNAMIC if e in blocks or e in ("actuator_gain", "torque_delay", "torque_ripple")]
+
+    def djudge(f, e):
+        _, _, t, C, phys = _dyn_parameters(desc_k, f, e, eng)
+        return _wald(t, C), _wald_threshold(t.size), phys
+
     halves = (fit[: fit.size // 2], fit[fit.size // 2:])
+    cv_cache = {}
 
-    def fit_effect(effect, rows):
-        """(theta, names, chi^2 on rows, cov, residual function of all samples)."""
-        if effect == "torque_delay":
-            d, chi2, curv = _delay_fit(prep, base, w_rows, rows)
-            return np.array([d]), ["delay"], chi2, np.array([[2.0 * tc / curv]]), lambda: prep.residual(base, d)
-        X, names, Z = cols.get(effect, (np.zeros(base.shape + (0,)), [], None))
-        keep = [k for k in range(X.shape[-1]) if np.linalg.norm(X[fit][..., k]) > 1e-9 * (np.abs(X[fit]).max() + 1e-300)]
-        X, names = X[..., keep], [names[k] for k in keep]
-        Z = Z[..., keep] if Z is not None else None
-        theta, chi2, NM = _wls(res0, X, w_rows, rows, Z)
-        cov = np.linalg.pinv(NM) * tc if NM.size else np.zeros((0, 0))
-        return theta, names, chi2, cov, lambda: res0 + (X @ theta if X.shape[-1] else 0.0)
+    def dcv(effects):
+        key = tuple(sorted(effects))
+        if key not in cv_cache:
+            tot = 0.0
+            for a, b in (halves, halves[::-1]):
+                f = eng.fit(list(effects), a)
+                tot += float(np.mean((f.res[b] / sigma) ** 2))
+            cv_cache[key] = math.sqrt(0.5 * tot)
+        return cv_cache[key]
 
-    def err(res, rows):
-        return float(np.mean((res[rows] / w_rows) ** 2))
-
-    cands = []
-    for effect in _synth.EFFECTS:
-        theta, names, chi2, cov, _ = fit_effect(effect, fit)
-        # two-fold cross-validation inside the fitting part: fit on one half, error on the other
-        cv = math.sqrt(0.5 * sum(err(fit_effect(effect, a)[4](), b) for a, b in (halves, halves[::-1])))
-        p = len(names)
-        cands.append(dict(effect=effect, chi2=chi2, p=p, score=chi2 / tc + p * math.log(n_eff), theta=theta,
-                          names=names, cov=cov, cv=cv))
-    for c in cands:
-        c["physical"] = _physical(desc, c)
-    cv_none = next(c["cv"] for c in cands if c["effect"] == "none")
-    for c in cands:
-        c["cv_gain"] = 1.0 - c["cv"] / cv_none
-        # relevant: an extension must remove at least REL_MIN of the cross-validated misfit
-        c["relevant"] = c["effect"] == "none" or (c["cv_gain"] >= REL_MIN and c["physical"])
-    scores = np.array([c["score"] for c in cands])
-    wts = np.exp(-(scores - scores.min()) / 2)
-    wts /= wts.sum()
-    for c, wt in zip(cands, wts):
-        c["weight"] = float(wt)
-    best = min((c for c in cands if c["relevant"]), key=lambda c: c["score"])
-    w_best = best["weight"] + (sum(c["weight"] for c in cands if not c["relevant"]) if best["effect"] == "none" else 0.0)
-    explained = best["cv_gain"] if best["effect"] != "none" else 1.0 - max(0.0, max(c["cv_gain"] for c in cands))
-    confidence = float(np.clip(w_best * explained, 0.0, 1.0))
-    params, extra = _parameters(desc, best)
-    # the extended description, and the gain with it on the held-out part
-    ext_text = extended_toml(desc, best["effect"], params)
+    chosen, final, table = _select(cands, lambda s, cov=False, final=False: eng.fit(s, fit, cov=cov),
+                                   lambda f: eng.score(f, n_eff), djudge, dcv, say, "dynamic")
+    chi_nom = eng.fit([], fit).chi2
+    dyn_effects = []
+    for e in chosen:
+        par, unc, _, _, _ = _dyn_parameters(desc_k, final, e, eng)
+        drop = eng.fit([x for x in chosen if x != e], fit).chi2
+        dyn_effects.append(dict(effect=e, parameters=par, uncertainty=unc,
+                                share=float((drop - final.chi2) / chi_nom), channel="dynamic"))
+    say("selection")
+    # ---- the extended description and the gain with it on the held-out part
+    found = kin_effects + dyn_effects
+    found.sort(key=lambda e: -e["share"])
+    ext_text = extended_toml(desc, [(e["effect"], e["parameters"]) for e in found])
     out = Path(out) if out else None
     if out:
         out.mkdir(parents=True, exist_ok=True)
         (out / "extended.toml").write_text(ext_text)
         ext_desc = _description.load(str(out / "extended.toml"))
     else:
-        ext_desc = _description.parse(tomllib.loads(ext_text), "<extended>")
-    ext = Robot(ext_desc)
-    res_after = prep.residual(prep.needed(ext), ext_desc.torque_delay)
-    res_before = res0
+        import tomllib
+
+        ext_desc = _description.parse(tomllib.loads(ext_text), desc.source)
+    ext = Robot(ext_desc) if found else robot_k
+    # the states are the corrected ones already (geometry and calibration as in ext_desc)
+    raw_x = prep.needed_raw(ext) if ext is not robot_k else base_raw
+    raw_xn = prep_n.needed_raw(ext) if ext is not robot_k else noise_raw
+    needed_x = prep.smooth(raw_x) if ext is not robot_k else base
+    res_after = prep.residual(needed_x, ext_desc.torque_delay)
+    # the extended model's own noise level: the same second draw of sensor noise through it (a
+    # stiffer spring or a heavier tool carries the gauge and encoder noise with more weight)
+    sigma_x = sigma if ext is robot_k else np.sqrt(np.mean((prep.smooth(raw_xn) - needed_x) ** 2, axis=0)) + 1e-300
+    dyn_unexp = _unexplained_dyn(prep, res_after, res0_nominal(prep, base), sigma_x, tau_n, fit, desc)
+    if dyn_unexp is None:  # narrow-band misfit above the motion band, which the main filter hides
+        dyn_unexp = _unexplained_spectral(prep, raw_x, raw_xn, ext_desc.torque_delay, desc)
+    # before: the nominal model on the data as measured (command units, like after)
+    if struct or offsets.any():
+        prep_0 = Prepared(robot, m, k_gauge)
+        res_before = prep_0.residual(prep_0.needed())
+    else:
+        res_before = prep.residual(base)
 
     def metric(res):
-        return float(np.sqrt(np.mean((res[test] / w_rows) ** 2)))
+        return float(np.sqrt(np.mean((res[test] / sigma) ** 2)))
 
     before, after = metric(res_before), metric(res_after)
-    gain = 1.0 - after / before if best["effect"] != "none" else 0.0
-    ranked = sorted(cands, key=lambda c: c["score"])
-    nxt = next(c for c in ranked if c is not best)
-    none = next(c for c in cands if c["effect"] == "none")
-    if best["effect"] == "none":
-        top = ranked[0]
-        evidence = ("the nominal model explains the data: "
-                    + (f"the best-scoring extension, {top['effect']}, removes only {top['cv_gain']:.1%} of the "
-                       f"cross-validated misfit (at least {REL_MIN:.0%} needed)" if top is not best else
-                       f"no extension scores better (next: {nxt['effect']}, {nxt['score'] - best['score']:.1f} "
-                       "higher)")
-                    + f"; nominal misfit {math.sqrt(none['chi2'] / fit.size / robot.n_ae):.2f} noise levels")
-    else:
-        evidence = (f"{best['effect']} ({best['p']} parameter{'s' if best['p'] != 1 else ''}) has the lowest BIC "
-                    f"score, {nxt['score'] - best['score']:.1f} below {nxt['effect']}, and removes "
-                    f"{best['cv_gain']:.1%} of the cross-validated misfit; chi^2 per correlation time on the fitting "
-                    f"part {best['chi2'] / tc:.1f} against {none['chi2'] / tc:.1f} nominal, {n_eff:.0f} effective "
-                    "samples")
-    result = dict(effect=best["effect"], parameters=params, uncertainty=extra, confidence=confidence,
-                  evidence=evidence,
-                  candidates=[dict(effect=c["effect"], score=float(c["score"]), parameters_fitted=c["p"],
-                                   weight=c["weight"], cv_gain=float(c["cv_gain"]), physical=bool(c["physical"]),
-                                   relevant=bool(c["relevant"]))
-                              for c in ranked],
+    unexplained = [u for u in (dyn_unexp, kin_out["unexplained"] if kin_out else None) if u]
+    verdict = [e["effect"] for e in found] + (["unexplained"] if unexplained else [])
+    effect = found[0]["effect"] if found else ("unexplained" if unexplained else "none")
+    gain = _gain(before, after) if found else 0.0
+    candidates = sorted(table.values(), key=lambda c: c["score_change"])
+    evidence = _evidence(found, candidates, unexplained, before, chi_nom, fit.size * robot.n_ae, kin_out)
+    confidence = _confidence([candidates, kin_out["candidates"] if kin_out else []])
+    result = dict(effect=effect, verdict=verdict, effects=found,
+                  parameters=found[0]["parameters"] if found else {},
+                  uncertainty=found[0]["uncertainty"] if found else {},
+                  confidence=confidence, evidence=evidence, unexplained=unexplained,
+                  candidates=candidates, kinematic=kin_out, notes=notes,
                   metric=METRIC, error_before=before, error_after=after, gain=gain,
+                  gain_rms=1.0 - after / before if found else 0.0,
                   data=dict(source=m.source, samples=len(m), rate_hz=m.rate, used=prep.n, fit=int(fit.size),
-                            held_out=int(test.size), window_samples=prep.window, correlation_time=tc),
-                  noise_level=dict(zip([desc.joints[g].name for g in robot.idx_ae], map(float, w_rows))),
+                            held_out=int(test.size), window_samples=prep.window, correlation_time=tau_n),
+                  noise_level=dict(zip([desc.joints[g].name for g in robot.idx_ae], map(float, sigma))),
+                  sensor_noise=dict(encoders=[float(x) for x in sens["q"]],
+                                    gauges=[float(x) for x in sens["F"]] if sens["F"] is not None else None,
+                                    tip=[float(x) for x in sens["ee"]] if sens["ee"] is not None else None),
                   seconds=time.perf_counter() - t0)
     if out:
         (out / "diagnosis.json").write_text(json.dumps(result, indent=1))
         (out / "report.txt").write_text(summary(result, desc))
         if plots:
-            _plots(out, prep, res_before, res_after, n_fit, desc, best["effect"])
+            say("plots")
+            _plots(out, prep, res_before, res_after, n_fit, desc, "+".join(verdict) or "none")
         result["seconds"] = time.perf_counter() - t0
         (out / "diagnosis.json").write_text(json.dumps(result, indent=1))
     if not quiet:
@@ -395,129 +970,294 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
     return result
 
 
-def _physical(desc, c):
-    """Whether the extended model is a physical one: friction coefficients, masses and stiffnesses
-    of the result not negative, a positive gain, a delay inside the searched range."""
-    p, _ = _parameters(desc, c)
-    e = c["effect"]
-    if e in ("friction_active", "friction_passive"):
-        joints = desc.idx_a if e == "friction_active" else desc.idx_p
-        return all(desc.joints[g].coulomb + cc >= 0 and desc.joints[g].viscous + v >= 0
-                   for g, cc, v in zip(joints, p["coulomb"], p["viscous"]))
-    if e == "payload":
-        kind, i = _synth.payload_target(desc)
-        m0 = desc.platform.mass if kind == "platform" else desc.chains[i].tip_mass
-        return m0 + p["mass"] >= 0
-    if e == "stiffness":
-        return all(k > 0 for k in p["stiffness"])
-    if e == "actuator_gain":
-        return p["gain"] > 0
-    if e == "torque_delay":
-        return 0 <= p["delay"] < DELAY_MAX
-    return True
+# ---- unexplained misfit ----------------------------------------------------------------------------
+
+def _phi(x):
+    return 0.5 * (1.0 + math.erf(x / math.sqrt(2.0)))
 
 
-def _parameters(desc, c):
-    """The named parameters of the chosen effect (physical units) and their standard errors."""
-    th, cov, names = c["theta"], c["cov"], c["names"]
-    sd = np.sqrt(np.maximum(np.diag(cov), 0)) if cov.size else np.zeros(0)
-    e = c["effect"]
-    if e == "none":
-        return {}, {}
-    if e in ("friction_active", "friction_passive"):
-        joints = desc.idx_a if e == "friction_active" else desc.idx_p
-        by = dict(zip(names, th))
-        sdb = dict(zip(names, sd))
-        nm = [desc.joints[g].name for g in joints]
-        return (dict(joints=nm, coulomb=[float(by.get(f"coulomb[{n}]", 0.0)) for n in nm],
-                     viscous=[float(by.get(f"viscous[{n}]", 0.0)) for n in nm]),
-                dict(coulomb=[float(sdb.get(f"coulomb[{n}]", 0.0)) for n in nm],
-                     viscous=[float(sdb.get(f"viscous[{n}]", 0.0)) for n in nm]))
-    if e == "payload":
-        return dict(mass=float(th[0])), dict(mass=float(sd[0]))
-    if e == "stiffness":
-        k0 = np.array([desc.joints[g].stiffness for g in desc.idx_e])
-        k = k0 + th
-        return (dict(joints=[desc.joints[g].name for g in desc.idx_e], stiffness=[float(x) for x in k],
-                     factor=[float(x) for x in k / k0]),
-                dict(stiffness=[float(x) for x in sd], factor=[float(x) for x in sd / k0]))
-    if e == "actuator_gain":
-        c1 = float(th[0])
-        return dict(gain=1.0 / (1.0 + c1)), dict(gain=float(sd[0]) / (1.0 + c1) ** 2)
-    if e == "torque_delay":
-        return dict(delay=float(th[0])), dict(delay=float(sd[0]))
-    if e == "gravity_tilt":
-        g0 = np.array(desc.gravity)
-        e1, e2 = _synth._perp_basis(g0)
-        by = dict(zip(names, th))
-        dg = by.get("dg1", 0.0) * e1 + by.get("dg2", 0.0) * e2
-        g = g0 + dg
-        g = g / np.linalg.norm(g) * np.linalg.norm(g0)
-        ang = math.atan2(np.linalg.norm(dg), np.linalg.norm(g0))
-        ax = np.cross(g0, dg)  # the tilt's rotation axis: dg = angle (ax x g0) for a small tilt
-        return (dict(angle=ang, azimuth=math.atan2(ax @ e2, ax @ e1) % (2 * math.pi),
-                     gravity=[float(x) for x in g]),
-                dict(angle=float(np.sqrt(np.mean(sd**2))) / np.linalg.norm(g0) if sd.size else 0.0))
-    raise ValueError(e)
+def _spectrum_peak(x, dt):
+    """Peak frequency of x (Hann-windowed periodogram) and the band around it above a quarter of
+    the peak's power."""
+    x = x - x.mean()
+    P = np.abs(np.fft.rfft(x * np.hanning(x.size))) ** 2
+    f = np.fft.rfftfreq(x.size, dt)
+    k = 1 + int(np.argmax(P[1:]))
+    lo = k
+    while lo > 1 and P[lo - 1] > P[k] / 4:
+        lo -= 1
+    hi = k
+    while hi < P.size - 1 and P[hi + 1] > P[k] / 4:
+        hi += 1
+    return float(f[k]), [float(f[lo]), float(f[hi])]
 
 
-def extended_toml(desc, effect, params) -> str:
-    """The description's TOML with the effect and its identified parameters."""
-    import tomli_w
+def _corr(x, s):
+    s = s - s.mean()
+    x = x - x.mean()
+    d = math.sqrt(float(s @ s) * float(x @ x))
+    return float(x @ s) / d if d > 0 else 0.0
 
-    data = tomllib.loads(Path(desc.source).read_text())
-    where = {j["name"]: (ci, ji) for ci, c in enumerate(data["chain"]) for ji, j in enumerate(c["joint"])}
 
-    def joint(name):
-        ci, ji = where[name]
-        return data["chain"][ci]["joint"][ji]
+def _best_signal(x, t, peak, signals):
+    """The measured signal the residual x correlates with best: each signal, each signal beyond a
+    level (saturation, dead zone), and time (a sinusoid at the residual's spectral peak)."""
+    best = ("time", f"an oscillation at {peak:.1f} Hz", 0.0)
+    tone = np.column_stack([np.sin(2 * np.pi * peak * t), np.cos(2 * np.pi * peak * t)])
+    coef = np.linalg.lstsq(tone, x - x.mean(), rcond=None)[0]
+    best = ("time", f"an oscillation at {peak:.1f} Hz", abs(_corr(x, tone @ coef)))
+    for name, s in signals:
+        c = _corr(x, s)
+        if abs(c) > abs(best[2]):
+            best = (name.split()[0], name, c)
+        for qlev in (0.5, 0.7, 0.8, 0.9, 0.95):
+            lev = float(np.quantile(np.abs(s), qlev))
+            z = np.sign(s) * np.maximum(np.abs(s) - lev, 0.0)
+            if np.any(z):
+                c = _corr(x, z)
+                if abs(c) > abs(best[2]) + 0.05:  # a level must add to the plain signal to be named
+                    best = (name.split()[0], f"{name} beyond +-{lev:.3g} (saturation or dead zone)", c)
+    return dict(signal=best[0], description=best[1], correlation=float(best[2]))
 
-    if effect in ("friction_active", "friction_passive"):
-        for n, c, v in zip(params["joints"], params["coulomb"], params["viscous"]):
-            j = joint(n)
-            j["coulomb"] = max(0.0, j.get("coulomb", 0.0) + c)
-            j["viscous"] = max(0.0, j.get("viscous", 0.0) + v)
-    elif effect == "payload":
-        kind, i = _synth.payload_target(desc)
-        if kind == "platform":
-            data["platform"]["mass"] = data["platform"]["mass"] + params["mass"]
-        else:
-            name = desc.chains[i].name
-            ch = next(c for c in data["chain"] if c["name"] == name)
-            ch["tip_mass"] = max(0.0, ch.get("tip_mass", 0.0) + params["mass"])
-    elif effect == "stiffness":
-        for n, k in zip(params["joints"], params["stiffness"]):
-            joint(n)["stiffness"] = k
-    elif effect == "actuator_gain":
-        data.setdefault("actuation", {})["gain"] = params["gain"]
-    elif effect == "torque_delay":
-        data.setdefault("actuation", {})["delay"] = max(0.0, params["delay"])
-    elif effect == "gravity_tilt":
-        data["robot"]["gravity"] = params["gravity"]
-    head = (f"# {desc.name} extended by scdd diagnose: effect {effect}"
-            + (f", {json.dumps(params)}" if params else " (the nominal model explains the data)") +
-            f"\n# from {desc.source}\n")
-    return head + tomli_w.dumps(data)
+
+def _gain(before, after):
+    """The share of the nominal model's error above the noise floor (RMS 1 in noise units) that the
+    extended model removes: 1 - sqrt(after^2 - 1) / sqrt(before^2 - 1) (no model removes the noise)."""
+    ex_b = math.sqrt(max(before * before - 1.0, 1e-12))
+    ex_a = math.sqrt(max(after * after - 1.0, 0.0))
+    return float(1.0 - min(ex_a / ex_b, 1.0))
+
+
+def res0_nominal(prep, base):
+    return prep.residual(base)
+
+
+def _unexplained_dyn(prep, res, res_nominal, sigma, tau, fit, desc):
+    """Where the extended model's residual res (in units of its own noise level sigma) stays
+    significantly above the noise, or None."""
+    ms = np.mean((res[fit] / sigma) ** 2, axis=0)
+    ms0 = np.mean((res_nominal[fit] / sigma) ** 2, axis=0)
+    thr = max(UNEXPLAINED_RATIO, 1.0 + 5.0 * math.sqrt(2.0 * tau / fit.size))
+    # significant against the noise, and a share of the nominal misfit (the filters' and the
+    # linearization's own error grows with the effects the model explains)
+    rows = [k for k in range(ms.size) if ms[k] > thr and ms[k] - 1.0 > UNEXPLAINED_SHARE * (ms0[k] - 1.0)]
+    if not rows:
+        return None
+    names = [desc.joints[g].name for g in prep.robot.idx_ae]
+    k = max(rows, key=lambda r: ms[r])
+    x = res[:, k] / sigma[k]
+    peak, band = _spectrum_peak(x, float(prep.t[1] - prep.t[0]))
+    act = [desc.joints[g].name for g in desc.idx_a]
+    cmd = prep.tau_applied()
+    sig = []
+    for a, pa in enumerate(prep.pos_a):
+        sig += [(f"velocity {act[a]}", prep.v[:, pa]), (f"acceleration {act[a]}", prep.a[:, pa]),
+                (f"position {act[a]}", prep.y[:, pa]), (f"command {act[a]}", cmd[:, a])]
+    best = _best_signal(x, prep.t, peak, sig)
+    return dict(channel="dynamic", rows=[names[r] for r in rows], misfit=[float(math.sqrt(ms[r])) for r in rows],
+                threshold=float(math.sqrt(thr)), peak_hz=peak, band_hz=band, **best)
+
+
+def _unexplained_spectral(prep, raw, raw_noisy, delay, desc):
+    """A spectral line of the extended model's residual at the full rate (fine states, the command
+    held for one sample) above the motion band: each bin's power against the noise's power there
+    (the second noise draw through the same model, averaged over SPECTRAL_BINS bins)."""
+    m, T = prep.m, prep.T
+    n = raw.shape[0]
+    hf = (len(m) - n) // 2
+    x = np.arange(len(m), dtype=float)
+    src = np.arange(n) + hf - 0.5 - delay / T
+    res = raw.copy()
+    for a, pa in enumerate(prep.pos_a):
+        res[:, pa] -= np.interp(src, x, m.tau[:, a])
+    noise = raw_noisy - raw
+    f = np.fft.rfftfreq(n, T)
+    # the motion band: where 99.9% of the actuated positions' power lies, times three (harmonics)
+    Pq = sum(np.abs(np.fft.rfft((c - c.mean()) * np.hanning(len(c)))) ** 2 for c in m.q.T)
+    fq = np.fft.rfftfreq(len(m), T)
+    f_motion = 3.0 * float(fq[np.searchsorted(np.cumsum(Pq) / np.sum(Pq), 0.999)])
+    band = (f > f_motion) & (f < SPECTRAL_FMAX * m.rate)
+    win = np.hanning(n)
+    best = None
+    for row in range(res.shape[1]):
+        P = np.abs(np.fft.rfft(res[:, row] * win)) ** 2
+        Pn = np.convolve(np.abs(np.fft.rfft(noise[:, row] * win)) ** 2, np.ones(SPECTRAL_BINS) / SPECTRAL_BINS, "same")
+        R = np.where(band, P / (Pn + 1e-300), 0.0)
+        k = int(np.argmax(R))
+        if R[k] > SPECTRAL_RATIO and (best is None or R[k] > best[0]):
+            best = (R[k], row, float(f[k]))
+    if best is None:
+        return None
+    ratio, row, peak = best
+    t = m.t[hf:hf + n]
+    tone = np.column_stack([np.sin(2 * np.pi * peak * t), np.cos(2 * np.pi * peak * t)])
+    coef = np.linalg.lstsq(tone, res[:, row] - res[:, row].mean(), rcond=None)[0]
+    g = prep.robot.idx_ae[row]
+    unit = "N m" if desc.joints[g].type == "revolute" else "N"
+    return dict(channel="dynamic", rows=[desc.joints[g].name], misfit=[float(math.sqrt(ratio))],
+                threshold=float(math.sqrt(SPECTRAL_RATIO)), peak_hz=peak, band_hz=[peak - 1 / (n * T), peak + 1 / (n * T)],
+                signal="time", description=f"an oscillation of {math.hypot(*coef):.3g} {unit} at {peak:.2f} Hz "
+                f"(above the motion band, {f_motion:.1f} Hz; power {ratio:.0f} times the noise's there)",
+                correlation=float(_corr(res[:, row], tone @ coef)))
+
+
+def _unexplained_kin(K, kf):
+    res = kf["res"] / K.sigma
+    ms = np.mean(res[K.fit_rows] ** 2, axis=0)
+    thr = max(UNEXPLAINED_RATIO, 1.0 + 5.0 * math.sqrt(2.0 / K.fit_rows.size))
+    rows = [k for k in range(ms.size) if ms[k] > thr]
+    if not rows:
+        return None
+    k = max(rows, key=lambda r: ms[r])
+    t = K.t
+    desc = K.geo.desc
+    peak, band = _spectrum_peak(res[:, k], float(t[1] - t[0]))
+    sig = [(f"position {desc.joints[g].name}", K.Q0[:, g]) for g in desc.idx_a]
+    best = _best_signal(res[:, k], t, peak, sig)
+    return dict(channel="tip", rows=["xyz"[r] for r in rows], misfit=[float(math.sqrt(ms[r])) for r in rows],
+                threshold=float(math.sqrt(thr)), peak_hz=peak, band_hz=band, **best)
+
+
+def _confidence(tables):
+    """How far the verdict is from the lines it had to cross, as a probability. A candidate's
+    evidence is Phi(sqrt(W) - sqrt(W_3se)) (W its Wald statistic) if it also lowers the criterion
+    and is physical, else 0. Named effects: the smallest evidence among them; nothing named: one
+    minus the largest evidence among the candidates of the first step."""
+    cands = [c for t in tables for c in t]
+
+    def ev(c):
+        if c["score_change"] >= 0 or not c["physical"]:
+            return 0.0
+        rel = 1.0 if c["cv_gain"] is None else min(1.0, max(c["cv_gain"], 0.0) / REL_MIN)
+        return rel * _phi(math.sqrt(c["wald"]) - math.sqrt(c["wald_threshold"]))
+
+    named = [c for c in cands if c["named"]]
+    if named:
+        return float(min(_phi(math.sqrt(c["wald"]) - math.sqrt(c["wald_threshold"])) for c in named))
+    first = [ev(c) for c in cands if c["step"] == 1]
+    return float(1.0 - max(first)) if first else 1.0
+
+
+def _evidence(found, candidates, unexplained, before, chi_nom, n_rows, kin):
+    parts = []
+    if found:
+        for e in found:
+            parts.append(f"{e['effect']} removes {e['share']:.1%} of the nominal misfit ({e['channel']} channel)")
+    else:
+        top = candidates[0] if candidates else None
+        parts.append("no effect of the menu is significant" + (
+            f" (strongest candidate {top['effect']}: Wald {top['wald']:.1f} against {top['wald_threshold']:.1f} "
+            f"for three standard errors{'' if top['physical'] else ', not physical'})" if top else ""))
+    parts.append(f"nominal misfit {math.sqrt(chi_nom / n_rows):.2f} noise levels on the fitting part")
+    for u in unexplained:
+        parts.append(f"unexplained misfit in the {u['channel']} channel ({', '.join(u['rows'])}: "
+                     f"{max(u['misfit']):.2f} noise levels, peak {u['peak_hz']:.1f} Hz), correlates best with "
+                     f"{u['description']} (r = {u['correlation']:.2f})")
+    if kin:
+        parts.append(f"tip channel: {kin['misfit_before']:.2f} noise levels before, "
+                     f"{kin['rms_before_m'] * 1e3:.3f} mm RMS -> {kin['rms_after_m'] * 1e3:.3f} mm")
+    return "; ".join(parts)
+
+
+# ---- the extended description ------------------------------------------------------------------------
+
+def extended_toml(desc, found) -> str:
+    """The description's own file (comments, order and layout kept) with every named effect:
+    [(effect, parameters), ...]."""
+    import tomlkit
+
+    text = Path(desc.source).read_text()
+    doc = tomlkit.parse(text)
+    chains = doc["chain"]
+    where = {j["name"]: j for c in chains for j in c["joint"]}
+    chain_by = {c["name"]: c for c in chains}
+
+    def inline(**kw):
+        t = tomlkit.inline_table()
+        t.update(kw)
+        return t
+
+    for effect, p in found:
+        if effect in ("friction_active", "friction_passive"):
+            for n, c, v, a in zip(p["joints"], p["coulomb"], p["viscous"], p["asymmetry"]):
+                j = where[n]
+                cc = max(0.0, float(j.get("coulomb", 0.0)) + c)
+                j["coulomb"] = cc
+                j["viscous"] = max(0.0, float(j.get("viscous", 0.0)) + v)
+                if hasattr(desc.joints[0], "coulomb_asymmetry"):
+                    j["coulomb_asymmetry"] = float(np.clip(float(j.get("coulomb_asymmetry", 0.0)) + a, -cc, cc))
+        elif effect == "payload":
+            kind, i = _effects.payload_target(desc)
+            if kind == "platform":
+                doc["platform"]["mass"] = float(doc["platform"]["mass"]) + p["mass"]
+            else:
+                ch = chain_by[desc.chains[i].name]
+                ch["tip_mass"] = max(0.0, float(ch.get("tip_mass", 0.0)) + p["mass"])
+        elif effect == "stiffness":
+            for n, k in zip(p["joints"], p["stiffness"]):
+                where[n]["stiffness"] = k
+        elif effect == "actuator_gain":
+            doc.setdefault("actuation", tomlkit.table())["gain"] = p["gain"]
+        elif effect == "torque_delay":
+            doc.setdefault("actuation", tomlkit.table())["delay"] = max(0.0, p["delay"])
+        elif effect == "gravity_tilt":
+            doc["robot"]["gravity"] = p["gravity"]
+        elif effect == "torque_ripple":
+            for n, A, N, ph in zip(p["joints"], p["amplitude"], p["periods"], p["phase"]):
+                where[n]["ripple"] = inline(amplitude=A, periods=N, phase=ph)
+        elif effect == "encoder_offset":
+            cal = doc.setdefault("calibration", tomlkit.table())
+            off = cal.setdefault("encoder_offset", tomlkit.inline_table())
+            off[p["joint"]] = float(off.get(p["joint"], 0.0)) + p["offset"]
+        elif effect == "base_position":
+            ch = chain_by[p["chain"]]
+            base = ch.setdefault("base", inline(xyz=[0.0, 0.0, 0.0]))
+            xyz = [float(x) for x in base.get("xyz", [0.0, 0.0, 0.0])]
+            base["xyz"] = [a + b for a, b in zip(xyz, p["offset"])]
+        elif effect == "link_length":
+            ci, slot, v = _effects.link_vector(desc, p["joint"])
+            nv = [float(x) for x in v * (1.0 + p["delta"] / np.linalg.norm(v))]
+            ch = chains[ci]
+            if slot < 0:
+                ch["tip"] = nv
+            else:
+                ch["joint"][slot]["xyz"] = nv
+    names = ", ".join(e for e, _ in found) or "none (the nominal model explains the data)"
+    head = f"# {desc.name} extended by scdd diagnose: {names}\n# from {desc.source}\n"
+    return head + tomlkit.dumps(doc)
+def _fmt(v, u=None):
+    if isinstance(v, list) and v and isinstance(v[0], float):
+        return f"{[round(x, 6) for x in v]}" + (f" +- {[float(f'{x:.2g}') for x in u]}" if u else "")
+    if isinstance(v, float):
+        return f"{v:.6g}" + (f" +- {u:.2g}" if u else "")
+    return str(v)
 
 
 def summary(r, desc) -> str:
     lines = [f"scdd diagnose {desc.name}: {r['data']['source']}",
              f"  {r['data']['samples']} samples at {r['data']['rate_hz']:.0f} Hz; {r['data']['used']} used "
              f"({r['data']['fit']} fitting, {r['data']['held_out']} held out)",
-             f"  effect: {r['effect']}   confidence {r['confidence']:.2f}"]
-    for k, v in r["parameters"].items():
-        u = r["uncertainty"].get(k)
-        if isinstance(v, list) and v and isinstance(v[0], float):
-            us = f" +- {[round(x, 6) for x in u]}" if u else ""
-            lines.append(f"    {k} = {[round(x, 6) for x in v]}{us}")
-        elif isinstance(v, float):
-            lines.append(f"    {k} = {v:.6g}" + (f" +- {u:.2g}" if u else ""))
-        else:
-            lines.append(f"    {k} = {v}")
+             f"  verdict: {' + '.join(r['verdict']) or 'none'}   (effect {r['effect']}, confidence {r['confidence']:.2f})"]
+    for e in r["effects"]:
+        lines.append(f"  {e['effect']} ({e['channel']} channel, share {e['share']:.1%} of the nominal misfit)")
+        for k, v in e["parameters"].items():
+            lines.append(f"    {k} = {_fmt(v, e['uncertainty'].get(k))}")
+    for u in r["unexplained"]:
+        lines.append(f"  unexplained: {u['channel']} channel, rows {', '.join(u['rows'])} "
+                     f"({', '.join(f'{x:.2f}' for x in u['misfit'])} noise levels, over {u['threshold']:.2f}); "
+                     f"spectral peak {u['peak_hz']:.1f} Hz (band {u['band_hz'][0]:.1f} to {u['band_hz'][1]:.1f} Hz); "
+                     f"correlates best with {u['description']} (r = {u['correlation']:.2f})")
+    for n in r["notes"]:
+        lines.append(f"  note: {n}")
     lines.append(f"  evidence: {r['evidence']}")
-    lines.append("  candidates (BIC score, lower is better; weight):")
+    lines.append("  dynamic candidates (BIC change when added, Wald statistic / threshold for 3 standard errors):")
     for c in r["candidates"]:
-        lines.append(f"    {c['effect']:17s} {c['score']:12.1f}  {c['weight']:.3f}")
+        lines.append(f"    {c['effect']:17s} {c['score_change']:12.1f}  {c['wald']:10.1f} / {c['wald_threshold']:5.1f}"
+                     f"{'' if c['physical'] else '  not physical'}{'  named' if c['named'] else ''}")
+    if r["kinematic"]:
+        k = r["kinematic"]
+        lines.append(f"  tip channel: {k['rms_before_m'] * 1e3:.4f} mm RMS before, {k['rms_after_m'] * 1e3:.4f} mm after "
+                     f"(noise {', '.join(f'{x * 1e3:.4f}' for x in k['noise_level_m'])} mm)")
     lines.append(f"  held-out error before {r['error_before']:.3f}, after {r['error_after']:.3f}, gain {r['gain']:.1%}")
     lines.append(f"  metric: {r['metric']}")
     lines.append(f"  {r['seconds']:.2f} s")

@@ -20,122 +20,29 @@ import math
 import numpy as np
 
 from . import description as _description
+from . import effects as _effects
 from . import trajectory
+from .effects import ALL as EFFECTS_ALL, MENU as EFFECTS, apply, payload_target, tilted_gravity  # noqa: F401
 from .measured import Measured
 from .robot import Robot
-
-EFFECTS = ("none", "friction_active", "friction_passive", "payload", "stiffness", "actuator_gain",
-           "torque_delay", "gravity_tilt")
 
 ENCODER_BITS = 20
 PRISMATIC_QUANTUM = 1e-7  # m
 TIP_NOISE = 1e-5  # m
 FORCE_NOISE = 0.5  # N
+# PD gains of the revolute drives (N m/rad, N m s/rad) and of linear drives (N/m, N s/m): stiff
+# enough to track, damped within the sample rate (kd T / inertia well below 1)
+GAINS = {"five_bar": (200.0, 6.0), "hexa": (120.0, 2.0)}
+PRISMATIC_GAINS = (20000.0, 400.0)
+# peak of the multi-sine excitation of the revolute drives (rad; linear drives: 0.04 m), inside the
+# robot's workspace
+AMPLITUDE = {"five_bar": 0.3, "hexa": 0.12}
 SUBSTEPS = 20  # plant steps per sample (RK4; h = 50 us at 1 kHz, axial mode w h ~ 0.3)
 
 
 def draw_params(desc, effect, rng, given=None):
-    """The hidden effect's parameters: drawn in realistic ranges unless given (name -> value)."""
-    given = dict(given or {})
-    n_a, n_p = len(desc.idx_a), len(desc.idx_p)
-
-    def pick(name, lo, hi, n=None):
-        if name in given:
-            v = given.pop(name)
-            return v if n is None else ([float(v)] * n if np.isscalar(v) else [float(x) for x in v])
-        return float(rng.uniform(lo, hi)) if n is None else [float(x) for x in rng.uniform(lo, hi, n)]
-
-    def two_sided(name, lo, hi):  # a factor away from 1 on either side
-        if name in given:
-            return float(given.pop(name))
-        f = rng.uniform(lo, hi)
-        return float(f if rng.random() < 0.5 else 1.0 / f)
-
-    if effect == "none":
-        p = {}
-    elif effect == "friction_active":
-        p = dict(coulomb=pick("coulomb", 0.05, 0.3, n_a), viscous=pick("viscous", 0.05, 0.3, n_a))
-    elif effect == "friction_passive":
-        p = dict(coulomb=pick("coulomb", 0.05, 0.2, n_p), viscous=pick("viscous", 0.03, 0.15, n_p))
-    elif effect == "payload":
-        p = dict(mass=pick("mass", 0.2, 1.0))
-    elif effect == "stiffness":
-        p = dict(factor=two_sided("factor", 1.4, 2.0))
-    elif effect == "actuator_gain":
-        p = dict(gain=two_sided("gain", 1.12, 1.35))
-    elif effect == "torque_delay":
-        p = dict(delay=pick("delay", 0.002, 0.010))
-    elif effect == "gravity_tilt":
-        p = dict(angle=pick("angle", math.radians(1.0), math.radians(5.0)),
-                 azimuth=pick("azimuth", 0.0, 2 * math.pi))
-    else:
-        raise ValueError(f"unknown effect {effect!r}; allowed: {', '.join(EFFECTS)}")
-    if given:
-        raise ValueError(f"effect {effect!r} has no parameter(s) {', '.join(given)}")
-    # what the physics allows: finite values, masses and friction >= 0, factors and gains > 0
-    bounds = {"coulomb": (0.0, False), "viscous": (0.0, False), "mass": (0.0, False), "delay": (0.0, False),
-              "factor": (0.0, True), "gain": (0.0, True)}
-    for name, v in p.items():
-        vals = np.atleast_1d(np.asarray(v, dtype=float))
-        if not np.isfinite(vals).all():
-            raise ValueError(f"--param {name}: must be finite, got {v!r}")
-        if name in bounds:
-            lo, strict = bounds[name]
-            if (vals <= lo).any() if strict else (vals < lo).any():
-                raise ValueError(f"--param {name}: must be {'>' if strict else '>='} {lo:g}, got {v!r}")
-    return p
-
-
-def _perp_basis(g):
-    g = np.asarray(g, float)
-    u = g / np.linalg.norm(g)
-    a = np.eye(3)[int(np.argmin(np.abs(u)))]
-    e1 = np.cross(u, a)
-    e1 /= np.linalg.norm(e1)
-    return e1, np.cross(u, e1)
-
-
-def tilted_gravity(g, angle, azimuth):
-    """g turned by ``angle`` about the horizontal axis at ``azimuth`` (magnitude kept)."""
-    g = np.asarray(g, float)
-    e1, e2 = _perp_basis(g)
-    ax = math.cos(azimuth) * e1 + math.sin(azimuth) * e2
-    # Rodrigues
-    return g * math.cos(angle) + np.cross(ax, g) * math.sin(angle) + ax * (ax @ g) * (1 - math.cos(angle))
-
-
-def payload_target(desc):
-    """Where a payload rides: the platform (its mass) or the first closure chain's tip mass."""
-    return ("platform", None) if desc.platform is not None else ("tip", desc.closure.chains[0])
-
-
-def apply(robot: Robot, effect, p):
-    """Set the effect's parameters in a robot's C parameters (the plant, or an extended model)."""
-    d = robot.desc
-    if effect == "friction_active":
-        for g, c, v in zip(d.idx_a, p["coulomb"], p["viscous"]):
-            robot.params.coulomb[g] += c
-            robot.params.viscous[g] += v
-    elif effect == "friction_passive":
-        for g, c, v in zip(d.idx_p, p["coulomb"], p["viscous"]):
-            robot.params.coulomb[g] += c
-            robot.params.viscous[g] += v
-    elif effect == "payload":
-        kind, i = payload_target(d)
-        if kind == "platform":
-            robot.params.platform_mass += p["mass"]
-        else:
-            robot.params.tip_mass[i] += p["mass"]
-    elif effect == "stiffness":
-        for g in d.idx_e:
-            robot.params.stiffness[g] *= p["factor"]
-    elif effect == "actuator_gain":
-        for g in d.idx_a:
-            robot.params.actuator_gain[g] *= p["gain"]
-    elif effect == "gravity_tilt":
-        g = tilted_gravity([robot.params.gravity[k] for k in range(3)], p["angle"], p["azimuth"])
-        for k in range(3):
-            robot.params.gravity[k] = g[k]
+    """The hidden effect's parameters (see scdd.effects.draw)."""
+    return _effects.draw(desc, effect, rng, given)
 
 
 def end_effector(robot: Robot, q):
@@ -175,24 +82,46 @@ def multisine(rng, n, duration, rate, amp, f_lo=0.3, f_hi=3.5, k=4, ramp=1.0):
     return t, Q, Qd, Qdd
 
 
+def _effect_list(effect, params):
+    """[(effect, given params or None), ...] from one name, or a list of names or pairs."""
+    if isinstance(effect, str):
+        return [(effect, params)]
+    out = []
+    for e in effect:
+        out.append((e, None) if isinstance(e, str) else (e[0], e[1]))
+    return out
+
+
 def synth(robot_name, effect="none", params=None, seed=0, duration=8.0, rate=1000.0, noise_scale=1.0,
-          gains=(200.0, 6.0)):
-    """(Measured, truth) for the robot with the hidden effect. ``gains``: PD gains per actuated
-    joint (N m/rad, N m s/rad; prismatic joints: the same numbers x 1e3 in N/m and N s/m)."""
+          gains=None, excitation_scale=1.0):
+    """(Measured, truth) for the robot with the hidden effects. ``effect``: one name (its given
+    parameters in ``params``) or a list of names or (name, params) pairs, any of
+    ``scdd.effects.ALL``. ``gains``: PD gains (kp, kd) of the revolute actuated joints (N m/rad,
+    N m s/rad; default per robot, GAINS) and of the prismatic ones (N/m, N s/m: PRISMATIC_GAINS). ``excitation_scale`` scales the trajectory's
+    amplitude, ``noise_scale`` every sensor noise."""
     desc = _description.load(robot_name)
-    if effect not in EFFECTS:
-        raise ValueError(f"unknown effect {effect!r}; allowed: {', '.join(EFFECTS)}")
     rng = np.random.default_rng(seed)
-    p = draw_params(desc, effect, rng, params)
-    plant = Robot(desc)
-    apply(plant, effect, p)
+    effects = []
+    for e, given in _effect_list(effect, params):
+        if e not in EFFECTS_ALL:
+            raise _effects.EffectError(f"unknown effect {e!r}; allowed: {', '.join(EFFECTS_ALL)}")
+        if e != "none":
+            if any(e == x for x, _ in effects):
+                raise _effects.EffectError(f"effect {e!r} given twice")
+            effects.append((e, _effects.draw(desc, e, rng, given)))
+    if not (excitation_scale > 0 and math.isfinite(excitation_scale)):
+        raise _effects.EffectError(f"--excitation-scale: must be a positive number, got {excitation_scale!r}")
+    structural = [(e, p) for e, p in effects if e in _effects.STRUCTURAL and e != "encoder_offset"]
+    plant = Robot(_effects.describe(desc, structural) if structural else desc)
+    for e, p in effects:
+        apply(plant, e, p)
     plant.set_baumgarte(("default", 1.0 / (rate * SUBSTEPS)))
     rigid = Robot(desc.rigid())
     joints = desc.joints
     n_a = len(desc.idx_a)
     prism = np.array([joints[g].type == "prismatic" for g in desc.idx_a])
     quantum = np.where(prism, PRISMATIC_QUANTUM, 2 * np.pi / 2**ENCODER_BITS)
-    amp = np.where(prism, 0.04, 0.3)
+    amp = np.where(prism, 0.04, AMPLITUDE.get(desc.name, 0.3)) * excitation_scale
     t, Qa, Qad, Qadd = multisine(rng, n_a, duration, rate, amp)
     home_a = np.array([desc.home[g] for g in desc.idx_a])
     Qa = Qa + home_a
@@ -213,11 +142,22 @@ def synth(robot_name, effect="none", params=None, seed=0, duration=8.0, rate=100
     tau_full[pos_a] = plant.inverse(q0, np.zeros(plant.n_v), np.zeros(plant.n_ae))[pos_a]
     q0 = trajectory.static_equilibrium(plant, q0, tau_full)
     qd0 = np.zeros(plant.n_v)
-    kp = np.where(prism, gains[0] * 1e3, gains[0])
-    kd = np.where(prism, gains[1] * 1e3, gains[1])
+    gains = gains or GAINS.get(desc.name, GAINS["five_bar"])
+    kp = np.where(prism, PRISMATIC_GAINS[0], gains[0])
+    kd = np.where(prism, PRISMATIC_GAINS[1], gains[1])
     T = 1.0 / rate
     h = T / SUBSTEPS
-    delay = p.get("delay", 0.0)
+    by = dict(effects)
+    delay = by.get("torque_delay", {}).get("delay", 0.0)
+    enc_off = np.zeros(n_a)
+    if "encoder_offset" in by:
+        enc_off[[joints[g].name for g in desc.idx_a].index(by["encoder_offset"]["joint"])] = by["encoder_offset"]["offset"]
+    limit = None
+    if "torque_limit" in by:  # the amplifier's limit: a fraction of the move's peak input per motor
+        limit = by["torque_limit"]["fraction"] * np.max(np.abs(ff), axis=0)
+    vib = by.get("vibration")
+    if vib:
+        vib_k = pos_a[[joints[g].name for g in desc.idx_a].index(vib["joint"])]
     k_nom = np.array([joints[g].stiffness for g in desc.idx_e])
     ndim = 3 if desc.platform is not None or desc.closure.type != "point2d" else 2
     N = t.size
@@ -229,7 +169,7 @@ def synth(robot_name, effect="none", params=None, seed=0, duration=8.0, rate=100
     alpha = math.exp(-2 * math.pi * 100.0 * T)  # velocity estimate: first-order low pass at 100 Hz
     table = np.zeros((SUBSTEPS + 1, plant.n_ae))
     for k in range(N):
-        qa_true = q[desc.idx_a]
+        qa_true = q[desc.idx_a] - enc_off  # what the encoders read: joint = reading + offset
         qm = np.round((qa_true + noise_scale * quantum * rng.standard_normal(n_a)) / quantum) * quantum
         if q_prev is not None:
             v_est = alpha * v_est + (1 - alpha) * (qm - q_prev) / T
@@ -244,11 +184,18 @@ def synth(robot_name, effect="none", params=None, seed=0, duration=8.0, rate=100
         for j in range(SUBSTEPS + 1):
             ts = t[k] + min(j, SUBSTEPS - 1e-6) * h  # the last row belongs to this sample period
             src = int(math.floor((ts - delay) / T + 1e-9))
-            table[j, pos_a] = out_tau[min(max(src, 0), k)]
+            row = out_tau[min(max(src, 0), k)]
+            table[j, pos_a] = row if limit is None else np.clip(row, -limit, limit)
+            if vib:
+                table[j, vib_k] += vib["amplitude"] * math.sin(2 * math.pi * vib["frequency"] * (t[k] + j * h)
+                                                              + vib["phase"])
         _, Q, QD = plant.simulate(q, qd, table, h, SUBSTEPS, stride=SUBSTEPS)
         q, qd = Q[-1], QD[-1]
-    m = Measured(f"scdd synth {robot_name} --effect {effect} --seed {seed}", t, out_tau, out_q, out_ee,
+    names = "+".join(e for e, _ in effects) or "none"
+    m = Measured(f"scdd synth {robot_name} --effect {names} --seed {seed}", t, out_tau, out_q, out_ee,
                  out_F if desc.idx_e else None)
-    truth = dict(robot=desc.name, effect=effect, parameters=p, seed=seed, duration=duration, rate=rate,
-                 noise_scale=noise_scale)
+    truth = dict(robot=desc.name, effect=effects[0][0] if len(effects) == 1 else (names if effects else "none"),
+                 effects=[dict(effect=e, parameters=p) for e, p in effects],
+                 parameters=effects[0][1] if len(effects) == 1 else {}, seed=seed, duration=duration, rate=rate,
+                 noise_scale=noise_scale, excitation_scale=excitation_scale)
     return m, truth
