@@ -1,65 +1,76 @@
-"""`scdd diagnose` finds effects hidden by `scdd synth`: for every effect three seeded draws of
-random magnitude, named right, the parameter within 20% of the truth, and at least half of the
-held-out misfit removed; `none` datasets stay `none`; ten times the sensor noise lowers the
-confidence instead of inventing an effect; malformed data gets a clear error.
+"""`scdd diagnose` against `scdd synth`: every single effect of the menu (dynamic and kinematic),
+every pair of two dynamic effects, each kinematic effect with a dynamic one, small excitation at
+three times the noise, nominal data (nothing may be named) and two effects outside the menu (the
+verdict is `unexplained`, located in the right channel and signal); the single effects also on the
+TRIGLIDE and the HEXA. Three seeded draws each, with random magnitudes in realistic ranges.
 
-The datasets are 8 s at 1 kHz of the FIVE-BAR (the issue's set-up); synthesis and diagnosis of
-all of them run once per session, two at a time (two cores)."""
+Bounds (the issue's): the named set is exactly the hidden one; identified parameters within 10% of
+the truth (stiffness 20%); held-out gain at least 0.8 on the effect's channel (stiffness 0.5). The
+datasets are 8 s at 1 kHz; synthesis and diagnosis run once per session, two at a time (two cores).
+`pytest -s` prints the confusion table and the parameter errors."""
 import json
 import math
 import subprocess
 import sys
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import scdd
-from scdd import diagnose, measured, synth
+from scdd import diagnose, effects, measured, synth
 
 SEEDS = (1, 2, 3)
-NOISY = [("none", 1), ("payload", 1), ("friction_active", 2), ("torque_delay", 3)]
-TOL = 0.2  # the issue's bound on the identified parameters
+TOL, TOL_STIFFNESS = 0.10, 0.20
+GAIN_MIN, GAIN_MIN_STIFFNESS = 0.8, 0.5
+DYN, KIN = effects.DYNAMIC, effects.KINEMATIC
+PAIRS = [(a, b) for i, a in enumerate(DYN) for b in DYN[i + 1:]]
+
+
+def _jobs():
+    jobs = []
+    for s in SEEDS:
+        for e in DYN + KIN:
+            jobs.append(("single", "five_bar", (e,), s, 1.0, 1.0))
+        for a, b in PAIRS:
+            jobs.append(("pair", "five_bar", (a, b), s, 1.0, 1.0))
+        for k, e in enumerate(KIN):  # each kinematic effect with one dynamic effect (drawn by the seed)
+            jobs.append(("kinematic+dynamic", "five_bar", (e, DYN[(3 * s + k) % len(DYN)]), s, 1.0, 1.0))
+        jobs.append(("small excitation, 3x noise", "five_bar", ("payload",), s, 3.0, 0.35))
+        for noise in (1.0, 3.0):
+            jobs.append(("nominal", "five_bar", (), s, noise, 1.0))
+        for e in effects.OUTSIDE:
+            jobs.append(("outside", "five_bar", (e,), s, 1.0, 1.0))
+        for robot in ("triglide", "hexa"):
+            for e in DYN + KIN:
+                jobs.append(("platform", robot, (e,), s, 1.0, 1.0))
+    return jobs
 
 
 def _run(job):
-    effect, seed, noise = job
-    m, truth = synth.synth("five_bar", effect, seed=seed, noise_scale=noise)
-    r = diagnose.diagnose("five_bar", m, quiet=True, plots=False)
+    kind, robot, effs, seed, noise, exc = job
+    m, truth = synth.synth(robot, list(effs) or "none", seed=seed, noise_scale=noise, excitation_scale=exc)
+    r = diagnose.diagnose(robot, m, quiet=True, plots=False)
     return job, truth, r
-
-
-@pytest.fixture(scope="module")
-def results():
-    jobs = [(e, s, 1.0) for e in synth.EFFECTS for s in SEEDS] + [(e, s, 10.0) for e, s in NOISY]
-    with ProcessPoolExecutor(2) as ex:
-        out = {job: (truth, r) for job, truth, r in ex.map(_run, jobs)}
-    # the confusion table over the draws (pytest -s shows it)
-    names = list(synth.EFFECTS)
-    table = np.zeros((len(names), len(names)), int)
-    for (e, s, noise), (_, r) in out.items():
-        if noise == 1.0:
-            table[names.index(e), names.index(r["effect"])] += 1
-    print("\nconfusion (rows hidden, columns named):", " ".join(n[:8] for n in names))
-    for i, n in enumerate(names):
-        print(f"  {n:17s}", " ".join(f"{v:8d}" for v in table[i]))
-    for (e, s, noise), (truth, r) in sorted(out.items()):
-        print(f"  {e:17s} seed {s} noise x{noise:g}: named {r['effect']:17s} confidence {r['confidence']:.2f} "
-              f"gain {r['gain']:.2f} ({r['error_before']:.2f} -> {r['error_after']:.2f}) {r['seconds']:.1f} s "
-              f"truth {json.dumps(truth['parameters'])} found {json.dumps(r['parameters'])}")
-    return out
 
 
 def _rel(found, true):
     return abs(found - true) / abs(true)
 
 
-def _parameter_errors(effect, truth, found):
-    """Relative errors of the identified parameters against the hidden ones."""
+def _ang(a, b):
+    return abs((a - b + math.pi) % (2 * math.pi) - math.pi)
+
+
+def parameter_errors(effect, truth, found):
+    """Errors of the identified parameters against the hidden ones, each a fraction to compare
+    with the 10% bound: relative errors of magnitudes; the Coulomb asymmetry relative to the
+    joint's Coulomb level (it is drawn as a fraction of it, and may be near zero); angles (tilt
+    azimuth, ripple phase) in radians over 1 rad."""
     if effect in ("friction_active", "friction_passive"):
-        return [_rel(f, t) for f, t in zip(found["coulomb"], truth["coulomb"])] + \
-               [_rel(f, t) for f, t in zip(found["viscous"], truth["viscous"])]
+        return ([_rel(f, t) for f, t in zip(found["coulomb"], truth["coulomb"])]
+                + [_rel(f, t) for f, t in zip(found["viscous"], truth["viscous"])]
+                + [abs(f - t) / c for f, t, c in zip(found["asymmetry"], truth["asymmetry"], truth["coulomb"])])
     if effect == "payload":
         return [_rel(found["mass"], truth["mass"])]
     if effect == "stiffness":
@@ -69,63 +80,193 @@ def _parameter_errors(effect, truth, found):
     if effect == "torque_delay":
         return [_rel(found["delay"], truth["delay"])]
     if effect == "gravity_tilt":
-        daz = abs((found["azimuth"] - truth["azimuth"] + math.pi) % (2 * math.pi) - math.pi)
-        return [_rel(found["angle"], truth["angle"]), daz / math.pi]
-    return []
+        return [_rel(found["angle"], truth["angle"]), _ang(found["azimuth"], truth["azimuth"])]
+    if effect == "torque_ripple":
+        return ([_rel(f, t) for f, t in zip(found["amplitude"], truth["amplitude"])]
+                + [_rel(f, t) for f, t in zip(found["periods"], truth["periods"])]
+                + [_ang(f, t) for f, t in zip(found["phase"], truth["phase"])])
+    if effect == "encoder_offset":
+        return [0.0 if found["joint"] == truth["joint"] else math.inf, _rel(found["offset"], truth["offset"])]
+    if effect == "base_position":
+        d = np.linalg.norm(np.subtract(found["offset"], truth["offset"])) / np.linalg.norm(truth["offset"])
+        return [0.0 if found["chain"] == truth["chain"] else math.inf, float(d)]
+    if effect == "link_length":
+        return [0.0 if found["joint"] == truth["joint"] else math.inf, _rel(found["delta"], truth["delta"])]
+    raise ValueError(effect)
+
+
+@pytest.fixture(scope="module")
+def results():
+    with ProcessPoolExecutor(2) as ex:
+        out = {job: (truth, r) for job, truth, r in ex.map(_run, _jobs())}
+    # the confusion table of the single effects (pytest -s shows it): hidden rows, named columns
+    names = list(effects.MENU) + ["unexplained", "other"]
+    for robot in ("five_bar", "triglide", "hexa"):
+        table = np.zeros((len(effects.MENU), len(names)), int)
+        for (kind, rb, effs, s, noise, exc), (_, r) in out.items():
+            if rb == robot and ((kind in ("single", "platform") and effs) or (kind == "nominal" and noise == 1.0)):
+                row = effects.MENU.index(effs[0]) if effs else 0
+                v = r["verdict"] or ["none"]
+                col = names.index(v[0]) if len(v) == 1 else names.index("other")
+                table[row, col] += 1
+        print(f"\n{robot}: single effects, confusion (rows hidden, columns named; 'other': more than one named)")
+        print("  " + " " * 17 + " ".join(f"{n[:8]:>8s}" for n in names))
+        for i, n in enumerate(effects.MENU):
+            print(f"  {n:17s}" + " ".join(f"{v:8d}" for v in table[i]))
+    worst = {}
+    for job, (truth, r) in sorted(out.items(), key=lambda x: str(x[0])):
+        kind, rb, effs, s, noise, exc = job
+        errs = {}
+        for te in truth["effects"]:
+            f = next((e for e in r["effects"] if e["effect"] == te["effect"]), None)
+            if f is not None:
+                errs[te["effect"]] = max(parameter_errors(te["effect"], te["parameters"], f["parameters"]))
+                worst[(rb, te["effect"])] = max(worst.get((rb, te["effect"]), 0.0), errs[te["effect"]])
+        tip = f" tip gain {r['kinematic']['gain']:.2f}" if r["kinematic"] else ""
+        print(f"  {kind:27s} {rb:8s} {'+'.join(effs) or 'none':32s} seed {s} noise x{noise:g}: "
+              f"named {'+'.join(r['verdict']) or 'none'}; gain {r['gain']:.2f}{tip}"
+              f"; worst parameter error {json.dumps({k: round(v, 4) for k, v in errs.items()})}; {r['seconds']:.1f} s")
+    print("\nworst parameter error per effect (fraction; the bound is 0.10, stiffness 0.20):")
+    for (rb, e), v in sorted(worst.items()):
+        print(f"  {rb:8s} {e:17s} {v:.4f}")
+    return out
+
+
+def _named(r):
+    return sorted(e["effect"] for e in r["effects"])
+
+
+def _check_found(job, truth, r):
+    for te in truth["effects"]:
+        f = next(e for e in r["effects"] if e["effect"] == te["effect"])
+        tol = TOL_STIFFNESS if te["effect"] == "stiffness" else TOL
+        errs = parameter_errors(te["effect"], te["parameters"], f["parameters"])
+        assert max(errs) <= tol, (job, te, f["parameters"], errs)
+        assert f["uncertainty"], f
+    dyn = [e for e in truth["effects"] if e["effect"] in DYN]
+    kin = [e for e in truth["effects"] if e["effect"] in KIN]
+    gmin = GAIN_MIN_STIFFNESS if any(e["effect"] == "stiffness" for e in dyn) else GAIN_MIN
+    if dyn:
+        assert r["gain"] >= gmin, (job, r["error_before"], r["error_after"], r["gain"])
+    if kin:
+        assert r["kinematic"]["gain"] >= GAIN_MIN, (job, r["kinematic"])
+
+
+def _check_job(results, job):
+    truth, r = results[job]
+    want = sorted(e["effect"] for e in truth["effects"])
+    assert _named(r) == want and "unexplained" not in r["verdict"], (job, r["verdict"], r["evidence"])
+    assert r["effect"] == (r["effects"][0]["effect"] if want else "none")
+    _check_found(job, truth, r)
 
 
 @pytest.mark.parametrize("seed", SEEDS)
-@pytest.mark.parametrize("effect", synth.EFFECTS)
-def test_finds_the_hidden_effect(results, effect, seed):
-    truth, r = results[(effect, seed, 1.0)]
-    assert r["effect"] == effect, (truth["parameters"], r["evidence"])
-    errs = _parameter_errors(effect, truth["parameters"], r["parameters"])
-    assert all(e <= TOL for e in errs), (errs, truth["parameters"], r["parameters"])
-    if effect == "none":
-        assert r["parameters"] == {} and r["gain"] == 0.0
-    else:
-        assert r["gain"] >= 0.5, (r["error_before"], r["error_after"])
-        # the identified value lies within a few standard errors too (the uncertainty is honest)
-        assert r["uncertainty"], r
+@pytest.mark.parametrize("effect", DYN + KIN)
+def test_single_effect(results, effect, seed):
+    _check_job(results, ("single", "five_bar", (effect,), seed, 1.0, 1.0))
 
 
-@pytest.mark.parametrize("effect,seed", NOISY)
-def test_ten_times_the_noise_lowers_confidence_not_invents(results, effect, seed):
-    _, clean = results[(effect, seed, 1.0)]
-    _, noisy = results[(effect, seed, 10.0)]
-    assert noisy["effect"] in (effect, "none"), noisy["evidence"]
-    if effect == "none":
-        assert noisy["effect"] == "none"
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("pair", PAIRS, ids=["+".join(p) for p in PAIRS])
+def test_pair_of_dynamic_effects(results, pair, seed):
+    _check_job(results, ("pair", "five_bar", pair, seed, 1.0, 1.0))
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("k", range(len(KIN)), ids=list(KIN))
+def test_kinematic_with_a_dynamic_effect(results, k, seed):
+    _check_job(results, ("kinematic+dynamic", "five_bar", (KIN[k], DYN[(3 * seed + k) % len(DYN)]), seed, 1.0, 1.0))
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_small_excitation_three_times_the_noise(results, seed):
+    _check_job(results, ("small excitation, 3x noise", "five_bar", ("payload",), seed, 3.0, 0.35))
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("noise", (1.0, 3.0))
+def test_nominal_data_names_nothing(results, noise, seed):
+    truth, r = results[("nominal", "five_bar", (), seed, noise, 1.0)]
+    assert r["verdict"] == [] and r["effect"] == "none" and r["effects"] == [] and r["gain"] == 0.0, r["evidence"]
+    assert 0.0 <= r["confidence"] <= 1.0
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("effect", effects.OUTSIDE)
+def test_outside_the_menu_is_unexplained(results, effect, seed):
+    """A clipping amplifier and a fixed-frequency vibration: nothing named, `unexplained` in the
+    dynamic channel, on the right rows, with the right signal (the command beyond a level; time,
+    at the vibration's frequency)."""
+    truth, r = results[("outside", "five_bar", (effect,), seed, 1.0, 1.0)]
+    p = truth["effects"][0]["parameters"]
+    assert r["verdict"] == ["unexplained"] and r["effect"] == "unexplained", (r["verdict"], r["evidence"])
+    u = r["unexplained"][0]
+    assert u["channel"] == "dynamic", u
+    if effect == "torque_limit":
+        assert u["signal"] == "command", u
     else:
-        assert noisy["confidence"] < clean["confidence"], (noisy["confidence"], clean["confidence"])
+        assert u["signal"] == "time" and abs(u["peak_hz"] - p["frequency"]) < 0.5, (u, p)
+        assert u["rows"] == [p["joint"]], (u, p)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("effect", DYN + KIN)
+@pytest.mark.parametrize("robot", ("triglide", "hexa"))
+def test_platform_single_effect(results, robot, effect, seed):
+    _check_job(results, ("platform", robot, (effect,), seed, 1.0, 1.0))
 
 
 def test_the_extended_description_is_what_was_identified(tmp_path):
-    """The CLI end to end on a payload dataset: diagnosis.json in the issue's schema, the plots,
-    and an extended.toml that scdd.load builds and whose tip mass is the nominal one plus the
-    identified payload; its model explains the held-out data (the gain is computed with it)."""
+    """The CLI end to end on a dataset with a payload and an encoder offset: diagnosis.json in
+    the issue's schema, the plots, and an extended.toml that keeps every comment of the robot file,
+    loads (its closure assembles at home), and carries the identified payload and calibration."""
     csv = tmp_path / "data.csv"
     run = lambda *a: subprocess.run([sys.executable, "-m", "scdd", *a], capture_output=True, text=True)  # noqa: E731
-    p = run("synth", "five_bar", "--effect", "payload", "--param", "mass=0.5", "--seed", "7", "-o", str(csv))
+    p = run("synth", "five_bar", "--effect", "payload", "--effect", "encoder_offset", "--param", "payload.mass=0.5",
+            "--param", "encoder_offset.joint=th_a2", "--param", "encoder_offset.offset=0.004", "--seed", "7",
+            "-o", str(csv))
     assert p.returncode == 0, p.stderr
-    assert json.loads(csv.with_suffix(".truth.json").read_text())["parameters"] == {"mass": 0.5}
+    truth = json.loads(csv.with_suffix(".truth.json").read_text())
+    assert {e["effect"]: e["parameters"] for e in truth["effects"]}["payload"] == {"mass": 0.5}
     out = tmp_path / "diag"
     p = run("diagnose", "five_bar", str(csv), "--out", str(out))
     assert p.returncode == 0, p.stderr
     d = json.loads((out / "diagnosis.json").read_text())
-    for key in ("effect", "parameters", "confidence", "evidence", "candidates", "metric", "error_before",
-                "error_after", "gain"):
+    for key in ("effect", "verdict", "effects", "parameters", "confidence", "evidence", "candidates", "unexplained",
+                "kinematic", "metric", "error_before", "error_after", "gain"):
         assert key in d
-    assert d["effect"] == "payload" and abs(d["parameters"]["mass"] - 0.5) < 0.1
-    assert {c["effect"] for c in d["candidates"]} == set(synth.EFFECTS)
-    assert 0 <= d["confidence"] <= 1 and d["gain"] == pytest.approx(1 - d["error_after"] / d["error_before"])
+    assert sorted(d["verdict"]) == ["encoder_offset", "payload"], d["evidence"]
+    for e in d["effects"]:
+        assert set(e) >= {"effect", "parameters", "uncertainty", "share"} and 0 < e["share"] <= 1
+    assert [e["share"] for e in d["effects"]] == sorted((e["share"] for e in d["effects"]), reverse=True)
+    found = {e["effect"]: e["parameters"] for e in d["effects"]}
+    assert abs(found["payload"]["mass"] - 0.5) < 0.05 and found["encoder_offset"]["joint"] == "th_a2"
+    assert {c["effect"] for c in d["candidates"]} == set(DYN)
+    assert 0 <= d["confidence"] <= 1
     for png in ("residual_time.png", "residual_vs_signals.png", "residual_spectra.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    ext = scdd.description.load(str(out / "extended.toml"))
+    text = (out / "extended.toml").read_text()
     nominal = scdd.description.load("five_bar")
-    assert ext.chains[0].tip_mass == pytest.approx(nominal.chains[0].tip_mass + d["parameters"]["mass"])
-    scdd.robot.Robot(ext)  # scdd gen's code of it compiles under the warning flags
-    assert "effect: payload" in p.stdout
+    comments = [ln.strip() for ln in open(nominal.source) if ln.strip().startswith("#")]
+    inline = [ln.split("#", 1)[1].strip() for ln in open(nominal.source) if "#" in ln and not ln.strip().startswith("#")]
+    for c in comments:
+        assert c in text, c
+    for c in inline:
+        assert c in text, c
+    ext = scdd.description.load(str(out / "extended.toml"))
+    assert ext.chains[0].tip_mass == pytest.approx(nominal.chains[0].tip_mass + found["payload"]["mass"])
+    assert ext.encoder_offset[1] == pytest.approx(found["encoder_offset"]["offset"])
+    r = scdd.robot.Robot(ext)  # scdd gen's code of it compiles under the warning flags
+    assert r.joints_from_encoders(np.zeros(2))[1] == pytest.approx(found["encoder_offset"]["offset"])
+    assert "verdict: " in p.stdout
+
+
+def test_without_the_tip_channel_the_dynamics_is_diagnosed_and_says_so():
+    m, _ = synth.synth("five_bar", "payload", {"mass": 0.4}, seed=5)
+    m.ee = None
+    r = diagnose.diagnose("five_bar", m, quiet=True, plots=False)
+    assert r["verdict"] == ["payload"] and abs(r["parameters"]["mass"] - 0.4) < 0.04
+    assert r["kinematic"] is None and any("kinematic errors" in n and "cannot be checked" in n for n in r["notes"])
 
 
 def test_lcm_log_gives_the_same_diagnosis(tmp_path):

@@ -194,26 +194,22 @@ def _diagnose(a):
     diagnose.diagnose(a.robot, a.data, out=a.out, plots=not a.no_plots)
 
 
-def _parse_param(text):
-    if "=" not in text:
-        raise SystemExit(f"scdd synth: --param wants NAME=VALUE[,VALUE...], got {text!r}")
-    k, v = text.split("=", 1)
-    try:
-        vals = [float(x) for x in v.split(",")]
-    except ValueError:
-        raise SystemExit(f"scdd synth: --param {k}: not a number: {v!r}") from None
-    return k, vals[0] if len(vals) == 1 else vals
+def _effects_all():
+    from .effects import ALL
+
+    return ALL
 
 
 def _synth(a):
-    from . import measured, synth
+    from . import effects, measured, synth
 
-    params = dict(_parse_param(t) for t in a.param or [])
-    m, truth = synth.synth(a.robot, a.effect, params, seed=a.seed, duration=a.duration, noise_scale=a.noise_scale)
+    names = [e for e in a.effect if e != "none"] or ["none"]
+    m, truth = synth.synth(a.robot, effects.parse_params(names, a.param), seed=a.seed, duration=a.duration,
+                           noise_scale=a.noise_scale, excitation_scale=a.excitation_scale)
     measured.write_csv(a.out, m)
     tp = Path(a.out).with_suffix(".truth.json")
     tp.write_text(json.dumps(truth, indent=1))
-    print(f"scdd synth: {len(m)} samples of {truth['robot']} with hidden effect {a.effect} -> {a.out} "
+    print(f"scdd synth: {len(m)} samples of {truth['robot']} with hidden effect(s) {'+'.join(names)} -> {a.out} "
           f"(truth in {tp})")
 
 
@@ -344,12 +340,14 @@ def build_parser():
     dg.set_defaults(fn=_diagnose)
     sy = sub.add_parser("synth", help="measured data with a hidden effect (PD + feedforward tracking, sensor model)")
     sy.add_argument("robot", help="a name in robots/ or a path to a .toml description")
-    sy.add_argument("--effect", required=True, help="none, friction_active, friction_passive, payload, stiffness, "
-                    "actuator_gain, torque_delay, gravity_tilt")
-    sy.add_argument("--param", action="append", help="NAME=VALUE[,VALUE...] of the effect (else drawn at random)")
+    sy.add_argument("--effect", required=True, action="append",
+                    help="a hidden effect, repeat for several: none, " + ", ".join(_effects_all()[1:]))
+    sy.add_argument("--param", action="append", help="[EFFECT.]NAME=VALUE[,VALUE...] of an effect (else drawn at "
+                    "random), e.g. payload.mass=0.5 or encoder_offset.joint=th_a2")
     sy.add_argument("--seed", type=int, default=0, help="seed of the drawn parameters and the sensor noise")
     sy.add_argument("--duration", type=_pos_float, default=8.0, help="s")
     sy.add_argument("--noise-scale", type=_nonneg_float, default=1.0, help="multiplies every sensor noise")
+    sy.add_argument("--excitation-scale", type=_pos_float, default=1.0, help="multiplies the trajectory's amplitude")
     sy.add_argument("-o", "--out", required=True, help="CSV file (the truth goes to FILE.truth.json)")
     sy.set_defaults(fn=_synth)
     fz = sub.add_parser("fuzz", help="sanitizer builds and fuzzing: descriptions, loop messages, dynamics entries")

@@ -662,7 +662,27 @@ def parse(data: dict, source: str = "<string>") -> Description:
         quat = q[desc.n_t + 3:]
         if abs(math.sqrt(sum(x * x for x in quat)) - 1.0) > 1e-9:
             ctx.fail("home.q", f"the platform quaternion (w, x, y, z: the last 4 entries) must be unit, got {quat}")
-    return replace(desc, home=q)
+    desc = replace(desc, home=q)
+    _check_closure_at_home(ctx, desc)
+    return desc
+
+
+def _check_closure_at_home(ctx, desc):
+    """The loops must close near the home pose: Newton's method from it (the generated assemble
+    starts there too) must reach a closed configuration, so that a description whose geometry was
+    changed (an extended.toml of a diagnosis) is checked on load like any other."""
+    from .geometry import Geometry
+
+    g = Geometry(desc)
+    Q = g.solve(np.array([desc.home], dtype=float), iters=30)
+    c, _ = g.closure(Q, g._corr(None))
+    err = float(np.max(np.abs(c))) if c.size else 0.0
+    reach = max(1e-3, max(float(np.linalg.norm(ch.base_xyz)) + sum(
+        float(np.linalg.norm(j.xyz)) for j in ch.joints) + float(np.linalg.norm(ch.tip)) for ch in desc.chains))
+    if not err <= 1e-9 * reach:
+        ctx.fail("home.q", f"the closure does not assemble from the home pose (Newton's method leaves the loops "
+                 f"{err:.3g} m open): the chains' geometry cannot meet near it; check base, xyz and tip values "
+                 "and the home configuration")
 
 
 def _platform(ctx, d, fld, n_chains):

@@ -333,3 +333,26 @@ def bake(desc, effects):
                   actuator_gain=tuple(float(x) for x in gain), torque_delay=float(delay), gravity=tuple(gravity),
                   platform=platform)
     return describe(out, [(e, p) for e, p in effects if e in STRUCTURAL])
+
+
+def parse_params(names, texts):
+    """[(effect, given parameters)] from effect names and ``[EFFECT.]NAME=VALUE[,VALUE...]`` texts
+    (numbers, or a joint or chain name); without ``EFFECT.`` a parameter belongs to the only effect."""
+    given = {e: {} for e in names}
+    for text in texts or []:
+        if "=" not in text:
+            raise EffectError(f"--param wants [EFFECT.]NAME=VALUE[,VALUE...], got {text!r}")
+        k, v = (x.strip() for x in text.split("=", 1))
+        eff, _, name = k.rpartition(".")
+        if not eff:
+            if len(names) != 1:
+                raise EffectError(f"--param {k}: say which effect it belongs to ({', '.join(names)}): EFFECT.{k}=...")
+            eff = names[0]
+        if eff not in given:
+            raise EffectError(f"--param {k}: {eff!r} is not one of the --effect names ({', '.join(names)})")
+        try:
+            vals = [float(x) for x in v.split(",")]
+            given[eff][name] = vals[0] if len(vals) == 1 else vals
+        except ValueError:
+            given[eff][name] = v  # a name (joint, chain)
+    return [(e, given[e] or None) for e in names]
