@@ -332,6 +332,17 @@ def _api_protos(P: str, U: str, numeric: bool, s):
           f"[in] q, qd {ST}", f"[in] tau {IN}", f"[out] qdd [{U}_NT] tree accelerations (indices {U}_J_*, then the platform)", D_),
          RET, f"scdd_status {P}_forward({pp}, scdd_method method, const scdd_real q[{NQ}], const scdd_real qd[{NT}], "
          f"const scdd_real tau[{NAE}], scdd_real qdd[{NT}], {P}_data *d)"),
+        ("Direct dynamics of n states stored row by row (one loop calling forward on each): row k "
+         "of q, qd, tau, qdd is state k.",
+         (*P_, "[in] method a scdd_method, as for forward", "[in] n number of states (>= 0)",
+          f"[in] q [n * {U}_NQ] configurations, row by row", f"[in] qd [n * {U}_NT] velocities, row by row",
+          f"[in] tau [n * {U}_NAE] inputs, row by row ({U}_IN_* order)",
+          f"[out] qdd [n * {U}_NT] tree accelerations, row by row (a failed row is zeroed)",
+          "[out] status [n] each row's scdd_status", D_),
+         "SCDD_OK if every row succeeded, else the status of the first failing row (SCDD_ERR_NULL, "
+         "SCDD_ERR_BAD_ARGUMENT for n < 0: then nothing is written)",
+         f"scdd_status {P}_forward_batch({pp}, scdd_method method, int n, const scdd_real *q, const scdd_real *qd, "
+         f"const scdd_real *tau, scdd_real *qdd, scdd_status *status, {P}_data *d)"),
         ("Inverse dynamics: the inputs that produce the independent accelerations qdd_ae at a "
          "consistent state.",
          (*P_, "[in] form SCDD_INVERSE_TREE (17: tree torques mapped by W^T) or SCDD_INVERSE_COMPACT (20)",
@@ -732,6 +743,7 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
              f'#include "{P}_kernels.h"\n', _render("internal.h.in", desc, P, U, extra, methods)]
     for tmpl, what in (("common.c.in", "tables, closure, Newton solve and W shared by the methods"),
                        ("scdd.c.in", "SCDD direct dynamics, exact per-chain form and the chapter's loop"),
+                       ("batch.c.in", "forward over many states (row by row)"),
                        ("dense.c.in", "L-D'A and Lagrange-first-type dense references"),
                        ("inverse.c.in", "inverse dynamics (17)/(20), Jacobian G (31), closure, energy"),
                        ("sim.c.in", "defaults, integrators and the simulation loop")):

@@ -192,12 +192,32 @@ class Robot:
 
     # ---- API ----
     def forward(self, q, qd, tau, method="scdd", sweeps=None, guess=None):
-        """Tree accelerations (n_t) from a consistent tree state and the inputs. ``tau``: the
-        actuated inputs (n_a) or actuated + elastic (n_ae, tree order)."""
+        """Direct dynamics: tree accelerations from a consistent tree state and the inputs.
+
+        One state: ``q`` (n_q,), ``qd`` (n_v,), ``tau`` (n_a,) actuated inputs or (n_ae,) actuated +
+        elastic (``input_names`` order); returns ``qdd`` (n_t,) in ``joint_names`` order, then the
+        platform. A batch: ``q`` (N, n_q), ``qd`` (N, n_v), ``tau`` (N, n_a) or (N, n_ae); returns
+        (N, n_t), all rows in one C call (``<robot>_forward_batch``), the first failing row named in
+        the ScddError. ``method``: one of ``methods``; ``sweeps``, ``guess``: the chapter loop's
+        extra sweeps and previous accelerations (scdd_paper; in a batch the guess carries from row
+        to row as in a loop of single calls)."""
+        if np.ndim(q) == 2:
+            return self._forward_batch(q, qd, tau, method, sweeps, guess)
         m = self._method(method)
         q, qb = self._buf(q, self.n_q, "q")
         qd, qdb = self._buf(qd, self.n_v, "qd")
         tau, tb = self._tau(tau)
+        self._loop_settings(sweeps, guess)
+        out = np.zeros(self.n_v, dtype=self._dt)
+        # strict from Python: every parameter finite, also those this robot's structure leaves unused
+        self._check(self._fn("check_params")(self.params), "forward: parameters")
+        rc = self._fn("forward")(self.params, self.options, m, qb, qdb, tb,
+                                 self.ffi.from_buffer(self._ct, out), self.data)
+        self._check(rc, f"forward({method})")
+        return out
+
+    def _loop_settings(self, sweeps, guess):
+        """The chapter loop's extra sweeps (options) and previous accelerations (data), checked."""
         if sweeps is not None:
             if int(sweeps) != sweeps or not 0 <= sweeps <= 10_000:
                 raise ValueError(f"sweeps (extra sweeps of the chapter loop) must be an integer in 0..10000, got {sweeps!r}")
@@ -211,12 +231,40 @@ class Robot:
                                  f"got shape {np.shape(guess)}")
             for k in range(self.n_ae):
                 self.data.qdd_guess[k] = g[k]
-        out = np.zeros(self.n_v, dtype=self._dt)
-        # strict from Python: every parameter finite, also those this robot's structure leaves unused
+
+    def _forward_batch(self, q, qd, tau, method, sweeps, guess):
+        q = np.asarray(q, dtype=float)
+        qd = np.asarray(qd, dtype=float)
+        tau = np.asarray(tau, dtype=float)
+        n = q.shape[0]
+        for name, a, w in (("q", q, (self.n_q,)), ("qd", qd, (self.n_v,)),
+                           ("tau", tau, (self.n_ae,) + ((len(self.idx_a),) if len(self.idx_a) != self.n_ae else ()))):
+            if a.ndim != 2 or a.shape[0] != n or a.shape[1] not in w:
+                want = " or ".join(f"({n}, {k})" for k in w)
+                raise ValueError(f"forward (batch): {name} must have shape {want}, got {a.shape}")
+        if tau.shape[1] != self.n_ae:
+            full = np.zeros((n, self.n_ae))
+            full[:, [list(self.idx_ae).index(k) for k in self.idx_a]] = tau
+            tau = full
+        m = self._method(method)
+        self._loop_settings(sweeps, guess)
+        qa, qb = self._buf(q, q.size, "q")
+        qda, qdb = self._buf(qd, qd.size, "qd")
+        ta, tb = self._buf(tau, tau.size, "tau (actuated + elastic inputs)")
+        out = np.zeros((n, self.n_v), dtype=self._dt)
+        status = np.zeros(n, dtype=np.intc)
         self._check(self._fn("check_params")(self.params), "forward: parameters")
-        rc = self._fn("forward")(self.params, self.options, m, qb, qdb, tb,
-                                 self.ffi.from_buffer(self._ct, out), self.data)
-        self._check(rc, f"forward({method})")
+        rc = self._fn("forward_batch")(self.params, self.options, m, n, qb, qdb, tb,
+                                       self.ffi.from_buffer(self._ct, out),
+                                       self.ffi.cast("scdd_status *", self.ffi.from_buffer("int[]", status)), self.data)
+        if rc != 0:
+            bad = np.flatnonzero(status)
+            row = int(bad[0]) if bad.size else 0
+            try:
+                self._check(rc, f"forward({method}), row {row} of {n}")
+            except ScddError as e:
+                e.row, e.status = row, status  # the first failing row, every row's status
+                raise
         return out
 
     def multipliers(self):

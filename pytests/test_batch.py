@@ -1,0 +1,91 @@
+"""forward over a batch of states (one C call, <robot>_forward_batch) against the loop of single
+forward calls, and the failing row named."""
+import numpy as np
+import pytest
+
+import scdd
+from conftest import BASE, case_id, get, random_inputs, random_state
+
+
+def _states(r, n, seed):
+    rng = np.random.default_rng(seed)
+    rows = [random_state(r, rng) for _ in range(n)]
+    q = np.array([a for a, _ in rows])
+    qd = np.array([b for _, b in rows])
+    tau = np.array([random_inputs(r, rng) for _ in range(n)])
+    return q, qd, tau
+
+
+@pytest.mark.parametrize("c", BASE, ids=case_id)
+@pytest.mark.parametrize("method", ["scdd", "lda", "kkt"])
+def test_batch_equals_loop(c, method):
+    r = get(*c)
+    q, qd, tau = _states(r, 20, 1)
+    one = np.array([r.forward(q[k], qd[k], tau[k], method=method) for k in range(len(q))])
+    many = r.forward(q, qd, tau, method=method)
+    assert many.shape == (len(q), r.n_v)
+    assert np.array_equal(many, one)  # the same per-state code: bit for bit
+    # and it is the dynamics: another method agrees to round-off
+    other = r.forward(q, qd, tau, method="lda" if method != "lda" else "kkt")
+    assert np.allclose(many, other, rtol=1e-7, atol=1e-7 * np.abs(other).max())
+
+
+def test_batch_paper_guess_carries_like_the_loop(robot):
+    q, qd, tau = _states(robot, 10, 2)
+    one = np.array([robot.forward(q[k], qd[k], tau[k], method="scdd_paper", sweeps=3,
+                                  guess=np.zeros(robot.n_ae) if k == 0 else None) for k in range(len(q))])
+    many = robot.forward(q, qd, tau, method="scdd_paper", sweeps=3, guess=np.zeros(robot.n_ae))
+    assert np.array_equal(many, one)
+
+
+def test_batch_actuated_inputs_only(robot):
+    q, qd, tau = _states(robot, 5, 3)
+    ta = tau[:, [list(robot.idx_ae).index(g) for g in robot.idx_a]]
+    assert np.array_equal(robot.forward(q, qd, ta), robot.forward(q, qd, tau))
+
+
+def test_batch_bad_row_is_named(robot):
+    q, qd, tau = _states(robot, 8, 4)
+    q[5, 0] = np.nan
+    qd[6, 1] = np.inf
+    with pytest.raises(scdd.ScddError, match=r"row 5 of 8") as e:
+        robot.forward(q, qd, tau)
+    assert e.value.row == 5
+    assert e.value.code == scdd.robot.ERR_NONFINITE_INPUT
+    st = e.value.status
+    assert list(np.flatnonzero(st)) == [5, 6] and st[5] == st[6] == scdd.robot.ERR_NONFINITE_INPUT
+
+
+def test_batch_good_rows_still_computed(robot):
+    """The C entry point writes every good row and zeroes the bad ones."""
+    q, qd, tau = _states(robot, 4, 5)
+    ref = robot.forward(q, qd, tau)
+    q[2, 1] = np.nan
+    out = np.full((4, robot.n_v), 7.0)
+    st = np.full(4, 99, dtype=np.intc)
+    ffi, fb = robot.ffi, lambda a: robot.ffi.from_buffer("double[]", a)
+    rc = robot.lib.five_bar_forward_batch(robot.params, robot.options, 0, 4, fb(np.ascontiguousarray(q)),
+                                          fb(np.ascontiguousarray(qd)), fb(np.ascontiguousarray(tau)), fb(out),
+                                          ffi.cast("scdd_status *", ffi.from_buffer("int[]", st)), robot.data)
+    assert rc == scdd.robot.ERR_NONFINITE_INPUT
+    assert list(st) == [0, 0, rc, 0]
+    assert np.array_equal(out[[0, 1, 3]], ref[[0, 1, 3]]) and not out[2].any()
+    assert robot.lib.five_bar_forward_batch(robot.params, robot.options, 0, -1, fb(out), fb(out), fb(out), fb(out),
+                                            ffi.cast("scdd_status *", ffi.from_buffer("int[]", st)),
+                                            robot.data) == scdd.robot.ERR_BAD_ARGUMENT
+    assert robot.lib.five_bar_forward_batch(robot.params, robot.options, 0, 0, ffi.NULL, fb(out), fb(out), fb(out),
+                                            ffi.cast("scdd_status *", ffi.from_buffer("int[]", st)),
+                                            robot.data) == scdd.robot.ERR_NULL
+
+
+def test_batch_shapes_checked(robot):
+    q, qd, tau = _states(robot, 3, 6)
+    with pytest.raises(ValueError, match="qd must have shape"):
+        robot.forward(q, qd[:2], tau)
+    with pytest.raises(ValueError, match="tau must have shape"):
+        robot.forward(q, qd, tau[:, :1])
+
+
+def test_batch_empty(robot):
+    out = robot.forward(np.zeros((0, robot.n_q)), np.zeros((0, robot.n_v)), np.zeros((0, robot.n_ae)))
+    assert out.shape == (0, robot.n_v)
