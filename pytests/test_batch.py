@@ -16,11 +16,13 @@ def _states(r, n, seed):
     return q, qd, tau
 
 
-@pytest.mark.parametrize("c", BASE, ids=case_id)
+@pytest.mark.parametrize("c", BASE + [("five_bar", 4)], ids=case_id)
 @pytest.mark.parametrize("method", ["scdd", "lda", "kkt"])
 def test_batch_equals_loop(c, method):
+    """On the FIVE-BAR, SCDD runs in structure-of-arrays blocks of 4 (scdd.soa): 23 rows are five
+    blocks and three rows through forward."""
     r = get(*c)
-    q, qd, tau = _states(r, 20, 1)
+    q, qd, tau = _states(r, 23, 1)
     one = np.array([r.forward(q[k], qd[k], tau[k], method=method) for k in range(len(q))])
     many = r.forward(q, qd, tau, method=method)
     assert many.shape == (len(q), r.n_v)
@@ -89,3 +91,31 @@ def test_batch_shapes_checked(robot):
 def test_batch_empty(robot):
     out = robot.forward(np.zeros((0, robot.n_q)), np.zeros((0, robot.n_v)), np.zeros((0, robot.n_ae)))
     assert out.shape == (0, robot.n_v)
+
+
+def test_soa_blocks_are_generated_for_the_five_bar_only():
+    from scdd import soa
+
+    for name, has in (("five_bar", True), ("triglide", False), ("hexa", False)):
+        text = (get(name).gen_dir / f"{name}.c").read_text()
+        assert (f"{name}_chain0_dynamics_x{soa.BLOCK}(" in text) == has, name
+
+
+def test_batch_nonfinite_parameter_named_in_a_block(robot):
+    """A NaN parameter inside an SoA block: every row fails as SCDD_ERR_NONFINITE_INPUT, as forward
+    reports it (checked in C, bypassing Python's check_params)."""
+    q, qd, tau = _states(robot, 8, 7)
+    robot.param("tip_mass")[0] = np.nan
+    st = np.full(8, 99, dtype=np.intc)
+    out = np.ones((8, robot.n_v))
+    ffi, fb = robot.ffi, lambda a: robot.ffi.from_buffer("double[]", a)
+    rc = robot.lib.five_bar_forward_batch(robot.params, robot.options, 0, 8, fb(np.ascontiguousarray(q)),
+                                          fb(np.ascontiguousarray(qd)), fb(np.ascontiguousarray(tau)), fb(out),
+                                          ffi.cast("scdd_status *", ffi.from_buffer("int[]", st)), robot.data)
+    single = robot.lib.five_bar_forward(robot.params, robot.options, 0, fb(np.ascontiguousarray(q[0])),
+                                        fb(np.ascontiguousarray(qd[0])), fb(np.ascontiguousarray(tau[0])),
+                                        fb(np.zeros(robot.n_v)), robot.data)
+    assert rc == single == scdd.robot.ERR_NONFINITE_INPUT
+    assert (st == rc).all() and not out.any()
+    with pytest.raises(scdd.ScddError, match="parameters"):
+        robot.forward(q, qd, tau)

@@ -4,6 +4,7 @@ pinned to one core, with heap calls and instruction counts per call."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import tempfile
@@ -221,6 +222,85 @@ def _markdown(rows, emb, calls):
     return md
 
 
+BATCH_FLAGS = {"O2": ["-O2"], "O3 native": ["-O3", "-march=native", "-fno-math-errno"]}
+
+
+def batch(n=10_000, seed=0, quiet=False, progress=None):
+    """ns per state of the FIVE-BAR's SCDD forward over ``n`` random consistent states: from Python
+    a loop of single ``Robot.forward`` calls against one batched call; in C (harness
+    bench/batch_harness.c, one core) a loop of ``five_bar_forward`` against one
+    ``five_bar_forward_batch`` (SCDD: the structure-of-arrays blocks of scdd.soa; L-D'A, without
+    blocks, the control), each under BATCH_FLAGS (-fno-math-errno lets the square roots
+    vectorize; the results stay exact). Ratios are against the loops of the same run."""
+    import time
+
+    from . import codegen
+    from .build import INCLUDE, LIB_SOURCES
+
+    say = progress or (lambda msg: None)
+    desc = _description.load("five_bar")
+    robot = Robot(desc)
+    say(f"batch: {n} random FIVE-BAR states")
+    rng = np.random.default_rng(seed)
+    from .states import random_inputs, random_state
+
+    rows = [random_state(robot, rng) for _ in range(n)]
+    q = np.array([a for a, _ in rows])
+    qd = np.array([b for _, b in rows])
+    tau = np.array([random_inputs(robot, rng) for _ in range(n)])
+    say("batch: Python, a loop of single calls and one batched call")
+    py = {}
+    for name, fn in (("python_loop", lambda: [robot.forward(q[k], qd[k], tau[k]) for k in range(n)]),
+                     ("python_batch", lambda: robot.forward(q, qd, tau))):
+        ts = []
+        for _ in range(5 if name == "python_loop" else 15):
+            t0 = time.perf_counter()
+            res = fn()
+            ts.append((time.perf_counter() - t0) / n * 1e9)
+        py[name] = dict(ns_median=float(np.median(ts)), ns_min=float(min(ts)), ns_max=float(max(ts)))
+        py[name]["result"] = np.asarray(res)
+    exact = bool(np.array_equal(py["python_loop"].pop("result"), py["python_batch"].pop("result")))
+    out = dict(states=n, python=py, python_batch_equals_loop=exact, c={})
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        gen = tmp / "gen"
+        codegen.generate(desc, gen)
+        np.concatenate([q.ravel(), qd.ravel(), tau.ravel()]).astype("<f8").tofile(tmp / "states.bin")
+        for label, flags in BATCH_FLAGS.items():
+            say(f"batch: C harness, {' '.join(flags)}")
+            exe = tmp / f"batch_{label.replace(' ', '_')}"
+            subprocess.run([os.environ.get("CC", "cc"), *flags, "-std=c99", f"-I{INCLUDE}", f"-I{gen}", f"-I{BENCH}",
+                            str(BENCH / "batch_harness.c"), *map(str, sorted(gen.glob("*.c"))), *map(str, LIB_SOURCES), "-o", str(exe), "-lm"],
+                           check=True)
+            cmd = [str(exe), str(tmp / "states.bin"), str(n)]
+            if shutil.which("taskset"):
+                cmd = ["taskset", "-c", "1", *cmd]
+            res = {}
+            for ln in subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.splitlines():
+                name, med, lo, hi, diff = ln.split()
+                res[name] = dict(ns_median=float(med), ns_min=float(lo), ns_max=float(hi), max_abs_diff=float(diff))
+            out["c"][label] = res
+    if not quiet:
+        for line in batch_lines(out):
+            print(line)
+    return out
+
+
+def batch_lines(b):
+    """The batch figures as text lines (ns per state, median of the repeats, and ratios)."""
+    py = b["python"]
+    pl, pb = py["python_loop"]["ns_median"], py["python_batch"]["ns_median"]
+    lines = [f"forward over {b['states']} FIVE-BAR states (SCDD), ns per state, median:",
+             f"  Python loop of single calls {pl:.0f}, one batched call {pb:.0f}: x{pl / pb:.1f} "
+             f"(equal bit for bit: {b['python_batch_equals_loop']})"]
+    for label, res in b["c"].items():
+        lines.append(f"  C, {label}: " + ", ".join(
+            f"{m} loop {res[m + '_loop']['ns_median']:.0f}, batch {res[m + '_batch']['ns_median']:.0f} "
+            f"(x{res[m + '_loop']['ns_median'] / res[m + '_batch']['ns_median']:.2f}, max diff "
+            f"{res[m + '_batch']['max_abs_diff']:.2g})" for m in ("scdd", "lda")))
+    return lines
+
+
 def diagnose_time(repeats=3, seed=11):
     """Seconds per `scdd diagnose` of an 8 s, 1 kHz FIVE-BAR dataset (payload hidden), median of
     ``repeats`` runs in this process after one warm-up (the generated library is built once)."""
@@ -242,28 +322,39 @@ def diagnose_time(repeats=3, seed=11):
                 seconds_with_plots=time.perf_counter() - t0)
 
 
-def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False, json_out=None, with_embedded=True):
+def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False, json_out=None, with_embedded=True,
+        progress=None):
+    """``progress``: called with a line of text before each long stage (the CLI prints it to stderr)."""
     from . import embedded
 
+    say = progress or (lambda msg: None)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
+        say("bench: building the MuJoCo and Pinocchio harnesses")
         mj = _mujoco_harness(tmp)
         ph = _pinocchio_harness(tmp)
         counter = _malloc_counter(tmp)
-        for name, n_ek in cases:
+        for k, (name, n_ek) in enumerate(cases):
+            say(f"bench: {name} n_ek={n_ek} ({k + 1} of {len(cases)})")
             rows += _case(name, n_ek, calls, tmp, mj, ph, counter, quiet)
     emb = {}
     if with_embedded and embedded.have_cross():
         for name in dict.fromkeys(n for n, _ in cases):
+            say(f"bench: Cortex-M4F figures of {name}")
             emb[name] = embedded.report(_description.load(name))
+    bat = batch(quiet=quiet, progress=progress)
+    say("bench: diagnose time")
     diag = diagnose_time()
     if not quiet:
         print(f"diagnose: {diag['seconds_median']:.2f} s per 8 s, 1 kHz FIVE-BAR dataset "
               f"({diag['seconds_with_plots']:.2f} s with the plots)")
-    doc = dict(machine=machine(), command="scdd bench", cases=rows, embedded=emb, diagnose=diag)
+    doc = dict(machine=machine(), command="scdd bench", cases=rows, embedded=emb, diagnose=diag, batch=bat)
     if out:
         md = _markdown(rows, emb, calls)
+        md += ["", "Batched forward (`Robot.forward` with (N, n_q) arrays, one call of `five_bar_forward_batch`; "
+               "SCDD in structure-of-arrays blocks of 4 states), `scdd bench --batch`:", "", "```",
+               *batch_lines(bat), "```"]
         md += ["", f"`scdd diagnose` on an 8 s, 1 kHz FIVE-BAR dataset ({diag['samples']} samples of `scdd synth "
                f"five_bar --effect payload --seed 11`), one core: {diag['seconds_median']:.2f} s median of 3 "
                f"(min {diag['seconds_min']:.2f} s) without the plots, {diag['seconds_with_plots']:.2f} s writing "

@@ -161,13 +161,24 @@ def _export(a):
     print(f"scdd export: {desc.name} -> {a.mjcf} (MuJoCo XML; python -m mujoco.viewer --mjcf {a.mjcf})")
 
 
+def _progress(msg):
+    """A progress line of long work, to stderr (stdout keeps the results)."""
+    print(f"scdd: {msg}", file=sys.stderr, flush=True)
+
+
 def _bench(a):
     from . import benchmark
 
+    if a.batch:
+        b = benchmark.batch(n=a.states, progress=_progress)
+        if a.json:
+            Path(a.json).write_text(json.dumps(b, indent=1))
+        return
     cases = benchmark.CASES
     if a.cases:
         cases = [(c.split(":")[0], int(c.split(":")[1]) if ":" in c else 1) for c in a.cases.split(",")]
-    benchmark.run(out=a.out, calls=a.calls, cases=cases, json_out=a.json, with_embedded=not a.no_embedded)
+    benchmark.run(out=a.out, calls=a.calls, cases=cases, json_out=a.json, with_embedded=not a.no_embedded,
+                  progress=_progress)
     print(Path(a.out).read_text())
 
 
@@ -334,6 +345,9 @@ def build_parser():
     b.add_argument("--cases", help="ROBOT:N_EK,... instead of the default set (e.g. five_bar:1,hexa:1)")
     b.add_argument("--no-embedded", action="store_true", help="leave out the Cortex-M4F figures")
     b.add_argument("--calls", type=_pos_int, default=20000, help="calls per timing run")
+    b.add_argument("--batch", action="store_true", help="only the batched forward figure: ns per state over "
+                   "--states FIVE-BAR states, Python loop against one batched call, C loop against forward_batch")
+    b.add_argument("--states", type=_pos_int, default=10_000, help="states of the --batch figure")
     b.set_defaults(fn=_bench)
     dg = sub.add_parser("diagnose", help="what the model gets wrong on measured data, the cause, the extended model "
                         "and the gain on held-out data")

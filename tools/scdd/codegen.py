@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import fixed_linalg, schema, sym
+from . import fixed_linalg, schema, soa, sym
 from .description import Description
 from .description import rpy_matrix
 from .kinematics import ChainModel, ChainParams, SymParams, chain_classes
@@ -748,7 +748,9 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
                        ("inverse.c.in", "inverse dynamics (17)/(20), Jacobian G (31), closure, energy"),
                        ("sim.c.in", "defaults, integrators and the simulation loop")):
         parts.append(f"\n/* {'=' * 92}\n * {what}\n * {'=' * 92} */\n" + _render(tmpl, desc, P, U, extra, methods))
-    files[f"{P}.c"] = _drop_unused_tables("".join(parts), P)
+    text = "".join(parts)
+    blocks = soa.source(text, files[f"{P}_kernels.c"], P, desc.platform is not None) if "scdd" in methods else ""
+    files[f"{P}.c"] = _drop_unused_tables(text.replace("@SOA_BLOCKS@", blocks), P)
     if not standalone:
         files[f"{P}_cdef.h"] = _cdef(desc, P, U, chain_protos, methods)
     sources = sorted(f for f in files if f.endswith(".c"))
@@ -775,7 +777,7 @@ def generator_fingerprint() -> str:
     h = hashlib.sha256()
     here = Path(__file__).parent
     gen_modules = [here / f"{m}.py" for m in ("codegen", "description", "fixed_linalg", "kinematics", "schema", "sym",
-                                             "build")]
+                                             "build", "soa")]
     for f in sorted(gen_modules + list(_TEMPLATE_DIR.glob("*.in")) + list(_TEMPLATE_DIR.glob("*.c"))):
         h.update(f.name.encode())
         h.update(f.read_bytes())
