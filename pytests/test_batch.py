@@ -119,3 +119,12 @@ def test_batch_nonfinite_parameter_named_in_a_block(robot):
     assert (st == rc).all() and not out.any()
     with pytest.raises(scdd.ScddError, match="parameters"):
         robot.forward(q, qd, tau)
+
+
+def test_batch_float_build_equals_its_loop(robot):
+    """The float build's blocks against its own single calls (float32 results)."""
+    f = scdd.load("five_bar", real="float")
+    q, qd, tau = _states(robot, 9, 8)
+    many = f.forward(q, qd, tau)
+    assert many.dtype == np.float32
+    assert np.array_equal(many, np.array([f.forward(q[k], qd[k], tau[k]) for k in range(len(q))]))

@@ -29,8 +29,82 @@ ERR_NULL, ERR_NONFINITE_INPUT, ERR_NOT_PD, ERR_SINGULAR, ERR_CLOSURE, ERR_BAD_AR
                         "nonfinite_result"))
 
 
+class JointInfo(dict):
+    """One joint of the tree (``Robot.joint``): a dict with ``name``, ``index`` (tree index into
+    q, qd, qdd), ``role`` (active, elastic or passive), ``type`` (revolute or prismatic), ``chain``
+    (its chain), ``input`` (its slot in tau, q_ae, qd_ae, qdd_ae, or None for a passive joint),
+    ``parent`` (the previous joint of the chain, or None) and ``params`` ({field: value} of every
+    per-joint parameter at the call: mass, com (3,), inertia (6,), stiffness, ...); the keys are
+    also attributes (``robot.joint("e1").stiffness``, from ``params``)."""
+
+    def __getattr__(self, key):
+        if key in self:
+            return self[key]
+        if key in self["params"]:
+            return self["params"][key]
+        raise AttributeError(key)
+
+    def __repr__(self):
+        return (f"<joint {self['name']}: index {self['index']}, {self['role']} {self['type']}, "
+                f"chain {self['chain']}, input {self['input']}>")
+
+
+class ParamsView:
+    """Attribute access to the parameters struct (``robot.p``): an array field is a numpy view shared
+    with the C struct (``robot.p.tip_mass[0] = 0.5``, shape as in scdd.schema.PARAMS), a scalar field
+    a float; assigning (``robot.p.gravity = [0, 0, -9.81]``) writes into the struct. ``robot.params``
+    stays the cffi struct."""
+
+    def __init__(self, robot):
+        object.__setattr__(self, "_robot", robot)
+        object.__setattr__(self, "_views", {})
+
+    def _field(self, name):
+        f = next((x for x in _schema.PARAMS if x.name == name), None)
+        if f is None or not hasattr(self._robot.params, name):
+            have = ", ".join(self.fields())
+            raise AttributeError(f"no parameter {name!r} in this build (have: {have})")
+        return f
+
+    def fields(self):
+        """The parameter names of this build, schema order."""
+        return [x.name for x in _schema.PARAMS if hasattr(self._robot.params, x.name)]
+
+    def __dir__(self):
+        return [*self.fields(), "fields"]
+
+    def __getattr__(self, name):
+        f = self._field(name)
+        if not f.shape:
+            return float(getattr(self._robot.params, name))
+        if name not in self._views:
+            self._views[name] = self._robot.param(name)
+        return self._views[name]
+
+    def __setattr__(self, name, value):
+        f = self._field(name)
+        if not f.shape:
+            setattr(self._robot.params, name, float(value))
+        else:
+            view = self.__getattr__(name)
+            view[...] = np.broadcast_to(np.asarray(value, dtype=float), view.shape)
+
+    def __repr__(self):
+        return "<params " + ", ".join(f"{k}={getattr(self, k)!r}" if not self._field(k).shape else
+                                      f"{k}{list(getattr(self, k).shape)}" for k in self.fields()) + ">"
+
+
 class Robot:
-    """One robot's generated dynamics. ``params``, ``options`` and ``data`` are the C structs."""
+    """One robot's generated dynamics, loaded through cffi (``scdd.load``).
+
+    ``params``, ``options`` and ``data`` are the C structs; ``p`` the parameters as numpy views
+    (``robot.p.tip_mass``). Sizes: ``n_q`` configuration (joints, then the platform position and a
+    free platform's quaternion w x y z), ``n_v`` = ``n_t`` velocity and acceleration (joints, then
+    the platform twist), ``n_j`` joints, ``n_ae`` independent coordinates (actuated + elastic, the
+    slots of tau, in ``input_names`` order), ``n_c`` closure equations, ``n_ee`` end-effector
+    coordinates. ``joint_names`` is the tree order of q, qd, qdd; ``joint(name)`` one joint's
+    index, role, type and parameters. Arrays come back in the build's scalar type (float64, or
+    float32 for ``real="float"``)."""
 
     def __init__(self, desc: _description.Description, real: str = "double", defines=(), methods=None,
                  share_min=None):
@@ -76,6 +150,36 @@ class Robot:
         self.home = np.array(desc.home, dtype=float)
         self.joint_names = [j.name for j in desc.joints]  # tree order: q[k], qd[k], qdd[k]
         self.input_names = [desc.joints[k].name for k in desc.idx_ae]  # tau, q_ae, qdd_ae slots
+        self.p = ParamsView(self)
+
+    def __repr__(self):
+        d = self.desc
+        return (f"<scdd.Robot {d.name}: n_q={self.n_q} n_v={self.n_v} n_j={self.n_j} n_ae={self.n_ae} "
+                f"(actuated {len(self.idx_a)}, elastic {len(self.idx_e)}) n_c={self.n_c} chains={len(d.chains)} "
+                f"platform={d.platform.type if d.platform is not None else None} methods={','.join(self.methods)} "
+                f"real={self.real}>")
+
+    def joint(self, name):
+        """One joint by name (``joint_names``) or tree index: a JointInfo dict with index, role, type,
+        chain, input slot, parent and the values of its per-joint parameters now."""
+        if isinstance(name, (int, np.integer)) and not isinstance(name, bool):
+            if not 0 <= name < self.n_j:
+                raise IndexError(f"joint index must be in 0..{self.n_j - 1}, got {name}")
+            k = int(name)
+        elif name in self.joint_names:
+            k = self.joint_names.index(name)
+        else:
+            raise KeyError(f"no joint {name!r} (have: {', '.join(self.joint_names)})")
+        j = self.desc.joints[k]
+        chain = next(i for i, sl in enumerate(self.slices) if sl.start <= k < sl.stop)
+        params = {}
+        for f in _schema.PARAMS:
+            if f.shape and f.shape[0] == "NJ" and hasattr(self.params, f.name):
+                v = self.param(f.name)[k]
+                params[f.name] = float(v) if np.ndim(v) == 0 else np.array(v)
+        return JointInfo(name=j.name, index=k, role=j.role, type=j.type, chain=chain,
+                         input=(list(self.idx_ae).index(k) if k in self.idx_ae else None),
+                         parent=(self.joint_names[k - 1] if k > self.slices[chain].start else None), params=params)
 
     # ---- helpers ----
     def _buf(self, a, n=None, what="array"):
@@ -116,8 +220,8 @@ class Robot:
         return m
 
     def set_baumgarte(self, gains):
-        """None: off; "default": from the step size h via ``set_baumgarte(("default", h))``;
-        (alpha, beta): explicit gains (1/s)."""
+        """Closure stabilization gains: None off; ``("default", h)`` from the step size h (s), as
+        ``<robot>_default_options``; (alpha, beta) explicit gains (1/s)."""
         if gains is None:
             a = b = 0.0
         elif isinstance(gains, tuple) and len(gains) == 2 and gains[0] == "default":
@@ -130,7 +234,8 @@ class Robot:
         self.options.baumgarte_beta = b
 
     def reset(self):
-        """Default parameters and options (Baumgarte off), warnings and the loop's guess cleared."""
+        """Default parameters and options (Baumgarte off), warnings and the loop's guess cleared;
+        returns the robot. Views from ``param`` and ``p`` stay valid (the same struct)."""
         self._fn("default_params")(self.params)
         self._fn("default_options")(self.options, 0.0)
         self.data.warnings = 0
@@ -146,7 +251,8 @@ class Robot:
 
     def q_add(self, q, dv, s=1.0):
         """q (+) s dv, as the C integrators do it: joints and platform position add, a free
-        platform's quaternion turns by the world-frame rotation vector s dv[rot]."""
+        platform's quaternion turns by the world-frame rotation vector s dv[rot]. ``q`` (n_q,),
+        ``dv`` (n_v,); returns a new (n_q,) array."""
         q = np.array(q, dtype=float)
         dv = np.asarray(dv, dtype=float) * s
         nj = self.n_j
@@ -162,7 +268,8 @@ class Robot:
         return q
 
     def platform_pose_difference(self, qa, qb):
-        """Twist-like difference (dp, dtheta) of the platform between two configurations (a - b)."""
+        """Twist-like difference of the platform between two configurations ``qa``, ``qb`` (n_q,),
+        a - b: (3,) dp for a translating platform, (6,) [dp, dtheta] for a free one."""
         nj = self.n_j
         dp = qa[nj:nj + 3] - qb[nj:nj + 3]
         if self.desc.platform.type != "free":
@@ -188,6 +295,7 @@ class Robot:
 
     @property
     def warnings(self):
+        """The warning bits of the last calls (scdd.cenums.WARNINGS, e.g. WARN_PASSIVE_SINGULAR)."""
         return int(self.data.warnings)
 
     # ---- API ----
@@ -268,18 +376,19 @@ class Robot:
         return out
 
     def multipliers(self):
-        """Closure multipliers of the last forward call by SCDD (exact) or KKT."""
+        """Closure multipliers (n_c,) of the last forward call by SCDD (exact) or KKT."""
         lam = getattr(self.data, "lambda")  # a Python keyword, so not self.data.lambda
         return np.array([lam[k] for k in range(self.n_c)])
 
     def tip_forces(self):
-        """Force each chain's tip exerted on the closure in the last forward call (n_ch x n_x)."""
+        """Force each chain's tip exerted on the closure in the last forward call, (n_chains, n_x)."""
         f = self.data.f_tip
         return np.array([[f[i][x] for x in range(self.n_x)] for i in range(len(self.desc.chains))])
 
     def inverse(self, q, qd, qdd_ae, form=17):
-        """Inputs (n_ae) that produce the independent accelerations qdd_ae at a consistent state,
-        by (17) (tree torques through W^T) or (20) (compact form)."""
+        """Inverse dynamics: the inputs tau (n_ae,), ``input_names`` order, that produce the
+        independent accelerations ``qdd_ae`` (n_ae,) at a consistent state ``q`` (n_q,), ``qd``
+        (n_v,); ``form`` 17 (tree torques through W^T) or 20 (compact form)."""
         if form not in INVERSE_FORMS:
             raise ValueError(f"form must be one of {', '.join(map(str, INVERSE_FORMS))}, got {form!r}")
         q, qb = self._buf(q, self.n_q, "q")
@@ -292,8 +401,10 @@ class Robot:
         return out
 
     def assemble(self, q_ae, qd_ae=None, guess=None):
-        """Consistent tree (q, qd) from the independent coordinates; Newton from ``guess``
-        (default: the description's home pose)."""
+        """Consistent tree state from the independent coordinates ``q_ae`` (n_ae,) and velocities
+        ``qd_ae`` (n_ae,, default 0), ``input_names`` order: returns (q (n_q,), qd (n_v,)); Newton on
+        the dependent coordinates from ``guess`` (n_q,; default the description's home pose).
+        ScddError (SCDD_ERR_CLOSURE) when no solution is near the guess."""
         y, yb = self._buf(q_ae, self.n_ae, "q_ae")
         v, vb = self._buf(np.zeros(self.n_ae, dtype=self._dt) if qd_ae is None else qd_ae, self.n_ae, "qd_ae")
         q = self._buf(self.home if guess is None else guess, self.n_q, "guess (tree configuration)")[0].copy()
@@ -304,7 +415,8 @@ class Robot:
         return q, qd
 
     def jacobian(self, q):
-        """(G, GpT): xdot = G qd_ae (n_x x n_ae) and the force map of (31) (n_ae x n_x)."""
+        """(G, GpT) at ``q`` (n_q,): xdot = G qd_ae, G (n_ee, n_ae), and the force map of (31),
+        tau_ae = GpT f, GpT (n_ae, n_ee)."""
         q, qb = self._buf(q, self.n_q, "q")
         G = np.zeros((self.n_ee, self.n_ae), dtype=self._dt)
         GpT = np.zeros((self.n_ae, self.n_ee), dtype=self._dt)
@@ -314,10 +426,11 @@ class Robot:
         return G, GpT
 
     def jacobian_G(self, q):
+        """G (n_ee, n_ae) of ``jacobian(q)``."""
         return self.jacobian(q)[0]
 
     def closure_error(self, q, qd=None):
-        """(h(q), A qd) of the closure."""
+        """(h(q), A qd) of the closure, each (n_c,), m and m/s; ``q`` (n_q,), ``qd`` (n_v,, default 0)."""
         q, qb = self._buf(q, self.n_q, "q")
         qd, qdb = self._buf(np.zeros(self.n_v, dtype=self._dt) if qd is None else qd, self.n_v, "qd")
         e = np.zeros(self.n_c, dtype=self._dt)
@@ -328,7 +441,8 @@ class Robot:
         return e, ed
 
     def energy(self, q, qd):
-        """(kinetic, potential) energy, J."""
+        """(kinetic, potential) energy of ``q`` (n_q,), ``qd`` (n_v,), floats, J (potential:
+        gravity and springs)."""
         q, qb = self._buf(q, self.n_q, "q")
         qd, qdb = self._buf(qd, self.n_v, "qd")
         e = np.zeros(2, dtype=self._dt)
@@ -336,9 +450,12 @@ class Robot:
         return float(e[0]), float(e[1])
 
     def simulate(self, q0, qd0, tau, h, n_steps, method="scdd", integrator="rk4", stride=1):
-        """Run the C stepping loop. ``tau``: (n_ae,) constant, or (n_steps + 1, n_ae) samples at the
-        step boundaries (linear in between). Returns (t, q, qd) sampled every ``stride`` steps, and
-        the final state as the last row also when ``n_steps`` is not a multiple of ``stride``."""
+        """Run the C stepping loop from ``q0`` (n_q,), ``qd0`` (n_v,) with step ``h`` (s). ``tau``:
+        (n_ae,) or (n_a,) constant, or (n_steps + 1, n_ae or n_a) samples at the step boundaries
+        (linear in between). Returns (t (R,), q (R, n_q), qd (R, n_v)) sampled every ``stride``
+        steps, R = n_steps // stride + 1, plus the final state as a last row when ``n_steps`` is
+        not a multiple of ``stride``. ``method`` one of ``methods``, ``integrator`` "rk4" or
+        "semi_implicit_euler"."""
         if int(n_steps) != n_steps or n_steps < 0 or int(stride) != stride or stride < 1:
             raise ValueError(f"n_steps must be an integer >= 0 and stride >= 1, got {n_steps!r} and {stride!r}")
         n_steps, stride = int(n_steps), int(stride)
@@ -374,8 +491,10 @@ class Robot:
 
     # ---- per-chain kernels (chain-local coordinates) ----
     def chain(self, i, kernel, q, qd=None, qdd=None):
-        """Chain i's kernel ("dynamics", "kinematics", "rnea", "coriolis", "energy") in its own
-        coordinates (q, qd, qdd of the chain's n_i joints)."""
+        """Chain i's kernel in its own coordinates: ``q``, ``qd``, ``qdd`` each (n_i,), the chain's
+        joints (``slices[i]`` of the tree). "dynamics": dict M (n_i, n_i), bias (n_i,), tip (3,),
+        J (n_x, n_i), jdqd (n_x,), pivot (3,); "kinematics": tip, J, pivot; "rnea": tau (n_i,);
+        "coriolis": C (n_i, n_i); "energy": (2,) kinetic, potential."""
         if not (isinstance(i, (int, np.integer)) and 0 <= i < len(self.desc.chains)):
             raise ValueError(f"chain index must be in 0..{len(self.desc.chains) - 1}, got {i!r}")
         n = len(self.desc.chains[i].joints)
@@ -407,7 +526,9 @@ class Robot:
 
 
     def platform(self, kernel, x, nu=None):
-        """Platform kernels: "kinematics" (attachments, A_b) and "dynamics" (M_x, b_x, ...)."""
+        """Platform kernels at the pose ``x`` (3,) or (7,) and twist ``nu`` (dx,): "kinematics":
+        dict att (n_b, 3) attachments, A (n_b, 3, dx); "dynamics": also M (dx, dx), bias (dx,),
+        adot_nu (n_b, 3)."""
         pf = self.desc.platform
         if pf is None:
             raise ValueError(f"robot {self.desc.name!r} has no platform")
