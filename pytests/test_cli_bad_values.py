@@ -88,6 +88,10 @@ CASES = [
     ("check", ["{d}/nested.toml"], "nested too deeply"),
     ("check", ["{d}/many_chains.toml"], "at most 64"),
     ("check", ["{d}/big.toml"], "at most"),
+    ("log2csv", ["{d}/ok.csv", "-o", "{d}/y.csv"], "not an LCM log"),
+    ("log2csv", ["{d}/ok.csv", "-o", "{d}/y.csv", "--robot", "five_bar"], "sync word"),
+    ("log2csv", ["{d}/a_file", "-o", "{d}/y.csv", "--robot", "five_bar"], "not an LCM log"),
+    ("log2csv", ["{d}/missing.lcm", "-o", "{d}/y.csv"], "No such file"),
 ]
 
 
@@ -123,3 +127,26 @@ def test_cli_usage_version_and_help_texts(capsys):
     missing = [f"{name} {a.dest}" for name, p in sub.choices.items() for a in p._actions
                if a.dest != "help" and not a.help]
     assert not missing, missing
+
+
+def test_debug_shows_the_traceback(files):
+    """scdd --debug CMD: the error's traceback instead of the one-line message (and still non-zero)."""
+    argv = ["export", "five_bar", "--mjcf", "/nonexistent/x.xml"]
+    plain = subprocess.run([sys.executable, "-m", "scdd", *argv], capture_output=True, text=True)
+    debug = subprocess.run([sys.executable, "-m", "scdd", "--debug", *argv], capture_output=True, text=True)
+    assert plain.returncode != 0 and "Traceback" not in plain.stderr
+    assert debug.returncode != 0 and "Traceback" in debug.stderr and "FileNotFoundError" in debug.stderr
+
+
+def test_progress_goes_to_stderr(tmp_path):
+    """Long work reports its stages on stderr; stdout keeps the results."""
+    r = subprocess.run([sys.executable, "-m", "scdd", "longrun", "--robots", "five_bar", "--steps", "200",
+                        "--out", str(tmp_path / "l.json")], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "scdd: longrun five_bar" in r.stderr and "200 of 200 steps" in r.stderr
+    assert "scdd: " not in r.stdout and "closure error" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "scdd", "bench", "--batch", "--states", "64"], capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "scdd: batch: 64 random FIVE-BAR states" in r.stderr and "scdd: batch: C harness" in r.stderr
+    assert "ns per state" in r.stdout and "scdd: " not in r.stdout

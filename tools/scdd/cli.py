@@ -138,9 +138,11 @@ def _log2csv(a):
     if Path(a.out).resolve() == Path(a.log).resolve():
         print(f"scdd log2csv: the output {a.out} is the log itself: give another -o", file=sys.stderr)
         return 2
+    from .lcmlog import check_is_log
     from .measured import MeasuredDataError
 
     try:
+        check_is_log(a.log)
         n = hil.log2csv(a.log, a.out, a.robot)
     except (hil.HilError, MeasuredDataError) as e:
         print(f"scdd log2csv: {e}", file=sys.stderr)
@@ -241,6 +243,7 @@ def _longrun(a):
 
     res = []
     for r in a.robots.split(","):
+        _progress(f"longrun {r}: {a.steps} RK4 steps")
         x = reliability.long_run(r, a.steps)
         res.append(x)
         print(f"scdd longrun {r}: {a.steps} RK4 steps of h = {x['h']:g} s with Baumgarte ({x['seconds']:.0f} s): "
@@ -274,6 +277,8 @@ def build_parser():
 
     ap = argparse.ArgumentParser(prog="scdd", description="real-time dynamics of elastic parallel robots")
     ap.add_argument("--version", action="version", version=f"scdd {__version__}")
+    ap.add_argument("--debug", action="store_true", help="on an error show the Python traceback instead of the "
+                    "one-line message (for a bug report)")
     sub = ap.add_subparsers(dest="cmd", required=True)
     g = sub.add_parser("gen", help="generate the C code of a robot")
     g.add_argument("robot", help="a name in robots/ or a path to a .toml description")
@@ -398,6 +403,8 @@ def main(argv=None):
         sub.choices[a.cmd].error(f"unrecognized arguments: {' '.join(extra)}")
     from .robot import ScddError
 
+    if a.debug:  # no translation of errors into messages: the traceback shows where
+        return a.fn(a) or 0
     try:
         rc = a.fn(a)
     except _description.DescriptionError as e:

@@ -39,6 +39,24 @@ class Report:
     truncated_tail: int = 0  # bytes of an incomplete last event (a logger stopped mid-write)
 
 
+def check_is_log(path):
+    """MeasuredDataError unless the file starts with the LCM sync word (every log lcm-logger writes
+    does): a CSV or another file given where a log belongs is refused by name, before any decoding."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4)
+    except OSError as e:
+        raise MeasuredDataError(f"{path}: cannot read the log: {e.strerror}") from None
+    if head != SYNC_BYTES:
+        what = ""
+        if head and all(32 <= b < 127 or b in (9, 10, 13) for b in head):
+            what = f" (it starts with the text {head.decode('ascii')!r}"
+            what += ": a CSV is measured data already, for scdd diagnose)" if path.suffix.lower() == ".csv" else ")"
+        raise MeasuredDataError(f"{path}: not an LCM log: it does not start with the LCM sync word 0x{SYNC:08X}"
+                                f"{what}")
+
+
 def read(path, max_skipped_fraction=MAX_SKIPPED_FRACTION):
     """(events, report) of an LCM log. A header whose channel or data length runs past the end of
     the file, or whose sync word is wrong, is skipped up to the next sync word and counted; more

@@ -11,6 +11,7 @@ import os
 import random
 import re
 import subprocess
+import sys
 import tempfile
 import time
 import tomllib
@@ -31,6 +32,11 @@ SAN_ENV = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1", "UBSAN_OPTIONS": "
 
 class SanitizerFailure(RuntimeError):
     """A sanitizer report or a broken contract; the message carries the program's output."""
+
+
+def _say(msg):
+    """A progress line of long work: to stderr, so that stdout keeps the results."""
+    print(f"scdd: {msg}", file=sys.stderr, flush=True)
 
 
 def _cc(srcs, exe, includes=(), defines=(), libs=(), flags=()):
@@ -185,7 +191,7 @@ def fuzz_descriptions(n=300, seed=1, compile_every=25, quiet=True):
                     raise SanitizerFailure(f"{path}: the generated code does not compile:\n{r.stderr[-3000:]}")
                 stats["compiled"] += 1
             if not quiet and i % 100 == 0:
-                print(f"  descriptions: {i} of {n}", flush=True)
+                _say(f"fuzz: descriptions: {i} of {n}")
     return stats
 
 
@@ -200,25 +206,33 @@ def fuzz(short=True, seed=1, quiet=False, out=None):
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
+        if not quiet:
+            _say("fuzz: test_linalg under ASan+UBSan")
         linalg = _cc([FUZZ / "test_linalg.c", *LIB_SOURCES], tmp / "test_linalg")
         run_checked([linalg], "test_linalg under ASan+UBSan")
         rep["targets"]["c_tests"] = dict(programs=["test_linalg"] + [f"test_consistency ({r})" for r in ROBOTS])
         for r in ROBOTS:
+            if not quiet:
+                _say(f"fuzz: {r}: consistency test and {n_dyn} dynamics inputs under the sanitizers")
             cons, fz = build_robot_tools(r, tmp)
             run_checked([cons], f"test_consistency ({r}) under ASan+UBSan")
             o = run_checked([fz, n_dyn, seed], f"fuzz_dynamics ({r})")
             rep["targets"][f"dynamics_{r}"] = dict(inputs=n_dyn, crashes=0, output=o.strip().splitlines())
             if not quiet:
-                print(f"dynamics {r}: {n_dyn} inputs, no violation, no sanitizer report", flush=True)
+                _say(f"fuzz: dynamics {r}: {n_dyn} inputs, no violation, no sanitizer report")
+        if not quiet:
+            _say(f"fuzz: {n_msg} loop messages")
         mf = build_message_fuzzer("five_bar", tmp)
         o = run_checked([mf, n_msg, seed], "fuzz_messages (five_bar)")
         rep["targets"]["messages_five_bar"] = dict(inputs=n_msg, crashes=0, output=o.strip())
         if not quiet:
-            print(f"messages: {o.strip()}", flush=True)
+            _say(f"fuzz: messages: {o.strip()}")
+    if not quiet:
+        _say(f"fuzz: {n_desc} mutated descriptions")
     d = fuzz_descriptions(n_desc, seed, quiet=quiet)
     rep["targets"]["descriptions"] = dict(**d, crashes=0)
     if not quiet:
-        print(f"descriptions: {d}", flush=True)
+        _say(f"fuzz: descriptions: {d}")
     rep["seconds"] = time.perf_counter() - t0
     if out:
         Path(out).write_text(json.dumps(rep, indent=1))
@@ -259,8 +273,8 @@ def long_run(robot="five_bar", steps=10_000_000, h=None, chunk=200_000, quiet=Fa
         c = float(np.abs(r.closure_error(q, qd)[0]).max())
         worst_e, worst_c = max(worst_e, abs(e - e0)), max(worst_c, c)
         if not quiet:
-            print(f"  {robot}: {done} steps, closure {c:.2e} m, energy drift {(e - e0) / ek0:+.2e} of the kinetic",
-                  flush=True)
+            _say(f"longrun {robot}: {done} of {steps} steps, closure {c:.2e} m, energy drift "
+                 f"{(e - e0) / ek0:+.2e} of the kinetic")
     return dict(robot=robot, steps=steps, h=h, seconds=time.perf_counter() - t0, energy0=e0, kinetic0=ek0,
                 energy_drift=float(sum(r.energy(q, qd)) - e0), energy_drift_max=worst_e,
                 relative_energy_drift=float((sum(r.energy(q, qd)) - e0) / ek0),

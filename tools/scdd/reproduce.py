@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -77,12 +78,16 @@ def run(robot_name="five_bar", out="out/five_bar", h=H, quiet=False):
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     elastic = Robot(desc)
+    say = (lambda msg: None) if quiet else (lambda msg: print(f"scdd: reproduce {desc.name}: {msg}", file=sys.stderr,
+                                                                flush=True))
+    say("the rigid feedforward")
     t0 = time.perf_counter()
     n_steps, tau, q0, qd0 = move_inputs(elastic, h)
     t_ff = time.perf_counter() - t0
     stride = int(round(SAMPLE / h))
     results = {}
     for label, method, bg in RUNS:
+        say(f"simulating {label} ({n_steps} steps of {h:g} s)")
         elastic.set_baumgarte(None if bg is None else ("default", h))
         elastic.options.paper_sweeps = 0
         for k in range(elastic.n_ae):
@@ -143,6 +148,7 @@ def run(robot_name="five_bar", out="out/five_bar", h=H, quiet=False):
                     *(f"F_{k + 1}" for k in range(len(axial))), "closure_error"])
         w.writerows(rows)
     (out / "summary.json").write_text(json.dumps(meta, indent=1))
+    say("the plots")
     _plots(out, results, mv)
     if not quiet:
         print(f"scdd reproduce {desc.name}: straight line {mv['pA']} -> {mv['pE']} in {mv['T']} s, "
