@@ -138,9 +138,11 @@ def _log2csv(a):
     if Path(a.out).resolve() == Path(a.log).resolve():
         print(f"scdd log2csv: the output {a.out} is the log itself: give another -o", file=sys.stderr)
         return 2
+    from .lcmlog import check_is_log
     from .measured import MeasuredDataError
 
     try:
+        check_is_log(a.log)
         n = hil.log2csv(a.log, a.out, a.robot)
     except (hil.HilError, MeasuredDataError) as e:
         print(f"scdd log2csv: {e}", file=sys.stderr)
@@ -161,13 +163,24 @@ def _export(a):
     print(f"scdd export: {desc.name} -> {a.mjcf} (MuJoCo XML; python -m mujoco.viewer --mjcf {a.mjcf})")
 
 
+def _progress(msg):
+    """A progress line of long work, to stderr (stdout keeps the results)."""
+    print(f"scdd: {msg}", file=sys.stderr, flush=True)
+
+
 def _bench(a):
     from . import benchmark
 
+    if a.batch:
+        b = benchmark.batch(n=a.states, progress=_progress)
+        if a.json:
+            Path(a.json).write_text(json.dumps(b, indent=1))
+        return
     cases = benchmark.CASES
     if a.cases:
         cases = [(c.split(":")[0], int(c.split(":")[1]) if ":" in c else 1) for c in a.cases.split(",")]
-    benchmark.run(out=a.out, calls=a.calls, cases=cases, json_out=a.json, with_embedded=not a.no_embedded)
+    benchmark.run(out=a.out, calls=a.calls, cases=cases, json_out=a.json, with_embedded=not a.no_embedded,
+                  progress=_progress)
     print(Path(a.out).read_text())
 
 
@@ -226,6 +239,7 @@ def _longrun(a):
 
     res = []
     for r in a.robots.split(","):
+        _progress(f"longrun {r}: {a.steps} RK4 steps")
         x = reliability.long_run(r, a.steps)
         res.append(x)
         print(f"scdd longrun {r}: {a.steps} RK4 steps of h = {x['h']:g} s with Baumgarte ({x['seconds']:.0f} s): "
@@ -259,6 +273,8 @@ def build_parser():
 
     ap = argparse.ArgumentParser(prog="scdd", description="real-time dynamics of elastic parallel robots")
     ap.add_argument("--version", action="version", version=f"scdd {__version__}")
+    ap.add_argument("--debug", action="store_true", help="on an error show the Python traceback instead of the "
+                    "one-line message (for a bug report)")
     sub = ap.add_subparsers(dest="cmd", required=True)
     g = sub.add_parser("gen", help="generate the C code of a robot")
     g.add_argument("robot", help="a name in robots/ or a path to a .toml description")
@@ -330,6 +346,9 @@ def build_parser():
     b.add_argument("--cases", help="ROBOT:N_EK,... instead of the default set (e.g. five_bar:1,hexa:1)")
     b.add_argument("--no-embedded", action="store_true", help="leave out the Cortex-M4F figures")
     b.add_argument("--calls", type=_pos_int, default=20000, help="calls per timing run")
+    b.add_argument("--batch", action="store_true", help="only the batched forward figure: ns per state over "
+                   "--states FIVE-BAR states, Python loop against one batched call, C loop against forward_batch")
+    b.add_argument("--states", type=_pos_int, default=10_000, help="states of the --batch figure")
     b.set_defaults(fn=_bench)
     dg = sub.add_parser("diagnose", help="what the model gets wrong on measured data, the cause, the extended model "
                         "and the gain on held-out data")
@@ -382,6 +401,8 @@ def main(argv=None):
         sub.choices[a.cmd].error(f"unrecognized arguments: {' '.join(extra)}")
     from .robot import ScddError
 
+    if a.debug:  # no translation of errors into messages: the traceback shows where
+        return a.fn(a) or 0
     try:
         rc = a.fn(a)
     except _description.DescriptionError as e:
