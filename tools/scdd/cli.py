@@ -161,6 +161,42 @@ def _export(a):
     print(f"scdd export: {desc.name} -> {a.mjcf} (MuJoCo XML; python -m mujoco.viewer --mjcf {a.mjcf})")
 
 
+def _import(a):
+    from . import importer
+
+    src, out = Path(a.model), Path(a.out)
+    urdf_only = {"--closure": a.closure, "--active": a.active, "--elastic": a.elastic,
+                 "--rotor-inertia": a.rotor_inertia, "--home": a.home, "--gravity": a.gravity}
+    kind = src.suffix.lower()
+    if kind not in (".xml", ".mjcf", ".urdf"):
+        print(f"scdd import: {src}: unknown kind of file {src.suffix!r}; allowed: .xml or .mjcf (MuJoCo), .urdf",
+              file=sys.stderr)
+        return 2
+    if out.exists() and not a.force:
+        print(f"scdd import: {out} exists; --force replaces it", file=sys.stderr)
+        return 2
+    try:
+        if kind == ".urdf":
+            text = importer.urdf_to_toml(src, closure=a.closure, active=a.active, elastic=a.elastic,
+                                         rotor_inertia=a.rotor_inertia, home=a.home, gravity=a.gravity,
+                                         name=a.name, plane=a.plane)
+        else:
+            given = [k for k, v in urdf_only.items() if v is not None]
+            if given:
+                print(f"scdd import: {', '.join(given)}: only for URDF files (MuJoCo XML has the closure, springs, "
+                      "rotor inertias, home pose and gravity in it)", file=sys.stderr)
+                return 2
+            text = importer.mjcf_to_toml(src, name=a.name, plane=a.plane)
+    except importer.ImportModelError as e:
+        print(f"scdd import: {e}", file=sys.stderr)
+        return 2
+    out.write_text(text)
+    desc = _description.load(str(out))
+    print(f"scdd import: {src} -> {out} ({desc.name}: {len(desc.chains)} chains, {desc.n_t} joints, "
+          f"closure {desc.closure.type}; check it with: scdd check {out})")
+    return 0
+
+
 def _bench(a):
     from . import benchmark
 
@@ -327,6 +363,23 @@ def build_parser():
     ex.add_argument("--mjcf", required=True, help="output file")
     ex.add_argument("--n-ek", type=_pos_int, default=1, help="elastic coordinates per chain")
     ex.set_defaults(fn=_export)
+    im = sub.add_parser("import", help="a description (.toml) from MuJoCo XML or URDF: the reverse of export")
+    im.add_argument("model", help="a MuJoCo XML file (.xml, .mjcf) or a URDF file (.urdf)")
+    im.add_argument("-o", "--out", required=True, help="the description file to write (.toml)")
+    im.add_argument("--force", action="store_true", help="replace --out if it exists")
+    im.add_argument("--name", help="the robot's name (a C identifier; default: the model's name, else the file's stem)")
+    im.add_argument("--plane", choices=["xy", "yz", "xz"],
+                    help="plane of a point2d closure (default: normal to the revolute axes)")
+    im.add_argument("--closure", help="URDF: TYPE:TIP,TIP[,...], TYPE point2d or point3d, the links at the chains' "
+                    "tips whose origins meet (the first is the reference chain), e.g. point2d:left,right")
+    im.add_argument("--active", help="URDF: the driven joints, comma-separated (default: those of the "
+                    "<transmission>s)")
+    im.add_argument("--elastic", help="URDF: the springs, JOINT=STIFFNESS[:DAMPING],... (N/m or N m/rad; damping "
+                    "default: the joint's <dynamics damping>)")
+    im.add_argument("--rotor-inertia", help="URDF: JOINT=VALUE,... reflected rotor inertia (kg m^2 or kg; default 0)")
+    im.add_argument("--home", help="URDF: the home pose, one number per joint, chain by chain (default zeros)")
+    im.add_argument("--gravity", help="URDF: X,Y,Z in m/s^2 (default 0,0,-9.81)")
+    im.set_defaults(fn=_import)
     b = sub.add_parser("bench", help="ns, heap calls and instructions per call: the generated methods against "
                        "Pinocchio and MuJoCo, and Cortex-M4F figures (writes docs/benchmarks.md and .json)")
     b.add_argument("--out", default="docs/benchmarks.md", help="markdown file")

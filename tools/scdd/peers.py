@@ -184,7 +184,8 @@ def _inertial(mass, com, i6):
 def mjcf(desc: Description, timestep=1e-5) -> str:
     """The robot as MuJoCo XML: bodies and joints (stiffness, damping, armature), tip masses, the
     platform (slide joints or a free joint), the closures as equality/connect between sites, and
-    motors on the actuated joints."""
+    motors on the actuated joints (gear: the actuation gain); the home pose as a keyframe, and in
+    custom text what ``scdd import`` needs to read the file back losslessly."""
     L = [f'<mujoco model="{_xml(desc.name)}">', '  <compiler angle="radian" autolimits="true"/>',
          f'  <option gravity="{_fmt(desc.gravity)}" timestep="{timestep!r}" integrator="RK4"/>',
          "  <worldbody>"]
@@ -199,7 +200,8 @@ def mjcf(desc: Description, timestep=1e-5) -> str:
             L.append(f'{ind}<body name="{_xml(j.name)}_body" pos="{_fmt(p)}" quat="{_fmt(_quat_wxyz(R))}">')
             jt = "hinge" if j.type == "revolute" else "slide"
             L.append(f'{ind}  <joint name="{_xml(j.name)}" type="{jt}" axis="{_fmt(j.axis)}" armature="{j.rotor_inertia!r}" '
-                     f'stiffness="{j.stiffness!r}" damping="{j.damping!r}" limited="false"/>')
+                     f'stiffness="{j.stiffness!r}" damping="{j.damping + j.viscous!r}" '
+                     f'frictionloss="{j.coulomb!r}" limited="false"/>')
             lk = j.link
             L.append(ind + "  " + (_inertial(lk.mass, lk.com, lk.inertia) if lk else _inertial(0.0, (0, 0, 0), (0,) * 6)))
             depth += 1
@@ -235,10 +237,22 @@ def mjcf(desc: Description, timestep=1e-5) -> str:
                      f'solimp="{MJ_SOLIMP}" solref="{MJ_SOLREF}"/>')
     L.append("  </equality>")
     L.append("  <actuator>")
+    gains = iter(desc.actuator_gain or [1.0] * len(desc.idx_a))
     for j in desc.joints:
         if j.role == "active":
-            L.append(f'    <motor name="{_xml(j.name)}_motor" joint="{_xml(j.name)}"/>')
+            L.append(f'    <motor name="{_xml(j.name)}_motor" joint="{_xml(j.name)}" gear="{float(next(gains))!r}"/>')
     L.append("  </actuator>")
+    # what MuJoCo XML cannot say, for scdd import: the padding above (removed again) and the bending tables
+    L.append("  <custom>")
+    L.append(f'    <text name="scdd_inertial_padding" data="mass {MJ_MIN_MASS!r} inertia {MJ_MIN_INERTIA!r}"/>')
+    for j in desc.joints:
+        b = j.bending
+        if b is not None:
+            L.append(f'    <text name="scdd_bending:{_xml(j.name)}" data="length {b.length!r} axis {_fmt(b.axis)} '
+                     f'bend_axis {_fmt(b.bend_axis)} tip_stiffness {b.tip_stiffness!r} '
+                     f'damping_per_stiffness {b.damping_per_stiffness!r}"/>')
+    L.append("  </custom>")
+    L.append(f'  <keyframe><key name="home" qpos="{_fmt(desc.home)}"/></keyframe>')
     L.append("</mujoco>")
     return "\n".join(L) + "\n"
 
