@@ -1133,7 +1133,7 @@ def urdf_to_toml(path, closure=None, active=None, elastic=None, rotor_inertia=No
             raise ImportModelError(f"{path}: --elastic: {n} is also active ({src_active}); a joint is one or the other")
     if len(tips) < 2:
         raise ImportModelError(f"{path}: --closure {closure!r}: name at least two tip links")
-    used = set()
+    used, on_path = set(), set()
     chains = []
     for ci, tip in enumerate(tips):
         if tip not in links:
@@ -1144,6 +1144,7 @@ def urdf_to_toml(path, closure=None, active=None, elastic=None, rotor_inertia=No
             path_j.append(parent_of[ln])
             ln = [c for c in path_j[-1] if c.tag == "parent"][0].get("link")
         path_j.reverse()
+        on_path.update([tip] + [[c for c in el if c.tag == "parent"][0].get("link") for el in path_j])
         ch = _Chain(ci)
         ch.name, ch.comment = tip, f"tip: the origin of link {tip!r}"
         pend = _Frame()
@@ -1208,8 +1209,6 @@ def urdf_to_toml(path, closure=None, active=None, elastic=None, rotor_inertia=No
             j["link"] = _merge(lk.parts)
         chains.append({"name": tip, "base": ch.base, "tip": _clean(tip_p), "tip_mass": tip_mass,
                        "joints": ch.joints, "comment": ch.comment})
-    on_path = set(tips) | {[c for c in el if c.tag == "parent"][0].get("link") for el in joints.values()
-                           if el.get("name") in used}
     for ln in links:
         up = ln
         while up in parent_of and up not in on_path and parent_of[up].get("type") == "fixed":
