@@ -2,13 +2,11 @@
 import subprocess
 import sys
 import tomllib
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-import scdd
 from scdd import description as D
 from scdd import importer, peers
 from scdd.robot import Robot
@@ -113,11 +111,13 @@ def test_actuator_gear_becomes_the_actuation_gain(tmp_path):
     assert 'gear="2.5"' in peers.mjcf(d)
 
 
-def _bad(tmp_path, old, new, count=1):
+def _bad(tmp_path, old, new, also=None):
     src = (DATA / "five_bar_hand.xml").read_text()
-    assert src.count(old) >= 1, old
+    for o, n in [(old, new)] + ([also] if also else []):
+        assert o in src, o
+        src = src.replace(o, n, 1)
     p = tmp_path / "bad.xml"
-    p.write_text(src.replace(old, new, count))
+    p.write_text(src)
     with pytest.raises(importer.ImportModelError) as e:
         importer.mjcf_to_toml(p)
     msg = str(e.value)
@@ -148,6 +148,22 @@ def test_bad_mjcf_inputs_give_named_errors(tmp_path):
     assert "no site named 'nowhere'" in msg
     msg = _bad(tmp_path, "<worldbody>", "<worldbody><frame/>")
     assert "element <frame> is not supported" in msg
+    msg = _bad(tmp_path, '<site name="right_tip" pos="0.3 0 0"/>', "")
+    assert "no site named 'right_tip'" in msg
+    # a closure point on a middle body of a chain
+    msg = _bad(tmp_path, '<body name="fore2" euler="0 0 0">', '<site name="mid"/><body name="fore2" euler="0 0 0">',
+               also=('site2="right_tip"', 'site2="mid"'))
+    assert "not on the last body of its chain" in msg and "'e2'" in msg
+    # a chain that ends in no closure (three chains, one connect)
+    msg = _bad(tmp_path, "    </body>\n  </worldbody>", """      <body name="upper3" pos="0 0.2 0">
+        <joint name="th_a3"/>
+        <inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/>
+      </body>
+    </body>
+  </worldbody>""")
+    assert "'upper3' is in no closure" in msg
+    msg = _bad(tmp_path, "</mujoco>", "</mujoco")
+    assert "not well-formed XML" in msg
 
 
 def test_cli_import_writes_the_file_and_reports_errors(tmp_path):
@@ -194,7 +210,8 @@ def _five_bar_urdf(desc):
         for k, j in enumerate(c.joints):
             xyz, rpy = (c.base_xyz, c.base_rpy) if k == 0 else (j.xyz, j.rpy)
             lk = j.link
-            L.append(f'  <link name="{j.name}_link">' + (inertial(lk.mass, lk.com, lk.inertia) if lk else "") + "</link>")
+            body = inertial(lk.mass, lk.com, lk.inertia) if lk else ""
+            L.append(f'  <link name="{j.name}_link">{body}</link>')
             jt = "continuous" if j.type == "revolute" else "prismatic"
             lim = '<limit lower="-0.1" upper="0.1" effort="1000" velocity="10"/>' if jt == "prismatic" else ""
             L.append(f'  <joint name="{j.name}" type="{jt}"><parent link="{parent}"/><child link="{j.name}_link"/>'
@@ -224,7 +241,15 @@ def test_urdf_five_bar_has_the_reference_dynamics(tmp_path):
     a = D.load("five_bar")
     p = tmp_path / "five_bar.urdf"
     p.write_text(_five_bar_urdf(a))
-    text = importer.urdf_to_toml(p, **_urdf_args(a))
+    args = _urdf_args(a)
+    text = importer.urdf_to_toml(p, **args)
+    # the command line gives the same file
+    out = tmp_path / "cli.toml"
+    r = subprocess.run([sys.executable, "-m", "scdd", "import", str(p), "-o", str(out), "--closure", args["closure"],
+                        "--elastic", args["elastic"], "--rotor-inertia", args["rotor_inertia"], "--home", args["home"]],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert out.read_text() == text
     desc = _load_text(text, tmp_path / "five_bar.toml")
     assert [j.role for j in desc.joints] == [j.role for j in a.joints]
     assert [c.tip_mass for c in desc.chains] == [0.3, 0.0] and desc.closure == a.closure
@@ -248,6 +273,7 @@ def test_urdf_bad_inputs(tmp_path):
     q.write_text(p.read_text().replace('name="th_p1" type="continuous"', 'name="th_p1" type="floating"'))
     with pytest.raises(importer.ImportModelError, match=r'<joint name="th_p1">.*floating.*allowed'):
         importer.urdf_to_toml(q, **args)
-    q.write_text(p.read_text().replace('<link name="th_p1_link"><inertial>', '<link name="th_p1_link"><inertial><foo/>'))
+    q.write_text(p.read_text().replace('<link name="th_p1_link"><inertial>',
+                                       '<link name="th_p1_link"><inertial><foo/>'))
     with pytest.raises(importer.ImportModelError, match="<foo>"):
         importer.urdf_to_toml(q, **args)

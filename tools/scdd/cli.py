@@ -377,7 +377,8 @@ def build_parser():
     im.add_argument("--elastic", help="URDF: the springs, JOINT=STIFFNESS[:DAMPING],... (N/m or N m/rad; damping "
                     "default: the joint's <dynamics damping>)")
     im.add_argument("--rotor-inertia", help="URDF: JOINT=VALUE,... reflected rotor inertia (kg m^2 or kg; default 0)")
-    im.add_argument("--home", help="URDF: the home pose, one number per joint, chain by chain (default zeros)")
+    im.add_argument("--home", help="URDF: the home pose, one number per joint, chain by chain (default zeros; "
+                    "--home=-0.1,... when it starts with a minus)")
     im.add_argument("--gravity", help="URDF: X,Y,Z in m/s^2 (default 0,0,-9.81)")
     im.set_defaults(fn=_import)
     b = sub.add_parser("bench", help="ns, heap calls and instructions per call: the generated methods against "

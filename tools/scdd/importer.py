@@ -110,7 +110,7 @@ class _Ctx:
                 ok = sorted(set(allowed) | set(ignored))
                 self.fail(el, f"attribute {k!r} is not supported here; allowed: {', '.join(ok) or 'none'}")
         for k, (val, why) in (must or {}).items():
-            if k in a and a[k].strip() != val:
+            if k in a and not _same(a[k], val):
                 self.fail(el, f"{k}={a[k]!r} is not supported ({why}); allowed: {k}={val!r} or leave it out")
         return a
 
@@ -118,7 +118,8 @@ class _Ctx:
         for c in el:
             if c.tag not in allowed and c.tag not in ignored:
                 ok = sorted(set(allowed) | set(ignored))
-                self.fail(c, f"element <{c.tag}> is not supported inside <{el.tag}>; allowed: {', '.join(ok) or 'none'}")
+                self.fail(c, f"element <{c.tag}> is not supported inside <{el.tag}>; "
+                          f"allowed: {', '.join(ok) or 'none'}")
         return [c for c in el if c.tag in allowed]
 
     def floats(self, el, a, key, n=None, default=None):
@@ -138,6 +139,14 @@ class _Ctx:
 
     def number(self, el, a, key, default):
         return float(self.floats(el, a, key, 1, [default])[0])
+
+
+def _same(text, val):
+    """An attribute's value equals ``val`` (as numbers when both are numbers)."""
+    try:
+        return [float(x) for x in text.split()] == [float(x) for x in val.split()]
+    except ValueError:
+        return text.strip() == val
 
 
 # ---------------------------------------------------------------------------------------------
@@ -840,6 +849,12 @@ def _closure(ctx, st, cons, pairs, plane):
         tipsrc.setdefault(ci, end[-1])
         return ci
 
+    def every_chain_closed():
+        for ch in chains:
+            if ch.index not in tips:
+                ctx.fail(cons[0], f"the chain starting at body {ch.first_body.get('name')!r} is in no closure: every "
+                         "chain must end in a connect")
+
     if st.platform is not None:
         order, attach = [], []
         for c, (e1, e2) in zip(cons, pairs):
@@ -852,11 +867,13 @@ def _closure(ctx, st, cons, pairs, plane):
                 ctx.fail(c, f"chain {ci} is connected to the platform twice")
             order.append(ci)
             attach.append(_clean(e2[1]))
+        every_chain_closed()
         closure = {"type": "platform", "chains": order, "attach": attach}
     else:
         ends = []
         for c, (e1, e2) in zip(cons, pairs):
             ends.append((set_tip(e1, c), set_tip(e2, c), c))
+        every_chain_closed()
         common = set(ends[0][:2])
         for e in ends[1:]:
             common &= set(e[:2])
@@ -886,9 +903,6 @@ def _closure(ctx, st, cons, pairs, plane):
                 plane = {2: "xy", 0: "yz", 1: "xz"}[normals.pop()]
             closure["plane"] = plane
     for ch in chains:
-        if ch.index not in tips:
-            ctx.fail(cons[0], f"the chain starting at body {ch.first_body.get('name')!r} is in no closure: every "
-                     "chain must end in a connect")
         kind, nm = tipsrc[ch.index]
         ch.name = nm[:-4] if kind == "site" and nm.endswith("_tip") else (
             ch.first_body.get("name") or f"chain{ch.index}")
@@ -975,7 +989,8 @@ def _finish(ctx, robot_name, origin, gravity, chains, closure, platform, home, g
               f"com = {_v(_clean(platform['com']))}", f"inertia = {_v(_clean(platform['inertia']))}",
               "attach = [" + ", ".join(_v(a) for a in closure["attach"]) + "]   # per closure chain, platform frame",
               ""]
-    L += ["[closure]", f"type = {_s(closure['type'])}", "chains = [" + ", ".join(_s(n) for n in closure["chains"]) + "]"]
+    L += ["[closure]", f"type = {_s(closure['type'])}",
+          "chains = [" + ", ".join(_s(n) for n in closure["chains"]) + "]"]
     if "plane" in closure:
         L.append(f"plane = {_s(closure['plane'])}")
     L.append("")
@@ -1168,6 +1183,8 @@ def urdf_to_toml(path, closure=None, active=None, elastic=None, rotor_inertia=No
                 np.array([1.0, 0.0, 0.0])
             if np.linalg.norm(axis) < 1e-12:
                 ctx.fail(jel, "axis must not be zero")
+            if any(c.tag in ("limit", "safety_controller") for c in jel):
+                ctx.notes.append(f"limits of joint {jn!r} (no joint limits in a description)")
             dyn = [c for c in jel if c.tag == "dynamics"]
             da = ctx.attrs(dyn[0], ("damping", "friction")) if dyn else {}
             damp = ctx.number(dyn[0], da, "damping", 0.0) if dyn else 0.0
@@ -1244,7 +1261,8 @@ def urdf_to_toml(path, closure=None, active=None, elastic=None, rotor_inertia=No
         except ValueError:
             raise ImportModelError(f"{path}: --home {home!r}: not a comma-separated list of numbers") from None
         if len(q) != n_t:
-            raise ImportModelError(f"{path}: --home: {len(q)} numbers for {n_t} joints (chain by chain, in chain order)")
+            raise ImportModelError(f"{path}: --home: {len(q)} numbers for {n_t} joints (chain by chain, in chain "
+                                   "order)")
         note = "from --home"
     g = [0.0, 0.0, -9.81]
     if gravity is not None:
