@@ -264,7 +264,7 @@ def batch(n=10_000, seed=0, quiet=False, progress=None):
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         gen = tmp / "gen"
-        codegen.generate(desc, gen)
+        codegen.generate(desc, gen, batch_blocks=True)
         np.concatenate([q.ravel(), qd.ravel(), tau.ravel()]).astype("<f8").tofile(tmp / "states.bin")
         for label, flags in BATCH_FLAGS.items():
             say(f"batch: C harness, {' '.join(flags)}")

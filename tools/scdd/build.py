@@ -63,7 +63,8 @@ def build(desc: Description, root: Path | None = None, real: str = "double",
         return so, gen
     tmp = out.with_name(out.name + f".tmp{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
-    codegen.generate(desc, tmp / "gen", methods=methods, share_min=share_min)
+    # the Python library runs forward over many states: the block form of SCDD (scdd.soa)
+    codegen.generate(desc, tmp / "gen", methods=methods, share_min=share_min, batch_blocks=True)
     cc = os.environ.get("CC", "cc")
     srcs = [str(p) for p in sorted((tmp / "gen").glob("*.c"))] + [str(p) for p in LIB_SOURCES]
     cmd = [cc, *STRICT_FLAGS, "-O2", "-fPIC", "-shared",

@@ -26,7 +26,8 @@ def _gen(a):
         if problem:
             print(f"scdd gen: --prefix {problem}", file=sys.stderr)
             return 2
-    m = codegen.generate(desc, a.out, prefix=a.prefix, standalone=a.standalone, methods=methods)
+    m = codegen.generate(desc, a.out, prefix=a.prefix, standalone=a.standalone, methods=methods,
+                         batch_blocks=a.batch_blocks)
     print(f"scdd gen: {desc.source} -> {a.out} ({', '.join(m['sources'])} and {m['prefix']}.h; "
           f"CMakeLists.txt, Makefile, example/{m['prefix']}_example.c, test/{m['prefix']}_consistency.c)")
     if a.standalone:
@@ -322,6 +323,9 @@ def build_parser():
     g.add_argument("--standalone", action="store_true",
                    help="also copy the core into scdd/ (scdd.h, scdd_core.c, scdd_linalg.c): a folder that "
                    "builds on its own, to drop into a firmware")
+    g.add_argument("--batch-blocks", action="store_true",
+                   help="forward_batch runs SCDD on blocks of 4 states that a vectorizing compiler (x86, -O3) "
+                   "spreads across them; more code, for hosts (default: state by state)")
     g.set_defaults(fn=_gen)
     r = sub.add_parser("reproduce", help="the chapter's verification move (Figs. 2-4)")
     r.add_argument("robot", nargs="?", default="five_bar", help="a name in robots/ or a path to a .toml description")

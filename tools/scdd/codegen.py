@@ -724,12 +724,15 @@ def _product_files(desc: Description, P: str, U: str, sources, methods=ALL_METHO
 
 
 def generate(desc: Description, outdir, prefix: str | None = None, standalone: bool = False,
-             methods=None, share_min: int = SHARE_MIN_CHAINS) -> dict:
+             methods=None, share_min: int = SHARE_MIN_CHAINS, batch_blocks: bool = False) -> dict:
     """Write the robot's C folder: sources, header, build files, example and consistency test;
     with ``standalone`` also the core in scdd/ (the same files in every robot's folder, built once).
     ``methods``: the direct-dynamics methods to carry (default all of ALL_METHODS); the data struct
     holds only their scratch. ``share_min``: chains of one structure share a kernel when there are at
-    least this many of them. Returns the manifest (files, sizes, methods, operation counts)."""
+    least this many of them. ``batch_blocks``: forward_batch runs SCDD on blocks of states in
+    straight-line code a vectorizing compiler spreads across them (x86 -O3: about 1.4 times the
+    single-call rate; on a Cortex-M4F about 5.7 kB more code for nothing, hence off by default).
+    Returns the manifest (files, sizes, methods, operation counts)."""
     methods = check_methods(methods)
     if prefix is not None:
         from .description import c_name_problem
@@ -772,7 +775,8 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
                        ("sim.c.in", "defaults, integrators and the simulation loop")):
         parts.append(f"\n/* {'=' * 92}\n * {what}\n * {'=' * 92} */\n" + _render(tmpl, desc, P, U, extra, methods))
     text = "".join(parts)
-    blocks = soa.source(text, files[f"{P}_kernels.c"], P, desc.platform is not None) if "scdd" in methods else ""
+    blocks = ("" if "scdd" not in methods else soa.source(text, files[f"{P}_kernels.c"], P, desc.platform is not None)
+              if batch_blocks else soa.stub(P))
     files[f"{P}.c"] = _drop_unused_tables(text.replace("@SOA_BLOCKS@", blocks), P)
     if not standalone:
         files[f"{P}_cdef.h"] = _cdef(desc, P, U, chain_protos, methods)
@@ -788,7 +792,7 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
         for src in [INCLUDE / "scdd" / "scdd.h", *LIB_SOURCES]:
             shutil.copy(src, out / "scdd" / src.name)
     manifest = {"robot": desc.name, "prefix": P, "generator_version": GENERATOR_VERSION,
-                "sizes": _sizes(desc), "sources": sources, "methods": list(methods),
+                "sizes": _sizes(desc), "sources": sources, "methods": list(methods), "batch_blocks": bool(batch_blocks),
                 "op_counts": counts}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return manifest
