@@ -128,3 +128,16 @@ def test_batch_float_build_equals_its_loop(robot):
     many = f.forward(q, qd, tau)
     assert many.dtype == np.float32
     assert np.array_equal(many, np.array([f.forward(q[k], qd[k], tau[k]) for k in range(len(q))]))
+
+
+def test_batch_blocks_with_torque_ripple_equal_the_loop():
+    """A robot with torque ripple (its free accelerations take the configuration too) keeps the
+    block form exact."""
+    from scdd import description, effects
+
+    d = description.load("five_bar")
+    p = effects.draw(d, "torque_ripple", np.random.default_rng(4))
+    r = scdd.robot.Robot(effects.describe(d, [("torque_ripple", p)]))
+    q, qd, tau = _states(r, 9, 3)
+    one = np.array([r.forward(q[k], qd[k], tau[k]) for k in range(len(q))])
+    assert np.array_equal(r.forward(q, qd, tau), one)

@@ -88,6 +88,9 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
         kernels = [_block_kernel(kernels_text, fn, P, B) for fn in dict.fromkeys(f for f, *_ in calls)]
     except ValueError:
         return stub(P)
+    # the free accelerations take the configuration too when the robot has torque ripple
+    free_call = ("scdd_free_accelerations(p, qk, tk, d)" if re.search(r"static void scdd_free_accelerations\("
+                 rf"const {P}_params \*p, const scdd_real q\[NQ\]", c_text) else "scdd_free_accelerations(p, tk, d)")
     decl, run, scatter = [], [], []
     for i, (fn, qo, vo, outs) in enumerate(calls):
         args, _ = _kernel(kernels_text, fn)
@@ -122,7 +125,7 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
                 }}
                 if (rc == SCDD_OK) {{
                     {P}__closure_from_tips(qdk, d);
-                    scdd_free_accelerations(p, tk, d);
+                    {free_call};
                     {P}__gamma(o, d, gamma);
                     rc = scdd_coupling_solve(gamma, out, d);
                 }}
