@@ -48,9 +48,16 @@ def _jobs():
 
 
 def _run(job):
+    """(job, truth, result); a job that raises returns the traceback as its result (its tests fail
+    with it, the others still run)."""
+    import traceback
+
     kind, robot, effs, seed, noise, exc = job
-    m, truth = synth.synth(robot, list(effs) or "none", seed=seed, noise_scale=noise, excitation_scale=exc)
-    r = diagnose.diagnose(robot, m, quiet=True, plots=False)
+    try:
+        m, truth = synth.synth(robot, list(effs) or "none", seed=seed, noise_scale=noise, excitation_scale=exc)
+        r = diagnose.diagnose(robot, m, quiet=True, plots=False)
+    except Exception:  # noqa: BLE001 - reported by the job's test
+        return job, None, traceback.format_exc()
     return job, truth, r
 
 
@@ -98,12 +105,17 @@ def parameter_errors(effect, truth, found):
 @pytest.fixture(scope="module")
 def results():
     with ProcessPoolExecutor(2) as ex:
-        out = {job: (truth, r) for job, truth, r in ex.map(_run, _jobs())}
+        ran = {job: (truth, r) for job, truth, r in ex.map(_run, _jobs())}
+    failed = {job: r for job, (truth, r) in ran.items() if truth is None}
+    for job, tb in failed.items():
+        print(f"\n{job} raised:\n{tb}")
+    out = {job: v for job, v in ran.items() if job not in failed}
+    out["failed"] = failed
     # the confusion table of the single effects (pytest -s shows it): hidden rows, named columns
     names = list(effects.MENU) + ["unexplained", "other"]
     for robot in ("five_bar", "triglide", "hexa"):
         table = np.zeros((len(effects.MENU), len(names)), int)
-        for (kind, rb, effs, s, noise, exc), (_, r) in out.items():
+        for (kind, rb, effs, s, noise, exc), (_, r) in ((j, v) for j, v in out.items() if j != "failed"):
             if rb == robot and ((kind in ("single", "platform") and effs) or (kind == "nominal" and noise == 1.0)):
                 row = effects.MENU.index(effs[0]) if effs else 0
                 v = r["verdict"] or ["none"]
@@ -114,7 +126,7 @@ def results():
         for i, n in enumerate(effects.MENU):
             print(f"  {n:17s}" + " ".join(f"{v:8d}" for v in table[i]))
     worst = {}
-    for job, (truth, r) in sorted(out.items(), key=lambda x: str(x[0])):
+    for job, (truth, r) in sorted(((j, v) for j, v in out.items() if j != "failed"), key=lambda x: str(x[0])):
         kind, rb, effs, s, noise, exc = job
         errs = {}
         for te in truth["effects"]:
@@ -152,8 +164,13 @@ def _check_found(job, truth, r):
         assert r["kinematic"]["gain"] >= GAIN_MIN, (job, r["kinematic"])
 
 
+def _get(results, job):
+    assert job not in results["failed"], results["failed"].get(job)
+    return results[job]
+
+
 def _check_job(results, job):
-    truth, r = results[job]
+    truth, r = _get(results, job)
     want = sorted(e["effect"] for e in truth["effects"])
     assert _named(r) == want and "unexplained" not in r["verdict"], (job, r["verdict"], r["evidence"])
     assert r["effect"] == (r["effects"][0]["effect"] if want else "none")
@@ -186,7 +203,7 @@ def test_small_excitation_three_times_the_noise(results, seed):
 @pytest.mark.parametrize("seed", SEEDS)
 @pytest.mark.parametrize("noise", (1.0, 3.0))
 def test_nominal_data_names_nothing(results, noise, seed):
-    truth, r = results[("nominal", "five_bar", (), seed, noise, 1.0)]
+    truth, r = _get(results, ("nominal", "five_bar", (), seed, noise, 1.0))
     assert r["verdict"] == [] and r["effect"] == "none" and r["effects"] == [] and r["gain"] == 0.0, r["evidence"]
     assert 0.0 <= r["confidence"] <= 1.0
 
@@ -197,7 +214,7 @@ def test_outside_the_menu_is_unexplained(results, effect, seed):
     """A clipping amplifier and a fixed-frequency vibration: nothing named, `unexplained` in the
     dynamic channel, on the right rows, with the right signal (the command beyond a level; time,
     at the vibration's frequency)."""
-    truth, r = results[("outside", "five_bar", (effect,), seed, 1.0, 1.0)]
+    truth, r = _get(results, ("outside", "five_bar", (effect,), seed, 1.0, 1.0))
     p = truth["effects"][0]["parameters"]
     assert r["verdict"] == ["unexplained"] and r["effect"] == "unexplained", (r["verdict"], r["evidence"])
     u = r["unexplained"][0]

@@ -20,7 +20,11 @@ class ScddError(RuntimeError):
     def __init__(self, code: int, message: str, where: str):
         super().__init__(f"{where}: {message} (scdd error {code})")
         self.code = code
+        self.message = message
         self.where = where
+
+    def __reduce__(self):  # picklable (it crosses process pools), extra attributes kept
+        return (self.__class__, (self.code, self.message, self.where), self.__dict__)
 
 
 # status codes of include/scdd/scdd.h
