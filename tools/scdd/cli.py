@@ -117,8 +117,13 @@ def _hil(a):
     if a.kill_controller_at is not None:
         inject.append(("kill_controller", a.kill_controller_at))
     try:
+        effects = a.effect or []
+        if a.param and not effects:
+            raise hil.HilError("--param without --effect")
+        params = hil.parse_params(a.param, effects, _description.load(a.robot))
         hil.run(a.robot, duration=a.duration, out=a.out, rate=a.rate, trajectory=a.trajectory,
-                watchdog_ms=a.watchdog_ms, inject=inject, rt_priority=a.rt_priority, cpu=a.cpu, force=a.force)
+                watchdog_ms=a.watchdog_ms, inject=inject, rt_priority=a.rt_priority, cpu=a.cpu, force=a.force,
+                effects=effects, params=params, seed=a.seed)
     except hil.HilError as e:
         print(f"scdd hil: {e}", file=sys.stderr)
         return 1
@@ -312,6 +317,14 @@ def build_parser():
     h.add_argument("--force", action="store_true", help="replace the log of an earlier run in --out")
     h.add_argument("--cpu", type=int, default=None,
                    help="CPU of plant and controller (default: the last one; -1: no pinning)")
+    h.add_argument("--effect", action="append",
+                   help="inject an effect into the plant (repeatable; scdd.effects: the menu's are baked into its "
+                   "dynamics, torque_limit and vibration are plant options); the controller stays nominal and the "
+                   "truth goes to OUT/truth.json")
+    h.add_argument("--param", action="append",
+                   help="[EFFECT.]NAME=VALUE[,VALUE...] of an effect (else drawn with --seed); with several "
+                   "--effect qualify it, e.g. payload.mass=0.5")
+    h.add_argument("--seed", type=int, default=0, help="seed of the effects' drawn parameters")
     h.set_defaults(fn=_hil)
     hg = sub.add_parser("hilgen", help="the loop's LCM types and configuration header for a robot")
     hg.add_argument("robot", help="a name in robots/ or a path to a .toml description")

@@ -27,6 +27,7 @@ import numpy as np
 
 from . import codegen
 from . import description as _description
+from . import effects as _effects
 from .build import INCLUDE, LIB_SOURCES
 from .resources import FIRMWARE_SIM, PYTHONPATH_ROOT, cache_dir
 from .robot import Robot
@@ -84,9 +85,12 @@ struct {desc.name}_command
 """
 
 
-def hil_header(desc) -> str:
-    """The per-robot configuration header of plant.c and controller.c (index tables, names)."""
+def hil_header(desc, gauge_desc=None) -> str:
+    """The per-robot configuration header of plant.c and controller.c (index tables, names).
+    ``gauge_desc``: the description whose stiffness the strain gauges are calibrated with (the
+    nominal one when the plant carries an effect; default ``desc``)."""
     rigid = desc.rigid()
+    gauge_desc = gauge_desc or desc
     idx = list(desc.idx_ae)
     axial = []
     for sl, c in zip(desc.chain_slices(), desc.chains):
@@ -103,15 +107,17 @@ def hil_header(desc) -> str:
         f"#define IDX_A_TREE_RIGID_INIT {init([k for k, j in enumerate(rigid.joints) if j.role == 'active'])}",
         f"#define IDX_A_POS_INIT {init([idx.index(g) for g in desc.idx_a])}",
         "/* each chain's axial spring (its strain gauge) */",
-        f"#define IDX_AXIAL_INIT {init(axial)}", ""])
+        f"#define IDX_AXIAL_INIT {init(axial)}",
+        "/* the gauges' calibration: the nominal stiffness of each chain's axial spring (force = this x elongation) */",
+        f"#define GAUGE_K_INIT {init([repr(float(gauge_desc.joints[k].stiffness)) for k in axial])}", ""])
 
 
-def write_sources(desc, folder: Path):
+def write_sources(desc, folder: Path, gauge_desc=None):
     """The loop's generated inputs for a robot: its LCM types and configuration header."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / f"{desc.name}.lcm").write_text(msg_types(desc))
-    (folder / f"{desc.name}_hil.h").write_text(hil_header(desc))
+    (folder / f"{desc.name}_hil.h").write_text(hil_header(desc, gauge_desc))
 
 
 def _key(*parts) -> str:
@@ -129,19 +135,23 @@ def _key(*parts) -> str:
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g"]
 
 
-def build(robot_name: str, sanitize=False):
+def build(robot_name: str, sanitize=False, effects=()):
     """Compile plant and controller for a robot; returns (folder, plant, controller, python types dir).
-    sanitize: with AddressSanitizer + UndefinedBehaviorSanitizer (a separate build)."""
-    desc = _description.load(robot_name)
-    rigid = desc.rigid()
+    sanitize: with AddressSanitizer + UndefinedBehaviorSanitizer (a separate build). ``effects``:
+    [(effect, parameters), ...] of the menu (scdd.effects), baked into the plant's description
+    (its generated code and default parameters); the controller stays the nominal rigid model."""
+    nominal = _description.load(robot_name)
+    rigid = nominal.rigid()
+    desc = _effects.bake(nominal, list(effects)) if effects else nominal
     root = lcm_root()
-    out = cache_dir("hil") / f"{desc.name}-{_key(repr(desc))}{'-asan' if sanitize else ''}"
+    key = _key(repr(desc)) if not effects else _key(repr(desc), repr(nominal))
+    out = cache_dir("hil") / f"{desc.name}-{key}{'-asan' if sanitize else ''}"
     plant, ctrl = out / "plant", out / "controller"
     if plant.is_file() and ctrl.is_file():
         return out, plant, ctrl, out / "py"
     tmp = out.with_name(out.name + f".tmp{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
-    write_sources(desc, tmp / "msg")
+    write_sources(desc, tmp / "msg", gauge_desc=nominal)
     run = lambda cmd, **kw: subprocess.run(cmd, capture_output=True, text=True, **kw)  # noqa: E731
     r = run([str(root / "bin" / "lcm-gen"), "-c", "--c-cpath", str(tmp / "msg"), "--c-hpath", str(tmp / "msg"),
              "--python", "--ppath", str(tmp / "py"), str(tmp / "msg" / f"{desc.name}.lcm")])
@@ -228,11 +238,84 @@ def default_cpu() -> int:
     return max(os.sched_getaffinity(0))
 
 
+def parse_params(texts, effects, desc=None):
+    """``--param`` texts as {effect: {name: value}}. NAME=VALUE[,VALUE...] (numbers, as ``scdd
+    synth``; a single non-number, e.g. a joint name, stays text) names a parameter of the only
+    effect; with several effects it is EFFECT.NAME=VALUE (e.g. payload.mass=0.5), or a bare NAME
+    that exactly one of the effects has."""
+    effects = [e for e in effects if e != "none"]
+    out = {e: {} for e in effects}
+    for text in texts or ():
+        if "=" not in text:
+            raise HilError(f"--param wants [EFFECT.]NAME=VALUE[,VALUE...], got {text!r}")
+        k, v = text.split("=", 1)
+        try:
+            val = [float(x) for x in v.split(",")]
+            val = val[0] if len(val) == 1 else val
+        except ValueError:
+            if "," in v or not v:
+                raise HilError(f"--param {k}: not a number: {v!r}") from None
+            val = v
+        if "." in k:
+            e, name = k.split(".", 1)
+            if e not in out:
+                raise HilError(f"--param {text}: {e!r} is not one of the --effect given ({', '.join(effects) or 'none'})")
+        else:
+            name = k
+            has = [e for e in effects if name in _effect_param_names(desc, e)]
+            if len(effects) == 1:
+                e = effects[0]
+            elif len(has) == 1:
+                e = has[0]
+            else:
+                raise HilError(f"--param {text}: with several effects write EFFECT.{name}=VALUE "
+                               f"({', '.join(has or effects)} could have it)")
+        if name in out[e]:
+            raise HilError(f"--param {e}.{name} given twice")
+        out[e][name] = val
+    return out
+
+
+def _effect_param_names(desc, effect):
+    """The parameter names of an effect: those that scdd.effects.draw returns."""
+    try:
+        return set(_effects.draw(desc or _description.load("five_bar"), effect, np.random.default_rng(0)))
+    except _effects.EffectError:
+        return set()
+
+
+def draw_effects(desc, effects, params=None, seed=0):
+    """[(effect, parameters), ...]: each effect's parameters given in ``params`` ({effect: {name:
+    value}}, see parse_params) or drawn by scdd.effects.draw with one generator seeded ``seed``, in
+    the order the effects are given (as ``scdd synth``)."""
+    rng = np.random.default_rng(seed)
+    params = params or {}
+    out = []
+    for e in effects:
+        if e not in _effects.ALL:
+            raise HilError(f"unknown effect {e!r}; allowed: {', '.join(_effects.ALL)}")
+        if e == "none":
+            continue
+        if any(e == x for x, _ in out):
+            raise HilError(f"effect {e!r} given twice")
+        try:
+            out.append((e, _effects.draw(desc, e, rng, params.get(e))))
+        except _effects.EffectError as err:
+            raise HilError(f"--effect {e}: {err}") from None
+    unknown = set(params) - {e for e, _ in out}
+    if unknown:
+        raise HilError(f"parameters for effects not given: {', '.join(sorted(unknown))}")
+    return out
+
+
 def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, trajectory="reference",
         watchdog_ms=20.0, inject=(), quiet=False, q0=None, sanitize=False, rt_priority=RT_PRIORITY, cpu=None,
-        force=False):
+        force=False, effects=(), params=None, seed=0):
     """Run the loop; returns the metrics dict (also written to out/metrics.json). ``q0``: the
     plant's start configuration instead of the move's static equilibrium (fault injection).
+    ``effects``: effect names of scdd.effects.ALL injected into the plant (the controller stays
+    nominal), their parameters from ``params`` ({effect: {name: value}}) or drawn with ``seed``;
+    the truth goes to out/truth.json (and hil_config.json).
     ``rt_priority``: SCHED_FIFO priority of the plant (controller 10 below, logger 20 below; 0: all
     SCHED_OTHER), granted where the process may; ``cpu``: the CPU of plant and controller (default
     the last one; -1: no pinning). metrics["rt"] says what each process got."""
@@ -259,13 +342,17 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     if (out / "run.lcmlog").exists() and not force:
         raise HilError(f"{out} holds the log of an earlier run (run.lcmlog): give another --out, or --force to "
                        f"replace it")
+    drawn = draw_effects(desc, effects, params, seed)
+    menu = [(e, p) for e, p in drawn if e not in _effects.OUTSIDE]
+    outside = dict((e, p) for e, p in drawn if e in _effects.OUTSIDE)
     out.mkdir(parents=True, exist_ok=True)
-    folder, plant, ctrl, pydir = build(robot_name, sanitize=sanitize)
+    folder, plant, ctrl, pydir = build(robot_name, sanitize=sanitize, effects=menu)
+    plant_desc = _effects.bake(desc, menu) if menu else desc
     # two rows per tick: at the state's time (PD) and half a tick later (feedforward, see controller.c)
     # the controller's static table holds up to 59000 ticks; a longer run holds the move's end
     table, rigid = trajectory_table(robot_name, min(duration + 0.5, 59000 / rate), 2 * rate, trajectory)
     table.astype("<f8").tofile(out / "trajectory.bin")
-    elastic = Robot(desc)
+    elastic = Robot(plant_desc)
     tau0 = rigid.inverse(table[0, :rigid.n_q], table[0, rigid.n_q:rigid.n_q + rigid.n_v], table[0, rigid.n_q + rigid.n_v:rigid.n_q + rigid.n_v + rigid.n_ae])
     if q0 is None:
         q0 = static_equilibrium(elastic, elastic_state_from_rigid(elastic, table[0, :rigid.n_q]), tau0)
@@ -276,18 +363,37 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     nq, nv, na = rigid.n_q, rigid.n_v, rigid.n_ae
     ff = [rigid.inverse(r[:nq], r[nq:nq + nv], r[nq + nv:nq + nv + na]) for r in table[::20]]
     tau_limit = max(50.0, 10.0 * float(np.abs(ff).max()))
+    # the effects outside the model, as plant options (the menu's are in its generated code)
+    plant_opts = []
+    names_a = [desc.joints[g].name for g in desc.idx_a]
+    if "torque_limit" in outside:  # a fraction of the move's peak feedforward per motor (as scdd synth)
+        ff_all = np.abs([rigid.inverse(r[:nq], r[nq:nq + nv], r[nq + nv:nq + nv + na]) for r in table[::2]])
+        clip = outside["torque_limit"]["fraction"] * ff_all.max(axis=0)
+        outside["torque_limit"]["limits"] = [float(x) for x in clip]
+        plant_opts += ["--torque-clip", ",".join(repr(float(max(x, 1e-9))) for x in clip)]
+    if "vibration" in outside:
+        v = outside["vibration"]
+        plant_opts += ["--vibration", ",".join([str(names_a.index(v["joint"])), repr(float(v["amplitude"])),
+                                                repr(float(v["frequency"])), repr(float(v["phase"]))])]
+    truth = dict(robot=desc.name, effects=[dict(effect=e, parameters=p) for e, p in drawn],
+                 effect="+".join(e for e, _ in drawn) or "none", seed=seed, duration=duration, rate=rate,
+                 trajectory=trajectory, plant_options=plant_opts,
+                 note="encoder readings = joint - offset; the command acts torque_delay late; outside-the-model "
+                      "effects are plant options")
     cfg = dict(duration=duration, out=str(out.resolve()), logger=str(lcm_root() / "bin" / "lcm-logger"),
                plant=[str(plant), "--rate", str(rate), "--substeps", str(sub), "--watchdog-ms", str(watchdog_ms),
                       "--tau-limit", repr(tau_limit),
                       "--q0", str((out / "q0.bin").resolve()), "--stats", str((out / "plant_stats.json").resolve()),
                       "--rt-priority", str(int(rt_priority)), "--cpu", str(cpu),
-                      "--max-seconds", repr(float(duration) + 30.0)],
+                      "--max-seconds", repr(float(duration) + 30.0), *plant_opts],
                controller=[str(ctrl), "--table", str((out / "trajectory.bin").resolve()), "--dt", str(1.0 / rate),
                            "--kp", str(kp), "--kd", str(kd), "--stats", str((out / "controller_stats.json").resolve()),
                            "--rt-priority", str(max(0, int(rt_priority) - 10) if rt_priority else 0), "--cpu", str(cpu)],
                logger_priority=max(0, int(rt_priority) - 20) if rt_priority else 0,
-               pydir=str(pydir), robot=desc.name, inject=list(inject), channel_command=CHANNEL_COMMAND)
+               pydir=str(pydir), robot=desc.name, inject=list(inject), channel_command=CHANNEL_COMMAND,
+               effects=truth["effects"], seed=seed)
     (out / "hil_config.json").write_text(json.dumps(cfg, indent=1))
+    (out / "truth.json").write_text(json.dumps(truth, indent=1))
     for f in ("run.lcmlog", "plant_stats.json", "controller_stats.json", "namespace_links.txt",
               "plant.stderr", "controller.stderr", "logger.stderr", "logger_rt.txt"):
         (out / f).unlink(missing_ok=True)
@@ -308,6 +414,7 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
         raise HilError(f"the loop failed (exit {rc}):\n{so[-2000:]}\n{se[-2000:]}")
     metrics = _metrics(out, desc, rate, sub, pydir)
     metrics["tau_limit"] = tau_limit
+    metrics["effects"] = truth["effects"]
     metrics["rt"] = _rt_notes(out)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     _plots(out, desc, pydir, table, rate)
@@ -620,7 +727,14 @@ def log2csv(log, out_csv, robot_name=None):
             raise HilError(f"{log}: no hil_config.json beside it: name the robot (--robot)")
         robot_name = json.loads(cfgp.read_text())["robot"]
     desc = _description.load(robot_name)
-    _, _, _, pydir = build(robot_name)
+    try:
+        cfg = json.loads(cfgp.read_text()) if cfgp.exists() else {}
+    except (OSError, ValueError):
+        cfg = {}
+    if cfg.get("robot") == desc.name and (Path(cfg.get("pydir", "")) / "scdd_msgs").is_dir():
+        pydir = cfg["pydir"]  # the run's own build (a plant with effects has its own folder)
+    else:
+        _, _, _, pydir = build(robot_name)
     states, commands, bad = read_log(log, desc.name, pydir)
     if not states:
         raise HilError(f"{log}: no state of {desc.name} in the log ({len(commands)} commands, {bad} messages that do "

@@ -7,6 +7,18 @@
  * rejected and counted (command_check.h); undecodable messages are counted and ignored. No allocation and no stdio in the tick: messages are encoded into and
  * decoded from static buffers, statistics go to static arrays, printed once at exit.
  *
+ * Injected effects (scdd hil --effect): the dynamics is the generated code of the baked description
+ * (friction, payload, stiffness, gain, gravity, ripple, geometry in its parameters and code); what
+ * the dynamics cannot express is done here, per tick and without allocation:
+ *   - encoder calibration: the state's q_a are encoder readings, ROBOT(encoders_from_joints) of the
+ *     actuated joints (joint = reading + the description's encoder offset);
+ *   - torque delay: the input acts --torque-delay s late (default the description's
+ *     RU(TORQUE_DELAY)): the command in effect at every tick goes into a fixed ring buffer and each
+ *     substep applies the one of tick floor((t - delay) / period);
+ *   - outside the model: --torque-clip L1,..,Ln clips the applied input of each motor at +-L_k,
+ *     --vibration K,AMPLITUDE,FREQ,PHASE adds AMPLITUDE sin(2 pi FREQ t + PHASE) to motor K's input.
+ * The state's tau_cmd stays the command received (what a logger of the drive's command sees).
+ *
  * Built per robot with HIL_HEADER (scdd hilgen), ROBOT_HEADER, ROBOT_PREFIX and ROBOT_UPPER. */
 #define _GNU_SOURCE /* sched_setaffinity, CPU_SET */
 #include <poll.h>
@@ -19,6 +31,7 @@
 #define STATUS_REJECTED 2  /* the last command was rejected */
 #define STATUS_DYN_ERROR 4 /* the dynamics returned an error: state held */
 #define MAX_TICKS (1 << 20)
+#define DELAY_RING 4096 /* ticks of command history: torque delay up to DELAY_RING - 2 periods */
 
 static ROBOT(params) p;
 static ROBOT(options) o;
@@ -27,6 +40,12 @@ static scdd_real q[RU(NQ)], qd[RU(NT)], tau[RU(NAE)], cmd_tau[RU(NA)];
 static const int idx_a_pos[RU(NA)] = IDX_A_POS_INIT; /* position of each actuated input in tau */
 static const int idx_a_tree[RU(NA)] = IDX_A_TREE_INIT;
 static const int idx_axial[RU(NCH)] = IDX_AXIAL_INIT;
+static const double gauge_k[RU(NCH)] = GAUGE_K_INIT; /* the gauges' calibration: nominal stiffness */
+static scdd_real cmd_ring[DELAY_RING][RU(NA)]; /* the command in effect at each tick (zero in safe mode) */
+static scdd_real tau_b[RU(NAE)];
+static double clip[RU(NA)]; /* --torque-clip; 0: none */
+static int vib_k = -1;      /* --vibration: motor, amplitude, frequency, phase */
+static double vib_amp = 0, vib_freq = 0, vib_phase = 0;
 
 static MSG(state) st;
 static MSG(command) cmd;
@@ -105,9 +124,44 @@ static void pct(float *v, long n, const char *name, FILE *f)
     fprintf(f, "\"%s\": {\"p50\": %.3f, \"p99\": %.3f, \"max\": %.3f}", name, v[n / 2], v[(n * 99) / 100], v[n - 1]);
 }
 
+/* parse exactly n comma-separated finite numbers; 0 on success */
+static int parse_list(const char *text, double *x, int n)
+{
+    int k;
+    const char *c = text;
+    for (k = 0; k < n; ++k) {
+        char *end;
+        x[k] = strtod(c, &end);
+        if (end == c || !isfinite(x[k]) || (k + 1 < n ? *end != ',' : *end != '\0')) {
+            return -1;
+        }
+        c = end + 1;
+    }
+    return 0;
+}
+
+/* the applied input at simulated time t (s) of tick `tick`: the delayed command, clipped, plus the
+ * vibration; into tau_out (NAE, elastic entries zero) */
+static void applied_input(double t, long tick, double rate, double delay, scdd_real *tau_out)
+{
+    int k;
+    long src = (long)floor((t - delay) * rate + 1e-9);
+    const scdd_real *c;
+    if (src > tick) src = tick;
+    if (src < 0) src = 0;
+    c = cmd_ring[src % DELAY_RING];
+    for (k = 0; k < RU(NAE); ++k) tau_out[k] = 0;
+    for (k = 0; k < RU(NA); ++k) {
+        double v = c[k];
+        if (clip[k] > 0) v = v > clip[k] ? clip[k] : (v < -clip[k] ? -clip[k] : v);
+        if (k == vib_k) v += vib_amp * sin(2.0 * M_PI * vib_freq * t + vib_phase);
+        tau_out[idx_a_pos[k]] = v;
+    }
+}
+
 int main(int argc, char **argv)
 {
-    double rate = 1000.0, watchdog_ms = 20.0, max_seconds = 3600.0;
+    double rate = 1000.0, watchdog_ms = 20.0, max_seconds = 3600.0, delay = RU(TORQUE_DELAY);
     int substeps = 10, k, s, i, rt_priority = 0, cpu = -1;
     static char rt_note[512];
     const char *q0_file = NULL, *stats_file = "plant_stats.json";
@@ -125,13 +179,41 @@ int main(int argc, char **argv)
         else if (!strcmp(argv[i], "--rt-priority")) rt_priority = atoi(argv[i + 1]);
         else if (!strcmp(argv[i], "--cpu")) cpu = atoi(argv[i + 1]);
         else if (!strcmp(argv[i], "--max-seconds")) max_seconds = atof(argv[i + 1]);
-        else {
+        else if (!strcmp(argv[i], "--torque-delay")) delay = atof(argv[i + 1]);
+        else if (!strcmp(argv[i], "--torque-clip")) {
+            if (parse_list(argv[i + 1], clip, RU(NA)) != 0) {
+                fprintf(stderr, "plant: --torque-clip wants %d comma-separated limits\n", RU(NA));
+                return 2;
+            }
+            for (k = 0; k < RU(NA); ++k) {
+                if (!(clip[k] > 0)) {
+                    fprintf(stderr, "plant: --torque-clip limits must be > 0\n");
+                    return 2;
+                }
+            }
+        } else if (!strcmp(argv[i], "--vibration")) {
+            double v[4];
+            if (parse_list(argv[i + 1], v, 4) != 0 || v[0] < 0 || v[0] >= RU(NA) || v[0] != floor(v[0]) ||
+                v[1] < 0 || !(v[2] > 0)) {
+                fprintf(stderr, "plant: --vibration wants MOTOR,AMPLITUDE,FREQ,PHASE (motor 0..%d, amplitude >= 0, "
+                                "frequency > 0)\n", RU(NA) - 1);
+                return 2;
+            }
+            vib_k = (int)v[0];
+            vib_amp = v[1];
+            vib_freq = v[2];
+            vib_phase = v[3];
+        } else {
             fprintf(stderr, "plant: unknown option %s\n", argv[i]);
             return 2;
         }
     }
     if (!(rate > 0) || rate > 20000 || substeps < 1) {
         fprintf(stderr, "plant: rate must be in (0, 20000] Hz and substeps >= 1\n");
+        return 2;
+    }
+    if (!(delay >= 0) || delay * rate > DELAY_RING - 2) {
+        fprintf(stderr, "plant: --torque-delay must be in [0, %d periods]\n", DELAY_RING - 2);
         return 2;
     }
     if (!(max_seconds > 0) || rt_priority < 0 || rt_priority > 99) {
@@ -201,13 +283,17 @@ int main(int argc, char **argv)
                 ++n_trips;
             }
             st.status |= STATUS_SAFE;
-            for (k = 0; k < RU(NAE); ++k) tau[k] = 0;
+            for (k = 0; k < RU(NA); ++k) cmd_ring[tick % DELAY_RING][k] = 0;
         } else {
             st.status &= ~STATUS_SAFE;
-            for (k = 0; k < RU(NA); ++k) tau[idx_a_pos[k]] = cmd_tau[k];
+            for (k = 0; k < RU(NA); ++k) cmd_ring[tick % DELAY_RING][k] = cmd_tau[k];
         }
         for (s = 0; s < substeps; ++s) {
-            if (ROBOT(step)(&p, &o, SCDD_METHOD_SCDD, SCDD_INTEGRATOR_RK4, 1.0 / (rate * substeps), tau, tau,
+            /* the input at the substep's ends; the end of the last one still belongs to this tick */
+            const double t0 = (double)tick / rate, hs = 1.0 / (rate * substeps);
+            applied_input(t0 + s * hs, tick, rate, delay, tau);
+            applied_input(t0 + (s + 1 < substeps ? s + 1 : substeps - 1e-6) * hs, tick, rate, delay, tau_b);
+            if (ROBOT(step)(&p, &o, SCDD_METHOD_SCDD, SCDD_INTEGRATOR_RK4, hs, tau, tau_b,
                             q, qd, &d) != SCDD_OK) {
                 st.status |= STATUS_DYN_ERROR;
                 ++n_dyn_err;
@@ -218,8 +304,14 @@ int main(int argc, char **argv)
          * tick the loop catches up, and the controller must see the plant's own time */
         st.utime = (int64_t)((double)(tick + 1) * 1e6 / rate);
         st.seq = tick;
+        {
+            /* the encoders: readings of the actuated joints (the description's calibration) */
+            scdd_real qa[RU(NA)], enc[RU(NA)];
+            for (k = 0; k < RU(NA); ++k) qa[k] = q[idx_a_tree[k]];
+            if (ROBOT(encoders_from_joints)(qa, enc) != SCDD_OK) st.status |= STATUS_DYN_ERROR;
+            for (k = 0; k < RU(NA); ++k) st.q_a[k] = enc[k];
+        }
         for (k = 0; k < RU(NA); ++k) {
-            st.q_a[k] = q[idx_a_tree[k]];
             st.qd_a[k] = qd[idx_a_tree[k]];
             st.tau_cmd[k] = (st.status & STATUS_SAFE) ? 0.0 : cmd_tau[k];
         }
@@ -235,7 +327,7 @@ int main(int argc, char **argv)
 #else
         for (k = 0; k < 3; ++k) st.tip[k] = d.tip[0][k];
 #endif
-        for (k = 0; k < RU(NCH); ++k) st.arm_force[k] = p.stiffness[idx_axial[k]] * q[idx_axial[k]];
+        for (k = 0; k < RU(NCH); ++k) st.arm_force[k] = gauge_k[k] * q[idx_axial[k]];
         st.compute_us = (double)(now_ns() - start) * 1e-3;
         if (tick < MAX_TICKS) compute_us[tick] = (float)st.compute_us;
         {
