@@ -67,10 +67,14 @@ def test_log2csv_round_trip(run5, tmp_path):
     with open(tmp_path / "run.csv") as f:
         rows = list(csv.reader(f))
     assert rows[0] == ["t", "tau_1", "tau_2", "q_1", "q_2", "x", "y", "F_1", "F_2"]
-    assert n == len(states) == len(rows) - 1
-    for s, r in zip(states[::97], rows[1::97]):
+    # a row's input is the one acting from its time on: the next state's command in effect (the
+    # state's own acted during the tick before it); a state whose successor is not logged has no row
+    by_seq = {s.seq: s for s in states}
+    kept = [s for s in states if s.seq + 1 in by_seq]
+    assert n == len(kept) == len(rows) - 1 and len(kept) >= len(states) - 1 - m["log_state_seq_gaps"]
+    for s, r in zip(kept[::97], rows[1::97]):
         got = np.array([float(v) for v in r])
-        want = np.array([s.utime * 1e-6, *s.tau_cmd, *s.q_a, *s.tip[:2], *s.arm_force])
+        want = np.array([s.utime * 1e-6, *by_seq[s.seq + 1].tau_cmd, *s.q_a, *s.tip[:2], *s.arm_force])
         assert np.array_equal(got, want)
 
 

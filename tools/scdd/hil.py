@@ -717,7 +717,8 @@ def _plots(out, desc, pydir, table, rate):
 
 
 def log2csv(log, out_csv, robot_name=None):
-    """The measured-data CSV from a run's log: t, tau_1..n, q_1..n, x, y[, z], F_1..n."""
+    """The measured-data CSV from a run's log: t, tau_1..n, q_1..n, x, y[, z], F_1..n; each row's tau
+    is the command that acts from the row's time on (see _aligned). Returns the number of rows."""
     import csv
 
     log = Path(log)
@@ -745,10 +746,24 @@ def log2csv(log, out_csv, robot_name=None):
         w = csv.writer(f)
         w.writerow(["t", *(f"tau_{k + 1}" for k in range(na)), *(f"q_{k + 1}" for k in range(na)), *dims,
                     *(f"F_{k + 1}" for k in range(len(desc.chains)))])
-        for s in states:
-            w.writerow([repr(s.utime * 1e-6), *(repr(v) for v in s.tau_cmd), *(repr(v) for v in s.q_a),
+        rows = 0
+        for s, tau in _aligned(states, bool(commands)):
+            w.writerow([repr(s.utime * 1e-6), *(repr(v) for v in tau), *(repr(v) for v in s.q_a),
                         *(repr(v) for v in s.tip[:len(dims)]), *(repr(v) for v in s.arm_force)])
-    return len(states)
+            rows += 1
+    return rows
+
+
+def _aligned(states, loop):
+    """(state, the input that acts from the state's time on) per row. In a loop's log (it holds the
+    controller's commands) a state's tau_cmd is the command that acted during the tick ending at
+    its time; the one acting from its time on is the next state's (the answer to this state, or the
+    previous command if the answer came late): rows whose next state is not logged are left out,
+    and the last state. A log of states alone (a recorded dataset) is taken as it is."""
+    if not loop:
+        return [(s, s.tau_cmd) for s in states]
+    by_seq = {s.seq: s for s in states}
+    return [(s, by_seq[s.seq + 1].tau_cmd) for s in states if s.seq + 1 in by_seq]
 
 
 if __name__ == "__main__":
