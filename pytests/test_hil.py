@@ -397,3 +397,86 @@ def test_diagnose_names_a_log_of_another_robot(run5, tmp_path):
     r = subprocess.run([sys.executable, "-m", "scdd", "diagnose", "triglide", str(out / "run.lcmlog"), "--out",
                         str(tmp_path / "d"), "--no-plots"], capture_output=True, text=True)
     assert r.returncode != 0 and "no state of triglide in the log" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_effect_parameters_syntax():
+    """--param NAME=VALUE names the only effect's parameter; with several effects EFFECT.NAME (or a
+    bare name that one effect alone has); numbers as in scdd synth, a joint name stays text. The
+    plant's build depends on the baked effects (the controller's does not)."""
+    from scdd import description
+
+    desc = description.load("five_bar")
+    assert hil.parse_params(["mass=0.5"], ["payload"], desc) == {"payload": {"mass": 0.5}}
+    assert hil.parse_params(["joint=th_a2", "offset=0.005"], ["encoder_offset"], desc) == {
+        "encoder_offset": {"joint": "th_a2", "offset": 0.005}}
+    p = hil.parse_params(["payload.mass=0.5", "delay=0.004", "vibration.joint=th_a1"],
+                         ["payload", "torque_delay", "vibration"], desc)
+    assert p == {"payload": {"mass": 0.5}, "torque_delay": {"delay": 0.004}, "vibration": {"joint": "th_a1"}}
+    for texts, effects, what in ((["joint=th_a1"], ["encoder_offset", "vibration"], "EFFECT.joint"),
+                                 (["stiffness.factor=2"], ["payload"], "not one of"),
+                                 (["mass"], ["payload"], "NAME=VALUE"), (["mass=1,x"], ["payload"], "not a number"),
+                                 (["mass=1", "payload.mass=2"], ["payload"], "twice")):
+        with pytest.raises(hil.HilError, match=what):
+            hil.parse_params(texts, effects, desc)
+    drawn = hil.draw_effects(desc, ["payload", "encoder_offset"], {"payload": {"mass": 0.5}}, seed=3)
+    assert drawn[0] == ("payload", {"mass": 0.5}) and drawn[1][0] == "encoder_offset"
+    assert drawn == hil.draw_effects(desc, ["payload", "encoder_offset"], {"payload": {"mass": 0.5}}, seed=3)
+    for effects, params, what in ((["wind"], {}, "unknown effect"), (["payload", "payload"], {}, "twice"),
+                                  (["payload"], {"payload": {"mass": -1.0}}, "mass"),
+                                  (["payload"], {"payload": {"colour": 1.0}}, "no parameter")):
+        with pytest.raises(hil.HilError, match=what):
+            hil.draw_effects(desc, effects, params)
+    assert hil.build("five_bar", effects=[("payload", {"mass": 0.5})])[0] != hil.build("five_bar")[0]
+
+
+def _hil_cli(out, *args):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "scdd", "hil", "five_bar", "--out", str(out), "--watchdog-ms", "300",
+                        "--trajectory", "sines", *args], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return json.loads((out / "truth.json").read_text())
+
+
+@pytest.mark.parametrize("effect,params,check", [
+    ("payload", ["mass=0.5"], {"mass": 0.5}),
+    ("encoder_offset", ["joint=th_a2", "offset=0.005"], {"joint": "th_a2", "offset": 0.005}),
+], ids=["payload", "encoder_offset"])
+def test_loop_with_an_effect_is_diagnosed(tmp_path, effect, params, check):
+    """Loop -> log -> diagnose: the plant carries the effect (baked into its dynamics, or its
+    encoders), the nominal controller tracks 8 s of sines, and the diagnosis of the LCM log names
+    the effect with its parameters within 10 %."""
+    from scdd import diagnose
+
+    out = tmp_path / effect
+    truth = _hil_cli(out, "--effect", effect, *sum((["--param", p] for p in params), []), "--duration", "8")
+    assert truth["effects"] == [{"effect": effect, "parameters": check}]
+    assert json.loads((out / "hil_config.json").read_text())["effects"] == truth["effects"]
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["ticks"] > 0.9 * 8 * RATE and m["watchdog_trips"] == 0
+    r = diagnose.diagnose("five_bar", out / "run.lcmlog", quiet=True, plots=False)
+    found = {e["effect"]: e["parameters"] for e in r["effects"]}
+    print(effect, r["verdict"], found.get(effect))
+    assert effect in found, r["verdict"]
+    for k, v in check.items():
+        if isinstance(v, str):
+            assert found[effect][k] == v
+        else:
+            assert found[effect][k] == pytest.approx(v, rel=0.10)
+
+
+def test_vibration_outside_the_model_is_unexplained(tmp_path):
+    """An effect outside the model is a plant option (here a 20 Hz input on motor 1): the loop runs
+    with it and the diagnosis calls it unexplained, an oscillation at its frequency."""
+    from scdd import diagnose
+
+    out = tmp_path / "vib"
+    truth = _hil_cli(out, "--effect", "vibration", "--param", "joint=th_a1", "--param", "frequency=20",
+                     "--param", "amplitude=0.03", "--duration", "3", "--seed", "2")
+    (eff,) = truth["effects"]
+    assert eff["effect"] == "vibration" and eff["parameters"]["frequency"] == 20.0
+    assert truth["plant_options"][0] == "--vibration" and truth["plant_options"][1].startswith("0,0.03,20.0,")
+    r = diagnose.diagnose("five_bar", out / "run.lcmlog", quiet=True, plots=False)
+    assert "unexplained" in r["verdict"], r["verdict"]
+    assert any(abs(u.get("peak_hz", 0) - 20.0) < 1.0 for u in r["unexplained"]), r["unexplained"]

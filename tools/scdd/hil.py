@@ -2,12 +2,17 @@
 that talk only over LCM, inside a private network namespace; lcm-logger records everything.
 
     scdd hil five_bar --duration 5 --out out/hil   [--rate 1000] [--trajectory reference|sines]
+    scdd hil five_bar --effect payload --param mass=0.5 [--effect ID2 --param ID2.NAME=V] [--seed N]
 
 The launcher builds the per-robot LCM types (fixed-size arrays only) and the two programs, computes
 the trajectory table and the plant's start state, then runs the inner launcher in a new network
 namespace (unshare --net; lo up; multicast routed to lo), which starts logger, plant and controller
 with LCM's default URL, stops them by process id after the duration, and leaves run.lcmlog. The
 metrics come from the processes' own counters and from the log.
+
+With --effect the plant carries effects of scdd.effects (its description baked, the rest done by
+plant.c: encoder readings, torque delay, torque clip, vibration) while the controller stays
+nominal: the log is measured data whose truth is in truth.json beside it.
 """
 from __future__ import annotations
 
