@@ -360,7 +360,11 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     elastic = Robot(plant_desc)
     tau0 = rigid.inverse(table[0, :rigid.n_q], table[0, rigid.n_q:rigid.n_q + rigid.n_v], table[0, rigid.n_q + rigid.n_v:rigid.n_q + rigid.n_v + rigid.n_ae])
     if q0 is None:
-        q0 = static_equilibrium(elastic, elastic_state_from_rigid(elastic, table[0, :rigid.n_q]), tau0)
+        qs = elastic_state_from_rigid(elastic, table[0, :rigid.n_q])
+        if menu:  # the plant's own holding inputs (its payload, gravity...), so that it starts at rest (as synth)
+            pos_a = [list(elastic.idx_ae).index(g) for g in desc.idx_a]
+            tau0 = elastic.inverse(qs, np.zeros(elastic.n_v), np.zeros(elastic.n_ae))[pos_a]
+        q0 = static_equilibrium(elastic, qs, tau0)
     np.asarray(q0, dtype="<f8").tofile(out / "q0.bin")
     sub = substeps_for(elastic, rate)
     kp, kd = GAINS.get(desc.name, (100.0, 2.0))
