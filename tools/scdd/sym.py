@@ -216,8 +216,25 @@ def emit(outputs, indent="    ", prefix="t"):
         def arg(a):
             return f"{prefix}{a}" if isinstance(a, int) else _ctext_const(a[1])
 
+        # sin and cos of one argument: one SCDD_SINCOS at the first of the two
+        trig = {}
+        for n in need:
+            op, args = tape.nodes[n]
+            if op in ("sin", "cos"):
+                trig.setdefault(args[0], {})[op] = n
+        done = set()
         for n in sorted(need):
             op, args = tape.nodes[n]
+            if n in done:
+                continue
+            if op in ("sin", "cos") and len(trig[args[0]]) == 2:
+                ns, nc = trig[args[0]]["sin"], trig[args[0]]["cos"]
+                lines.append(f"{indent}scdd_real {prefix}{ns}, {prefix}{nc};")
+                lines.append(f"{indent}SCDD_SINCOS({arg(args[0])}, &{prefix}{ns}, &{prefix}{nc});")
+                counts["sin"] += 1
+                counts["cos"] += 1
+                done.update((ns, nc))
+                continue
             if op == "in":
                 rhs = args
             elif op in _BINARY:

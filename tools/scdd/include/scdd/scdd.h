@@ -18,6 +18,14 @@ extern "C" {
 typedef float scdd_real;
 #define SCDD_SIN(x) sinf(x)
 #define SCDD_COS(x) cosf(x)
+/* both of one angle: the kernels call this once per joint angle. Float: one argument reduction
+ * for both (scdd_sincosf, within 1 ulp of sinf and cosf; newlib's sinf and cosf reduce twice);
+ * -DSCDD_LIBM_SINCOS for libm's sinf and cosf */
+#ifdef SCDD_LIBM_SINCOS
+#define SCDD_SINCOS(x, s, c) (*(s) = sinf(x), *(c) = cosf(x))
+#else
+#define SCDD_SINCOS(x, s, c) scdd_sincosf((x), (s), (c))
+#endif
 #define SCDD_SQRT(x) sqrtf(x)
 #define SCDD_FABS(x) fabsf(x)
 /* relative pivot below which a factorization reports SCDD_ERR_SINGULAR */
@@ -27,6 +35,9 @@ typedef float scdd_real;
 typedef double scdd_real;
 #define SCDD_SIN(x) sin(x)
 #define SCDD_COS(x) cos(x)
+/* double: libm's sin and cos (the host's results bit for bit; gcc merges them into one sincos
+ * call where libm has it) */
+#define SCDD_SINCOS(x, s, c) (*(s) = sin(x), *(c) = cos(x))
 #define SCDD_SQRT(x) sqrt(x)
 #define SCDD_FABS(x) fabs(x)
 #define SCDD_SINGULAR_TOL ((scdd_real)1e-12)
@@ -77,6 +88,13 @@ const char *scdd_error_message(int code);
 
 /* 1 if all n entries of x are finite, else 0. */
 int scdd_all_finite(const scdd_real *x, int n);
+
+#ifdef SCDD_USE_FLOAT
+/* *s = sin(x), *c = cos(x) in float with one argument reduction (Cody-Waite in three parts of
+ * pi/2 for |x| <= 201, polynomials on [-pi/4, pi/4]); beyond, and for NaN or infinity, libm's
+ * sinf and cosf */
+void scdd_sincosf(float x, float *s, float *c);
+#endif
 
 /* Cholesky A = L L^T of the n x n symmetric matrix A (lower triangle read); L lower, upper set 0.
  * Returns SCDD_ERR_NOT_POSITIVE_DEFINITE if a pivot is <= SCDD_SINGULAR_TOL * max diag. */
