@@ -572,6 +572,7 @@ def _tables(desc: Description, P: str, U: str):
         " * and the block of each chain; the closure directions (world axes) */",
         arr("CH_OFF", [x.start for x in sl], f"{U}_NCH"),
         arr("CH_N", [x.stop - x.start for x in sl], f"{U}_NCH"),
+        f"#define {P}_CH_N_ALL {sl[0].stop - sl[0].start if len({x.stop - x.start for x in sl}) == 1 else 0}",
         arr("JOINT_ROLE", [role[j.role] for j in desc.joints], f"{U}_NJ"),
         arr("IDX_AE", desc.idx_ae, f"{U}_NAE"),
         arr("IDX_D", desc.idx_d, f"{U}_ND"),

@@ -677,7 +677,7 @@ def _mnemonics(elf):
 
 
 def profile(desc, what="step", real="float", calls=3, states=None, h=None, work_dir=None, timeout_s=120.0,
-            gen_dir=None) -> dict:
+            gen_dir=None, per_pc=False) -> dict:
     """Where the instructions of ``calls`` calls of ``what`` (forward by SCDD, or one RK4 step)
     go on the emulated Cortex-M4F: an instruction trace (one instruction per translation block)
     between two timer reads, each executed instruction attributed to its function (self counts)
@@ -723,7 +723,7 @@ def profile(desc, what="step", real="float", calls=3, states=None, h=None, work_
         entry = _symbol(elf, "tgt_ticks")
         libm = {n: a for a, _, n in funcs if n in LIBM_CALLS}
         pcs = re.compile(r"^Trace \d+: 0x[0-9a-f]+ \[[0-9a-f]+/([0-9a-f]+)/")
-        by_fn, fp, lcalls = {}, {}, {}
+        by_fn, fp, lcalls, by_pc = {}, {}, {}, {}
         inside, n = 0, 0
         with open(log) as f:
             for ln in f:
@@ -739,6 +739,8 @@ def profile(desc, what="step", real="float", calls=3, states=None, h=None, work_
                 if inside != 1:
                     continue
                 n += 1
+                if per_pc:
+                    by_pc[pc] = by_pc.get(pc, 0) + 1
                 i = bisect_right(starts, pc) - 1
                 name = funcs[i][2] if i >= 0 and pc < funcs[i][1] else "?"
                 by_fn[name] = by_fn.get(name, 0) + 1
@@ -754,7 +756,8 @@ def profile(desc, what="step", real="float", calls=3, states=None, h=None, work_
         return dict(robot=desc.name, function=what, real=real, calls=calls, instructions_per_call=n / calls,
                     timer_per_call=timer / calls, functions=fn, fp={k: v / calls for k, v in fp.items()},
                     flops_per_call=flops / calls, libm_calls={k: v / calls for k, v in lcalls.items()},
-                    instructions_per_flop=n / flops if flops else None)
+                    instructions_per_flop=n / flops if flops else None,
+                    **(dict(per_pc=by_pc, elf=str(elf)) if per_pc else {}))
     finally:
         if tmp is not None:
             tmp.cleanup()

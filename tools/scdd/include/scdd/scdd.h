@@ -92,8 +92,53 @@ int scdd_all_finite(const scdd_real *x, int n);
 #ifdef SCDD_USE_FLOAT
 /* *s = sin(x), *c = cos(x) in float with one argument reduction (Cody-Waite in three parts of
  * pi/2 for |x| <= 201, polynomials on [-pi/4, pi/4]); beyond, and for NaN or infinity, libm's
- * sinf and cosf */
-void scdd_sincosf(float x, float *s, float *c);
+ * sinf and cosf. Inline: the kernels call it once per joint angle. */
+/* pi/2 in three parts (fdlibm's e_rem_pio2f.c): the first two have 17 significant bits, so
+ * k * part is exact for |k| <= 128; the minimax polynomials on [-pi/4, pi/4] are musl's
+ * __sindf and __cosdf (errors below 2^-37 and 2^-34), evaluated in float. */
+static inline void scdd_sincosf(float x, float *s, float *c)
+{
+    static const float PIO2_1 = 1.5707855225e+00f;  /* 0x3fc90f80 */
+    static const float PIO2_2 = 1.0804273188e-05f;  /* 0x37354400 */
+    static const float PIO2_2T = 6.0770999344e-11f; /* 0x2e85a308 */
+    static const float INV_PIO2 = 6.3661977236e-01f;
+    static const float S1 = -1.66666666416265235595e-01f, S2 = 8.3333293858894631756e-03f,
+                       S3 = -1.98393348360966317347e-04f, S4 = 2.7183114939898219064e-06f;
+    static const float C0 = -4.99999997251031003120e-01f, C1 = 4.16666233237390631894e-02f,
+                       C2 = -1.38867637746099294692e-03f, C3 = 2.43904487962774090654e-05f;
+    float fk, r, r2, sn, cs;
+    int k;
+    if (!(fabsf(x) <= 201.0f)) {
+        *s = sinf(x);
+        *c = cosf(x);
+        return;
+    }
+    k = (int)(x * INV_PIO2 + (x >= 0.0f ? 0.5f : -0.5f));
+    fk = (float)k;
+    r = (x - fk * PIO2_1) - fk * PIO2_2;
+    r -= fk * PIO2_2T;
+    r2 = r * r;
+    sn = r + r * r2 * (S1 + r2 * (S2 + r2 * (S3 + r2 * S4)));
+    cs = 1.0f + r2 * (C0 + r2 * (C1 + r2 * (C2 + r2 * C3)));
+    switch (k & 3) {
+    case 0:
+        *s = sn;
+        *c = cs;
+        break;
+    case 1:
+        *s = cs;
+        *c = -sn;
+        break;
+    case 2:
+        *s = -sn;
+        *c = -cs;
+        break;
+    default:
+        *s = -cs;
+        *c = sn;
+        break;
+    }
+}
 #endif
 
 /* Cholesky A = L L^T of the n x n symmetric matrix A (lower triangle read); L lower, upper set 0.
