@@ -98,6 +98,12 @@ def _embedded(a):
             print(f"  {c['real']:6s} {c['function']:8s} {c['method']:9s} {c['max_rel_error_vs_host_double']:10.2e} "
                   f"{c['instructions_per_call']:12d} {c['us_at_168mhz_estimate']:9.1f} {c['stack_bytes']:7d} "
                   f"{c.get('static_stack_bytes', 0):8d}")
+        for what, pr in rep.get("profile", {}).items():
+            fp = ", ".join(f"{k} {v:.0f}" for k, v in sorted(pr["fp"].items()))
+            top = ", ".join(f"{k} {v:.0f}" for k, v in list(pr["functions"].items())[:6])
+            print(f"  float {what} traced: {pr['instructions_per_call']:.0f} instructions, {pr['flops_per_call']:.0f} "
+                  f"flops ({fp}; a fused multiply-add is 2), {pr['instructions_per_flop']:.2f} instructions per flop, "
+                  f"libm calls {pr['libm_calls'] or 'none'}; by function: {top}")
     if a.json:
         Path(a.json).parent.mkdir(parents=True, exist_ok=True)
         Path(a.json).write_text(json.dumps(out, indent=1))

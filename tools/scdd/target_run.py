@@ -550,7 +550,11 @@ def run_robot(desc, states=None, h=None, n_steps=10, timeout_s=120.0, work_dir=N
             tmp.cleanup()
 
 
-def report(desc, h=None, n_steps=10, timeout_s=120.0, work_dir=None, static=None, trace=True) -> dict:
+PROFILED = ("forward", "step")  # float, by profile(): where the instructions go, the floating-point floor
+
+
+def report(desc, h=None, n_steps=10, timeout_s=120.0, work_dir=None, static=None, trace=True,
+           profiles=PROFILED) -> dict:
     """The JSON figures of a robot on the emulated Cortex-M4F: one case per precision and
     function, the calibration (and, with ``trace``, its check against an instruction trace).
     ``static``: the figures of embedded.report (computed when True), whose worst-stack estimate
@@ -564,6 +568,8 @@ def report(desc, h=None, n_steps=10, timeout_s=120.0, work_dir=None, static=None
     try:
         res = run_robot(desc, h=h, n_steps=n_steps, timeout_s=timeout_s, work_dir=work_dir)
         tr = trace_check(Path(work_dir) / "trace", timeout_s) if trace else None
+        prof = {w: profile(desc, w, "float", calls=1, h=h, work_dir=Path(work_dir) / f"profile_{w}",
+                           timeout_s=timeout_s, gen_dir=Path(work_dir) / "gen") for w in profiles}
     finally:
         if tmp is not None:
             tmp.cleanup()
@@ -580,7 +586,7 @@ def report(desc, h=None, n_steps=10, timeout_s=120.0, work_dir=None, static=None
         cal["trace_check"] = tr
     return {"target": TARGET, "clock_estimate_mhz": CLOCK_ESTIMATE_MHZ, "robot": desc.name,
             "h": first["h"], "n_steps": first["n_steps"], "n_states": first["n_states"], "cases": cases,
-            "calibration": cal,
+            "calibration": cal, "profile": prof,
             "memory": {real: dict(code=r["code"], stack_high_water=r["stack_high_water"], stack_size=r["stack_size"])
                        for real, r in res.items()}}
 
@@ -701,6 +707,7 @@ def profile(desc, what="step", real="float", calls=3, states=None, h=None, work_
         if gen_dir is None:
             gen_dir = work / "gen"
             codegen.generate(desc, gen_dir)
+        work.mkdir(parents=True, exist_ok=True)
         drv = work / f"{desc.name}_profile_{what}.c"
         drv.write_text(profile_source(desc, states, h, what, calls))
         elf = build_elf(gen_dir, drv, work / f"profile_{real}", use_float=real == "float")

@@ -19,7 +19,7 @@ typedef float scdd_real;
 #define SCDD_SIN(x) sinf(x)
 #define SCDD_COS(x) cosf(x)
 /* both of one angle: the kernels call this once per joint angle. Float: one argument reduction
- * for both (scdd_sincosf, within 1 ulp of sinf and cosf; newlib's sinf and cosf reduce twice);
+ * for both (scdd_sincosf, within 1.5 ulp for |x| <= 4 pi, 2 up to 201, test_sincos.py; newlib's sinf and cosf reduce twice);
  * -DSCDD_LIBM_SINCOS for libm's sinf and cosf */
 #ifdef SCDD_LIBM_SINCOS
 #define SCDD_SINCOS(x, s, c) (*(s) = sinf(x), *(c) = cosf(x))
