@@ -91,3 +91,4 @@ void scdd_add_compensated(scdd_real *x, scdd_real *c, const scdd_real *dx, int n
         x[k] = t;
     }
 }
+
