@@ -70,11 +70,14 @@ RIPPLE_PITCH = (0.005, 0.1)  # m, pole pitches searched (linear motors)
 REL_MIN = 0.05  # an added effect must remove 5% of the cross-validated misfit of the model without it
 WALD_Z = 3.0  # named only if the parameters differ from nominal by more than 3 standard errors
 UNEXPLAINED_RATIO = 1.5  # a residual row's mean square above 1.5 noise levels^2 (and significant)
-UNEXPLAINED_SHARE = 0.02  # ... and above 2% of the nominal model's excess mean square
+# ... and above 5% of the nominal model's excess mean square: the pipeline's own floor (the TRUE
+# model's residual on synthetic data with a known effect) reaches 3% of it (HEXA, stiffness)
+UNEXPLAINED_SHARE = 0.05
 SPECTRAL_RATIO = 200.0  # a spectral line's power over the noise's (averaged over SPECTRAL_BINS bins)
 SPECTRAL_BINS = 41
 SPECTRAL_FMAX = 0.1  # of the sample rate: above it the light state filter itself distorts the residual
-KIN_STRIDE_S = 0.004  # s between the tip samples of the kinematic fit
+KIN_STRIDE_S = 0.004
+REFINE_TOP = 4  # geometric candidates refitted by Gauss-Newton at each forward step (the best by the linear fit)  # s between the tip samples of the kinematic fit
 METRIC = ("RMS over the held-out samples and all rows of the inverse-dynamics residual (inputs the "
           "model needs for the measured motion minus the applied ones), each row in units of its noise "
           "level (the sensors' noise carried through the pipeline; 1 = explained down to the noise); "
@@ -499,26 +502,43 @@ class Engine:
             return 0.5 * (a + b)
 
         def best_ripple(delay, start):
-            """Periods per motor: the largest chi^2 reduction of that motor's two columns on the
-            residual of the other effects (every grid value at once), then refined in turn."""
+            """Periods per motor: the exact profile of chi^2 over the searched grid, that motor's two
+            columns fitted jointly with every other effect (their columns projected out, all grid
+            values at once), motor by motor, twice."""
             idx = list(start)
             w = self.sigma
-            for a in range(len(idx)):
-                others = [self.blocks[e] for e in lin] + ([self.gain_block(delay)] if has_gain else [])
-                if a:  # the motors chosen so far, fitted with the others
-                    others.append(self.ripple.block(idx, only=list(range(a))))
-                th, _, _, _ = self._solve(others, self.res0(delay), rows)
-                X = np.concatenate([b.X for b in others], -1) if others else None
-                e = self.res0(delay) + (X @ th if others else 0.0)
-                pa = self.ripple.pos_a[a]
-                C = self.ripple.cols[a][rows, :self.ripple.nbase[a]] / w[pa]  # (n, nN, 2): the searched grid
-                r = e[rows, pa] / w[pa]
-                b = np.einsum("nkc,n->kc", C, r)
-                G = np.einsum("nkc,nkd->kcd", C, C)
-                red = np.einsum("kc,kc->k", b, np.linalg.solve(G + 1e-300 * np.eye(2), b[..., None])[..., 0])
-                idx[a] = int(np.argmax(red))
-                if not self.ripple.integer[a]:  # a linear motor's pitch is any number: refine
-                    idx[a] = self.ripple.refine(a, idx[a], r, rows, w[pa])
+            r0 = (self.res0(delay)[rows] / w).reshape(-1)
+            for sweep in range(2):
+                for a in range(len(idx)):
+                    others = [self.blocks[e] for e in lin] + ([self.gain_block(delay)] if has_gain else [])
+                    mine = [b for b in range(len(idx)) if b != a and (sweep or b < a)]
+                    if mine:
+                        others.append(self.ripple.block(idx, only=mine))
+                    pa = self.ripple.pos_a[a]
+                    nb = self.ripple.nbase[a]
+                    Ca = self.ripple.cols[a][rows, :nb] / w[pa]  # (n, nN, 2), nonzero in row pa only
+                    r = r0.copy()
+                    if others:
+                        X = (np.concatenate([b.X for b in others], -1)[rows] / w[:, None])
+                        Xf = X.reshape(-1, X.shape[-1])
+                        D = np.linalg.norm(Xf, axis=0) + 1e-300
+                        Q, _ = np.linalg.qr(Xf / D)
+                        r = r - Q @ (Q.T @ r)
+                        Qa = Q.reshape(X.shape[0], X.shape[1], -1)[:, pa, :]  # row pa of the basis
+                        proj = np.einsum("nj,nkc->jkc", Qa, Ca)  # Q^T C
+                        Cp = np.zeros((X.shape[0], X.shape[1]) + Ca.shape[1:])
+                        Cp[:, pa] = Ca
+                        Cp -= np.einsum("nrj,jkc->nrkc", Q.reshape(X.shape[0], X.shape[1], -1), proj)
+                    else:
+                        Cp = np.zeros((Ca.shape[0], self.n_ae) + Ca.shape[1:])
+                        Cp[:, pa] = Ca
+                    Cf = Cp.reshape(-1, *Ca.shape[1:])
+                    b = np.einsum("mkc,m->kc", Cf, r)
+                    G = np.einsum("mkc,mkd->kcd", Cf, Cf)
+                    red = np.einsum("kc,kc->k", b, np.linalg.solve(G + 1e-300 * np.eye(2), b[..., None])[..., 0])
+                    idx[a] = int(np.argmax(red))
+                    if not self.ripple.integer[a]:  # a linear motor's pitch is any number: refine
+                        idx[a] = self.ripple.refine(a, idx[a], r.reshape(-1, self.n_ae)[:, pa], rows, w[pa])
             return idx
 
         delay = 0.0
@@ -744,39 +764,70 @@ class Kinematic:
 
 # ---- forward selection ------------------------------------------------------------------------------
 
-def _select(cands, fit_fn, score_fn, judge_fn, cv_fn, progress, label):
-    """Forward selection (see the module's step 4). Returns (chosen, final fit, candidate table)."""
+def _select(cands, fit_fn, score_fn, judge_fn, cv_fn, progress, label, refine=None):
+    """Stepwise selection (see the module's step 4). Forward: add the effect that lowers the
+    criterion most while it does and removes at least REL_MIN of the cross-validated misfit
+    (a single effect's fit may be unphysical while another effect is still missing, so (c) and (d)
+    wait). Backward: every named effect must hold in the joint model of all of them, physical,
+    beyond three standard errors, lowering the criterion and removing REL_MIN of the cross-validated
+    misfit of the model without it; the weakest that does not is dropped, until all hold. Returns
+    (chosen, final fit, candidate table)."""
     chosen = []
-    cur = fit_fn([], cov=False)
+    cur = fit_fn([], cov=False, final=True)
     table = {}
-    while True:
+    while len(chosen) < len(cands):
         trials = []
         for e in cands:
             if e in chosen:
                 continue
             f = fit_fn(chosen + [e], cov=True)
             W, thr, phys = judge_fn(f, e)
-            trials.append((score_fn(f), e, f, W, thr, phys))
+            trials.append((score_fn(f), e, f))
             table[e] = dict(effect=e, score_change=float(score_fn(f) - score_fn(cur)), wald=float(W),
                             wald_threshold=float(thr), physical=bool(phys), cv_gain=None, named=False,
                             step=len(chosen) + 1)
         trials.sort(key=lambda x: x[0])
+        if refine is not None and trials:  # the best few refitted without linearization, then re-ranked
+            for k in range(min(REFINE_TOP, len(trials))):
+                e = trials[k][1]
+                f = refine(chosen + [e])
+                trials[k] = (score_fn(f), e, f)
+                table[e]["score_change"] = float(score_fn(f) - score_fn(cur))
+            trials.sort(key=lambda x: x[0])
         added = False
-        for sc, e, f, W, thr, phys in trials:
-            if not (sc < score_fn(cur) and phys and W > thr):
-                continue
+        for sc, e, f in trials:
+            if sc >= score_fn(cur):
+                break
             gain = 1.0 - cv_fn(chosen + [e]) / cv_fn(chosen)
             table[e]["cv_gain"] = float(gain)
             if gain < REL_MIN:
                 continue
             chosen.append(e)
-            table[e]["named"] = True
             cur = fit_fn(chosen, cov=False, final=True)
             added = True
-            progress(f"{label}: {e} added (score {sc:.1f}, Wald {W:.1f} > {thr:.1f}, cross-validated gain {gain:.1%})")
+            progress(f"{label}: {e} added (criterion {sc:.1f}, cross-validated gain {gain:.1%})")
             break
-        if not added or len(chosen) == len(cands):
-            return chosen, fit_fn(chosen, cov=True, final=True), table
+        if not added:
+            break
+    while chosen:
+        f = fit_fn(chosen, cov=True, final=True)
+        weakest = None
+        for e in chosen:
+            rest = [x for x in chosen if x != e]
+            W, thr, phys = judge_fn(f, e)
+            gain = 1.0 - cv_fn(chosen) / cv_fn(rest)
+            dscore = score_fn(f) - score_fn(fit_fn(rest, cov=False, final=True))
+            table[e].update(wald=float(W), wald_threshold=float(thr), physical=bool(phys), cv_gain=float(gain),
+                            score_change=float(dscore), named=True)
+            holds = phys and W > thr and gain >= REL_MIN and dscore < 0
+            if not holds and (weakest is None or gain < weakest[1]):
+                weakest = (e, gain)
+        if weakest is None:
+            return chosen, f, table
+        chosen.remove(weakest[0])
+        table[weakest[0]]["named"] = False
+        progress(f"{label}: {weakest[0]} dropped (does not hold in the joint model)")
+    return chosen, fit_fn(chosen, cov=True, final=True), table
 
 
 # ---- the diagnosis ----------------------------------------------------------------------------------
@@ -808,7 +859,15 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
             _, _, t, C = K.parameters(f, g)
             return _wald(t, C), _wald_threshold(t.size), True
 
+        kcv_cache = {}
+
         def kcv(groups):
+            key = tuple(sorted(groups))
+            if key not in kcv_cache:
+                kcv_cache[key] = _kcv(list(key))
+            return kcv_cache[key]
+
+        def _kcv(groups):
             h = K.fit_rows.size // 2
             a, b = K.fit_rows[:h], K.fit_rows[h:]
             tot = 0.0
@@ -819,7 +878,8 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
 
         kchosen, kf, ktable = _select(
             K.geo.groups, lambda g, cov=False, final=False: K.fit(g, K.fit_rows, cov=cov, about=g if final else None),
-            lambda f: f["chi2"] + len(f["cols"]) * math.log(n_eff_k), kjudge, kcv, say, "kinematic")
+            lambda f: f["chi2"] + len(f["cols"]) * math.log(n_eff_k), kjudge, kcv, say, "kinematic",
+            refine=lambda g: K.fit(g, K.fit_rows, about=g))
         kf = K.fit(kchosen, K.fit_rows, cov=True, about=kchosen)
         chi0 = K.fit([], K.fit_rows)["chi2"]
         for g in kchosen:
@@ -854,21 +914,33 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
     say("states and inverse model")
     k_gauge = [desc.joints[g].stiffness for g in desc.idx_e]
     prep = Prepared(robot_k, m_k, k_gauge)
-    base_raw, W = prep.needed_raw(with_w=True)
-    base, blocks = _blocks(prep, base_raw, W, say)
-    ripple = Ripple(prep)
     # the residual's noise: the sensors' noise carried through the pipeline (module step 1)
     rng = np.random.default_rng(12345)
     qn = m_k.q + sens["q"] * rng.standard_normal(m_k.q.shape)
     Fn = m_k.F + sens["F"] * rng.standard_normal(m_k.F.shape) if m_k.F is not None else None
     prep_n = Prepared(robot_k, _measured.Measured(m.source, m.t, m.tau, qn, m.ee, Fn), k_gauge)
+    # the measured velocity's sign is uncertain within its noise: Coulomb friction is evaluated with
+    # its smoothing widened to it (the expected sign given the measurement), in every model here
+    eps_eff = _friction_eps(prep, prep_n)
+    robot_k.params.friction_eps = eps_eff
+    base_raw, W = prep.needed_raw(with_w=True)
+    base, blocks = _blocks(prep, base_raw, W, say)
+    ripple = Ripple(prep)
     noise_raw = prep_n.needed_raw()
     noise = prep.smooth(noise_raw) - base  # the applied inputs are the same in both
-    sigma = np.sqrt(np.mean(noise**2, axis=0)) + 1e-300
-    tau_n = _corr_time(noise / sigma)
+    # where a joint's velocity is within three noise levels of zero (a robot at rest, not a quick
+    # reversal) the sign of its Coulomb friction is not resolved by the encoders: those samples
+    # (and the filter window around them) are left out of fits and metrics
+    keep = _resolved(prep, prep_n)
+    sigma = np.sqrt(np.mean(noise[keep] ** 2, axis=0)) + 1e-300
+    tau_n = _corr_time(noise[keep] / sigma)
     say("noise levels")
     n_fit = int(FIT_FRACTION * prep.n)
     fit, test = np.arange(n_fit), np.arange(n_fit, prep.n)
+    fit, test = fit[keep[fit]], test[keep[test]]
+    if fit.size < 0.5 * n_fit or test.size < 0.25 * (prep.n - n_fit):
+        raise DiagnoseError(f"{m.source}: the joints stand still in most of the data (their velocity is within the "
+                            "encoders' noise of zero): a diagnosis needs motion")
     eng = Engine(prep, base, blocks, ripple, sigma, tau_n)
     n_eff = fit.size * robot.n_ae / tau_n
     cands = [e for e in _effects.DYNAMIC if e in blocks or e in ("actuator_gain", "torque_delay", "torque_ripple")]
@@ -914,6 +986,7 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
 
         ext_desc = _description.parse(tomllib.loads(ext_text), desc.source)
     ext = Robot(ext_desc) if found else robot_k
+    ext.params.friction_eps = eps_eff  # evaluated on measured velocities like the fits (the file keeps its own)
     # the states are the corrected ones already (geometry and calibration as in ext_desc)
     raw_x = prep.needed_raw(ext) if ext is not robot_k else base_raw
     raw_xn = prep_n.needed_raw(ext) if ext is not robot_k else noise_raw
@@ -921,12 +994,13 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
     res_after = prep.residual(needed_x, ext_desc.torque_delay)
     # the extended model's own noise level: the same second draw of sensor noise through it (a
     # stiffer spring or a heavier tool carries the gauge and encoder noise with more weight)
-    sigma_x = sigma if ext is robot_k else np.sqrt(np.mean((prep.smooth(raw_xn) - needed_x) ** 2, axis=0)) + 1e-300
+    sigma_x = sigma if ext is robot_k else np.sqrt(np.mean((prep.smooth(raw_xn) - needed_x)[keep] ** 2, axis=0)) + 1e-300
     dyn_unexp = _unexplained_dyn(prep, res_after, res0_nominal(prep, base), sigma_x, tau_n, fit, desc)
     if dyn_unexp is None:  # narrow-band misfit above the motion band, which the main filter hides
         dyn_unexp = _unexplained_spectral(prep, raw_x, raw_xn, ext_desc.torque_delay, desc)
     # before: the nominal model on the data as measured (command units, like after)
     if struct or offsets.any():
+        robot.params.friction_eps = eps_eff
         prep_0 = Prepared(robot, m, k_gauge)
         res_before = prep_0.residual(prep_0.needed())
     else:
@@ -1018,6 +1092,37 @@ def _best_signal(x, t, peak, signals):
                 if abs(c) > abs(best[2]) + 0.05:  # a level must add to the plain signal to be named
                     best = (name.split()[0], f"{name} beyond +-{lev:.3g} (saturation or dead zone)", c)
     return dict(signal=best[0], description=best[1], correlation=float(best[2]))
+
+
+def _friction_eps(prep, prep_n):
+    """The Coulomb smoothing for measured velocities: sqrt(eps^2 + 2 sigma_v^2) (the smoothed sign
+    v / sqrt(v^2 + e^2) then follows the expected sign of the true velocity given the measured one),
+    sigma_v the median velocity noise of the joints that may have friction."""
+    d = prep.robot.desc
+    gv = list(d.idx_a) + list(d.idx_p)
+    sv = float(np.median(np.std(prep_n._QD[:, gv] - prep._QD[:, gv], axis=0)))
+    eps = float(prep.robot.params.friction_eps)
+    return math.sqrt(eps * eps + 2.0 * sv * sv)
+
+
+def _resolved(prep, prep_n, z=3.0):
+    """Used samples whose main filter window holds at most 25% of fine samples at which one joint
+    that may have Coulomb friction moves slower than z times its velocity noise (the second noise
+    draw's difference)."""
+    d = prep.robot.desc
+    gv = list(d.idx_a) + list(d.idx_p)
+    sv = np.std(prep_n._QD[:, gv] - prep._QD[:, gv], axis=0)
+    v = np.abs(prep._QD[:, gv])
+    moving = np.median(v, axis=0) > 10 * z * sv  # a joint that barely turns (a universal joint's second
+    if not moving.any():                          # axis) has no resolvable friction sign anywhere
+        return np.ones(prep.n, bool)
+    amb = (v[:, moving] < z * sv[moving]).astype(float)
+    hw = prep._w.size // 2
+    # a reversal passes through zero in a few milliseconds (a small share of the window); a joint
+    # at rest, or creeping, fills it: a window is left out when one joint is unresolved in a
+    # quarter of it
+    share = np.stack([np.convolve(c, np.ones(2 * hw + 1) / (2 * hw + 1), "same") for c in amb.T], 1)
+    return ~(share.max(axis=1)[prep._sel] > 0.25)
 
 
 def _gain(before, after):
