@@ -297,3 +297,16 @@ def test_simulate_step_count_at_int_max():
     rc = r.lib.five_bar_simulate(r.params, r.options, 0, 0, 1e-5, 2**31 - 1, 1, fb(tau), 2, fb(q.copy()),
                                  fb(qd.copy()), fb(oq), fb(oqd), r.data, done)
     assert rc == scdd.robot.ERR_BAD_ARGUMENT and done[0] == 0
+
+
+def test_a_geometry_whose_loops_cannot_close_at_home_is_refused(tmp_path):
+    """A base moved 1 m away (an extended.toml gone wrong): the chains cannot meet, so the file is
+    refused on load, naming home.q; moved 2 mm, it loads and the loops close."""
+    src = D.resolve("five_bar").read_text()
+    far = tmp_path / "far.toml"
+    far.write_text(src.replace("base = { xyz = [-0.10, 0.0, 0.0] }", "base = { xyz = [-1.10, 0.0, 0.0] }", 1))
+    with pytest.raises(D.DescriptionError, match=r"home\.q: the closure does not assemble from the home pose"):
+        D.load(str(far))
+    near = tmp_path / "near.toml"
+    near.write_text(src.replace("base = { xyz = [-0.10, 0.0, 0.0] }", "base = { xyz = [-0.102, 0.0, 0.0] }", 1))
+    assert D.load(str(near)).chains[0].base_xyz[0] == -0.102
