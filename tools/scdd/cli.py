@@ -249,6 +249,19 @@ def _check(a):
                       "n_ae": len(desc.idx_ae), "n_c": desc.n_c}, indent=1))
 
 
+def _validate(a):
+    from . import validate
+
+    rep = validate.run(a.robot, states=a.states, n_ek=a.n_ek, seed=a.seed, steps=a.steps,
+                       drift_steps=a.drift_steps, peers=not a.no_peers, progress=_progress)
+    print(rep.table())
+    if a.json:
+        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.json).write_text(json.dumps(rep.as_dict(), indent=1))
+        print(f"JSON: {a.json}")
+    return 0 if rep.ok else 1
+
+
 def _diagnose(a):
     from . import diagnose
 
@@ -464,6 +477,20 @@ def build_parser():
     c = sub.add_parser("check", help="validate a robot description")
     c.add_argument("robot", help="a name in robots/ or a path to a .toml description")
     c.set_defaults(fn=_check)
+    v = sub.add_parser("validate", help="the numerical battery on a description: method agreement, inverse round "
+                       "trip, Jacobian, energy, closure drift, peers; exit 1 when a check fails")
+    v.add_argument("robot", help="a name in robots/ or a path to a .toml description")
+    v.add_argument("--states", type=_pos_int, default=None,
+                   help="random states per check (default 60, 15 above 30 velocity coordinates)")
+    v.add_argument("--n-ek", type=_pos_int, default=1, help="elastic coordinates per chain (descriptions with "
+                   "bending tables)")
+    v.add_argument("--seed", type=_nonneg_int, default=0, help="offset of the checks' seeds (0: the tests')")
+    v.add_argument("--steps", type=_pos_int, default=2000, help="RK4 steps of the energy runs (twice as many at "
+                   "half the step)")
+    v.add_argument("--drift-steps", type=_pos_int, default=20_000, help="RK4 steps of the closure drift run")
+    v.add_argument("--no-peers", action="store_true", help="leave out Pinocchio and MuJoCo")
+    v.add_argument("--json", help="also write the checks as JSON to this file")
+    v.set_defaults(fn=_validate)
     return ap, sub
 
 
