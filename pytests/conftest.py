@@ -1,10 +1,9 @@
-import math
-
 import numpy as np
 import pytest
 
 import scdd
 from scdd.states import random_inputs, random_state  # noqa: F401 (used by the tests)
+from scdd.validate import omega_max, stable_step  # noqa: F401 (used by the tests)
 
 # the battery runs on every reference robot, and with many elastic DOF per chain (n_ek) on the
 # FIVE-BAR and the HEXA (the arm split into n_ek segments with bending springs)
@@ -45,20 +44,3 @@ def robot():
 @pytest.fixture
 def rigid():
     return get("five_bar", rigid=True)
-
-
-def omega_max(r, q, qd):
-    """Highest natural frequency of the linearized robot at q: sqrt(max eig(M_c^-1 K_c))."""
-    r.forward(q, qd, np.zeros(r.n_ae), method="lda")
-    n = r.n_ae
-    Mc = np.array([r.data.Mc[k] for k in range(n * n)]).reshape(n, n)
-    W = np.array([r.data.W[k] for k in range(r.n_v * n)]).reshape(r.n_v, n)
-    K = np.zeros((r.n_v, r.n_v))
-    for k in range(r.n_j):
-        K[k, k] = r.params.stiffness[k]
-    return math.sqrt(max(np.linalg.eigvals(np.linalg.solve(Mc, W.T @ K @ W)).real))
-
-
-def stable_step(r, q, qd, wh=0.04):
-    """A RK4 step with omega_max h = wh, and never above 1e-5 s."""
-    return min(1e-5, wh / omega_max(r, q, qd))

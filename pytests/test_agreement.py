@@ -4,21 +4,10 @@ import numpy as np
 import pytest
 
 from conftest import random_inputs, random_state
-
-# All four methods solve the same linear problem exactly; they differ only by round-off in
-# factorizations of matrices whose condition numbers here stay below ~1e6 (chain inertias with
-# small segment and rotor inertias next to kilogram arms), so their relative difference is at
-# most ~1e6 * 2.2e-16 ~ 2e-10. 1e-9 keeps a margin while any modelling or coupling error (a
-# wrong sign, a missing term) shows at 1e-3 or more.
-REL = 1e-9
-
-
-def rel(a, b):
-    return np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-300)
-
-
-def _n_states(r):
-    return 60 if r.n_v <= 30 else 15
+# REL = 1e-9: round-off of factorizations with condition numbers below ~1e6 (the reason in
+# scdd/validate.py, which `scdd validate` shares)
+from scdd.validate import REL, rel
+from scdd.validate import n_states as _n_states
 
 
 def test_methods_agree_on_random_states(case):

@@ -2,30 +2,8 @@
 import numpy as np
 
 from conftest import random_state, stable_step
-
-
-def _drive(r, q0, n, h):
-    """Gravity-compensating inputs at the start (rigid statics) plus slow sines on the drives:
-    the robot swings around its start without feedback."""
-    tau0 = r.inverse(q0, np.zeros(r.n_v), np.zeros(r.n_ae))
-    pos = [list(r.idx_ae).index(g) for g in r.idx_a]
-    t = np.arange(n + 1) * h
-    tau = np.zeros((n + 1, r.n_ae))
-    for k, p in enumerate(pos):
-        amp = 0.05 if r.desc.joints[r.idx_ae[p]].type == "revolute" else 0.5
-        tau[:, p] = tau0[p] + amp * np.sin(2 * np.pi * (2 + k) * t)
-    return tau
-
-
-def _closure_history(r, q0, qd0, tau, h, n, method, baumgarte, integrator="rk4"):
-    r.set_baumgarte(baumgarte)
-    for k in range(r.n_ae):
-        r.data.qdd_guess[k] = 0.0
-    try:
-        _, Q, _ = r.simulate(q0, qd0, tau, h, n, method=method, integrator=integrator, stride=n // 100)
-    finally:
-        r.set_baumgarte(None)
-    return np.array([np.linalg.norm(r.closure_error(q)[0]) for q in Q])
+from scdd.validate import closure_history as _closure_history
+from scdd.validate import drive as _drive
 
 
 def test_closure_drift(case):

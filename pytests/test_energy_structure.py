@@ -7,18 +7,8 @@ import pytest
 
 from conftest import omega_max, random_state
 from scdd.kinematics import ChainModel, NumParams
-
-
-def _no_damping(r):
-    for k in range(r.n_j):
-        r.params.damping[k] = 0.0
-        r.params.viscous[k] = 0.0
-        r.params.coulomb[k] = 0.0
-
-
-def _energy_run(r, q0, qd0, h, n, method, samples=200):
-    _, Q, QD = r.simulate(q0, qd0, np.zeros(r.n_ae), h, n, method=method, stride=max(1, n // samples))
-    return np.array([sum(r.energy(q, v)) for q, v in zip(Q, QD)])
+from scdd.validate import energy_run as _energy_run
+from scdd.validate import no_damping as _no_damping
 
 
 def test_energy_is_conserved_within_the_rk4_bound(case):

@@ -4,6 +4,8 @@ import pytest
 
 import scdd
 from conftest import BASE, case_id, get, random_inputs, random_state
+from scdd.validate import ee_diff as _ee_diff
+from scdd.validate import jacobian_fd
 
 
 @pytest.mark.parametrize("form", [17, 20])
@@ -64,19 +66,6 @@ def test_rigid_feedforward_is_the_elastic_models_actuated_rows(c):
         assert np.allclose(tau_e[pos_a], tau_r, rtol=1e-9, atol=1e-10)
 
 
-def _ee(r, q):
-    """End-effector position: the platform pose, or chain 1's tip."""
-    if r.desc.platform is not None:
-        return q
-    return r.chain(0, "kinematics", q[r.slices[0]])["tip"][list(r.desc.closure.dims)]
-
-
-def _ee_diff(r, qa, qb):
-    if r.desc.platform is not None:
-        return r.platform_pose_difference(qa, qb)
-    return _ee(r, qa) - _ee(r, qb)
-
-
 def test_jacobian_G_against_finite_differences_and_velocity_map(case):
     r = case
     rng = np.random.default_rng(13)
@@ -94,14 +83,7 @@ def test_jacobian_G_against_finite_differences_and_velocity_map(case):
             for i, sl in enumerate(r.slices):
                 assert np.allclose(r.chain(i, "kinematics", q[sl])["J"] @ qd[sl], v, rtol=1e-10, atol=1e-12)
         # central differences over the independent coordinates, the dependent ones re-solved
-        eps = 1e-7
-        Gfd = np.zeros_like(G)
-        for k in range(r.n_ae):
-            dq = np.zeros(r.n_ae)
-            dq[k] = eps
-            qp, _ = r.assemble(q[r.idx_ae] + dq, guess=q)
-            qm, _ = r.assemble(q[r.idx_ae] - dq, guess=q)
-            Gfd[:, k] = _ee_diff(r, qp, qm) / (2 * eps)
+        Gfd = jacobian_fd(r, q, eps=1e-7)
         # error O(eps^2) plus the Newton tolerance (2e-14 m) / eps ~ 2e-7 per entry
         assert np.allclose(G, Gfd, rtol=1e-5, atol=1e-6), np.abs(G - Gfd).max()
 
