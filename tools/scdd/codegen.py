@@ -629,6 +629,16 @@ def _linalg_sizes(desc: Description, methods=ALL_METHODS):
     return sizes
 
 
+def _reduce_linalg(desc: Description, methods=ALL_METHODS) -> str:
+    """SCDD's unrolled per-chain reduction (n_i joints, NX closure directions) and, with a platform,
+    the lone substitutions with the NX x NX mobility factors."""
+    if "scdd" not in methods:
+        return ""
+    s = _sizes(desc)
+    pairs = [(x.stop - x.start, s["NX"]) for x in desc.chain_slices()]
+    return "\n" + fixed_linalg.reduce_source(pairs, [s["NX"]] if desc.platform is not None else [])
+
+
 def check_methods(methods) -> tuple:
     """The methods of a configuration in scdd_method order ("paper" is scdd_paper); ValueError
     naming the allowed ones."""
@@ -763,7 +773,8 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     extra = {"TABLES": _tables(desc, P, U), "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"),
              "CALL_KINEMATICS": _chain_calls(desc, P, "kinematics"), "CALL_RNEA": _chain_calls(desc, P, "rnea"),
              "CALL_ENERGY": _chain_calls(desc, P, "energy"), "DEFAULTS": _defaults(desc, P, methods),
-             "FIXED_LINALG": fixed_linalg.source(_linalg_sizes(desc, methods))}
+             "FIXED_LINALG": fixed_linalg.source(_linalg_sizes(desc, methods)) + _reduce_linalg(desc, methods) +
+             "\n" + fixed_linalg.finite_source([_sizes(desc)[k] for k in ("NQ", "NT", "NAE")])}
     # one translation unit: every internal function is static, only the API is exported
     parts = [_banner(desc, "the dynamics: closure and Newton solve, SCDD, dense references, inverse dynamics, "
                            "Jacobian, integrators; one translation unit, internals static"),

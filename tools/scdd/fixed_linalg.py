@@ -69,3 +69,193 @@ def source(sizes) -> str:
     out += [f"    case {n}:\n        scdd_fx_chol_solve{n}(L, B, m);\n        return;" for n in ns]
     out += ["    default:", "        scdd_chol_solve(L, n, B, m);", "        return;", "    }", "}"]
     return "\n".join(out) + "\n"
+
+
+# ---- the per-chain reduction of SCDD -------------------------------------------------------
+# With M = L L^T the chain's quantities all follow from one forward substitution of NX + 1
+# columns: G = L^-1 J^T and g = L^-1 u (u = tau - bias) give the tip mobility
+# J M^-1 J^T = G^T G, J M^-1 u = G^T g, and after the coupling the accelerations
+# M^-1 (u - J^T f) = L^-T (g - G f), one backward substitution of one column. No separate
+# M^-1 J^T back-solves and J Y products.
+
+def _reduce(n: int, m: int) -> list[str]:
+    out = [f"static inline void scdd_fx_reduce{n}x{m}(const scdd_real *L, const scdd_real *J, const scdd_real *u,",
+           "                                       scdd_real *G, scdd_real *g, scdd_real *Lam, scdd_real *Jg)", "{",
+           "    /* G = L^-1 J^T (J: m x n), g = L^-1 u; Lam = G^T G, Jg = G^T g; stores after the arithmetic */"]
+    cols = [(f"y{c}_", f"J[{c * n} + {{i}}]") for c in range(m)] + [("u_", "u[{i}]")]
+    for pre, src in cols:
+        for i in range(n):
+            terms = "".join(f" - L[{i * n + k}] * {pre}{k}" for k in range(i))
+            lhs = src.format(i=i)
+            out.append(f"    const scdd_real {pre}{i} = ({lhs}{terms}) * L[{i * n + i}];")
+    for i in range(n):
+        for c in range(m):
+            out.append(f"    G[{i * m + c}] = y{c}_{i};")
+        out.append(f"    g[{i}] = u_{i};")
+    for x in range(m):
+        for y in range(x + 1):
+            s = " + ".join(f"y{x}_{k} * y{y}_{k}" for k in range(n))
+            out.append(f"    Lam[{x * m + y}] = {s};")
+            if x != y:
+                out.append(f"    Lam[{y * m + x}] = Lam[{x * m + y}];")
+        out.append(f"    Jg[{x}] = " + " + ".join(f"y{x}_{k} * u_{k}" for k in range(n)) + ";")
+    out.append("}")
+    return out
+
+
+def _back(n: int, m: int) -> list[str]:
+    out = [f"static inline void scdd_fx_back{n}x{m}(const scdd_real *L, const scdd_real *G, const scdd_real *g,",
+           "                                     const scdd_real *f, scdd_real *x)", "{",
+           "    /* x = L^-T (g - G f) */"]
+    for i in reversed(range(n)):
+        terms = "".join(f" - G[{i * m + c}] * f[{c}]" for c in range(m))
+        terms += "".join(f" - L[{k * n + i}] * x{k}" for k in range(i + 1, n))
+        out.append(f"    const scdd_real x{i} = (g[{i}]{terms}) * L[{i * n + i}];")
+    out += [f"    x[{i}] = x{i};" for i in range(n)]
+    out.append("}")
+    return out
+
+
+def _tri(n: int) -> list[str]:
+    """Forward (L^-1 B) and backward (L^-T B) substitution alone, m columns."""
+    out = [f"static inline void scdd_fx_fwd{n}(const scdd_real *L, scdd_real *B, int m)", "{", "    int c;",
+           "    for (c = 0; c < m; ++c) {"]
+    for i in range(n):
+        terms = "".join(f" - L[{i * n + k}] * b{k}" for k in range(i))
+        out.append(f"        const scdd_real b{i} = (B[{i} * m + c]{terms}) * L[{i * n + i}];")
+    out += [f"        B[{i} * m + c] = b{i};" for i in range(n)]
+    out += ["    }", "}", "",
+            f"static inline void scdd_fx_bwd{n}(const scdd_real *L, scdd_real *B, int m)", "{", "    int c;",
+            "    for (c = 0; c < m; ++c) {"]
+    for i in reversed(range(n)):
+        terms = "".join(f" - L[{k * n + i}] * b{k}" for k in range(i + 1, n))
+        out.append(f"        const scdd_real b{i} = (B[{i} * m + c]{terms}) * L[{i * n + i}];")
+    out += [f"        B[{i} * m + c] = b{i};" for i in range(n)]
+    out += ["    }", "}"]
+    return out
+
+
+GENERIC = r"""/* the same for sizes above the unrolled ones, on the generic factor (scdd_chol: the pivot itself
+ * on the diagonal, so these divide) */
+static inline void scdd_gen_fwd(const scdd_real *L, int n, scdd_real *B, int m)
+{
+    int i, k, c;
+    for (c = 0; c < m; ++c) {
+        for (i = 0; i < n; ++i) {
+            scdd_real s = B[i * m + c];
+            for (k = 0; k < i; ++k) {
+                s -= L[i * n + k] * B[k * m + c];
+            }
+            B[i * m + c] = s / L[i * n + i];
+        }
+    }
+}
+
+static inline void scdd_gen_bwd(const scdd_real *L, int n, scdd_real *B, int m)
+{
+    int i, k, c;
+    for (c = 0; c < m; ++c) {
+        for (i = n - 1; i >= 0; --i) {
+            scdd_real s = B[i * m + c];
+            for (k = i + 1; k < n; ++k) {
+                s -= L[k * n + i] * B[k * m + c];
+            }
+            B[i * m + c] = s / L[i * n + i];
+        }
+    }
+}
+
+static inline void scdd_gen_reduce(const scdd_real *L, int n, int m, const scdd_real *J, const scdd_real *u,
+                                   scdd_real *G, scdd_real *g, scdd_real *Lam, scdd_real *Jg)
+{
+    int i, x, y;
+    for (i = 0; i < n; ++i) {
+        for (x = 0; x < m; ++x) {
+            G[i * m + x] = J[x * n + i];
+        }
+        g[i] = u[i];
+    }
+    scdd_gen_fwd(L, n, G, m);
+    scdd_gen_fwd(L, n, g, 1);
+    for (x = 0; x < m; ++x) {
+        scdd_real w = SCDD_C(0.0);
+        for (y = 0; y <= x; ++y) {
+            scdd_real v = SCDD_C(0.0);
+            for (i = 0; i < n; ++i) {
+                v += G[i * m + x] * G[i * m + y];
+            }
+            Lam[x * m + y] = v;
+            Lam[y * m + x] = v;
+        }
+        for (i = 0; i < n; ++i) {
+            w += G[i * m + x] * g[i];
+        }
+        Jg[x] = w;
+    }
+}
+
+static inline void scdd_gen_back(const scdd_real *L, int n, int m, const scdd_real *G, const scdd_real *g,
+                                 const scdd_real *f, scdd_real *x)
+{
+    int i, c;
+    for (i = 0; i < n; ++i) {
+        scdd_real v = g[i];
+        for (c = 0; c < m; ++c) {
+            v -= G[i * m + c] * f[c];
+        }
+        x[i] = v;
+    }
+    scdd_gen_bwd(L, n, x, 1);
+}
+"""
+
+
+def reduce_source(pairs, tri_sizes=()) -> str:
+    """The chain reduction and back-substitution for the (n, m) pairs a robot uses (n joints, m
+    closure directions), the lone substitutions for tri_sizes, and their dispatchers
+    scdd_fx_reduce(L, n, m, J, u, G, g, Lam, Jg), scdd_fx_back(L, n, m, G, g, f, x),
+    scdd_fx_fwd(L, n, B, m), scdd_fx_bwd(L, n, B, m) (generic loops above UNROLL_MAX)."""
+    pairs = sorted({(int(n), int(m)) for n, m in pairs if 0 < int(n) <= UNROLL_MAX})
+    ts = sorted({int(n) for n in tri_sizes if 0 < int(n) <= UNROLL_MAX})
+    out = ["/* SCDD's per-chain reduction, unrolled: one forward substitution of J^T and u, one backward",
+           " * substitution of the result (factors of scdd_fx_chol: reciprocal pivots) */"]
+    for n, m in pairs:
+        out += _reduce(n, m) + [""] + _back(n, m) + [""]
+    for n in ts:
+        out += _tri(n) + [""]
+    out.append(GENERIC)
+    out += ["static inline void scdd_fx_reduce(const scdd_real *L, int n, int m, const scdd_real *J, const scdd_real *u,",
+            "                                  scdd_real *G, scdd_real *g, scdd_real *Lam, scdd_real *Jg)", "{"]
+    for n, m in pairs:
+        out.append(f"    if (n == {n} && m == {m}) {{\n        scdd_fx_reduce{n}x{m}(L, J, u, G, g, Lam, Jg);\n"
+                   "        return;\n    }")
+    out += ["    scdd_gen_reduce(L, n, m, J, u, G, g, Lam, Jg);", "}", "",
+            "static inline void scdd_fx_back(const scdd_real *L, int n, int m, const scdd_real *G, const scdd_real *g,",
+            "                                const scdd_real *f, scdd_real *x)", "{"]
+    for n, m in pairs:
+        out.append(f"    if (n == {n} && m == {m}) {{\n        scdd_fx_back{n}x{m}(L, G, g, f, x);\n"
+                   "        return;\n    }")
+    out += ["    scdd_gen_back(L, n, m, G, g, f, x);", "}", ""]
+    for kind in ("fwd", "bwd"):
+        out += [f"static inline void scdd_fx_{kind}(const scdd_real *L, int n, scdd_real *B, int m)", "{",
+                "    switch (n) {"]
+        out += [f"    case {n}:\n        scdd_fx_{kind}{n}(L, B, m);\n        return;" for n in ts]
+        out += ["    default:", f"        scdd_gen_{kind}(L, n, B, m);", "        return;", "    }", "}", ""]
+    return "\n".join(out)
+
+
+def finite_source(sizes) -> str:
+    """scdd_fx_finite(x, n): the branchless finiteness test of scdd_all_finite (x * 0 is 0 for a
+    finite x, NaN otherwise; one comparison of the sum) written out for the sizes a robot checks on
+    every call (its state, inputs and result), the core's loop for any other n."""
+    ns = sorted({int(n) for n in sizes if 0 < int(n) <= 64})
+    out = ["/* finiteness of the fixed-size vectors checked on every call, unrolled (scdd_all_finite's",
+           " * test: x * 0 is 0 for every finite x, NaN for an infinity or a NaN) */"]
+    for n in ns:
+        terms = " + ".join(f"x[{k}] * SCDD_C(0.0)" for k in range(n))
+        out += [f"static inline int scdd_fx_finite{n}(const scdd_real *x)", "{",
+                f"    const scdd_real s = {terms};", "    return s == s;", "}", ""]
+    out += ["static inline int scdd_fx_finite(const scdd_real *x, int n)", "{", "    switch (n) {"]
+    out += [f"    case {n}:\n        return scdd_fx_finite{n}(x);" for n in ns]
+    out += ["    default:", "        return scdd_all_finite(x, n);", "    }", "}", ""]
+    return "\n".join(out)
