@@ -545,16 +545,8 @@ def _tables(desc: Description, P: str, U: str):
     sl = desc.chain_slices()
     role = {"active": 0, "elastic": 1, "passive": 2}
     cl = desc.closure.chains
-    sign = [[0] * s["NB"] for _ in range(s["NCH"])]
-    if desc.platform is not None:
-        block_chain = list(cl)
-        for b in range(s["NB"]):
-            sign[cl[b]][b] = 1
-    else:
-        block_chain = [cl[0]] * s["NB"]  # unused without a platform
-        for b in range(s["NB"]):
-            sign[cl[0]][b] += 1
-            sign[cl[b + 1]][b] -= 1
+    sign = _closure_signs(desc)
+    block_chain = list(cl) if desc.platform is not None else [cl[0]] * s["NB"]  # unused without a platform
     chain_block = [block_chain.index(i) if i in block_chain else 0 for i in range(s["NCH"])]
     ap_local = [[k for k, j in enumerate(c.joints) if j.role in ("active", "passive")] for c in desc.chains]
 
@@ -584,6 +576,70 @@ def _tables(desc: Description, P: str, U: str):
         "/* per chain: local indices of the active and passive joints (the square part of J_i in (39)) */",
         arr2("CH_AP", ap_local, f"{U}_NCH", f"{U}_NX"),
     ])
+
+
+def _closure_signs(desc: Description):
+    """CL_SIGN (chain x block: +1, -1 or 0) and the chain of each block (platform robots)."""
+    s = _sizes(desc)
+    cl = desc.closure.chains
+    sign = [[0] * s["NB"] for _ in range(s["NCH"])]
+    if desc.platform is not None:
+        for b in range(s["NB"]):
+            sign[cl[b]][b] = 1
+    else:
+        for b in range(s["NB"]):
+            sign[cl[0]][b] += 1
+            sign[cl[b + 1]][b] -= 1
+    return sign
+
+
+def _wrap_c(line: str, indent: int, width: int = 110) -> str:
+    """A long generated assignment broken before its + and - operators."""
+    parts = re.split(r"(?= [+-] )", line)
+    out, cur = [], parts[0]
+    for p in parts[1:]:
+        if len(cur) + len(p) > width:
+            out.append(cur)
+            cur = " " * indent + p[1:]
+        else:
+            cur += p
+    return "\n".join(out + [cur])
+
+
+def _closure_code(desc: Description):
+    """The bodies of P__closure_from_tips and P__tip_forces written out for this robot's closure
+    (which chain enters which block with which sign): the same sums as the generic loops over
+    CL_SIGN, in the same order, without the loops and the zero entries."""
+    s = _sizes(desc)
+    sign, sl = _closure_signs(desc), desc.chain_slices()
+    NB, NX, DX, NJ = s["NB"], s["NX"], s["DX"], s["NJ"]
+    err, rate = [], []
+    for b in range(NB):
+        for x in range(NX):
+            e, r = "", ""
+            for i in range(s["NCH"]):
+                if sign[i][b] == 0:
+                    continue
+                op = " + " if sign[i][b] > 0 else " - "
+                e += op + f"d->tip[{i}][{desc.closure.dims[x]}]"
+                n, off = sl[i].stop - sl[i].start, sl[i].start
+                r += "".join(op + f"d->J[{i}][{x * n + k}] * qd[{off + k}]" for k in range(n))
+            if DX:
+                e += f" - d->att[{b * 3 + x}]"
+                r += "".join(f" - d->Ax[{(b * 3 + x) * DX + k}] * qd[{NJ + k}]" for k in range(DX))
+            e, r = (v[3:] if v.startswith(" + ") else "-" + v[3:] for v in (e, r))
+            err.append(_wrap_c(f"    d->closure_err[{b * NX + x}] = {e};", 8))
+            rate.append(_wrap_c(f"        d->closure_rate[{b * NX + x}] = {r};", 12))
+    closure = "\n".join(err + ["    if (qd) {", *rate, "    } else {",
+                               *(f"        d->closure_rate[{k}] = SCDD_C(0.0);" for k in range(NB * NX)), "    }"])
+    forces = []
+    for i in range(s["NCH"]):
+        for x in range(NX):
+            g = "".join((" - " if sign[i][b] > 0 else " + ") + f"d->lambda[{b * NX + x}]"
+                        for b in range(NB) if sign[i][b] != 0)
+            g = (g[3:] if g.startswith(" + ") else "-" + g[3:]) if g else "SCDD_C(0.0)"
+            forces.append(f"    d->f_tip[{i}][{x}] = {g};")
+    return closure, "\n".join(forces)
 
 
 def _chain_calls(desc: Description, P: str, kind: str):
@@ -636,7 +692,10 @@ def _reduce_linalg(desc: Description, methods=ALL_METHODS) -> str:
         return ""
     s = _sizes(desc)
     pairs = [(x.stop - x.start, s["NX"]) for x in desc.chain_slices()]
-    return "\n" + fixed_linalg.reduce_source(pairs, [s["NX"]] if desc.platform is not None else [])
+    out = "\n" + fixed_linalg.reduce_source(pairs)
+    if desc.platform is not None:
+        out += "\n" + fixed_linalg.platform_source(s["NX"], s["DX"])
+    return out
 
 
 def check_methods(methods) -> tuple:
@@ -770,7 +829,8 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     files[f"{P}_kernels.h"] = _kernels_header(desc, P, U, chain_protos)
     files[f"{P}_kernels.c"] = (_banner(desc, "per-chain (and platform) kinematics and dynamics kernels") +
                                f'#include "{P}_kernels.h"\n\n' + "\n\n".join(chain_src + ([pf_src] if pf_src else [])) + "\n")
-    extra = {"TABLES": _tables(desc, P, U), "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"),
+    closure_body, tip_forces_body = _closure_code(desc)
+    extra = {"TABLES": _tables(desc, P, U), "CLOSURE_FROM_TIPS": closure_body, "TIP_FORCES": tip_forces_body, "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"),
              "CALL_KINEMATICS": _chain_calls(desc, P, "kinematics"), "CALL_RNEA": _chain_calls(desc, P, "rnea"),
              "CALL_ENERGY": _chain_calls(desc, P, "energy"), "DEFAULTS": _defaults(desc, P, methods),
              "FIXED_LINALG": fixed_linalg.source(_linalg_sizes(desc, methods)) + _reduce_linalg(desc, methods) +

@@ -259,3 +259,37 @@ def finite_source(sizes) -> str:
     out += [f"    case {n}:\n        return scdd_fx_finite{n}(x);" for n in ns]
     out += ["    default:", "        return scdd_all_finite(x, n);", "    }", "}", ""]
     return "\n".join(out)
+
+
+def platform_source(nx: int, dx: int) -> str:
+    """SCDD's platform coupling of one closure block, unrolled for NX closure directions and a
+    DX-dimensional platform: with the block's mobility factor L_b (scdd_fx_chol layout),
+    scdd_fx_block_add: H = L_b^-1 A_b (A: NX x DX), h = L_b^-1 r, K += H^T H (lower triangle
+    only), k += H^T h; scdd_fx_block_lambda: lambda = L_b^-T (H nu - h)."""
+    n, m = nx, dx
+    out = [f"static inline void scdd_fx_block_add(const scdd_real *L, const scdd_real *A, const scdd_real *r,",
+           "                                     scdd_real *H, scdd_real *h, scdd_real *K, scdd_real *k)", "{"]
+    for c in range(m):
+        for i in range(n):
+            terms = "".join(f" - L[{i * n + j}] * a{c}_{j}" for j in range(i))
+            out.append(f"    const scdd_real a{c}_{i} = (A[{i * m + c}]{terms}) * L[{i * n + i}];")
+    for i in range(n):
+        terms = "".join(f" - L[{i * n + j}] * r{j}" for j in range(i))
+        out.append(f"    const scdd_real r{i} = (r[{i}]{terms}) * L[{i * n + i}];")
+    for i in range(n):
+        out += [f"    H[{i * m + c}] = a{c}_{i};" for c in range(m)]
+        out.append(f"    h[{i}] = r{i};")
+    for y in range(m):
+        for c in range(y + 1):
+            out.append(f"    K[{y * m + c}] += " + " + ".join(f"a{y}_{i} * a{c}_{i}" for i in range(n)) + ";")
+        out.append(f"    k[{y}] += " + " + ".join(f"a{y}_{i} * r{i}" for i in range(n)) + ";")
+    out += ["}", "",
+            "static inline void scdd_fx_block_lambda(const scdd_real *L, const scdd_real *H, const scdd_real *h,",
+            "                                        const scdd_real *nu, scdd_real *lam)", "{"]
+    for i in reversed(range(n)):
+        dot = "".join(f" + H[{i * m + c}] * nu[{c}]" for c in range(m))
+        terms = "".join(f" - L[{j * n + i}] * l{j}" for j in range(i + 1, n))
+        out.append(f"    const scdd_real l{i} = (-h[{i}]{dot}{terms}) * L[{i * n + i}];")
+    out += [f"    lam[{i}] = l{i};" for i in range(n)]
+    out += ["}", ""]
+    return "\n".join(out)
