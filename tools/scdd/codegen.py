@@ -606,7 +606,7 @@ def _wrap_c(line: str, indent: int, width: int = 110) -> str:
     return "\n".join(out + [cur])
 
 
-def _closure_code(desc: Description):
+def _closure_code(desc: Description, ax_patterns=None):
     """The bodies of P__closure_from_tips and P__tip_forces written out for this robot's closure
     (which chain enters which block with which sign): the same sums as the generic loops over
     CL_SIGN, in the same order, without the loops and the zero entries."""
@@ -626,7 +626,13 @@ def _closure_code(desc: Description):
                 r += "".join(op + f"d->J[{i}][{x * n + k}] * qd[{off + k}]" for k in range(n))
             if DX:
                 e += f" - d->att[{b * 3 + x}]"
-                r += "".join(f" - d->Ax[{(b * 3 + x) * DX + k}] * qd[{NJ + k}]" for k in range(DX))
+                pat = (ax_patterns or [{}] * NB)[b]
+                for k in range(DX):
+                    c = pat.get(x * DX + k)
+                    if c is None:
+                        r += f" - d->Ax[{(b * 3 + x) * DX + k}] * qd[{NJ + k}]"
+                    elif c != 0.0:
+                        r += f" - qd[{NJ + k}]" if c == 1.0 else f" - SCDD_C({c!r}) * qd[{NJ + k}]"
             e, r = (v[3:] if v.startswith(" + ") else "-" + v[3:] for v in (e, r))
             err.append(_wrap_c(f"    d->closure_err[{b * NX + x}] = {e};", 8))
             rate.append(_wrap_c(f"        d->closure_rate[{b * NX + x}] = {r};", 12))
@@ -640,6 +646,38 @@ def _closure_code(desc: Description):
             g = (g[3:] if g.startswith(" + ") else "-" + g[3:]) if g else "SCDD_C(0.0)"
             forces.append(f"    d->f_tip[{i}][{x}] = {g};")
     return closure, "\n".join(forces)
+
+
+def _tau_tree_code(desc: Description) -> str:
+    """The body of P__tau_tree: each tree entry its actuator's gain times its input, or 0."""
+    s = _sizes(desc)
+    src = {t: k for k, t in enumerate(desc.idx_ae)}
+    return "\n".join(f"    tau_t[{t}] = p->actuator_gain[{t}] * tau[{src[t]}];" if t in src else
+                     f"    tau_t[{t}] = SCDD_C(0.0);" for t in range(s["NT"]))
+
+
+def _coupling_code(desc: Description) -> str:
+    """Chains meeting at a point: A M^-1 A^T from the tip mobilities and gamma - (A a + Adot qd)
+    from the free tip accelerations, entry by entry over the chains that enter the blocks."""
+    s = _sizes(desc)
+    if desc.platform is not None:
+        return ""
+    sign, NB, NX, NC = _closure_signs(desc), s["NB"], s["NX"], s["NC"]
+    out = []
+    for b1 in range(NB):
+        for x in range(NX):
+            for b2 in range(NB):
+                for y in range(NX):
+                    t = "".join((" + " if sign[i][b1] * sign[i][b2] > 0 else " - ") + f"d->tip_mob[{i}][{x * NX + y}]"
+                                for i in range(s["NCH"]) if sign[i][b1] * sign[i][b2] != 0)
+                    t = (t[3:] if t.startswith(" + ") else "-" + t[3:]) if t else "SCDD_C(0.0)"
+                    out.append(f"    d->coupling[{(b1 * NX + x) * NC + b2 * NX + y}] = {t};")
+    for b in range(NB):
+        for x in range(NX):
+            t = "".join((" - " if sign[i][b] > 0 else " + ") + f"d->tip_acc[{i}][{x}]"
+                        for i in range(s["NCH"]) if sign[i][b] != 0)
+            out.append(f"    d->lambda[{b * NX + x}] = gamma[{b * NX + x}]{t};")
+    return "\n".join(out)
 
 
 def _chain_calls(desc: Description, P: str, kind: str):
@@ -685,7 +723,21 @@ def _linalg_sizes(desc: Description, methods=ALL_METHODS):
     return sizes
 
 
-def _reduce_linalg(desc: Description, methods=ALL_METHODS) -> str:
+def _ax_patterns(desc: Description, pf_src: str, P: str):
+    """Per closure block b, the entries of its attachment map A_b (rows b * 3 .. b * 3 + NX - 1 of
+    Ax) that the platform's dynamics kernel sets to constants: {row * DX + col: value}."""
+    s = _sizes(desc)
+    m = re.search(rf"^void {P}_platform_dynamics\(.*?\n\}}\n", pf_src or "", flags=re.M | re.S)
+    if not m:
+        return [{} for _ in range(s["NB"])]
+    const = {int(k): float(v) for k, v in re.findall(r"^\s*Ax\[(\d+)\] = SCDD_C\(([-+0-9.eE]+)\);$", m.group(0),
+                                                     flags=re.M)}
+    DX, NX = s["DX"], s["NX"]
+    return [{x * DX + c: const[(b * 3 + x) * DX + c] + 0.0 for x in range(NX) for c in range(DX)
+             if (b * 3 + x) * DX + c in const} for b in range(s["NB"])]
+
+
+def _reduce_linalg(desc: Description, methods=ALL_METHODS, patterns=None) -> str:
     """SCDD's unrolled per-chain reduction (n_i joints, NX closure directions) and, with a platform,
     the lone substitutions with the NX x NX mobility factors."""
     if "scdd" not in methods:
@@ -694,7 +746,7 @@ def _reduce_linalg(desc: Description, methods=ALL_METHODS) -> str:
     pairs = [(x.stop - x.start, s["NX"]) for x in desc.chain_slices()]
     out = "\n" + fixed_linalg.reduce_source(pairs)
     if desc.platform is not None:
-        out += "\n" + fixed_linalg.platform_source(s["NX"], s["DX"])
+        out += "\n" + fixed_linalg.platform_source(s["NX"], s["DX"], patterns)
     return out
 
 
@@ -829,11 +881,13 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     files[f"{P}_kernels.h"] = _kernels_header(desc, P, U, chain_protos)
     files[f"{P}_kernels.c"] = (_banner(desc, "per-chain (and platform) kinematics and dynamics kernels") +
                                f'#include "{P}_kernels.h"\n\n' + "\n\n".join(chain_src + ([pf_src] if pf_src else [])) + "\n")
-    closure_body, tip_forces_body = _closure_code(desc)
-    extra = {"TABLES": _tables(desc, P, U), "CLOSURE_FROM_TIPS": closure_body, "TIP_FORCES": tip_forces_body, "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"),
+    ax_patterns = _ax_patterns(desc, pf_src, P)
+    closure_body, tip_forces_body = _closure_code(desc, ax_patterns)
+    extra = {"TABLES": _tables(desc, P, U), "CLOSURE_FROM_TIPS": closure_body, "TIP_FORCES": tip_forces_body,
+             "TAU_TREE": _tau_tree_code(desc), "COUPLING_SUM": _coupling_code(desc), "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"),
              "CALL_KINEMATICS": _chain_calls(desc, P, "kinematics"), "CALL_RNEA": _chain_calls(desc, P, "rnea"),
              "CALL_ENERGY": _chain_calls(desc, P, "energy"), "DEFAULTS": _defaults(desc, P, methods),
-             "FIXED_LINALG": fixed_linalg.source(_linalg_sizes(desc, methods)) + _reduce_linalg(desc, methods) +
+             "FIXED_LINALG": fixed_linalg.source(_linalg_sizes(desc, methods)) + _reduce_linalg(desc, methods, ax_patterns) +
              "\n" + fixed_linalg.finite_source([_sizes(desc)[k] for k in ("NQ", "NT", "NAE")])}
     # one translation unit: every internal function is static, only the API is exported
     parts = [_banner(desc, "the dynamics: closure and Newton solve, SCDD, dense references, inverse dynamics, "

@@ -261,35 +261,83 @@ def finite_source(sizes) -> str:
     return "\n".join(out)
 
 
-def platform_source(nx: int, dx: int) -> str:
+def platform_source(nx: int, dx: int, patterns=None) -> str:
     """SCDD's platform coupling of one closure block, unrolled for NX closure directions and a
     DX-dimensional platform: with the block's mobility factor L_b (scdd_fx_chol layout),
-    scdd_fx_block_add: H = L_b^-1 A_b (A: NX x DX), h = L_b^-1 r, K += H^T H (lower triangle
-    only), k += H^T h; scdd_fx_block_lambda: lambda = L_b^-T (H nu - h)."""
+    scdd_fx_block_add(b, ...): H = L_b^-1 A_b (A: NX x DX), h = L_b^-1 r, K += H^T H (lower
+    triangle only), k += H^T h; scdd_fx_block_lambda(b, ...): lambda = L_b^-T (H nu - h).
+
+    ``patterns``: per block, the entries of A_b that the platform kernel sets to a constant
+    ({row * DX + col: value}; the identity and zeros of the attachment map): they are folded in,
+    so the structural zeros of A_b, and those they leave in H, cost nothing."""
     n, m = nx, dx
-    out = [f"static inline void scdd_fx_block_add(const scdd_real *L, const scdd_real *A, const scdd_real *r,",
-           "                                     scdd_real *H, scdd_real *h, scdd_real *K, scdd_real *k)", "{"]
-    for c in range(m):
+    patterns = [dict(p) for p in (patterns or [{}])]
+    distinct = list(dict.fromkeys(tuple(sorted(p.items())) for p in patterns))
+    out = []
+    for v, pat in enumerate(distinct):
+        const = dict(pat)
+        out += [f"static inline void scdd_fx_block_add_{v}(const scdd_real *L, const scdd_real *A, const scdd_real *r,",
+                "                                       scdd_real *H, scdd_real *h, scdd_real *K, scdd_real *k)", "{"]
+        if len(const) == n * m:
+            out.append("    (void)A;")
+        val = {}
+        for c in range(m):
+            for i in range(n):
+                terms = []
+                a0 = const.get(i * m + c)
+                if a0 is None:
+                    terms.append(f"A[{i * m + c}]")
+                elif a0 != 0.0:
+                    terms.append(f"SCDD_C({a0!r})")
+                terms += [f" - L[{i * n + j}] * {val[c, j]}" for j in range(i) if val[c, j] is not None]
+                if not terms:
+                    val[c, i] = None
+                    continue
+                if terms[0].startswith(" - "):
+                    terms[0] = "-" + terms[0][3:]
+                expr = "".join(terms)
+                expr = f"L[{i * n + i}]" if expr == "SCDD_C(1.0)" else f"({expr}) * L[{i * n + i}]"
+                out.append(f"    const scdd_real a{c}_{i} = {expr};")
+                val[c, i] = f"a{c}_{i}"
         for i in range(n):
-            terms = "".join(f" - L[{i * n + j}] * a{c}_{j}" for j in range(i))
-            out.append(f"    const scdd_real a{c}_{i} = (A[{i * m + c}]{terms}) * L[{i * n + i}];")
-    for i in range(n):
-        terms = "".join(f" - L[{i * n + j}] * r{j}" for j in range(i))
-        out.append(f"    const scdd_real r{i} = (r[{i}]{terms}) * L[{i * n + i}];")
-    for i in range(n):
-        out += [f"    H[{i * m + c}] = a{c}_{i};" for c in range(m)]
-        out.append(f"    h[{i}] = r{i};")
-    for y in range(m):
-        for c in range(y + 1):
-            out.append(f"    K[{y * m + c}] += " + " + ".join(f"a{y}_{i} * a{c}_{i}" for i in range(n)) + ";")
-        out.append(f"    k[{y}] += " + " + ".join(f"a{y}_{i} * r{i}" for i in range(n)) + ";")
-    out += ["}", "",
-            "static inline void scdd_fx_block_lambda(const scdd_real *L, const scdd_real *H, const scdd_real *h,",
-            "                                        const scdd_real *nu, scdd_real *lam)", "{"]
-    for i in reversed(range(n)):
-        dot = "".join(f" + H[{i * m + c}] * nu[{c}]" for c in range(m))
-        terms = "".join(f" - L[{j * n + i}] * l{j}" for j in range(i + 1, n))
-        out.append(f"    const scdd_real l{i} = (-h[{i}]{dot}{terms}) * L[{i * n + i}];")
-    out += [f"    lam[{i}] = l{i};" for i in range(n)]
-    out += ["}", ""]
+            terms = "".join(f" - L[{i * n + j}] * r{j}" for j in range(i))
+            out.append(f"    const scdd_real r{i} = (r[{i}]{terms}) * L[{i * n + i}];")
+        for i in range(n):
+            out += [f"    H[{i * m + c}] = {val[c, i] or 'SCDD_C(0.0)'};" for c in range(m)]
+            out.append(f"    h[{i}] = r{i};")
+        for y in range(m):
+            for c in range(y + 1):
+                t = [f"{val[y, i]} * {val[c, i]}" for i in range(n) if val[y, i] and val[c, i]]
+                if t:
+                    out.append(f"    K[{y * m + c}] += " + " + ".join(t) + ";")
+            t = [f"{val[y, i]} * r{i}" for i in range(n) if val[y, i]]
+            if t:
+                out.append(f"    k[{y}] += " + " + ".join(t) + ";")
+        out += ["}", "",
+                f"static inline void scdd_fx_block_lambda_{v}(const scdd_real *L, const scdd_real *H, const scdd_real *h,",
+                "                                          const scdd_real *nu, scdd_real *lam)", "{"]
+        for i in reversed(range(n)):
+            dot = "".join(f" + H[{i * m + c}] * nu[{c}]" for c in range(m) if val[c, i])
+            terms = "".join(f" - L[{j * n + i}] * l{j}" for j in range(i + 1, n))
+            out.append(f"    const scdd_real l{i} = (-h[{i}]{dot}{terms}) * L[{i * n + i}];")
+        out += [f"    lam[{i}] = l{i};" for i in range(n)]
+        out += ["}", ""]
+    which = [distinct.index(tuple(sorted(p.items()))) for p in patterns]
+    for kind, args, call in (("add", "const scdd_real *L, const scdd_real *A, const scdd_real *r,\n"
+                                     "                                     scdd_real *H, scdd_real *h, scdd_real *K, scdd_real *k",
+                              "L, A, r, H, h, K, k"),
+                             ("lambda", "const scdd_real *L, const scdd_real *H, const scdd_real *h,\n"
+                                        "                                        const scdd_real *nu, scdd_real *lam",
+                              "L, H, h, nu, lam")):
+        out += [f"static inline void scdd_fx_block_{kind}(int b, {args})", "{"]
+        if len(distinct) == 1:
+            out += ["    (void)b;", f"    scdd_fx_block_{kind}_0({call});"]
+        else:
+            out.append("    switch (b) {")
+            for v in range(len(distinct)):
+                for b in (b for b, w in enumerate(which) if w == v):
+                    out.append(f"    case {b}:")
+                out.append(f"        scdd_fx_block_{kind}_{v}({call});\n        return;")
+            out += ["    default:", "        return;", "    }"]
+        out += ["}", ""]
     return "\n".join(out)
