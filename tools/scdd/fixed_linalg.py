@@ -79,10 +79,12 @@ def source(sizes) -> str:
 # M^-1 J^T back-solves and J Y products.
 
 def _reduce(n: int, m: int) -> list[str]:
-    out = [f"static inline void scdd_fx_reduce{n}x{m}(const scdd_real *L, const scdd_real *J, const scdd_real *u,",
-           "                                       scdd_real *G, scdd_real *g, scdd_real *Lam, scdd_real *Jg)", "{",
-           "    /* G = L^-1 J^T (J: m x n), g = L^-1 u; Lam = G^T G, Jg = G^T g; stores after the arithmetic */"]
-    cols = [(f"y{c}_", f"J[{c * n} + {{i}}]") for c in range(m)] + [("u_", "u[{i}]")]
+    out = [f"static inline void scdd_fx_reduce{n}x{m}(const scdd_real *L, const scdd_real *J, const scdd_real *t,",
+           "                                       const scdd_real *bias, const scdd_real *c, scdd_real *G, scdd_real *g,",
+           "                                       scdd_real *Lam, scdd_real *Jg)", "{",
+           "    /* G = L^-1 J^T (J: m x n), g = L^-1 (t - bias); Lam = G^T G, Jg = c + G^T g; stores after",
+           "     * the arithmetic */"]
+    cols = [(f"y{c}_", f"J[{c * n} + {{i}}]") for c in range(m)] + [("u_", "t[{i}] - bias[{i}]")]
     for pre, src in cols:
         for i in range(n):
             terms = "".join(f" - L[{i * n + k}] * {pre}{k}" for k in range(i))
@@ -98,7 +100,7 @@ def _reduce(n: int, m: int) -> list[str]:
             out.append(f"    Lam[{x * m + y}] = {s};")
             if x != y:
                 out.append(f"    Lam[{y * m + x}] = Lam[{x * m + y}];")
-        out.append(f"    Jg[{x}] = " + " + ".join(f"y{x}_{k} * u_{k}" for k in range(n)) + ";")
+        out.append(f"    Jg[{x}] = c[{x}] + " + " + ".join(f"y{x}_{k} * u_{k}" for k in range(n)) + ";")
     out.append("}")
     return out
 
@@ -165,20 +167,21 @@ static inline void scdd_gen_bwd(const scdd_real *L, int n, scdd_real *B, int m)
     }
 }
 
-static inline void scdd_gen_reduce(const scdd_real *L, int n, int m, const scdd_real *J, const scdd_real *u,
-                                   scdd_real *G, scdd_real *g, scdd_real *Lam, scdd_real *Jg)
+static inline void scdd_gen_reduce(const scdd_real *L, int n, int m, const scdd_real *J, const scdd_real *t,
+                                   const scdd_real *bias, const scdd_real *c, scdd_real *G, scdd_real *g,
+                                   scdd_real *Lam, scdd_real *Jg)
 {
     int i, x, y;
     for (i = 0; i < n; ++i) {
         for (x = 0; x < m; ++x) {
             G[i * m + x] = J[x * n + i];
         }
-        g[i] = u[i];
+        g[i] = t[i] - bias[i];
     }
     scdd_gen_fwd(L, n, G, m);
     scdd_gen_fwd(L, n, g, 1);
     for (x = 0; x < m; ++x) {
-        scdd_real w = SCDD_C(0.0);
+        scdd_real w = c[x];
         for (y = 0; y <= x; ++y) {
             scdd_real v = SCDD_C(0.0);
             for (i = 0; i < n; ++i) {
@@ -213,7 +216,7 @@ static inline void scdd_gen_back(const scdd_real *L, int n, int m, const scdd_re
 def reduce_source(pairs, tri_sizes=()) -> str:
     """The chain reduction and back-substitution for the (n, m) pairs a robot uses (n joints, m
     closure directions), the lone substitutions for tri_sizes, and their dispatchers
-    scdd_fx_reduce(L, n, m, J, u, G, g, Lam, Jg), scdd_fx_back(L, n, m, G, g, f, x),
+    scdd_fx_reduce(L, n, m, J, t, bias, c, G, g, Lam, Jg) (u = t - bias, Jg = c + G^T g), scdd_fx_back(L, n, m, G, g, f, x),
     scdd_fx_fwd(L, n, B, m), scdd_fx_bwd(L, n, B, m) (generic loops above UNROLL_MAX)."""
     pairs = sorted({(int(n), int(m)) for n, m in pairs if 0 < int(n) <= UNROLL_MAX})
     ts = sorted({int(n) for n in tri_sizes if 0 < int(n) <= UNROLL_MAX})
@@ -224,12 +227,13 @@ def reduce_source(pairs, tri_sizes=()) -> str:
     for n in ts:
         out += _tri(n) + [""]
     out.append(GENERIC)
-    out += ["static inline void scdd_fx_reduce(const scdd_real *L, int n, int m, const scdd_real *J, const scdd_real *u,",
-            "                                  scdd_real *G, scdd_real *g, scdd_real *Lam, scdd_real *Jg)", "{"]
+    out += ["static inline void scdd_fx_reduce(const scdd_real *L, int n, int m, const scdd_real *J, const scdd_real *t,",
+            "                                  const scdd_real *bias, const scdd_real *c, scdd_real *G, scdd_real *g,",
+            "                                  scdd_real *Lam, scdd_real *Jg)", "{"]
     for n, m in pairs:
-        out.append(f"    if (n == {n} && m == {m}) {{\n        scdd_fx_reduce{n}x{m}(L, J, u, G, g, Lam, Jg);\n"
+        out.append(f"    if (n == {n} && m == {m}) {{\n        scdd_fx_reduce{n}x{m}(L, J, t, bias, c, G, g, Lam, Jg);\n"
                    "        return;\n    }")
-    out += ["    scdd_gen_reduce(L, n, m, J, u, G, g, Lam, Jg);", "}", "",
+    out += ["    scdd_gen_reduce(L, n, m, J, t, bias, c, G, g, Lam, Jg);", "}", "",
             "static inline void scdd_fx_back(const scdd_real *L, int n, int m, const scdd_real *G, const scdd_real *g,",
             "                                const scdd_real *f, scdd_real *x)", "{"]
     for n, m in pairs:
