@@ -33,6 +33,18 @@ def _block_kernel(src: str, name: str, P: str, B: int) -> str:
         lm = re.fullmatch(r"\s*const scdd_real (t\d+) = (q|qd)\[(\d+)\];", ln)
         if lm:
             loads[lm.group(1)] = (lm.group(2), int(lm.group(3)))
+        dm = re.fullmatch(r"\s*scdd_real (t\d+), (t\d+);", ln)
+        if dm:  # the outputs of a shared sine-cosine pair: read from the first loop's arrays below
+            continue
+        pm = re.fullmatch(r"\s*SCDD_SINCOS\((t\d+), &(t\d+), &(t\d+)\);", ln)
+        if pm:
+            arg = loads.get(pm.group(1))
+            if arg is None:
+                raise ValueError(f"{name}: a sine or cosine of an expression, not of a coordinate")
+            trig.append(((pm.group(2), pm.group(3)), "SINCOS", arg))
+            rest.append(f"        const scdd_real {pm.group(2)} = trig_{pm.group(2)}[s];")
+            rest.append(f"        const scdd_real {pm.group(3)} = trig_{pm.group(3)}[s];")
+            continue
         tm = re.fullmatch(r"\s*const scdd_real (t\d+) = SCDD_(SIN|COS)\((t\d+)\);", ln)
         if tm:
             arg = loads.get(tm.group(3))
@@ -52,9 +64,11 @@ def _block_kernel(src: str, name: str, P: str, B: int) -> str:
     # not const: ISO C before C23 does not convert scdd_real (*)[B] to const scdd_real (*)[B]
     params = ", ".join(f"scdd_real {a}[{n}][{B}]" for a, n in args)
     out = [f"static void {name}_x{B}(const {P}_params *p, {params})", "{", "    int s;"]
-    out += [f"    scdd_real trig_{t}[{B}];" for t, _, _ in trig]
+    names_t = [x for t, _, _ in trig for x in (t if isinstance(t, tuple) else (t,))]
+    out += [f"    scdd_real trig_{t}[{B}];" for t in names_t]
     out += [f"    (void)p;", f"    for (s = 0; s < {B}; ++s) {{"]
-    out += [f"        trig_{t}[s] = SCDD_{fn}({v}[{k}][s]);" for t, fn, (v, k) in trig]
+    out += [f"        SCDD_SINCOS({v}[{k}][s], &trig_{t[0]}[s], &trig_{t[1]}[s]);" if fn == "SINCOS" else
+            f"        trig_{t}[s] = SCDD_{fn}({v}[{k}][s]);" for t, fn, (v, k) in trig]
     out += ["    }", f"    for (s = 0; s < {B}; ++s) {{", *rest, "    }", "}", ""]
     return "\n".join(out)
 
@@ -81,9 +95,10 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
         ev = re.search(rf"static int {P}__eval_tree\([^;{{]*\)\n\{{\n(.*?)\n\}}\n", c_text, flags=re.S).group(1)
         calls = re.findall(rf"^\s*({P}_chain\d+_dynamics)\(p, q \+ (\d+), qd \+ (\d+), (.*?)\);$", ev, flags=re.M)
         rest = re.sub(rf"^\s*{P}_chain\d+_dynamics\(.*?\);\n", "", ev, flags=re.M)
-        if not calls or re.sub(r"\s+", " ", rest).strip() != (
-                f"int i, rc; for (i = 0; i < NCH; ++i) {{ rc = scdd_fx_chol(d->L[i], d->M[i], CH_N[i]); "
-                f"if (rc != SCDD_OK) {{ return rc; }} }} {P}__closure_from_tips(qd, d); return SCDD_OK;"):
+        if not calls or re.sub(r"\s+", " ", rest).strip() not in tuple(
+                f"int i, rc; for (i = 0; i < NCH; ++i) {{ rc = scdd_fx_chol(d->L[i], d->M[i], {chn}); "
+                f"if (rc != SCDD_OK) {{ return rc; }} }} {P}__closure_from_tips(qd, d); return SCDD_OK;"
+                for chn in ("CH_N[i]", "CHN(i)")):
             raise ValueError("eval_tree is not kernels, Cholesky factors and the closure")
         kernels = [_block_kernel(kernels_text, fn, P, B) for fn in dict.fromkeys(f for f, *_ in calls)]
     except ValueError:
