@@ -118,24 +118,26 @@ def method_counts(desc, manifest, paper_sweeps=0):
     # the inputs scattered into the tree times the actuator gains (tau_tree)
     tree = dyn + chols + closure + C(mul=NAE)
     out = {}
-    # SCDD exact
+    # SCDD exact: per chain one forward substitution of NX + 1 columns (Y = L^-1 J^T, a = L^-1 u),
+    # the mobility Y^T Y (NX (NX + 1) / 2 dots), Y^T a + Jdot qd, and after the coupling one backward
+    # substitution of a - Y f (upper bounds: the platform blocks skip the structural zeros of A_b)
+    def fwd(k, m=1):
+        return m * sum((C(mul=i + 1, sub=i) for i in range(k)), Counter())
+
     c = tree + Counter()
     for k in n:
-        c += C(sub=k) + chol_solve(k, 1) + chol_solve(k, NX)
+        c += C(sub=k) + fwd(k, NX + 1) + (NX * (NX + 1) // 2) * C(mul=k, add=k - 1) + NX * dot(k)
+        c += NX * C(mul=k, sub=k) + fwd(k)
     if DX:
         for i in range(NB):
-            k = n[desc.closure.chains[i]]
-            c += C(sub=2 * NX) + NX * dot(k) + NX * NX * dot(k)  # r_b, mobility
-            c += chol(NX) + chol_solve(NX, DX) + chol_solve(NX, 1)
-            c += DX * DX * dot(NX) + DX * dot(NX)  # A^T Lambda A, A^T Lambda r
+            c += C(sub=2 * NX) + chol(NX) + fwd(NX, DX + 1)  # r_b, the mobility's factor, H_b, h_b
+            c += (DX * (DX + 1) // 2) * dot(NX) + DX * dot(NX)  # H^T H (lower), H^T h
         c += chol(DX) + chol_solve(DX, 1)
-        c += NB * NX * (C(sub=1) + dot(DX))  # lambda_b
+        c += NB * (NX * dot(DX) + fwd(NX))  # lambda_b = L_b^-T (H nudot - h)
     else:
-        c += sum((NX * dot(k) + NX * NX * dot(k) for k in n), Counter())
-        c += C(sub=NC * len(n), mul=NC * len(n) + NC * NC * len(n), add=NC * NC * len(n))
+        c += C(add=NC * NC * len(n), sub=NC * len(n))
         c += chol(NC) + chol_solve(NC, 1)
-    c += C(mul=NC * len(n), add=NC * len(n))  # tip forces
-    c += sum((NX * C(mul=k, sub=k) for k in n), Counter())  # qdd = a - Y f
+    c += C(sub=NC * len(n))  # tip forces
     out["scdd"] = c
     # L-D'A: Newton check at the consistent state (kinematics), A, LU of A_d, W, qd, tree, w0, M_c
     c = kin + closure + lu(ND) + NAE * lu_solve(ND) + C(mul=NT * NAE, add=NT * NAE) + tree
