@@ -884,7 +884,9 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     ax_patterns = _ax_patterns(desc, pf_src, P)
     closure_body, tip_forces_body = _closure_code(desc, ax_patterns)
     extra = {"TABLES": _tables(desc, P, U), "CLOSURE_FROM_TIPS": closure_body, "TIP_FORCES": tip_forces_body,
-             "TAU_TREE": _tau_tree_code(desc), "COUPLING_SUM": _coupling_code(desc), "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"),
+             "TAU_TREE": _tau_tree_code(desc), "COUPLING_SUM": _coupling_code(desc),
+             "GAMMA": "\n".join(f"    gamma[{k}] = ka * d->closure_rate[{k}] - kb * d->closure_err[{k}];"
+                                for k in range(_sizes(desc)["NC"])), "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"),
              "CALL_KINEMATICS": _chain_calls(desc, P, "kinematics"), "CALL_RNEA": _chain_calls(desc, P, "rnea"),
              "CALL_ENERGY": _chain_calls(desc, P, "energy"), "DEFAULTS": _defaults(desc, P, methods),
              "FIXED_LINALG": fixed_linalg.source(_linalg_sizes(desc, methods)) + _reduce_linalg(desc, methods, ax_patterns) +
