@@ -110,3 +110,71 @@ def test_all_finite(lib, n):
             y = x.copy()
             y[pos] = s
             assert lib.all_finite(_ptr(y), n) == 0, (pos, s)
+
+
+RED_SIZES = [1, 3, 4, 18, fixed_linalg.UNROLL_MAX + 3]  # the last: the generic loops
+
+RED_DRIVER = r"""
+#include "scdd/scdd.h"
+@FIXED@
+int red(int n, int m, const double *A, const double *J, const double *t, const double *b, const double *c,
+        const double *f, double *G, double *g, double *Lam, double *Jg, double *x)
+{
+    double L[32 * 32];
+    int rc = scdd_fx_chol(L, A, n);
+    if (rc != SCDD_OK) return rc;
+    scdd_fx_reduce(L, n, m, J, t, b, c, G, g, Lam, Jg);
+    scdd_fx_back(L, n, m, G, g, f, x);
+    return SCDD_OK;
+}
+int fin(const double *x, int n) { return scdd_fx_finite(x, n); }
+"""
+
+
+@pytest.fixture(scope="module")
+def redlib(tmp_path_factory):
+    d = tmp_path_factory.mktemp("red")
+    pairs = [(n, m) for n in RED_SIZES for m in (2, 3)]
+    (d / "drv.c").write_text(RED_DRIVER.replace("@FIXED@", fixed_linalg.source(RED_SIZES) +
+                                                fixed_linalg.reduce_source(pairs) +
+                                                fixed_linalg.finite_source([1, 6, 30])))
+    so = d / "libred.so"
+    subprocess.run(["cc", *WARN_FLAGS, "-O2", "-fPIC", "-shared", f"-I{INCLUDE}", str(d / "drv.c"),
+                    *map(str, LIB_SOURCES), "-o", str(so), "-lm"], check=True)
+    L = ctypes.CDLL(str(so))
+    P = ctypes.POINTER(ctypes.c_double)
+    L.red.argtypes = [ctypes.c_int, ctypes.c_int] + [P] * 11
+    L.fin.argtypes = [P, ctypes.c_int]
+    return L
+
+
+@pytest.mark.parametrize("n", RED_SIZES)
+@pytest.mark.parametrize("m", [2, 3])
+def test_reduction_agrees(redlib, n, m):
+    """SCDD's chain reduction: J M^-1 J^T, c + J M^-1 (t - b) and M^-1 (t - b - J^T f), unrolled
+    and generic, against numpy."""
+    rng = np.random.default_rng(10 * n + m)
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    A = Q @ np.diag(np.logspace(0, 3, n)) @ Q.T
+    A = 0.5 * (A + A.T)
+    J, t, b = rng.standard_normal((m, n)), rng.standard_normal(n), rng.standard_normal(n)
+    c, f = rng.standard_normal(m), rng.standard_normal(m)
+    G, g, Lam, Jg, x = np.zeros(n * m), np.zeros(n), np.zeros(m * m), np.zeros(m), np.zeros(n)
+    args = [np.ascontiguousarray(v, float) for v in (A, J, t, b, c, f)]
+    assert redlib.red(n, m, *map(_ptr, args), *map(_ptr, (G, g, Lam, Jg, x))) == 0
+    Mi = np.linalg.inv(A)
+    bound = 1e3 * np.linalg.cond(A) * np.finfo(float).eps
+    for got, ref in ((Lam.reshape(m, m), J @ Mi @ J.T), (Jg, c + J @ Mi @ (t - b)),
+                     (x, Mi @ (t - b - J.T @ f))):
+        assert np.linalg.norm(got - ref) <= bound * np.linalg.norm(ref)
+
+
+@pytest.mark.parametrize("n", [1, 6, 30, 7])
+def test_unrolled_finite(redlib, n):
+    x = np.random.default_rng(n).standard_normal(n)
+    x[0] = 1e308
+    assert redlib.fin(_ptr(x), n) == 1
+    for s in (math.nan, math.inf, -math.inf):
+        y = x.copy()
+        y[-1] = s
+        assert redlib.fin(_ptr(y), n) == 0
