@@ -69,11 +69,13 @@ def _ang(a, b):
     return abs((a - b + math.pi) % (2 * math.pi) - math.pi)
 
 
-def parameter_errors(effect, truth, found):
+def parameter_errors(effect, truth, found, centre=None):
     """Errors of the identified parameters against the hidden ones, each a fraction to compare
     with the 10% bound: relative errors of magnitudes; the Coulomb asymmetry relative to the
-    joint's Coulomb level (it is drawn as a fraction of it, and may be near zero); angles (tilt
-    azimuth, ripple phase) in radians over 1 rad."""
+    joint's Coulomb level (it is drawn as a fraction of it, and may be near zero); the tilt's
+    azimuth in radians over 1 rad; a ripple's amplitude and phase as one complex amplitude at the
+    centre of the motion (``centre``: the actuated joints' home), its error relative to the
+    amplitude."""
     if effect in ("friction_active", "friction_passive"):
         return ([_rel(f, t) for f, t in zip(found["coulomb"], truth["coulomb"])]
                 + [_rel(f, t) for f, t in zip(found["viscous"], truth["viscous"])]
@@ -88,10 +90,13 @@ def parameter_errors(effect, truth, found):
         return [_rel(found["delay"], truth["delay"])]
     if effect == "gravity_tilt":
         return [_rel(found["angle"], truth["angle"]), _ang(found["azimuth"], truth["azimuth"])]
-    if effect == "torque_ripple":
-        return ([_rel(f, t) for f, t in zip(found["amplitude"], truth["amplitude"])]
-                + [_rel(f, t) for f, t in zip(found["periods"], truth["periods"])]
-                + [_ang(f, t) for f, t in zip(found["phase"], truth["phase"])])
+    if effect == "torque_ripple":  # periods, and the complex amplitude A e^(i (periods q_c + phase)) at
+        # the centre q_c of the motion (the phase the data holds: the motion covers about one period)
+        qc = centre or [0.0] * len(truth["periods"])
+        return ([_rel(f, t) for f, t in zip(found["periods"], truth["periods"])]
+                + [abs(fa * np.exp(1j * (fn * c + fp)) - ta * np.exp(1j * (tn * c + tp))) / ta
+                   for fa, fp, fn, ta, tp, tn, c in zip(found["amplitude"], found["phase"], found["periods"],
+                                                        truth["amplitude"], truth["phase"], truth["periods"], qc)])
     if effect == "encoder_offset":
         return [0.0 if found["joint"] == truth["joint"] else math.inf, _rel(found["offset"], truth["offset"])]
     if effect == "base_position":
@@ -132,7 +137,7 @@ def results():
         for te in truth["effects"]:
             f = next((e for e in r["effects"] if e["effect"] == te["effect"]), None)
             if f is not None:
-                errs[te["effect"]] = max(parameter_errors(te["effect"], te["parameters"], f["parameters"]))
+                errs[te["effect"]] = max(parameter_errors(te["effect"], te["parameters"], f["parameters"], _centre(rb)))
                 worst[(rb, te["effect"])] = max(worst.get((rb, te["effect"]), 0.0), errs[te["effect"]])
         tip = f" tip gain {r['kinematic']['gain']:.2f}" if r["kinematic"] else ""
         print(f"  {kind:27s} {rb:8s} {'+'.join(effs) or 'none':32s} seed {s} noise x{noise:g}: "
@@ -144,6 +149,11 @@ def results():
     return out
 
 
+def _centre(robot):
+    d = scdd.description.load(robot)
+    return [d.home[g] for g in d.idx_a]
+
+
 def _named(r):
     return sorted(e["effect"] for e in r["effects"])
 
@@ -152,7 +162,7 @@ def _check_found(job, truth, r, parameters=True):
     for te in truth["effects"]:
         f = next(e for e in r["effects"] if e["effect"] == te["effect"])
         tol = TOL_STIFFNESS if te["effect"] == "stiffness" else TOL
-        errs = parameter_errors(te["effect"], te["parameters"], f["parameters"])
+        errs = parameter_errors(te["effect"], te["parameters"], f["parameters"], _centre(truth["robot"]))
         if parameters or te["effect"] in KIN:  # geometry: the right joint or chain in every case
             assert max(errs if parameters else errs[:1]) <= tol, (job, te, f["parameters"], errs)
         assert f["uncertainty"], f

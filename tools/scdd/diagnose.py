@@ -65,8 +65,10 @@ NOISE_WINDOW_S = 0.021  # s, the local fit whose remainder is a channel's high b
 FIT_FRACTION = 0.7
 STRIDE_S = 0.005  # s between the samples used (the filtered signals are smooth over the window)
 DELAY_MAX = 0.05  # s, the delay search range
-RIPPLE_PERIODS_MAX = 60  # periods per revolution searched (revolute motors)
-RIPPLE_PITCH = (0.005, 0.1)  # m, pole pitches searched (linear motors)
+# periods per revolution searched (revolute motors): from 4 (a cogging or commutation ripple has
+# at least that many; below, one or two periods per revolution are a gravity-like load)
+RIPPLE_PERIODS_MIN, RIPPLE_PERIODS_MAX = 4, 60
+RIPPLE_PITCH = (0.005, 0.05)  # m, pole pitches searched (linear motors; longer ones look like a load)
 REL_MIN = 0.05  # an added effect must remove 5% of the cross-validated misfit of the model without it
 WALD_Z = 3.0  # named only if the parameters differ from nominal by more than 3 standard errors
 UNEXPLAINED_RATIO = 1.5  # a residual row's mean square above 1.5 noise levels^2 (and significant)
@@ -313,7 +315,7 @@ class Ripple:
         self.grids, self.cols = [], []
         for a, g in enumerate(d.idx_a):
             if d.joints[g].type == "revolute":
-                grid = np.arange(1.0, RIPPLE_PERIODS_MAX + 1.0)
+                grid = np.arange(float(RIPPLE_PERIODS_MIN), RIPPLE_PERIODS_MAX + 1.0)
             else:
                 grid = np.linspace(2 * math.pi / RIPPLE_PITCH[1], 2 * math.pi / RIPPLE_PITCH[0], 300)
             q = prep._Y[:, prep.pos_a[a]]
@@ -474,13 +476,35 @@ class Engine:
                                         "torque_ripple" in effects)
         rip = None
 
+        qr_cache = {}
+
         def chi(delay, rip_idx):
-            bl = [self.blocks[e] for e in lin]
+            """chi^2 of the fit at this delay (and ripple periods): the blocks that do not depend on
+            the delay are factored once (QR); the gain's column, which does, is a rank-one update."""
+            bl = [self.blocks[e] for e in lin] + ([self.ripple.block(rip_idx)] if rip_idx is not None else [])
+            key = None if rip_idx is None else tuple(rip_idx)
+            w = self.sigma
+            if key not in qr_cache:
+                if bl:
+                    X = (np.concatenate([b.X for b in bl], -1)[rows] / w[:, None]).reshape(-1, sum(b.p for b in bl))
+                    nrm = np.linalg.norm(X, axis=0)
+                    X = X[:, nrm > 1e-12 * (nrm.max() + 1e-300)]  # a column that is zero here spans nothing
+                    Q, _ = np.linalg.qr(X / np.linalg.norm(X, axis=0))
+                else:
+                    Q = np.zeros(((rows.size * self.n_ae), 0))
+                qr_cache[key] = Q
+            Q = qr_cache[key]
+            r = (self.res0(delay)[rows] / w).reshape(-1)
+            r = r - Q @ (Q.T @ r)
+            c2 = float(r @ r)
             if has_gain:
-                bl.append(self.gain_block(delay))
-            if rip_idx is not None:
-                bl.append(self.ripple.block(rip_idx))
-            return self._solve(bl, self.res0(delay), rows)[1], bl
+                g = (self.gain_block(delay).X[rows, :, 0] / w).reshape(-1)
+                g = g - Q @ (Q.T @ g)
+                gg = float(g @ g)
+                if gg > 0:
+                    c2 -= float(g @ r) ** 2 / gg
+            full = bl + ([self.gain_block(delay)] if has_gain else [])
+            return c2, full
 
         def best_delay(rip_idx):
             grid = np.arange(0.0, DELAY_MAX + 1e-12, 1e-3)
@@ -592,7 +616,10 @@ def _dyn_parameters(desc, f: Fit, effect, engine):
     th, C = f.theta, f.cov
     if effect == "torque_delay":
         d, v = float(th[-1]), float(C[-1, -1])
-        return dict(delay=d), dict(delay=math.sqrt(v)), np.array([d]), np.array([[v]]), 0 <= d < DELAY_MAX - 1e-3
+        # below one sample the delay cannot be told from the zero-order hold itself (the command acts
+        # half a sample late on average, more or less when it has steps): not a finding
+        return (dict(delay=d), dict(delay=math.sqrt(v)), np.array([d]), np.array([[v]]),
+                engine.prep.T <= d < DELAY_MAX - 1e-3)
     sl = f.block_slice(effect)
     t, Cb = th[sl], C[sl, sl]
     sd = np.sqrt(np.maximum(np.diag(Cb), 0))
@@ -965,9 +992,15 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
     chosen, final, table = _select(cands, lambda s, cov=False, final=False: eng.fit(s, fit, cov=cov),
                                    lambda f: eng.score(f, n_eff), djudge, dcv, say, "dynamic")
     chi_nom = eng.fit([], fit).chi2
+    par_eng = eng
+    if all(e in chosen for e in BILINEAR):
+        say("relinearizing " + " x ".join(BILINEAR))
+        for _ in range(2):
+            par_eng = _relinearize(prep, desc_k, par_eng, chosen, par_eng.fit(chosen, fit), eps_eff)
+        final = par_eng.fit(chosen, fit, cov=True)
     dyn_effects = []
     for e in chosen:
-        par, unc, _, _, _ = _dyn_parameters(desc_k, final, e, eng)
+        par, unc, _, _, _ = _dyn_parameters(desc_k, final, e, par_eng)
         drop = eng.fit([x for x in chosen if x != e], fit).chi2
         dyn_effects.append(dict(effect=e, parameters=par, uncertainty=unc,
                                 share=float((drop - final.chi2) / chi_nom), channel="dynamic"))
@@ -1123,6 +1156,54 @@ def _resolved(prep, prep_n, z=3.0):
     # quarter of it
     share = np.stack([np.convolve(c, np.ones(2 * hw + 1) / (2 * hw + 1), "same") for c in amb.T], 1)
     return ~(share.max(axis=1)[prep._sel] > 0.25)
+
+
+# effects whose regressors depend on each other's parameters: a payload's weight under a tilted
+# gravity (the linear fit misses the product of the two)
+BILINEAR = ("payload", "gravity_tilt")
+
+
+def _relinearize(prep, desc, eng, chosen, f, eps):
+    """One Gauss-Newton step of the joint fit: the regressors of the linear blocks recomputed with
+    their current estimates in the model, the base shifted so that the parameters keep their
+    meaning (offsets from nominal). Returns the new engine."""
+    r1 = Robot(desc)
+    r1.params.friction_eps = eps
+    lin = [b for b in f.blocks if b.effect in eng.blocks]
+    th = {b.effect: f.theta[f.block_slice(b.effect)] for b in lin}
+    d = desc
+    for e, t in th.items():
+        blk = eng.blocks[e]
+        for name, v in zip(blk.names, t):
+            if e in ("friction_active", "friction_passive"):
+                kind, jn = name.split("[")
+                g = [j.name for j in d.joints].index(jn[:-1])
+                arr = {"coulomb": r1.params.coulomb, "viscous": r1.params.viscous,
+                       "asymmetry": r1.params.coulomb_asymmetry}[kind]
+                arr[g] += v
+            elif e == "payload":
+                kind, i = _effects.payload_target(d)
+                if kind == "platform":
+                    r1.params.platform_mass += v
+                else:
+                    r1.params.tip_mass[i] += v
+            elif e == "stiffness":
+                g = [j.name for j in d.joints].index(name[len("stiffness["):-1])
+                r1.params.stiffness[g] += v
+        if e == "gravity_tilt":
+            e1, e2 = _effects.perp_basis(np.array(d.gravity))
+            for c in range(3):
+                r1.params.gravity[c] += t[0] * e1[c] + t[1] * e2[c]
+    base_raw1, W1 = prep.needed_raw(r1, with_w=True)
+    robot0, prep.robot = prep.robot, r1
+    try:
+        base1, blocks1 = _blocks(prep, base_raw1, W1, lambda msg: None)
+    finally:
+        prep.robot = robot0
+    # the residual at the estimate minus the linear part it already holds: base + X theta stays the
+    # model's residual, with X the regressors at the estimate
+    shift = sum(blocks1[e].X @ t for e, t in th.items())
+    return Engine(prep, base1 - shift, blocks1, eng.ripple, eng.sigma, eng.tau)
 
 
 def _gain(before, after):
