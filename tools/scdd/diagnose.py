@@ -991,6 +991,20 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
 
     chosen, final, table = _select(cands, lambda s, cov=False, final=False: eng.fit(s, fit, cov=cov),
                                    lambda f: eng.score(f, n_eff), djudge, dcv, say, "dynamic")
+    if any(e in chosen for e in NOISE_CARRIERS):
+        # the noise level is that of the model being fitted: friction, a heavier tool or a stiffer
+        # spring carry the encoders' and gauges' noise with more weight than the nominal model
+        r1, _ = _fitted_robot(desc_k, eng, eng.fit(chosen, fit), eps_eff)
+        noise1 = prep.smooth(prep_n.needed_raw(r1) - prep.needed_raw(r1))
+        sigma1 = np.sqrt(np.mean(noise1[keep] ** 2, axis=0)) + 1e-300
+        if np.max(sigma1 / sigma) > 1.1:
+            say("noise levels of the fitted model")
+            sigma, tau_n = sigma1, _corr_time(noise1[keep] / sigma1)
+            n_eff = fit.size * robot.n_ae / tau_n
+            eng = Engine(prep, base, blocks, ripple, sigma, tau_n)
+            cv_cache.clear()
+            chosen, final, table = _select(cands, lambda s, cov=False, final=False: eng.fit(s, fit, cov=cov),
+                                           lambda f: eng.score(f, n_eff), djudge, dcv, say, "dynamic")
     chi_nom = eng.fit([], fit).chi2
     par_eng = eng
     if all(e in chosen for e in BILINEAR):
@@ -1161,12 +1175,28 @@ def _resolved(prep, prep_n, z=3.0):
 # effects whose regressors depend on each other's parameters: a payload's weight under a tilted
 # gravity (the linear fit misses the product of the two)
 BILINEAR = ("payload", "gravity_tilt")
+NOISE_CARRIERS = ("friction_active", "friction_passive", "payload", "stiffness")
 
 
 def _relinearize(prep, desc, eng, chosen, f, eps):
     """One Gauss-Newton step of the joint fit: the regressors of the linear blocks recomputed with
     their current estimates in the model, the base shifted so that the parameters keep their
     meaning (offsets from nominal). Returns the new engine."""
+    r1, th = _fitted_robot(desc, eng, f, eps)
+    base_raw1, W1 = prep.needed_raw(r1, with_w=True)
+    robot0, prep.robot = prep.robot, r1
+    try:
+        base1, blocks1 = _blocks(prep, base_raw1, W1, lambda msg: None)
+    finally:
+        prep.robot = robot0
+    # the residual at the estimate minus the linear part it already holds: base + X theta stays the
+    # model's residual, with X the regressors at the estimate
+    shift = sum(blocks1[e].X @ t for e, t in th.items())
+    return Engine(prep, base1 - shift, blocks1, eng.ripple, eng.sigma, eng.tau)
+
+
+def _fitted_robot(desc, eng, f, eps):
+    """A robot of ``desc`` with the fit's linear-block estimates in its parameters, and them."""
     r1 = Robot(desc)
     r1.params.friction_eps = eps
     lin = [b for b in f.blocks if b.effect in eng.blocks]
@@ -1194,16 +1224,7 @@ def _relinearize(prep, desc, eng, chosen, f, eps):
             e1, e2 = _effects.perp_basis(np.array(d.gravity))
             for c in range(3):
                 r1.params.gravity[c] += t[0] * e1[c] + t[1] * e2[c]
-    base_raw1, W1 = prep.needed_raw(r1, with_w=True)
-    robot0, prep.robot = prep.robot, r1
-    try:
-        base1, blocks1 = _blocks(prep, base_raw1, W1, lambda msg: None)
-    finally:
-        prep.robot = robot0
-    # the residual at the estimate minus the linear part it already holds: base + X theta stays the
-    # model's residual, with X the regressors at the estimate
-    shift = sum(blocks1[e].X @ t for e, t in th.items())
-    return Engine(prep, base1 - shift, blocks1, eng.ripple, eng.sigma, eng.tau)
+    return r1, th
 
 
 def _gain(before, after):
