@@ -965,16 +965,30 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
     n_fit = int(FIT_FRACTION * prep.n)
     fit, test = np.arange(n_fit), np.arange(n_fit, prep.n)
     fit, test = fit[keep[fit]], test[keep[test]]
-    if fit.size < 0.5 * n_fit or test.size < 0.25 * (prep.n - n_fit):
+    if fit.size < 0.25 * n_fit or test.size < 0.15 * (prep.n - n_fit):
         raise DiagnoseError(f"{m.source}: the joints stand still in most of the data (their velocity is within the "
                             "encoders' noise of zero): a diagnosis needs motion")
     eng = Engine(prep, base, blocks, ripple, sigma, tau_n)
     n_eff = fit.size * robot.n_ae / tau_n
     cands = [e for e in _effects.DYNAMIC if e in blocks or e in ("actuator_gain", "torque_delay", "torque_ripple")]
 
+    # the scale of each row's inputs: the applied commands (actuated rows), the needed spring
+    # forces (elastic rows)
+    scale = np.sqrt(np.mean(np.where(np.isin(np.arange(robot.n_ae), prep.pos_a)[None, :], prep.target(0.0), base)[fit]
+                            ** 2, axis=0)) + 1e-300
+
     def djudge(f, e):
         _, _, t, C, phys = _dyn_parameters(desc_k, f, e, eng)
-        return _wald(t, C), _wald_threshold(t.size), phys
+        # practically significant: the effect changes some row's needed inputs by PRACTICAL of
+        # their scale (a statistically clear 1e-5 N on a drive that pushes 20 N is not a finding)
+        if e == "torque_delay":
+            contrib = eng.res0(f.delay) - eng.res0(0.0)
+        else:
+            sl = f.block_slice(e)
+            X = np.concatenate([b.X for b in f.blocks], -1)[..., sl]
+            contrib = X @ f.theta[sl]
+        size = float(np.max(np.sqrt(np.mean(contrib[fit] ** 2, axis=0)) / scale))
+        return _wald(t, C), _wald_threshold(t.size), phys and size >= PRACTICAL
 
     halves = (fit[: fit.size // 2], fit[fit.size // 2:])
     cv_cache = {}
@@ -1153,11 +1167,12 @@ def _friction_eps(prep, prep_n):
 
 
 def _resolved(prep, prep_n, z=3.0):
-    """Used samples whose main filter window holds at most 25% of fine samples at which one joint
-    that may have Coulomb friction moves slower than z times its velocity noise (the second noise
-    draw's difference)."""
+    """Used samples whose main filter window holds at most 25% of fine samples at which one drive
+    moves slower than z times its velocity noise (the second noise draw's difference): there the
+    sign of its Coulomb friction is not resolved (a robot at rest or creeping; a reversal passes
+    through zero in a few milliseconds)."""
     d = prep.robot.desc
-    gv = list(d.idx_a) + list(d.idx_p)
+    gv = list(d.idx_a)  # the drives: at rest, the robot is (the passive joints only pass through zero)
     sv = np.std(prep_n._QD[:, gv] - prep._QD[:, gv], axis=0)
     v = np.abs(prep._QD[:, gv])
     moving = np.median(v, axis=0) > 10 * z * sv  # a joint that barely turns (a universal joint's second
@@ -1174,6 +1189,7 @@ def _resolved(prep, prep_n, z=3.0):
 
 # effects whose regressors depend on each other's parameters: a payload's weight under a tilted
 # gravity (the linear fit misses the product of the two)
+PRACTICAL = 0.01  # an effect must change some row's inputs by 1% of their RMS to be named
 BILINEAR = ("payload", "gravity_tilt")
 NOISE_CARRIERS = ("friction_active", "friction_passive", "payload", "stiffness")
 

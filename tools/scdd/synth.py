@@ -32,7 +32,7 @@ TIP_NOISE = 1e-5  # m
 FORCE_NOISE = 0.5  # N
 # PD gains of the revolute drives (N m/rad, N m s/rad) and of linear drives (N/m, N s/m): stiff
 # enough to track, damped within the sample rate (kd T / inertia well below 1)
-GAINS = {"five_bar": (200.0, 6.0), "hexa": (40.0, 0.8)}
+GAINS = {"five_bar": (200.0, 6.0), "hexa": (80.0, 1.0)}
 PRISMATIC_GAINS = (20000.0, 400.0)
 # peak of the multi-sine excitation of the revolute drives (rad; linear drives: 0.04 m), inside the
 # robot's workspace
