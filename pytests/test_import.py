@@ -1,4 +1,5 @@
 """scdd import: MuJoCo XML and URDF to a description; export -> import keeps the dynamics."""
+import re
 import subprocess
 import sys
 import tomllib
@@ -92,6 +93,9 @@ def test_mjcf_as_a_user_writes_it(tmp_path):
 def test_connect_body_anchor_is_taken_at_qpos0_as_mujoco_does(tmp_path):
     src = (DATA / "five_bar_hand.xml").read_text()
     p = tmp_path / "anchor.xml"
+    # the anchor closes the loop at qpos0 (MuJoCo computes anchor2 there): the home pose is qpos0 too,
+    # not the keyframe of the site-based model, so that the description's loops close at home
+    src = re.sub(r"\s*<keyframe>.*?</keyframe>", "", src, flags=re.S)
     p.write_text(src.replace('site1="left_tip" site2="right_tip"', 'body1="fore1" anchor="0.2 0 0" body2="fore2"'))
     d = D.parse(tomllib.loads(importer.mjcf_to_toml(p)))
     assert d.chains[0].tip == pytest.approx((0.3, 0, 0), abs=1e-15)

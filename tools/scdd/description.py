@@ -674,15 +674,20 @@ def _check_closure_at_home(ctx, desc):
     from .geometry import Geometry
 
     g = Geometry(desc)
-    Q = g.solve(np.array([desc.home], dtype=float), iters=30)
-    c, _ = g.closure(Q, g._corr(None))
-    err = float(np.max(np.abs(c))) if c.size else 0.0
+    try:
+        with np.errstate(all="ignore"):
+            Q = g.solve(np.array([desc.home], dtype=float), iters=30)
+            c, _ = g.closure(Q, g._corr(None))
+        err = float(np.max(np.abs(c))) if c.size else 0.0
+    except np.linalg.LinAlgError:  # the closure's Jacobian is singular on the way
+        err = float("nan")
     reach = max(1e-3, max(float(np.linalg.norm(ch.base_xyz)) + sum(
         float(np.linalg.norm(j.xyz)) for j in ch.joints) + float(np.linalg.norm(ch.tip)) for ch in desc.chains))
     if not err <= 1e-9 * reach:
-        ctx.fail("home.q", f"the closure does not assemble from the home pose (Newton's method leaves the loops "
-                 f"{err:.3g} m open): the chains' geometry cannot meet near it; check base, xyz and tip values "
-                 "and the home configuration")
+        how = (f"Newton's method leaves the loops {err:.3g} m open" if math.isfinite(err) else
+               "the closure's Jacobian is singular on the way")
+        ctx.fail("home.q", f"the closure does not assemble from the home pose ({how}): the chains' geometry "
+                 "cannot meet near it; check base, xyz and tip values and the home configuration")
 
 
 def _platform(ctx, d, fld, n_chains):
