@@ -409,10 +409,6 @@ class Fit:
         self.delay, self.ripple_idx = delay, ripple_idx
 
     @property
-    def effects(self):
-        return [b.effect for b in self.blocks] + (["torque_delay"] if self.delay is not None else [])
-
-    @property
     def p(self):
         return sum(b.p for b in self.blocks) + (1 if self.delay is not None else 0)
 
@@ -1056,7 +1052,7 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
     # the extended model's own noise level: the same second draw of sensor noise through it (a
     # stiffer spring or a heavier tool carries the gauge and encoder noise with more weight)
     sigma_x = sigma if ext is robot_k else np.sqrt(np.mean((prep.smooth(raw_xn) - needed_x)[keep] ** 2, axis=0)) + 1e-300
-    dyn_unexp = _unexplained_dyn(prep, res_after, res0_nominal(prep, base), sigma_x, tau_n, fit, desc)
+    dyn_unexp = _unexplained_dyn(prep, res_after, prep.residual(base), sigma_x, tau_n, fit, desc)
     if dyn_unexp is None:  # narrow-band misfit above the motion band, which the main filter hides
         dyn_unexp = _unexplained_spectral(prep, raw_x, raw_xn, ext_desc.torque_delay, desc)
     # before: the nominal model on the data as measured (command units, like after)
@@ -1137,7 +1133,6 @@ def _corr(x, s):
 def _best_signal(x, t, peak, signals):
     """The measured signal the residual x correlates with best: each signal, each signal beyond a
     level (saturation, dead zone), and time (a sinusoid at the residual's spectral peak)."""
-    best = ("time", f"an oscillation at {peak:.1f} Hz", 0.0)
     tone = np.column_stack([np.sin(2 * np.pi * peak * t), np.cos(2 * np.pi * peak * t)])
     coef = np.linalg.lstsq(tone, x - x.mean(), rcond=None)[0]
     best = ("time", f"an oscillation at {peak:.1f} Hz", abs(_corr(x, tone @ coef)))
@@ -1249,10 +1244,6 @@ def _gain(before, after):
     ex_b = math.sqrt(max(before * before - 1.0, 1e-12))
     ex_a = math.sqrt(max(after * after - 1.0, 0.0))
     return float(1.0 - min(ex_a / ex_b, 1.0))
-
-
-def res0_nominal(prep, base):
-    return prep.residual(base)
 
 
 def _unexplained_dyn(prep, res, res_nominal, sigma, tau, fit, desc):

@@ -40,11 +40,6 @@ AMPLITUDE = {"five_bar": 0.3, "hexa": 0.12}
 SUBSTEPS = 20  # plant steps per sample (RK4; h = 50 us at 1 kHz, axial mode w h ~ 0.3)
 
 
-def draw_params(desc, effect, rng, given=None):
-    """The hidden effect's parameters (see scdd.effects.draw)."""
-    return _effects.draw(desc, effect, rng, given)
-
-
 def end_effector(robot: Robot, q):
     """Tip of the first chain (point closures) or platform centre, world frame."""
     from .measured import end_effector_dims
