@@ -75,3 +75,61 @@ def test_scdd_sincosf_within_an_ulp(tmp_path):
                            capture_output=True, text=True, check=True).stdout.split()
         # scanf %a reads inf and nan; the result is NaN for both
         assert all(np.isnan(float.fromhex(v)) if "nan" not in v else True for v in r)
+
+
+PROBE_DOUBLE = r"""
+#include <stdio.h>
+#include <math.h>
+#include "scdd/scdd.h"
+/* per angle: the error of scdd_sincos's sine and cosine in units of the double ulp of the true
+ * value, against long double sinl and cosl (x87, 11 more bits: the reference's own error is
+ * below 1/1000 ulp) */
+static double ulp_err(double got, long double ref)
+{
+    const double r = (double)ref;
+    const double u = nextafter(fabs(r), INFINITY) - fabs(r);
+    return (double)fabsl((long double)got - ref) / (u > 0 ? u : 4.9e-324);
+}
+int main(void)
+{
+    double x, s, c;
+    while (scanf("%la", &x) == 1) {
+        scdd_sincos(x, &s, &c);
+        printf("%a %a %.4f %.4f\n", s, c, ulp_err(s, sinl((long double)x)), ulp_err(c, cosl((long double)x)));
+    }
+    return 0;
+}
+"""
+
+
+def test_scdd_sincos_double_within_an_ulp(tmp_path):
+    """The double build's inline scdd_sincos (one reduction, no call for |x| <= 8e5) within 1 ulp of
+    the true sine and cosine (fdlibm's kernels are below 1 ulp; the three-part reduction is good to
+    about 118 bits, far beyond the 53 the kernels need), on a dense grid, random joint angles, the
+    hardest cases near multiples of pi/2 and pi/4, and up to the reduction's limit; beyond it, and
+    for NaN and infinity, libm's results."""
+    src = tmp_path / "probe.c"
+    src.write_text(PROBE_DOUBLE)
+    exe = tmp_path / "probe"
+    subprocess.run(["cc", "-O2", *[f for f in STRICT_FLAGS if f != "-Wmissing-prototypes"],
+                    f"-I{INCLUDE}", str(src), "-o", str(exe), "-lm"], check=True)
+    rng = np.random.default_rng(4)
+    k = np.arange(-400, 401)
+    xs = np.concatenate([np.linspace(-210, 210, 200_001), rng.uniform(-4, 4, 50_000),
+                         rng.uniform(-8e5, 8e5, 20_000),
+                         (k * np.pi / 2)[:, None] + np.array([-1e-9, -1e-15, 0, 1e-15, 1e-9]),
+                         (k * np.pi / 4)[:, None] + np.array([-1e-12, 0, 1e-12]),
+                         np.nextafter(np.pi / 4, [0, 4]), np.nextafter(-np.pi / 4, [0, -4]),
+                         [0.0, -0.0, 1e-300, -1e-300, 1e-8, 7.9e5, 8e5, -8e5, 8.1e5, 3e7, -1e22]], axis=None)
+    out = subprocess.run([str(exe)], input="\n".join(float(v).hex() for v in xs) + "\n", capture_output=True,
+                         text=True, check=True).stdout.split()
+    s = np.array([float.fromhex(v) for v in out[0::4]])
+    c = np.array([float.fromhex(v) for v in out[1::4]])
+    es, ec = np.array(out[2::4], float), np.array(out[3::4], float)
+    print(f"scdd_sincos on {len(xs)} angles: max error sin {es.max():.3f} ulp (at {xs[es.argmax()]!r}), "
+          f"cos {ec.max():.3f} ulp (at {xs[ec.argmax()]!r})")
+    assert es.max() <= 1.0 and ec.max() <= 1.0
+    assert np.array_equal(np.signbit(s[xs == 0]), np.signbit(xs[xs == 0]))  # sin(-0) = -0
+    for special in ("inf", "-inf", "nan"):
+        r = subprocess.run([str(exe)], input=f"{special}\n", capture_output=True, text=True, check=True).stdout.split()
+        assert np.isnan(float.fromhex(r[0])) and np.isnan(float.fromhex(r[1]))

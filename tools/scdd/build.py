@@ -17,6 +17,11 @@ WARN_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wvla", "
 # what the core and every generated file must also pass, in both precisions (harnesses and tests
 # need only WARN_FLAGS)
 STRICT_FLAGS = [*WARN_FLAGS, "-Wconversion", "-Wdouble-promotion", "-Wundef", "-Wmissing-prototypes"]
+# the host release build of the generated product (its Makefile and CMakeLists use the same):
+# -O3, and libm's functions not setting errno (the library never reads it; sqrt then is one
+# instruction instead of a test and a call on a negative argument). Results are unchanged: no
+# fast-math, and ISO C mode keeps products and sums apart (no contraction into FMA).
+HOST_OPT = ["-O3", "-fno-math-errno"]
 
 
 class BuildError(RuntimeError):

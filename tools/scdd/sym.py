@@ -112,6 +112,14 @@ def sub(a, b):
         return 0.0
     if isinstance(b, Sym) and t.nodes[b.id][0] == "neg":
         return add(a, Sym(t, t.nodes[b.id][1][0]))
+    if isinstance(a, Sym) and t.nodes[a.id][0] == "neg":  # -x - b = -(x + b): the sign moves on
+        return neg(add(Sym(t, t.nodes[a.id][1][0]), b))
+    if isinstance(a, Sym) and t.nodes[a.id][0] == "add" and _ref(t, b) in t.nodes[a.id][1]:
+        # (b + x) - b = x: a point taken back off a position built from it (a link's offset from
+        # its pivot, a placement constant); exact, where the difference rounds twice
+        ia, ib = t.nodes[a.id][1]
+        x = ib if ia == _ref(t, b) else ia
+        return Sym(t, x) if isinstance(x, int) else x[1]
     return t._node("sub", (_ref(t, a), _ref(t, b)))
 
 
@@ -127,6 +135,14 @@ def mul(a, b):
             if x == -1:
                 return neg(y)
     t = _tape_of(a, b)
+    # a sign moves out of a product, so that it folds into the sum or difference that uses it
+    # (x + (-y) is x - y) instead of costing a negation of its own
+    na = isinstance(a, Sym) and t.nodes[a.id][0] == "neg"
+    nb = isinstance(b, Sym) and t.nodes[b.id][0] == "neg"
+    if na or nb:
+        x = Sym(t, t.nodes[a.id][1][0]) if na else a
+        y = Sym(t, t.nodes[b.id][1][0]) if nb else b
+        return mul(x, y) if na and nb else neg(mul(x, y))
     ia, ib = _ref(t, a), _ref(t, b)
     return t._node("mul", tuple(sorted((ia, ib), key=str)))
 

@@ -1,5 +1,5 @@
 """`scdd timing ROBOT`: a quick ns-per-call figure of each direct-dynamics method, from a small C
-harness compiled against the generated code (-O2, one core). The full benchmark against peers
+harness compiled against the generated code (the product's host flags, build.HOST_OPT; one core). The full benchmark against peers
 is a separate command."""
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 
 from . import codegen
 from . import description as _description
-from .build import INCLUDE, LIB_SOURCES
+from .build import HOST_OPT, INCLUDE, LIB_SOURCES
 from .resources import BENCH
 
 HARNESS = r"""
@@ -75,7 +75,7 @@ def build_harness(desc, folder: Path) -> Path:
     (folder / "harness.c").write_text(HARNESS.replace("@P@", P).replace("@U@", U))
     exe = folder / "harness"
     srcs = [str(s) for s in sorted((folder / "gen").glob("*.c"))] + [str(s) for s in LIB_SOURCES]
-    subprocess.run([os.environ.get("CC", "cc"), "-O2", "-std=c99", f"-I{INCLUDE}", f"-I{folder / 'gen'}",
+    subprocess.run([os.environ.get("CC", "cc"), *HOST_OPT, "-std=c99", f"-I{INCLUDE}", f"-I{folder / 'gen'}",
                     f"-I{BENCH}", str(folder / "harness.c"), *srcs, "-o", str(exe), "-lm"],
                    check=True)
     return exe
@@ -99,7 +99,7 @@ def run(robot="five_bar", sweeps=0, calls=20000, quiet=False, desc=None, exe=Non
             name, med, lo, hi = ln.split()
             res[name] = dict(ns_median=float(med), ns_min=float(lo), ns_max=float(hi))
     if not quiet:
-        print(f"scdd timing {desc.name}: ns per forward call, -O2, one core, {calls} calls x 15 repeats "
+        print(f"scdd timing {desc.name}: ns per forward call, {' '.join(HOST_OPT)}, one core, {calls} calls x 15 repeats "
               f"(chapter loop with k = {sweeps})")
         base = res["lda"]["ns_median"]
         for name, r in res.items():

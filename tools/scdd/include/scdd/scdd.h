@@ -35,9 +35,14 @@ typedef float scdd_real;
 typedef double scdd_real;
 #define SCDD_SIN(x) sin(x)
 #define SCDD_COS(x) cos(x)
-/* double: libm's sin and cos (the host's results bit for bit; gcc merges them into one sincos
+/* both of one angle: scdd_sincos, inline, one argument reduction for both (within 1 ulp,
+ * test_sincos.py); -DSCDD_LIBM_SINCOS for libm's sin and cos (gcc merges them into one sincos
  * call where libm has it) */
+#ifdef SCDD_LIBM_SINCOS
 #define SCDD_SINCOS(x, s, c) (*(s) = sin(x), *(c) = cos(x))
+#else
+#define SCDD_SINCOS(x, s, c) scdd_sincos((x), (s), (c))
+#endif
 #define SCDD_SQRT(x) sqrt(x)
 #define SCDD_FABS(x) fabs(x)
 #define SCDD_SINGULAR_TOL ((scdd_real)1e-12)
@@ -121,6 +126,71 @@ static inline void scdd_sincosf(float x, float *s, float *c)
     sn = r + r * r2 * (S1 + r2 * (S2 + r2 * (S3 + r2 * S4)));
     cs = 1.0f + r2 * (C0 + r2 * (C1 + r2 * (C2 + r2 * C3)));
     switch (k & 3) {
+    case 0:
+        *s = sn;
+        *c = cs;
+        break;
+    case 1:
+        *s = cs;
+        *c = -sn;
+        break;
+    case 2:
+        *s = -sn;
+        *c = -cs;
+        break;
+    default:
+        *s = -cs;
+        *c = sn;
+        break;
+    }
+}
+#endif
+
+#ifndef SCDD_USE_FLOAT
+/* *s = sin(x), *c = cos(x) in double with one argument reduction, for |x| <= 8e5 without a
+ * branch or a call (the kernels call it once per joint angle; libm's sincos costs about 120
+ * instructions); beyond, and for NaN or infinity, libm's sin and cos.
+ * Reduction: k = nearest integer to x 2/pi (round to nearest by adding and subtracting 1.5 2^52),
+ * r = x - k pi/2 with pi/2 in three parts (fdlibm's e_rem_pio2.c, its second iteration, good to
+ * about 118 bits: the first two parts have 33 significant bits, so k * part is exact for
+ * |k| < 2^20), returned as a head y0 and a tail y1. Kernels on [-pi/4, pi/4]: fdlibm's
+ * __kernel_sin and FreeBSD's __kernel_cos (each below 1 ulp), with the tail. */
+static inline void scdd_sincos(double x, double *s, double *c)
+{
+    static const double INVPIO2 = 6.36619772367581382433e-01, SHIFT = 6755399441055744.0; /* 1.5 2^52 */
+    static const double PIO2_1 = 1.57079632673412561417e+00, PIO2_2 = 6.07710050630396597660e-11,
+                        PIO2_2T = 2.02226624879595063154e-21;
+    static const double S1 = -1.66666666666666324348e-01, S2 = 8.33333333332248946124e-03,
+                        S3 = -1.98412698298579493134e-04, S4 = 2.75573137070700676789e-06,
+                        S5 = -2.50507602534068634195e-08, S6 = 1.58969099521155010221e-10;
+    static const double C1 = 4.16666666666666019037e-02, C2 = -1.38888888888741095749e-03,
+                        C3 = 2.48015872894767294178e-05, C4 = -2.75573143513906633035e-07,
+                        C5 = 2.08757232129817482790e-09, C6 = -1.13596475577881948265e-11;
+    double fn, r, t, w, y0, y1, z, zz, v, rs, rc, sn, cs;
+    int n;
+    if (!(fabs(x) <= 8.0e5)) {
+        *s = sin(x);
+        *c = cos(x);
+        return;
+    }
+    fn = (x * INVPIO2 + SHIFT) - SHIFT;
+    n = (int)fn;
+    t = x - fn * PIO2_1;
+    w = fn * PIO2_2;
+    r = t - w;
+    w = fn * PIO2_2T - ((t - r) - w);
+    y0 = r - w;
+    y1 = (r - y0) - w;
+    z = y0 * y0;
+    zz = z * z;
+    v = z * y0;
+    rs = S2 + z * (S3 + z * S4) + z * zz * (S5 + z * S6);
+    sn = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * S1);
+    rc = z * (C1 + z * (C2 + z * C3)) + zz * zz * (C4 + z * (C5 + z * C6));
+    t = 0.5 * z;
+    w = 1.0 - t;
+    cs = w + (((1.0 - w) - t) + (z * rc - y0 * y1));
+    switch (n & 3) {
     case 0:
         *s = sn;
         *c = cs;
