@@ -14,6 +14,7 @@ import numpy as np
 
 from . import description as _description
 from . import peers, timing
+from .build import HOST_OPT
 from .complexity import machine
 from .robot import Robot
 from .resources import BENCH, cache_dir
@@ -28,7 +29,7 @@ def _mujoco_harness(tmp: Path):
     root = Path(mujoco.__file__).parent
     exe = tmp / "mujoco_harness"
     lib = sorted(root.glob("libmujoco.so*"))[0]
-    subprocess.run(["cc", "-O2", "-std=c99", f"-I{root / 'include'}", str(BENCH / "mujoco_harness.c"),
+    subprocess.run(["cc", *HOST_OPT, "-std=c99", f"-I{root / 'include'}", str(BENCH / "mujoco_harness.c"),
                     str(lib), f"-Wl,-rpath,{root}", "-o", str(exe), "-lm"], check=True)
     return exe
 
@@ -42,12 +43,13 @@ def _pinocchio_harness(tmp: Path):
     src = BENCH / "pinocchio_harness.cpp"
     out = cache_dir("bench")
     out.mkdir(parents=True, exist_ok=True)
-    exe = out / "pinocchio_harness"
+    exe = out / "pinocchio_harness_O3"
     if exe.is_file() and exe.stat().st_mtime > src.stat().st_mtime:
         return exe
     if not Path("/usr/include/eigen3").is_dir():
         raise RuntimeError("the Pinocchio harness needs Eigen headers: apt-get install libeigen3-dev (scripts/setup.sh)")
-    subprocess.run(["g++", "-O2", "-std=c++17", "-DNDEBUG", "-DBOOST_MPL_LIMIT_LIST_SIZE=30",
+    # the same optimization as the generated code's host build (build.HOST_OPT)
+    subprocess.run(["g++", *HOST_OPT, "-std=c++17", "-Wno-deprecated-declarations", "-DNDEBUG", "-DBOOST_MPL_LIMIT_LIST_SIZE=30",
                     "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30", "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS",
                     "-DBOOST_FUSION_INVOKE_MAX_ARITY=12", "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION",
                     "-I/usr/include/eigen3", f"-I{prefix / 'include'}", str(src), f"-L{prefix / 'lib'}",
@@ -169,15 +171,45 @@ def _case(name, n_ek, calls, tmp, mj, ph, counter, quiet):
     for impl in IMPLS:
         heap, ins = _per_call(run_of[impl], 20, 60, tmp, counter)
         rows.append(dict(robot=name, n_ek=n_ek, impl=impl, **t[impl], heap_per_call=heap, instructions=ins))
+    rows[0].update(_limit(desc, ours_exe, tmp))
     if not quiet:
         ns = {r["impl"]: r["ns_median"] for r in rows}
         print(f"{name} n_ek={n_ek}: " + ", ".join(f"{k} {v:.0f}" for k, v in ns.items()) +
               f"  (constraintDynamics / scdd x{ns['pinocchio_constraint_dynamics'] / ns['scdd']:.1f}, "
               f"mj_forward / scdd x{ns['mujoco_forward'] / ns['scdd']:.1f})")
+        r = rows[0]
+        if r["instructions"]:
+            ins = {x["impl"]: x["instructions"] for x in rows}
+            f = r["floor"]
+            print(f"  instructions: scdd {r['instructions']:.0f} (floor {f['instructions']}: {f['flops']} flops, "
+                  f"{f['sqrt']} sqrt, {f['sincos']} sin/cos pairs; x{r['instructions'] / f['instructions']:.2f}); "
+                  "peers / scdd: " + ", ".join(f"{k} {ins[k] / r['instructions']:.1f}" for k in
+                                              ("pinocchio_constraint_dynamics", "pinocchio_kkt", "mujoco_forward")))
+            print("  where they go: " + ", ".join(f"{k} {v:.0f}" for k, v in r.get("breakdown", {}).items()))
     return rows
 
 
+def _limit(desc, exe, tmp):
+    """SCDD's floor (opcount.floor of the generated code's operation counts) and where the
+    instructions of one forward call go (cgprof: callgrind by source line, grouped)."""
+    from . import cgprof, opcount
+    from .build import LIB_SOURCES
+    from .resources import INCLUDE
+
+    gen = Path(exe).parent / "gen"
+    manifest = json.loads((gen / "manifest.json").read_text())
+    fl = opcount.floor(opcount.method_counts(desc, manifest)["scdd"])
+    if not shutil.which("valgrind"):
+        return dict(floor=fl)
+    groups, fns = cgprof.profile(exe, lambda n: [str(n), "0", "0"], 20, 60, tmp,
+                                 [*sorted(gen.glob("*.c")), *LIB_SOURCES, Path(INCLUDE) / "scdd" / "scdd.h",
+                                  Path(exe).parent / "harness.c"], desc.name)
+    return dict(floor=fl, breakdown=groups, functions=dict(list(fns.items())[:12]))
+
+
 def _markdown(rows, emb, calls):
+    from . import cgprof, opcount
+
     by = {}
     for r in rows:
         by.setdefault((r["robot"], r["n_ek"]), {})[r["impl"]] = r
@@ -209,6 +241,32 @@ def _markdown(rows, emb, calls):
     for (robot, n_ek), c in by.items():
         md.append(f"| {robot} | {n_ek} | " + " | ".join(f"{c[i]['heap_per_call']:.0f} heap, {fi(c[i]['instructions'])} instr."
                                                       for i in IMPLS) + " |")
+    peers3 = ("pinocchio_constraint_dynamics", "pinocchio_kkt", "mujoco_forward")
+    if all(c["scdd"]["instructions"] for c in by.values()):
+        md += ["", "Instructions per call, SCDD against each peer (the issue's measure: peer / SCDD), and SCDD's "
+               "floor: its floating-point operations (+ - * / from the generator's operation counts, "
+               "`scdd.opcount`), square roots and sin/cos pairs, each operation one scalar instruction and a pair "
+               f"the {opcount.SINCOS_FLOPS} operations of the inline `scdd_sincos`; loads, stores, register moves "
+               "and branches come on top of the floor:", "",
+               "| robot | n_ek | SCDD | Pinocchio CD / SCDD | Pinocchio KKT / SCDD | MuJoCo / SCDD | flops | sqrt | "
+               "sin/cos pairs | floor | SCDD / floor | instr. per flop |", "|---|---|" + "---|" * 10]
+        for (robot, n_ek), c in by.items():
+            r = c["scdd"]
+            f = r.get("floor", {})
+            md.append(f"| {robot} | {n_ek} | {r['instructions']:.0f} | " +
+                      " | ".join(f"{c[i]['instructions'] / r['instructions']:.1f}" for i in peers3) +
+                      (f" | {f['flops']} | {f['sqrt']} | {f['sincos']} | {f['instructions']} | "
+                       f"{r['instructions'] / f['instructions']:.2f} | {r['instructions'] / f['flops']:.2f} |"
+                       if f else " | - | - | - | - | - | - |"))
+        groups = [g for g in cgprof.GROUP_ORDER if any(g in c["scdd"].get("breakdown", {}) for c in by.values())]
+        if groups:
+            md += ["", "Where SCDD's instructions go, per forward call (callgrind by source line, each line given to "
+                   "the C function it belongs to also where the compiler inlined it, `scdd.cgprof`; "
+                   "\"harness\" is the timing loop around the call):", "",
+                   "| robot | n_ek | " + " | ".join(groups) + " |", "|---|---|" + "---|" * len(groups)]
+            for (robot, n_ek), c in by.items():
+                b = c["scdd"].get("breakdown", {})
+                md.append(f"| {robot} | {n_ek} | " + " | ".join(f"{b.get(g, 0):.0f}" for g in groups) + " |")
     if emb:
         md += ["", "Cortex-M4F (arm-none-eabi-gcc -O2 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16 -mfloat-abi=hard): code "
                "size of lib/ plus the generated folder (arm-none-eabi-size, text; data and bss are 0) and the "

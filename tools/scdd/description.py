@@ -6,6 +6,7 @@ are joined. Every error names the file, the field and what is allowed.
 from __future__ import annotations
 
 import math
+import sys
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -292,9 +293,19 @@ class Description:
                        home=tuple(self.home[k] for k in keep))
 
 
+def _cos_sin(a):
+    """cos and sin of an angle, exact (0 and +-1) at the doubles nearest a multiple of pi/2: a
+    placement turned by pi then has the zeros the generated code folds away, where libm gives
+    1.2e-16 for sin(pi) and every product with it would stay in the kernels."""
+    k = round(a / (math.pi / 2))
+    if abs(a - k * (math.pi / 2)) <= 4 * sys.float_info.epsilon * max(1.0, abs(a)):
+        return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[k % 4]
+    return math.cos(a), math.sin(a)
+
+
 def rpy_matrix(rpy):
     r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    (cr, sr), (cp, sp), (cy, sy) = _cos_sin(r), _cos_sin(p), _cos_sin(y)
     return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
                      [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
                      [-sp, cp * sr, cp * cr]])

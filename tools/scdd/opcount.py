@@ -11,6 +11,9 @@ from __future__ import annotations
 from collections import Counter as _Counter
 
 OPS = ("+", "-", "*", "/", "sqrt")
+# arithmetic of one double scdd_sincos (include/scdd/scdd.h): the reduction 17, the sine's
+# polynomial with the tail 17, the cosine's 21
+SINCOS_FLOPS = 55
 
 
 class Ops(_Counter):
@@ -169,3 +172,14 @@ def method_counts(desc, manifest, paper_sweeps=0):
 
 def total(c):
     return sum(v for k, v in c.items() if k in OPS)
+
+
+def floor(c):
+    """The operation-count floor of one call: {flops (+ - * /), sqrt, sincos (pairs), instructions}
+    where ``instructions`` counts each arithmetic operation as one scalar instruction and each
+    sin/cos pair as the SINCOS_FLOPS operations of scdd_sincos; loads, stores, moves, compares
+    and branches come on top of it."""
+    flops = sum(c.get(k, 0) for k in ("+", "-", "*", "/"))
+    pairs = c.get("sin", 0)
+    return dict(flops=int(flops), sqrt=int(c.get("sqrt", 0)), sincos=int(pairs),
+                instructions=int(flops + c.get("sqrt", 0) + SINCOS_FLOPS * pairs))

@@ -75,7 +75,7 @@ def build_harness(desc, folder: Path) -> Path:
     (folder / "harness.c").write_text(HARNESS.replace("@P@", P).replace("@U@", U))
     exe = folder / "harness"
     srcs = [str(s) for s in sorted((folder / "gen").glob("*.c"))] + [str(s) for s in LIB_SOURCES]
-    subprocess.run([os.environ.get("CC", "cc"), *HOST_OPT, "-std=c99", f"-I{INCLUDE}", f"-I{folder / 'gen'}",
+    subprocess.run([os.environ.get("CC", "cc"), *HOST_OPT, "-g", "-std=c99", f"-I{INCLUDE}", f"-I{folder / 'gen'}",
                     f"-I{BENCH}", str(folder / "harness.c"), *srcs, "-o", str(exe), "-lm"],
                    check=True)
     return exe
