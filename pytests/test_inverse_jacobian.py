@@ -136,3 +136,39 @@ def test_actuation_table_reaches_the_generated_defaults(tmp_path):
     assert [r.params.actuator_gain[g] for g in r.idx_a] == [0.8, 1.25]
     assert r.desc.torque_delay == 0.004
     assert "FIVE_BAR_TORQUE_DELAY SCDD_C(0.004)" in (r.gen_dir / "five_bar.h").read_text()
+
+
+@pytest.mark.parametrize("c", BASE, ids=case_id)
+@pytest.mark.parametrize("form", [17, 20])
+def test_inverse_batch_equals_loop(c, form):
+    """Many states in one C call (<robot>_inverse_batch, what the diagnosis uses) against a loop of
+    single inverse calls: the same per-state code, so bit for bit, W included."""
+    r = get(*c)
+    rng = np.random.default_rng(21)
+    rows = [random_state(r, rng) for _ in range(9)]
+    q = np.array([a for a, _ in rows])
+    qd = np.array([b for _, b in rows])
+    a = rng.uniform(-20, 20, (len(q), r.n_ae))
+    one, Ws = [], []
+    for k in range(len(q)):
+        one.append(r.inverse(q[k], qd[k], a[k], form=form))
+        Ws.append(np.array(r.data_view("W")).reshape(r.n_v, r.n_ae))
+    tau, W = r.inverse_batch(q, qd, a, form=form, with_w=True)
+    assert np.array_equal(tau, np.array(one)) and np.array_equal(W, np.array(Ws))
+    assert np.array_equal(r.inverse(q, qd, a, form=form), tau)  # (N, ...) arrays dispatch to it
+
+
+def test_inverse_batch_bad_row_named(robot):
+    rng = np.random.default_rng(22)
+    rows = [random_state(robot, rng) for _ in range(6)]
+    q = np.array([x for x, _ in rows])
+    qd = np.array([v for _, v in rows])
+    a = rng.uniform(-5, 5, (6, robot.n_ae))
+    good = robot.inverse_batch(q, qd, a)
+    qd[3, 0] = np.nan
+    with pytest.raises(scdd.ScddError, match="row 3 of 6") as e:
+        robot.inverse_batch(q, qd, a)
+    assert e.value.row == 3 and list(np.flatnonzero(e.value.status)) == [3]
+    with pytest.raises(ValueError, match=r"qdd_ae must have shape \(N, "):
+        robot.inverse_batch(q, qd, a[:5])
+    assert good.shape == (6, robot.n_ae)

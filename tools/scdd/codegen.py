@@ -350,6 +350,18 @@ def _api_protos(P: str, U: str, numeric: bool, s):
           f"[out] tau {IN}", D_),
          RET, f"scdd_status {P}_inverse({pp}, scdd_inverse_form form, const scdd_real q[{NQ}], const scdd_real qd[{NT}], "
          f"const scdd_real qdd_ae[{NAE}], scdd_real tau[{NAE}], {P}_data *d)"),
+        ("Inverse dynamics of n states stored row by row (one loop calling inverse on each): row k "
+         "of q, qd, qdd_ae, tau is state k; W, if not NULL, gets each row's W = dq_t/dq_ae after it.",
+         (*P_, "[in] form as for inverse", "[in] n number of states (>= 0)",
+          f"[in] q [n * {U}_NQ] configurations, row by row", f"[in] qd [n * {U}_NT] velocities, row by row",
+          f"[in] qdd_ae [n * {U}_NAE] independent accelerations, row by row",
+          f"[out] tau [n * {U}_NAE] inputs, row by row (a failed row is zeroed)",
+          f"[out] W [n * {U}_NT * {U}_NAE] or NULL: row k's W ({U}_NT x {U}_NAE, row-major; zero for a failed row)",
+          "[out] status [n] each row's scdd_status", D_),
+         "SCDD_OK if every row succeeded, else the status of the first failing row (SCDD_ERR_NULL, "
+         "SCDD_ERR_BAD_ARGUMENT for n < 0: then nothing is written)",
+         f"scdd_status {P}_inverse_batch({pp}, scdd_inverse_form form, int n, const scdd_real *q, const scdd_real *qd, "
+         f"const scdd_real *qdd_ae, scdd_real *tau, scdd_real *W, scdd_status *status, {P}_data *d)"),
         ("Consistent tree state from the independent coordinates (Newton on the passive joints and "
          "the platform from the guess in q).",
          (*P_, f"[in] q_ae [{U}_NAE] independent coordinates ({U}_IN_* order)",

@@ -201,17 +201,10 @@ class Prepared:
         also the map W^T from tree forces to them at every sample (n, n_v, n_ae), divided by the
         actuator gains: a force f at tree coordinate g adds W[g] f to the needed inputs."""
         r = robot or self.robot
-        n = self._Q.shape[0]
-        out = np.zeros((n, r.n_ae))
-        Ws = np.zeros((n, r.n_v, r.n_ae)) if with_w else None
-        if with_w:
-            W = r.data_view("W")
-            gain = np.array([r.params.actuator_gain[g] for g in r.idx_ae])
-        for k in range(n):
-            out[k] = r.inverse(self._Q[k], self._QD[k], self._A[k])
-            if with_w:
-                Ws[k] = np.asarray(W).reshape(r.n_v, r.n_ae) / gain
-        return (out, Ws) if with_w else out
+        if not with_w:
+            return r.inverse_batch(self._Q, self._QD, self._A)  # every sample in one C call
+        out, Ws = r.inverse_batch(self._Q, self._QD, self._A, with_w=True)
+        return out, Ws / np.array([r.params.actuator_gain[g] for g in r.idx_ae])
 
     def needed(self, robot: Robot | None = None):
         return self.smooth(self.needed_raw(robot))

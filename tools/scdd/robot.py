@@ -392,9 +392,12 @@ class Robot:
     def inverse(self, q, qd, qdd_ae, form=17):
         """Inverse dynamics: the inputs tau (n_ae,), ``input_names`` order, that produce the
         independent accelerations ``qdd_ae`` (n_ae,) at a consistent state ``q`` (n_q,), ``qd``
-        (n_v,); ``form`` 17 (tree torques through W^T) or 20 (compact form)."""
+        (n_v,); ``form`` 17 (tree torques through W^T) or 20 (compact form). With (N, ...) arrays:
+        ``inverse_batch``, (N, n_ae)."""
         if form not in INVERSE_FORMS:
             raise ValueError(f"form must be one of {', '.join(map(str, INVERSE_FORMS))}, got {form!r}")
+        if np.ndim(q) == 2:
+            return self.inverse_batch(q, qd, qdd_ae, form)
         q, qb = self._buf(q, self.n_q, "q")
         qd, qdb = self._buf(qd, self.n_v, "qd")
         a, ab = self._buf(qdd_ae, self.n_ae, "qdd_ae")
@@ -403,6 +406,39 @@ class Robot:
                                  self.ffi.from_buffer(self._ct, out), self.data)
         self._check(rc, f"inverse({form})")
         return out
+
+    def inverse_batch(self, q, qd, qdd_ae, form=17, with_w=False):
+        """Inverse dynamics of N states in one C call (``<robot>_inverse_batch``): ``q`` (N, n_q),
+        ``qd`` (N, n_v), ``qdd_ae`` (N, n_ae); returns tau (N, n_ae), and with ``with_w`` also every
+        row's W = dq_t/dq_ae (N, n_v, n_ae). A failing row raises ScddError naming the first one
+        (``row``, and every row's ``status``)."""
+        if form not in INVERSE_FORMS:
+            raise ValueError(f"form must be one of {', '.join(map(str, INVERSE_FORMS))}, got {form!r}")
+        q, qd, a = (np.asarray(x, dtype=float) for x in (q, qd, qdd_ae))
+        n = q.shape[0] if q.ndim == 2 else None
+        for name, x, w in (("q", q, self.n_q), ("qd", qd, self.n_v), ("qdd_ae", a, self.n_ae)):
+            if x.ndim != 2 or x.shape != (n, w):
+                raise ValueError(f"inverse (batch): {name} must have shape (N, {w}) with the N rows of q, "
+                                 f"got {x.shape}")
+        qa, qb = self._buf(q, q.size, "q")
+        qda, qdb = self._buf(qd, qd.size, "qd")
+        aa, ab = self._buf(a, a.size, "qdd_ae")
+        out = np.zeros((n, self.n_ae), dtype=self._dt)
+        W = np.zeros((n, self.n_v, self.n_ae), dtype=self._dt) if with_w else None
+        status = np.zeros(n, dtype=np.intc)
+        rc = self._fn("inverse_batch")(self.params, self.options, int(form), n, qb, qdb, ab,
+                                       self.ffi.from_buffer(self._ct, out),
+                                       self.ffi.from_buffer(self._ct, W) if with_w else self.ffi.NULL,
+                                       self.ffi.cast("scdd_status *", self.ffi.from_buffer("int[]", status)), self.data)
+        if rc != 0:
+            bad = np.flatnonzero(status)
+            row = int(bad[0]) if bad.size else 0
+            try:
+                self._check(rc, f"inverse({form}), row {row} of {n}")
+            except ScddError as e:
+                e.row, e.status = row, status
+                raise
+        return (out, W) if with_w else out
 
     def assemble(self, q_ae, qd_ae=None, guess=None):
         """Consistent tree state from the independent coordinates ``q_ae`` (n_ae,) and velocities
