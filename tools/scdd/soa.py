@@ -67,10 +67,12 @@ def _block_kernel(src: str, name: str, P: str, B: int) -> str:
     names_t = [x for t, _, _ in trig for x in (t if isinstance(t, tuple) else (t,))]
     out += [f"    scdd_real trig_{t}[{B}];" for t in names_t]
     out += [f"    (void)p;", f"    for (s = 0; s < {B}; ++s) {{"]
-    out += [f"        SCDD_SINCOS({v}[{k}][s], &trig_{t[0]}[s], &trig_{t[1]}[s]);" if fn == "SINCOS" else
-            f"        trig_{t}[s] = SCDD_{fn}({v}[{k}][s]);" for t, fn, (v, k) in trig]
+    if any(fn != "SINCOS" for _, fn, _ in trig):  # a lone sine or cosine: libm's, a call in the loop
+        raise ValueError(f"{name}: a sine or a cosine alone")
+    # the branch-free sine-cosine (the same bits as SCDD_SINCOS); the block checks its range
+    out += [f"        SCDD_SINCOS_LANE({v}[{k}][s], &trig_{t[0]}[s], &trig_{t[1]}[s]);" for t, fn, (v, k) in trig]
     out += ["    }", f"    for (s = 0; s < {B}; ++s) {{", *rest, "    }", "}", ""]
-    return "\n".join(out)
+    return "\n".join(out), sorted({arg for _, _, arg in trig})
 
 
 HEAD = """/* forward_batch with SCDD: rows k .. k + {B} - 1 at a time; returns the rows handled */
@@ -87,8 +89,81 @@ def stub(P: str) -> str:
         "SCDD in blocks: not for this robot (a platform, or a kernel the transformation does not take)")
 
 
+def _func(c_text: str, head: str) -> tuple[str, str]:
+    """(signature line, body) of the function whose definition starts with ``head``."""
+    m = re.search(rf"^({re.escape(head)}[^\n]*)\n\{{\n(.*?)\n\}}\n", c_text, flags=re.M | re.S)
+    if not m:
+        raise ValueError(f"{head}: not found")
+    return m.group(1), m.group(2)
+
+
+CHOL_EXIT = "if (!(s > tol)) return SCDD_ERR_NOT_POSITIVE_DEFINITE;"
+
+
+def _lane_chol(c_text: str) -> str:
+    """scdd_fx_chol_lane: the unrolled Cholesky factorizations of the generated file without their
+    early exits (the same arithmetic to the end; 0, or 1 when a pivot failed where the factorization
+    returns SCDD_ERR_NOT_POSITIVE_DEFINITE), and a dispatcher (other sizes: scdd_chol)."""
+    out, sizes = [], []
+    for m in re.finditer(r"^static inline int scdd_fx_chol(\d+)\(scdd_real \*L, const scdd_real \*A\)\n\{\n(.*?)\n\}\n",
+                         c_text, flags=re.M | re.S):
+        n, body = int(m.group(1)), m.group(2)
+        rest = body.replace(CHOL_EXIT, "").replace("return SCDD_OK;", "")
+        rest = re.sub(r"if \(SCDD_FABS\(A\[\d+\]\) > tol\) tol = SCDD_FABS\(A\[\d+\]\);", "", rest)
+        if CHOL_EXIT not in body or re.search(r"\b(if|return|for|while|goto)\b", rest):
+            raise ValueError(f"scdd_fx_chol{n}: not the straight-line factorization this takes")
+        body = body.replace(CHOL_EXIT, "bad |= !(s > tol);").replace("return SCDD_OK;", "return bad;")
+        out.append(f"SCDD_LANE int scdd_fx_chol{n}_lane(scdd_real *L, const scdd_real *A)\n{{\n"
+                   f"    int bad = 0;\n{body}\n}}\n")
+        sizes.append(n)
+    if not sizes:
+        raise ValueError("no unrolled Cholesky factorization")
+    cases = "".join(f"    case {n}:\n        return scdd_fx_chol{n}_lane(L, A);\n" for n in sizes)
+    out.append("SCDD_LANE int scdd_fx_chol_lane(scdd_real *L, const scdd_real *A, int n)\n{\n    switch (n) {\n"
+               f"{cases}    default:\n        return scdd_chol(L, A, n) != SCDD_OK;\n    }}\n}}\n")
+    return "\n".join(out)
+
+
+COUPLING_EXIT = """    if (scdd_fx_chol(Lk, d->coupling, NC) != SCDD_OK) {
+        return SCDD_ERR_SINGULAR;
+    }"""
+
+
+def _lane_coupling(c_text: str, P: str) -> str:
+    """scdd_coupling_solve_lane: the coupling solve of chains meeting at a point without its exit
+    (0, or 1 where it returns SCDD_ERR_SINGULAR)."""
+    sig, body = _func(c_text, "static int scdd_coupling_solve(")
+    rest = body.replace(COUPLING_EXIT, "").replace("    return SCDD_OK;", "")
+    if body.count(COUPLING_EXIT) != 1 or not body.endswith("    return SCDD_OK;") or \
+            re.search(r"\b(if|return|goto)\b", rest):
+        raise ValueError("scdd_coupling_solve: not the point coupling this takes")
+    body = body.replace(COUPLING_EXIT, "    bad |= scdd_fx_chol_lane(Lk, d->coupling, NC);")
+    body = body[:-len("return SCDD_OK;")] + "return bad;"
+    sig = sig.replace("static int scdd_coupling_solve(", "SCDD_LANE int scdd_coupling_solve_lane(")
+    return f"{sig}\n{{\n    int bad = 0;\n{body}\n}}\n"
+
+
+def _lane_copy(c_text: str, head: str, name: str) -> str:
+    """A copy of the static function ``head`` ... named ``name``_lane, static inline: called once,
+    in the loop over a block's rows, so the compiler inlines it there and the loop can vectorize."""
+    sig, body = _func(c_text, head)
+    sig = sig.replace(f"static void {name}(", f"SCDD_LANE void {name}_lane(")
+    if f"{name}_lane(" not in sig:
+        raise ValueError(f"{name}: not a static void function")
+    return f"{sig}\n{{\n{body}\n}}\n"
+
+
 def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = BLOCK) -> str:
-    """The static P__forward_soa of the generated P.c (after the SCDD section), or its stub."""
+    """The static P__forward_soa of the generated P.c (after the SCDD section), or its stub.
+
+    A block of B rows: if every row's inputs are finite and every angle within the range of the
+    branch-free sine-cosine (SCDD_SINCOS_LANE_MAX), the chain kernels across the block
+    (structure of arrays), then for each row the rest of forward_scdd (Cholesky factors, closure,
+    free accelerations, coupling solve, back-substitution) on a data structure local to the row,
+    without a branch (the factorizations flag a failed pivot instead of returning), so that the
+    compiler vectorizes this loop over the rows too; a flagged row, or one with a non-finite
+    result, goes again through forward (its own status, its zeroed result); a block with a bad
+    input or an angle out of range goes row by row through forward."""
     try:
         if has_platform:
             raise ValueError("a platform")
@@ -100,73 +175,118 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
                 f"if (rc != SCDD_OK) {{ return rc; }} }} {P}__closure_from_tips(qd, d); return SCDD_OK;"
                 for chn in ("CH_N[i]", "CHN(i)")):
             raise ValueError("eval_tree is not kernels, Cholesky factors and the closure")
-        kernels = [_block_kernel(kernels_text, fn, P, B) for fn in dict.fromkeys(f for f, *_ in calls)]
-    except ValueError:
+        kernels = {fn: _block_kernel(kernels_text, fn, P, B) for fn in dict.fromkeys(f for f, *_ in calls)}
+        lanes = "\n".join([_lane_chol(c_text), _lane_coupling(c_text, P)] + [
+            _lane_copy(c_text, f"static void {fn}(", fn)
+            for fn in (f"{P}__closure_from_tips", "scdd_free_accelerations", "scdd_back_substitute")])
+    except (ValueError, AttributeError):
         return stub(P)
     # the free accelerations take the configuration too when the robot has torque ripple
-    free_call = ("scdd_free_accelerations(p, qk, tk, d)" if re.search(r"static void scdd_free_accelerations\("
-                 rf"const {P}_params \*p, const scdd_real q\[NQ\]", c_text) else "scdd_free_accelerations(p, tk, d)")
-    decl, run, scatter = [], [], []
+    with_q = bool(re.search(r"static void scdd_free_accelerations\(" rf"const {P}_params \*p, const scdd_real q\[NQ\]", c_text))
+    free_call = "scdd_free_accelerations_lane(p, ql, tl, &dl)" if with_q else "scdd_free_accelerations_lane(p, tl, &dl)"
+    decl, run, to_row, ranges, qd_rows, q_rows = [], [], [], [], [], []
     for i, (fn, qo, vo, outs) in enumerate(calls):
         args, _ = _kernel(kernels_text, fn)
         outs = [x.strip() for x in outs.split(",")]
-        nq = dict(args)["q"]
-        decl.append(f"    scdd_real c{i}_q[{nq}][{B}], c{i}_qd[{nq}][{B}];")
+        nqi = dict(args)["q"]
+        decl.append(f"    scdd_real c{i}_q[{nqi}][{B}], c{i}_qd[{nqi}][{B}];")
         decl += [f"    scdd_real c{i}_{a}[{m}][{B}];" for a, m in args if a not in ("q", "qd")]
-        run.append(f"        for (s = 0; s < {B}; ++s) {{\n            for (j = 0; j < {nq}; ++j) {{\n"
+        run.append(f"        for (s = 0; s < {B}; ++s) {{\n            for (j = 0; j < {nqi}; ++j) {{\n"
                    f"                c{i}_q[j][s] = q[(k + s) * NQ + {qo} + j];\n"
                    f"                c{i}_qd[j][s] = qd[(k + s) * NT + {vo} + j];\n            }}\n        }}")
         run.append(f"        {fn}_x{B}(p, c{i}_q, c{i}_qd, " +
                    ", ".join(f"c{i}_{a}" for a, _ in args if a not in ("q", "qd")) + ");")
         for (a, m), dst in zip([x for x in args if x[0] not in ("q", "qd")], outs):
-            scatter.append(f"                for (j = 0; j < {m}; ++j) {{\n"
-                           f"                    ({dst})[j] = c{i}_{a}[j][s];\n                }}")
+            if not dst.startswith("d->"):
+                raise ValueError(f"{fn}: an output not in the data structure")
+            dst = "dl." + dst[3:]
+            to_row += [f"            ({dst})[{j}] = c{i}_{a}[{j}][s];" for j in range(m)]
+        ranges += [f"SCDD_FABS(q[(k + s) * NQ + {int(qo) + kk}]) <= SCDD_SINCOS_LANE_MAX" if v == "q" else
+                   f"SCDD_FABS(qd[(k + s) * NT + {int(vo) + kk}]) <= SCDD_SINCOS_LANE_MAX"
+                   for v, kk in kernels[fn][1]]
+        qd_rows += [(int(vo) + j, f"c{i}_qd[{j}][s]") for j in range(nqi)]
+        q_rows += [(int(qo) + j, f"c{i}_q[{j}][s]") for j in range(nqi)]
+    qd_rows.sort()
+    q_rows.sort()
+    if [a for a, _ in qd_rows] != list(range(len(qd_rows))) or [a for a, _ in q_rows] != list(range(len(q_rows))):
+        return stub(P)
+    # the chains' coordinates are the whole state (no platform): checked by the compiler
+    check = ("/* the functions of a block's row loop: inline there whatever the size of the caller */\n"
+             "#if defined(__GNUC__)\n#define SCDD_LANE static inline __attribute__((always_inline))\n#else\n"
+             "#define SCDD_LANE static inline\n#endif\n")
+    check += (f"typedef char {P}__soa_state_is_the_chains[(NT == {len(qd_rows)} && NQ == {len(q_rows)}) ? 1 : -1];\n")
     nl = "\n"
+    qd_set = "\n".join(f"            qdl[{a}] = {b};" for a, b in qd_rows)
+    q_set = "\n".join(f"            ql[{a}] = {b};" for a, b in q_rows) if with_q else ""
+    ranges_c = "".join(f" &&\n                 {r}" for r in ranges)
     body = f"""{HEAD.format(P=P, B=B)}
-    int k, s, j, i, rc;
-    scdd_real gamma[NC];
+    int k, s, j, ok;
+    int bad_row[{B}];
+    scdd_real b_tau[NAE][{B}], b_qdd[NT][{B}];
 {nl.join(decl)}
     for (k = 0; k + {B} <= n; k += {B}) {{
-{nl.join(run)}
+        /* the block only if every input is finite and every angle within the lane sine-cosine's
+         * range; else its rows one by one */
+        ok = 1;
         for (s = 0; s < {B}; ++s) {{
-            const scdd_real *qk = q + (k + s) * NQ, *qdk = qd + (k + s) * NT, *tk = tau + (k + s) * NAE;
-            scdd_real *out = qdd + (k + s) * NT;
-            /* forward_scdd of this row, its kernels' outputs already computed */
-            rc = {P}__check((const {P}_params *)0, qk, qdk, tk);
-            if (rc == SCDD_OK) {{
-{nl.join(scatter)}
-                for (i = 0; i < NCH && rc == SCDD_OK; ++i) {{
-                    rc = scdd_fx_chol(d->L[i], d->M[i], CH_N[i]);
-                }}
-                if (rc == SCDD_OK) {{
-                    {P}__closure_from_tips(qdk, d);
-                    {free_call};
-                    {P}__gamma(o, d, gamma);
-                    rc = scdd_coupling_solve(gamma, out, d);
-                }}
-                if (rc == SCDD_OK) {{
-                    scdd_back_substitute(out, d);
-                    if (!scdd_all_finite(out, NT)) {{
-                        rc = SCDD_ERR_NONFINITE_RESULT;
-                    }}
-                }}
-                if (rc != SCDD_OK && {P}__check(p, (const scdd_real *)0, (const scdd_real *)0,
-                                                 (const scdd_real *)0) != SCDD_OK) {{
-                    rc = SCDD_ERR_NONFINITE_INPUT;
+            ok = ok && {P}__check(({P}_params const *)0, q + (k + s) * NQ, qd + (k + s) * NT,
+                                   tau + (k + s) * NAE) == SCDD_OK{ranges_c};
+        }}
+        if (!ok) {{
+            for (s = 0; s < {B}; ++s) {{
+                bad_row[s] = 1;
+            }}
+        }} else {{
+{nl.join(run)}
+            for (s = 0; s < {B}; ++s) {{
+                for (j = 0; j < NAE; ++j) {{
+                    b_tau[j][s] = tau[(k + s) * NAE + j];
                 }}
             }}
-            if (rc != SCDD_OK) {{
+            /* forward_scdd of each row on a structure of its own, from its kernels' outputs, with
+             * the exits turned into a flag */
+            for (s = 0; s < {B}; ++s) {{
+                {P}_data dl;
+                scdd_real qdl[NT], {"ql[NQ], " if with_q else ""}tl[NAE], gl[NC], out[NT];
+                int i, bad = 0;
+{qd_set}
+{q_set}
+                for (j = 0; j < NAE; ++j) {{
+                    tl[j] = b_tau[j][s];
+                }}
+{nl.join("    " + ln for ln in to_row)}
+                for (i = 0; i < NCH; ++i) {{
+                    bad |= scdd_fx_chol_lane(dl.L[i], dl.M[i], CHN(i));
+                }}
+                {P}__closure_from_tips_lane(qdl, &dl);
+                {free_call};
+                {P}__gamma(o, &dl, gl);
+                bad |= scdd_coupling_solve_lane(gl, out, &dl);
+                scdd_back_substitute_lane(out, &dl);
+                bad |= !scdd_fx_finite(out, NT);
                 for (j = 0; j < NT; ++j) {{
-                    out[j] = SCDD_C(0.0);
+                    b_qdd[j][s] = out[j];
+                }}
+                bad_row[s] = bad;
+            }}
+        }}
+        for (s = 0; s < {B}; ++s) {{
+            scdd_status rc = SCDD_OK;
+            if (bad_row[s]) {{  /* forward gives the row its status (and zeroes a failed one) */
+                rc = {P}_forward(p, o, SCDD_METHOD_SCDD, q + (k + s) * NQ, qd + (k + s) * NT, tau + (k + s) * NAE,
+                                 qdd + (k + s) * NT, d);
+            }} else {{
+                for (j = 0; j < NT; ++j) {{
+                    qdd[(k + s) * NT + j] = b_qdd[j][s];
                 }}
             }}
-            status[k + s] = (scdd_status)rc;
+            status[k + s] = rc;
             if (rc != SCDD_OK && *first == SCDD_OK) {{
-                *first = (scdd_status)rc;
+                *first = rc;
             }}
         }}
     }}
     return k;
 }}
 """
-    return "\n".join(kernels) + "\n" + body
+    return check + "\n" + "\n".join(t for t, _ in kernels.values()) + "\n" + lanes + "\n" + body

@@ -9,6 +9,8 @@
 #define SCDD_SCDD_H
 
 #include <math.h>
+#include <stdint.h>
+#include <string.h>
 
 #ifdef __cplusplus
 extern "C" {
@@ -26,6 +28,15 @@ typedef float scdd_real;
 #else
 #define SCDD_SINCOS(x, s, c) scdd_sincosf((x), (s), (c))
 #endif
+/* SCDD_SINCOS without branches for |x| <= SCDD_SINCOS_LANE_MAX (forward_batch's blocks check the
+ * range per block): the same results */
+#ifdef SCDD_LIBM_SINCOS
+#define SCDD_SINCOS_LANE(x, s, c) (*(s) = sinf(x), *(c) = cosf(x))
+#define SCDD_SINCOS_LANE_MAX HUGE_VALF
+#else
+#define SCDD_SINCOS_LANE(x, s, c) scdd_sincosf_lane((x), (s), (c))
+#define SCDD_SINCOS_LANE_MAX 201.0f
+#endif
 #define SCDD_SQRT(x) sqrtf(x)
 #define SCDD_FABS(x) fabsf(x)
 /* relative pivot below which a factorization reports SCDD_ERR_SINGULAR */
@@ -42,6 +53,15 @@ typedef double scdd_real;
 #define SCDD_SINCOS(x, s, c) (*(s) = sin(x), *(c) = cos(x))
 #else
 #define SCDD_SINCOS(x, s, c) scdd_sincos((x), (s), (c))
+#endif
+/* SCDD_SINCOS without branches for |x| <= SCDD_SINCOS_LANE_MAX (forward_batch's blocks check the
+ * range per block): the same results */
+#ifdef SCDD_LIBM_SINCOS
+#define SCDD_SINCOS_LANE(x, s, c) (*(s) = sin(x), *(c) = cos(x))
+#define SCDD_SINCOS_LANE_MAX HUGE_VAL
+#else
+#define SCDD_SINCOS_LANE(x, s, c) scdd_sincos_lane((x), (s), (c))
+#define SCDD_SINCOS_LANE_MAX 8.0e5
 #endif
 #define SCDD_SQRT(x) sqrt(x)
 #define SCDD_FABS(x) fabs(x)
@@ -101,7 +121,9 @@ int scdd_all_finite(const scdd_real *x, int n);
 /* pi/2 in three parts (fdlibm's e_rem_pio2f.c): the first two have 17 significant bits, so
  * k * part is exact for |k| <= 128; the minimax polynomials on [-pi/4, pi/4] are musl's
  * __sindf and __cosdf (errors below 2^-37 and 2^-34), evaluated in float. */
-static inline void scdd_sincosf(float x, float *s, float *c)
+/* the arithmetic of scdd_sincosf for |x| <= 201: *sn = sin(r), *cs = cos(r) of r = x - k pi/2;
+ * returns k */
+static inline int scdd__sincosf_reduced(float x, float *sn, float *cs)
 {
     static const float PIO2_1 = 1.5707855225e+00f;  /* 0x3fc90f80 */
     static const float PIO2_2 = 1.0804273188e-05f;  /* 0x37354400 */
@@ -111,20 +133,28 @@ static inline void scdd_sincosf(float x, float *s, float *c)
                        S3 = -1.98393348360966317347e-04f, S4 = 2.7183114939898219064e-06f;
     static const float C0 = -4.99999997251031003120e-01f, C1 = 4.16666233237390631894e-02f,
                        C2 = -1.38867637746099294692e-03f, C3 = 2.43904487962774090654e-05f;
-    float fk, r, r2, sn, cs;
+    float fk, r, r2;
+    int k;
+    k = (int)(x * INV_PIO2 + (x >= 0.0f ? 0.5f : -0.5f));
+    fk = (float)k;
+    r = (x - fk * PIO2_1) - fk * PIO2_2;
+    r -= fk * PIO2_2T;
+    r2 = r * r;
+    *sn = r + r * r2 * (S1 + r2 * (S2 + r2 * (S3 + r2 * S4)));
+    *cs = 1.0f + r2 * (C0 + r2 * (C1 + r2 * (C2 + r2 * C3)));
+    return k;
+}
+
+static inline void scdd_sincosf(float x, float *s, float *c)
+{
+    float sn, cs;
     int k;
     if (!(fabsf(x) <= 201.0f)) {
         *s = sinf(x);
         *c = cosf(x);
         return;
     }
-    k = (int)(x * INV_PIO2 + (x >= 0.0f ? 0.5f : -0.5f));
-    fk = (float)k;
-    r = (x - fk * PIO2_1) - fk * PIO2_2;
-    r -= fk * PIO2_2T;
-    r2 = r * r;
-    sn = r + r * r2 * (S1 + r2 * (S2 + r2 * (S3 + r2 * S4)));
-    cs = 1.0f + r2 * (C0 + r2 * (C1 + r2 * (C2 + r2 * C3)));
+    k = scdd__sincosf_reduced(x, &sn, &cs);
     switch (k & 3) {
     case 0:
         *s = sn;
@@ -144,6 +174,18 @@ static inline void scdd_sincosf(float x, float *s, float *c)
         break;
     }
 }
+
+/* scdd_sincosf without its branches, for |x| <= SCDD_SINCOS_LANE_MAX only (the caller checks):
+ * the same arithmetic, the quadrant applied by selections (see scdd_sincos_lane) */
+static inline void scdd_sincosf_lane(float x, float *s, float *c)
+{
+    float sn, cs, s0, c0;
+    const unsigned k = (unsigned)scdd__sincosf_reduced(x, &sn, &cs);
+    s0 = (k & 1u) ? cs : sn;
+    c0 = (k & 1u) ? sn : cs;
+    *s = (k & 2u) ? -s0 : s0;
+    *c = ((k + 1u) & 2u) ? -c0 : c0;
+}
 #endif
 
 #ifndef SCDD_USE_FLOAT
@@ -155,7 +197,10 @@ static inline void scdd_sincosf(float x, float *s, float *c)
  * about 118 bits: the first two parts have 33 significant bits, so k * part is exact for
  * |k| < 2^20), returned as a head y0 and a tail y1. Kernels on [-pi/4, pi/4]: fdlibm's
  * __kernel_sin and FreeBSD's __kernel_cos (each below 1 ulp), with the tail. */
-static inline void scdd_sincos(double x, double *s, double *c)
+/* the arithmetic of scdd_sincos for |x| <= 8e5: the polynomials *sn = sin(r), *cs = cos(r) of the
+ * reduced argument r = x - n pi/2; returns x 2/pi + 1.5 2^52, whose low bits are n (two's
+ * complement) and minus 1.5 2^52 is n */
+static inline double scdd__sincos_reduced(double x, double *sn, double *cs)
 {
     static const double INVPIO2 = 6.36619772367581382433e-01, SHIFT = 6755399441055744.0; /* 1.5 2^52 */
     static const double PIO2_1 = 1.57079632673412561417e+00, PIO2_2 = 6.07710050630396597660e-11,
@@ -166,15 +211,9 @@ static inline void scdd_sincos(double x, double *s, double *c)
     static const double C1 = 4.16666666666666019037e-02, C2 = -1.38888888888741095749e-03,
                         C3 = 2.48015872894767294178e-05, C4 = -2.75573143513906633035e-07,
                         C5 = 2.08757232129817482790e-09, C6 = -1.13596475577881948265e-11;
-    double fn, r, t, w, y0, y1, z, zz, v, rs, rc, sn, cs;
-    int n;
-    if (!(fabs(x) <= 8.0e5)) {
-        *s = sin(x);
-        *c = cos(x);
-        return;
-    }
-    fn = (x * INVPIO2 + SHIFT) - SHIFT;
-    n = (int)fn;
+    double sh, fn, r, t, w, y0, y1, z, zz, v, rs, rc;
+    sh = x * INVPIO2 + SHIFT;
+    fn = sh - SHIFT;
     t = x - fn * PIO2_1;
     w = fn * PIO2_2;
     r = t - w;
@@ -185,11 +224,24 @@ static inline void scdd_sincos(double x, double *s, double *c)
     zz = z * z;
     v = z * y0;
     rs = S2 + z * (S3 + z * S4) + z * zz * (S5 + z * S6);
-    sn = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * S1);
+    *sn = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * S1);
     rc = z * (C1 + z * (C2 + z * C3)) + zz * zz * (C4 + z * (C5 + z * C6));
     t = 0.5 * z;
     w = 1.0 - t;
-    cs = w + (((1.0 - w) - t) + (z * rc - y0 * y1));
+    *cs = w + (((1.0 - w) - t) + (z * rc - y0 * y1));
+    return sh;
+}
+
+static inline void scdd_sincos(double x, double *s, double *c)
+{
+    double sn, cs;
+    int n;
+    if (!(fabs(x) <= 8.0e5)) {
+        *s = sin(x);
+        *c = cos(x);
+        return;
+    }
+    n = (int)(scdd__sincos_reduced(x, &sn, &cs) - 6755399441055744.0);
     switch (n & 3) {
     case 0:
         *s = sn;
@@ -208,6 +260,22 @@ static inline void scdd_sincos(double x, double *s, double *c)
         *c = sn;
         break;
     }
+}
+
+/* scdd_sincos without its branches, for |x| <= SCDD_SINCOS_LANE_MAX only (the caller checks; the
+ * structure-of-arrays blocks of forward_batch do, per block): the same arithmetic and so the same
+ * bits, the quadrant taken from the low bits of the shifted value and applied by selections, so
+ * that a loop of it vectorizes */
+static inline void scdd_sincos_lane(double x, double *s, double *c)
+{
+    double sn, cs, s0, c0;
+    const double sh = scdd__sincos_reduced(x, &sn, &cs);
+    uint64_t n;
+    memcpy(&n, &sh, sizeof n);
+    s0 = (n & 1u) ? cs : sn;
+    c0 = (n & 1u) ? sn : cs;
+    *s = (n & 2u) ? -s0 : s0;
+    *c = ((n + 1u) & 2u) ? -c0 : c0;
 }
 #endif
 
