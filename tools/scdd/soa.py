@@ -113,13 +113,13 @@ def _lane_chol(c_text: str) -> str:
         if CHOL_EXIT not in body or re.search(r"\b(if|return|for|while|goto)\b", rest):
             raise ValueError(f"scdd_fx_chol{n}: not the straight-line factorization this takes")
         body = body.replace(CHOL_EXIT, "bad |= !(s > tol);").replace("return SCDD_OK;", "return bad;")
-        out.append(f"SCDD_LANE int scdd_fx_chol{n}_lane(scdd_real *L, const scdd_real *A)\n{{\n"
-                   f"    int bad = 0;\n{body}\n}}\n")
+        out.append(f"SCDD_LANE scdd_lane_flag scdd_fx_chol{n}_lane(scdd_real *L, const scdd_real *A)\n{{\n"
+                   f"    scdd_lane_flag bad = 0;\n{body}\n}}\n")
         sizes.append(n)
     if not sizes:
         raise ValueError("no unrolled Cholesky factorization")
     cases = "".join(f"    case {n}:\n        return scdd_fx_chol{n}_lane(L, A);\n" for n in sizes)
-    out.append("SCDD_LANE int scdd_fx_chol_lane(scdd_real *L, const scdd_real *A, int n)\n{\n    switch (n) {\n"
+    out.append("SCDD_LANE scdd_lane_flag scdd_fx_chol_lane(scdd_real *L, const scdd_real *A, int n)\n{\n    switch (n) {\n"
                f"{cases}    default:\n        return scdd_chol(L, A, n) != SCDD_OK;\n    }}\n}}\n")
     return "\n".join(out)
 
@@ -139,8 +139,8 @@ def _lane_coupling(c_text: str, P: str) -> str:
         raise ValueError("scdd_coupling_solve: not the point coupling this takes")
     body = body.replace(COUPLING_EXIT, "    bad |= scdd_fx_chol_lane(Lk, d->coupling, NC);")
     body = body[:-len("return SCDD_OK;")] + "return bad;"
-    sig = sig.replace("static int scdd_coupling_solve(", "SCDD_LANE int scdd_coupling_solve_lane(")
-    return f"{sig}\n{{\n    int bad = 0;\n{body}\n}}\n"
+    sig = sig.replace("static int scdd_coupling_solve(", "SCDD_LANE scdd_lane_flag scdd_coupling_solve_lane(")
+    return f"{sig}\n{{\n    scdd_lane_flag bad = 0;\n{body}\n}}\n"
 
 
 def _lane_copy(c_text: str, head: str, name: str) -> str:
@@ -213,7 +213,9 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
     # the chains' coordinates are the whole state (no platform): checked by the compiler
     check = ("/* the functions of a block's row loop: inline there whatever the size of the caller */\n"
              "#if defined(__GNUC__)\n#define SCDD_LANE static inline __attribute__((always_inline))\n#else\n"
-             "#define SCDD_LANE static inline\n#endif\n")
+             "#define SCDD_LANE static inline\n#endif\n"
+             "/* a row's failure flag, as wide as scdd_real: the loop over rows vectorizes at one width */\n"
+             "#ifdef SCDD_USE_FLOAT\ntypedef int32_t scdd_lane_flag;\n#else\ntypedef int64_t scdd_lane_flag;\n#endif\n")
     check += (f"typedef char {P}__soa_state_is_the_chains[(NT == {len(qd_rows)} && NQ == {len(q_rows)}) ? 1 : -1];\n")
     nl = "\n"
     qd_set = "\n".join(f"            qdl[{a}] = {b};" for a, b in qd_rows)
@@ -221,7 +223,7 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
     ranges_c = "".join(f" &&\n                 {r}" for r in ranges)
     body = f"""{HEAD.format(P=P, B=B)}
     int k, s, j, ok;
-    int bad_row[{B}];
+    scdd_lane_flag bad_row[{B}];
     scdd_real b_tau[NAE][{B}], b_qdd[NT][{B}];
 {nl.join(decl)}
     for (k = 0; k + {B} <= n; k += {B}) {{
@@ -248,7 +250,8 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
             for (s = 0; s < {B}; ++s) {{
                 {P}_data dl;
                 scdd_real qdl[NT], {"ql[NQ], " if with_q else ""}tl[NAE], gl[NC], out[NT];
-                int i, bad = 0;
+                int i;
+                scdd_lane_flag bad = 0;
 {qd_set}
 {q_set}
                 for (j = 0; j < NAE; ++j) {{
