@@ -141,3 +141,59 @@ def test_batch_blocks_with_torque_ripple_equal_the_loop():
     q, qd, tau = _states(r, 9, 3)
     one = np.array([r.forward(q[k], qd[k], tau[k]) for k in range(len(q))])
     assert np.array_equal(r.forward(q, qd, tau), one)
+
+
+def _batch_c(robot, q, qd, tau):
+    """five_bar_forward_batch called directly: (status, result rows, return code)."""
+    n = len(q)
+    out = np.full((n, robot.n_v), 7.0)
+    st = np.full(n, 99, dtype=np.intc)
+    ffi, fb = robot.ffi, lambda a: robot.ffi.from_buffer("double[]", a)
+    rc = robot.lib.five_bar_forward_batch(robot.params, robot.options, 0, n, fb(np.ascontiguousarray(q)),
+                                          fb(np.ascontiguousarray(qd)), fb(np.ascontiguousarray(tau)), fb(out),
+                                          ffi.cast("scdd_status *", ffi.from_buffer("int[]", st)), robot.data)
+    return st, out, rc
+
+
+def _single_c(robot, q, qd, tau):
+    out = np.full(robot.n_v, 7.0)
+    fb = lambda a: robot.ffi.from_buffer("double[]", a)  # noqa: E731
+    rc = robot.lib.five_bar_forward(robot.params, robot.options, 0, fb(np.ascontiguousarray(q)),
+                                    fb(np.ascontiguousarray(qd)), fb(np.ascontiguousarray(tau)), fb(out), robot.data)
+    return rc, out
+
+
+def test_batch_angle_beyond_the_lane_range_goes_row_by_row(robot):
+    """A joint angle beyond the branch-free sine-cosine's range (|x| > 8e5: libm's sin and cos in
+    forward): its block runs row by row through forward; every row as the single call gives it,
+    bit for bit, and the other blocks unchanged."""
+    q, qd, tau = _states(robot, 12, 9)
+    ref = robot.forward(q, qd, tau)
+    q[5, 0] += 2.0 * np.pi * 2 ** 18  # 1.6e6: the same angle for the dynamics, beyond the lane range
+    q[9, 3] = -9.0e5 + 0.3
+    st, out, rc = _batch_c(robot, q, qd, tau)
+    one = [_single_c(robot, q[k], qd[k], tau[k]) for k in range(len(q))]
+    assert rc == 0 and not st.any() and all(r == 0 for r, _ in one)
+    assert np.array_equal(out, np.array([o for _, o in one]))
+    others = [k for k in range(12) if k not in (5, 9)]
+    assert np.array_equal(out[others], ref[others])
+    assert np.allclose(out[5], ref[5], rtol=1e-6, atol=1e-6 * np.abs(ref[5]).max())
+
+
+def test_batch_nonfinite_result_in_a_block(robot):
+    """A row whose inputs are finite but whose result is not (a velocity that overflows the bias
+    forces): the block's branch-free pass flags it, forward redoes it (its status, its zeroed row);
+    the block's other rows keep their results bit for bit."""
+    q, qd, tau = _states(robot, 8, 10)
+    ref = robot.forward(q, qd, tau)
+    qd[2] = 1e200
+    tau[6, 0] = 1e308
+    st, out, rc = _batch_c(robot, q, qd, tau)
+    singles = [_single_c(robot, q[k], qd[k], tau[k]) for k in range(8)]
+    assert [int(s) for s in st] == [r for r, _ in singles]
+    assert st[2] != 0 and st[6] != 0 and rc == st[2]
+    assert not out[2].any() and not out[6].any()
+    good = [0, 1, 3, 4, 5, 7]
+    assert not st[good].any()
+    assert np.array_equal(out[good], ref[good])
+    assert np.array_equal(out, np.array([o for _, o in singles]))

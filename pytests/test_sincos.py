@@ -133,3 +133,57 @@ def test_scdd_sincos_double_within_an_ulp(tmp_path):
     for special in ("inf", "-inf", "nan"):
         r = subprocess.run([str(exe)], input=f"{special}\n", capture_output=True, text=True, check=True).stdout.split()
         assert np.isnan(float.fromhex(r[0])) and np.isnan(float.fromhex(r[1]))
+
+
+PROBE_LANE = r"""
+#include <stdio.h>
+#include <string.h>
+#include "scdd/scdd.h"
+#define N 64
+int main(void)
+{
+    static scdd_real x[N], s[N], c[N], s1, c1;
+    double v;
+    int n = 0, k, bad = 0;
+    while (scanf("%la", &v) == 1) {
+        x[n++] = (scdd_real)v;
+        if (n == N) {
+            for (k = 0; k < N; ++k) {  /* the loop that vectorizes */
+                SCDD_SINCOS_LANE(x[k], &s[k], &c[k]);
+            }
+            for (k = 0; k < N; ++k) {
+                SCDD_SINCOS(x[k], &s1, &c1);
+                bad += memcmp(&s1, &s[k], sizeof s1) != 0 || memcmp(&c1, &c[k], sizeof c1) != 0;
+            }
+            n = 0;
+        }
+    }
+    printf("%d\n", bad);
+    return 0;
+}
+"""
+
+
+@pytest.mark.parametrize("real", ["double", "float"])
+@pytest.mark.parametrize("opt", [["-O2"], ["-O3", "-march=native", "-fno-math-errno"]], ids=["O2", "O3native"])
+def test_sincos_lane_equals_sincos_bit_for_bit(real, opt, tmp_path):
+    """SCDD_SINCOS_LANE (the branch-free variant of forward_batch's blocks) gives the bits of
+    SCDD_SINCOS over its range, the quadrant boundaries and negative angles included, in a loop the
+    compiler vectorizes."""
+    src = tmp_path / "lane.c"
+    src.write_text(PROBE_LANE)
+    exe = tmp_path / "lane"
+    subprocess.run(["cc", *opt, *[f for f in STRICT_FLAGS if f != "-Wmissing-prototypes"],
+                    *(["-DSCDD_USE_FLOAT"] if real == "float" else []), f"-I{INCLUDE}", str(src), "-o", str(exe),
+                    "-lm"], check=True)
+    top = 201.0 if real == "float" else 8.0e5
+    rng = np.random.default_rng(11)
+    k = np.arange(-300, 301)
+    xs = np.concatenate([rng.uniform(-7, 7, 20_000), rng.uniform(-top, top, 20_000),
+                         (k * np.pi / 4)[:, None] + np.array([-1e-9, 0, 1e-9]),
+                         [0.0, -0.0, 1e-300, -1e-300, top, -top]], axis=None)
+    xs = xs[np.abs(xs.astype(np.float32 if real == "float" else np.float64)) <= top]  # its range
+    xs = xs[: len(xs) // 64 * 64]
+    out = subprocess.run([str(exe)], input="\n".join(float(v).hex() for v in xs) + "\n", capture_output=True,
+                         text=True, check=True).stdout
+    assert int(out) == 0
