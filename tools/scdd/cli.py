@@ -348,8 +348,8 @@ def build_parser():
                    help="also copy the core into scdd/ (scdd.h, scdd_core.c, scdd_linalg.c): a folder that "
                    "builds on its own, to drop into a firmware")
     g.add_argument("--batch-blocks", action="store_true",
-                   help="forward_batch runs SCDD on blocks of 4 states that a vectorizing compiler (x86, -O3) "
-                   "spreads across them; more code, for hosts (default: state by state)")
+                   help="forward_batch runs SCDD on blocks of 4 states that a vectorizing compiler (x86, -O3 "
+                   "-march=native -fno-math-errno) spreads across them; more code, for hosts (default: state by state)")
     g.set_defaults(fn=_gen)
     r = sub.add_parser("reproduce", help="the chapter's verification move (Figs. 2-4)")
     r.add_argument("robot", nargs="?", default="five_bar", help="a name in robots/ or a path to a .toml description")

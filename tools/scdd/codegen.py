@@ -852,8 +852,9 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     ``methods``: the direct-dynamics methods to carry (default all of ALL_METHODS); the data struct
     holds only their scratch. ``share_min``: chains of one structure share a kernel when there are at
     least this many of them. ``batch_blocks``: forward_batch runs SCDD on blocks of states in
-    straight-line code a vectorizing compiler spreads across them (x86 -O3: about 1.4 times the
-    single-call rate; on a Cortex-M4F about 5.7 kB more code for nothing, hence off by default).
+    straight-line code a vectorizing compiler spreads across them (x86 -O3 -march=native: about
+    3.8 times the single-call rate on the FIVE-BAR, `scdd bench --batch`; on a Cortex-M4F about
+    11.6 kB more code, double at -O2, for nothing, hence off by default).
     Returns the manifest (files, sizes, methods, operation counts)."""
     methods = check_methods(methods)
     if prefix is not None:

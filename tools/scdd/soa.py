@@ -1,17 +1,28 @@
-"""Structure-of-arrays blocks for forward_batch with SCDD: B states at a time, the chain kernels'
-straight-line code run across the B states of a block (one loop without branches that the compiler
-can vectorize: the sines and cosines of the joint angles first, scalar, then the arithmetic), the
-rest of SCDD (Cholesky factors, coupling solve, back-substitution) per state. The same operations
-in the same order as forward: the results are equal bit for bit (without floating-point
-contraction; with it, to round-off).
+"""Structure-of-arrays blocks for forward_batch with SCDD: B states at a time, in two loops over
+the rows of a block that a vectorizing compiler spreads across them (x86-64 AVX2: 4 doubles).
+
+1. The chain kernels' straight-line code on arrays [k][B]: the sines and cosines of the joint
+   angles first (SCDD_SINCOS_LANE, scdd_sincos's arithmetic with the quadrant chosen by
+   selections), then the arithmetic.
+2. The rest of forward_scdd for each row (Cholesky factors, closure, free accelerations, coupling
+   solve, back-substitution), the generated functions copied inline into the loop on a data
+   structure local to the row, their exits turned into a flag (the factorizations run to the end
+   and report a failed pivot), and the result's finiteness.
+
+A block runs so only if every input of its rows is finite and every angle within the range of the
+branch-free sine-cosine (|x| <= SCDD_SINCOS_LANE_MAX; beyond, forward takes libm's); otherwise its
+rows go one by one through forward, and so does a flagged row: every row gets forward's status and
+zeroed result exactly. The same operations in the same order as forward: the results are equal bit
+for bit (without floating-point contraction; with it, to round-off).
 
 Generated for robots without a platform whose kernels take sines and cosines of coordinates only
-(the FIVE-BAR); for the others a stub that handles no rows. Measured by `scdd bench --batch`."""
+(the FIVE-BAR); for the others, or when the generated functions do not have the form this takes, a
+stub that handles no rows. Measured by `scdd bench --batch`."""
 from __future__ import annotations
 
 import re
 
-BLOCK = 4  # states per block (8 measured no faster on x86-64 AVX2; see README)
+BLOCK = 4  # states per block: one AVX2 vector of doubles (8 measured no faster on x86-64)
 
 
 def _kernel(src: str, name: str):
