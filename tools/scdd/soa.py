@@ -102,7 +102,7 @@ def stub(P: str) -> str:
 
 def _func(c_text: str, head: str) -> tuple[str, str]:
     """(signature line, body) of the function whose definition starts with ``head``."""
-    m = re.search(rf"^({re.escape(head)}[^\n]*)\n\{{\n(.*?)\n\}}\n", c_text, flags=re.M | re.S)
+    m = re.search(rf"^({re.escape(head)}[^;{{}}]*?)\n\{{\n(.*?)\n\}}\n", c_text, flags=re.M | re.S)
     if not m:
         raise ValueError(f"{head}: not found")
     return m.group(1), m.group(2)
