@@ -121,9 +121,7 @@ int scdd_all_finite(const scdd_real *x, int n);
 /* pi/2 in three parts (fdlibm's e_rem_pio2f.c): the first two have 17 significant bits, so
  * k * part is exact for |k| <= 128; the minimax polynomials on [-pi/4, pi/4] are musl's
  * __sindf and __cosdf (errors below 2^-37 and 2^-34), evaluated in float. */
-/* the arithmetic of scdd_sincosf for |x| <= 201: *sn = sin(r), *cs = cos(r) of r = x - k pi/2;
- * returns k */
-static inline int scdd__sincosf_reduced(float x, float *sn, float *cs)
+static inline void scdd_sincosf(float x, float *s, float *c)
 {
     static const float PIO2_1 = 1.5707855225e+00f;  /* 0x3fc90f80 */
     static const float PIO2_2 = 1.0804273188e-05f;  /* 0x37354400 */
@@ -133,28 +131,20 @@ static inline int scdd__sincosf_reduced(float x, float *sn, float *cs)
                        S3 = -1.98393348360966317347e-04f, S4 = 2.7183114939898219064e-06f;
     static const float C0 = -4.99999997251031003120e-01f, C1 = 4.16666233237390631894e-02f,
                        C2 = -1.38867637746099294692e-03f, C3 = 2.43904487962774090654e-05f;
-    float fk, r, r2;
-    int k;
-    k = (int)(x * INV_PIO2 + (x >= 0.0f ? 0.5f : -0.5f));
-    fk = (float)k;
-    r = (x - fk * PIO2_1) - fk * PIO2_2;
-    r -= fk * PIO2_2T;
-    r2 = r * r;
-    *sn = r + r * r2 * (S1 + r2 * (S2 + r2 * (S3 + r2 * S4)));
-    *cs = 1.0f + r2 * (C0 + r2 * (C1 + r2 * (C2 + r2 * C3)));
-    return k;
-}
-
-static inline void scdd_sincosf(float x, float *s, float *c)
-{
-    float sn, cs;
+    float fk, r, r2, sn, cs;
     int k;
     if (!(fabsf(x) <= 201.0f)) {
         *s = sinf(x);
         *c = cosf(x);
         return;
     }
-    k = scdd__sincosf_reduced(x, &sn, &cs);
+    k = (int)(x * INV_PIO2 + (x >= 0.0f ? 0.5f : -0.5f));
+    fk = (float)k;
+    r = (x - fk * PIO2_1) - fk * PIO2_2;
+    r -= fk * PIO2_2T;
+    r2 = r * r;
+    sn = r + r * r2 * (S1 + r2 * (S2 + r2 * (S3 + r2 * S4)));
+    cs = 1.0f + r2 * (C0 + r2 * (C1 + r2 * (C2 + r2 * C3)));
     switch (k & 3) {
     case 0:
         *s = sn;
@@ -179,12 +169,29 @@ static inline void scdd_sincosf(float x, float *s, float *c)
  * the same arithmetic, the quadrant applied by selections (see scdd_sincos_lane) */
 static inline void scdd_sincosf_lane(float x, float *s, float *c)
 {
-    float sn, cs, s0, c0;
-    const unsigned k = (unsigned)scdd__sincosf_reduced(x, &sn, &cs);
-    s0 = (k & 1u) ? cs : sn;
-    c0 = (k & 1u) ? sn : cs;
-    *s = (k & 2u) ? -s0 : s0;
-    *c = ((k + 1u) & 2u) ? -c0 : c0;
+    static const float PIO2_1 = 1.5707855225e+00f;  /* 0x3fc90f80 */
+    static const float PIO2_2 = 1.0804273188e-05f;  /* 0x37354400 */
+    static const float PIO2_2T = 6.0770999344e-11f; /* 0x2e85a308 */
+    static const float INV_PIO2 = 6.3661977236e-01f;
+    static const float S1 = -1.66666666416265235595e-01f, S2 = 8.3333293858894631756e-03f,
+                       S3 = -1.98393348360966317347e-04f, S4 = 2.7183114939898219064e-06f;
+    static const float C0 = -4.99999997251031003120e-01f, C1 = 4.16666233237390631894e-02f,
+                       C2 = -1.38867637746099294692e-03f, C3 = 2.43904487962774090654e-05f;
+    float fk, r, r2, sn, cs, s0, c0;
+    int k;
+    unsigned u;
+    k = (int)(x * INV_PIO2 + (x >= 0.0f ? 0.5f : -0.5f));
+    fk = (float)k;
+    r = (x - fk * PIO2_1) - fk * PIO2_2;
+    r -= fk * PIO2_2T;
+    r2 = r * r;
+    sn = r + r * r2 * (S1 + r2 * (S2 + r2 * (S3 + r2 * S4)));
+    cs = 1.0f + r2 * (C0 + r2 * (C1 + r2 * (C2 + r2 * C3)));
+    u = (unsigned)k;
+    s0 = (u & 1u) ? cs : sn;
+    c0 = (u & 1u) ? sn : cs;
+    *s = (u & 2u) ? -s0 : s0;
+    *c = ((u + 1u) & 2u) ? -c0 : c0;
 }
 #endif
 
@@ -197,10 +204,7 @@ static inline void scdd_sincosf_lane(float x, float *s, float *c)
  * about 118 bits: the first two parts have 33 significant bits, so k * part is exact for
  * |k| < 2^20), returned as a head y0 and a tail y1. Kernels on [-pi/4, pi/4]: fdlibm's
  * __kernel_sin and FreeBSD's __kernel_cos (each below 1 ulp), with the tail. */
-/* the arithmetic of scdd_sincos for |x| <= 8e5: the polynomials *sn = sin(r), *cs = cos(r) of the
- * reduced argument r = x - n pi/2; returns x 2/pi + 1.5 2^52, whose low bits are n (two's
- * complement) and minus 1.5 2^52 is n */
-static inline double scdd__sincos_reduced(double x, double *sn, double *cs)
+static inline void scdd_sincos(double x, double *s, double *c)
 {
     static const double INVPIO2 = 6.36619772367581382433e-01, SHIFT = 6755399441055744.0; /* 1.5 2^52 */
     static const double PIO2_1 = 1.57079632673412561417e+00, PIO2_2 = 6.07710050630396597660e-11,
@@ -211,9 +215,15 @@ static inline double scdd__sincos_reduced(double x, double *sn, double *cs)
     static const double C1 = 4.16666666666666019037e-02, C2 = -1.38888888888741095749e-03,
                         C3 = 2.48015872894767294178e-05, C4 = -2.75573143513906633035e-07,
                         C5 = 2.08757232129817482790e-09, C6 = -1.13596475577881948265e-11;
-    double sh, fn, r, t, w, y0, y1, z, zz, v, rs, rc;
-    sh = x * INVPIO2 + SHIFT;
-    fn = sh - SHIFT;
+    double fn, r, t, w, y0, y1, z, zz, v, rs, rc, sn, cs;
+    int n;
+    if (!(fabs(x) <= 8.0e5)) {
+        *s = sin(x);
+        *c = cos(x);
+        return;
+    }
+    fn = (x * INVPIO2 + SHIFT) - SHIFT;
+    n = (int)fn;
     t = x - fn * PIO2_1;
     w = fn * PIO2_2;
     r = t - w;
@@ -224,24 +234,11 @@ static inline double scdd__sincos_reduced(double x, double *sn, double *cs)
     zz = z * z;
     v = z * y0;
     rs = S2 + z * (S3 + z * S4) + z * zz * (S5 + z * S6);
-    *sn = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * S1);
+    sn = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * S1);
     rc = z * (C1 + z * (C2 + z * C3)) + zz * zz * (C4 + z * (C5 + z * C6));
     t = 0.5 * z;
     w = 1.0 - t;
-    *cs = w + (((1.0 - w) - t) + (z * rc - y0 * y1));
-    return sh;
-}
-
-static inline void scdd_sincos(double x, double *s, double *c)
-{
-    double sn, cs;
-    int n;
-    if (!(fabs(x) <= 8.0e5)) {
-        *s = sin(x);
-        *c = cos(x);
-        return;
-    }
-    n = (int)(scdd__sincos_reduced(x, &sn, &cs) - 6755399441055744.0);
+    cs = w + (((1.0 - w) - t) + (z * rc - y0 * y1));
     switch (n & 3) {
     case 0:
         *s = sn;
@@ -268,10 +265,35 @@ static inline void scdd_sincos(double x, double *s, double *c)
  * that a loop of it vectorizes */
 static inline void scdd_sincos_lane(double x, double *s, double *c)
 {
-    double sn, cs, s0, c0;
-    const double sh = scdd__sincos_reduced(x, &sn, &cs);
+    static const double INVPIO2 = 6.36619772367581382433e-01, SHIFT = 6755399441055744.0; /* 1.5 2^52 */
+    static const double PIO2_1 = 1.57079632673412561417e+00, PIO2_2 = 6.07710050630396597660e-11,
+                        PIO2_2T = 2.02226624879595063154e-21;
+    static const double S1 = -1.66666666666666324348e-01, S2 = 8.33333333332248946124e-03,
+                        S3 = -1.98412698298579493134e-04, S4 = 2.75573137070700676789e-06,
+                        S5 = -2.50507602534068634195e-08, S6 = 1.58969099521155010221e-10;
+    static const double C1 = 4.16666666666666019037e-02, C2 = -1.38888888888741095749e-03,
+                        C3 = 2.48015872894767294178e-05, C4 = -2.75573143513906633035e-07,
+                        C5 = 2.08757232129817482790e-09, C6 = -1.13596475577881948265e-11;
+    double sh, fn, r, t, w, y0, y1, z, zz, v, rs, rc, sn, cs, s0, c0;
     uint64_t n;
-    memcpy(&n, &sh, sizeof n);
+    sh = x * INVPIO2 + SHIFT;
+    fn = sh - SHIFT;
+    memcpy(&n, &sh, sizeof n); /* the low bits of sh are those of the integer fn */
+    t = x - fn * PIO2_1;
+    w = fn * PIO2_2;
+    r = t - w;
+    w = fn * PIO2_2T - ((t - r) - w);
+    y0 = r - w;
+    y1 = (r - y0) - w;
+    z = y0 * y0;
+    zz = z * z;
+    v = z * y0;
+    rs = S2 + z * (S3 + z * S4) + z * zz * (S5 + z * S6);
+    sn = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * S1);
+    rc = z * (C1 + z * (C2 + z * C3)) + zz * zz * (C4 + z * (C5 + z * C6));
+    t = 0.5 * z;
+    w = 1.0 - t;
+    cs = w + (((1.0 - w) - t) + (z * rc - y0 * y1));
     s0 = (n & 1u) ? cs : sn;
     c0 = (n & 1u) ? sn : cs;
     *s = (n & 2u) ? -s0 : s0;
