@@ -197,3 +197,16 @@ def test_batch_nonfinite_result_in_a_block(robot):
     assert not st[good].any()
     assert np.array_equal(out[good], ref[good])
     assert np.array_equal(out, np.array([o for _, o in singles]))
+
+
+def test_batch_not_positive_definite_in_the_blocks(robot):
+    """A negative tip mass that makes the chain inertia indefinite: the blocks' factorizations run
+    to the end and flag the rows, forward redoes them: every row SCDD_ERR_NOT_POSITIVE_DEFINITE
+    and zeroed, as the single calls give it."""
+    q, qd, tau = _states(robot, 9, 13)
+    robot.param("tip_mass")[0] = -0.15
+    st, out, rc = _batch_c(robot, q, qd, tau)
+    singles = [_single_c(robot, q[k], qd[k], tau[k]) for k in range(9)]
+    assert rc == scdd.robot.ERR_NOT_PD
+    assert [int(s) for s in st] == [r for r, _ in singles] == [scdd.robot.ERR_NOT_PD] * 9
+    assert not out.any()

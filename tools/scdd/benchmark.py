@@ -231,7 +231,11 @@ def batch(n=10_000, seed=0, quiet=False, progress=None):
     bench/batch_harness.c, one core) a loop of ``five_bar_forward`` against one
     ``five_bar_forward_batch`` (SCDD: the structure-of-arrays blocks of scdd.soa; L-D'A, without
     blocks, the control), each under BATCH_FLAGS (-fno-math-errno lets the square roots
-    vectorize; the results stay exact). Ratios are against the loops of the same run."""
+    vectorize; the results stay exact). Ratios are against the loops of the same run. The blocks
+    vectorize under "O3 native" (4 doubles with AVX2); the max diff there, about 4e-12, is the
+    single calls' (GCC 12 fuses a rotation's products and sums in the chain kernels into
+    vfmaddsub even in ISO C mode): the batch equals the uncontracted single calls of the O2
+    build bit for bit."""
     import time
 
     from . import codegen
