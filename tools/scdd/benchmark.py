@@ -234,7 +234,7 @@ def batch(n=10_000, seed=0, quiet=False, progress=None):
     vectorize; the results stay exact). Ratios are against the loops of the same run. The blocks
     vectorize under "O3 native" (4 doubles with AVX2); the max diff there, about 4e-12, is the
     single calls' (GCC 12 fuses a rotation's products and sums in the chain kernels into
-    vfmaddsub even in ISO C mode): the batch equals the uncontracted single calls of the O2
+    vfmaddsub, even with -ffp-contract=off): the batch equals the uncontracted single calls of the O2
     build bit for bit."""
     import time
 
