@@ -210,3 +210,15 @@ def test_batch_not_positive_definite_in_the_blocks(robot):
     assert rc == scdd.robot.ERR_NOT_PD
     assert [int(s) for s in st] == [r for r, _ in singles] == [scdd.robot.ERR_NOT_PD] * 9
     assert not out.any()
+
+
+@pytest.mark.parametrize("n", [8, 9])
+def test_batch_side_outputs_are_the_last_rows(robot, n):
+    """After a batch the data structure holds the last row's side outputs (multipliers, tip
+    forces), as after a loop of forward, whether the last row was in a block (8) or not (9)."""
+    q, qd, tau = _states(robot, n, 14)
+    robot.forward(q, qd, tau)
+    lam, f = robot.multipliers(), robot.tip_forces()
+    robot.forward(q[0], qd[0], tau[0])
+    robot.forward(q[-1], qd[-1], tau[-1])
+    assert np.array_equal(lam, robot.multipliers()) and np.array_equal(f, robot.tip_forces())

@@ -130,7 +130,8 @@ def _lane_chol(c_text: str) -> str:
     if not sizes:
         raise ValueError("no unrolled Cholesky factorization")
     cases = "".join(f"    case {n}:\n        return scdd_fx_chol{n}_lane(L, A);\n" for n in sizes)
-    out.append("SCDD_LANE scdd_lane_flag scdd_fx_chol_lane(scdd_real *L, const scdd_real *A, int n)\n{\n    switch (n) {\n"
+    out.append("SCDD_LANE scdd_lane_flag scdd_fx_chol_lane(scdd_real *L, const scdd_real *A, int n)\n{\n"
+               "    switch (n) {\n"
                f"{cases}    default:\n        return scdd_chol(L, A, n) != SCDD_OK;\n    }}\n}}\n")
     return "\n".join(out)
 
@@ -140,7 +141,7 @@ COUPLING_EXIT = """    if (scdd_fx_chol(Lk, d->coupling, NC) != SCDD_OK) {
     }"""
 
 
-def _lane_coupling(c_text: str, P: str) -> str:
+def _lane_coupling(c_text: str) -> str:
     """scdd_coupling_solve_lane: the coupling solve of chains meeting at a point without its exit
     (0, or 1 where it returns SCDD_ERR_SINGULAR)."""
     sig, body = _func(c_text, "static int scdd_coupling_solve(")
@@ -187,13 +188,14 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
                 for chn in ("CH_N[i]", "CHN(i)")):
             raise ValueError("eval_tree is not kernels, Cholesky factors and the closure")
         kernels = {fn: _block_kernel(kernels_text, fn, P, B) for fn in dict.fromkeys(f for f, *_ in calls)}
-        lanes = "\n".join([_lane_chol(c_text), _lane_coupling(c_text, P)] + [
+        lanes = "\n".join([_lane_chol(c_text), _lane_coupling(c_text)] + [
             _lane_copy(c_text, f"static void {fn}(", fn)
             for fn in (f"{P}__closure_from_tips", "scdd_free_accelerations", "scdd_back_substitute")])
     except (ValueError, AttributeError):
         return stub(P)
     # the free accelerations take the configuration too when the robot has torque ripple
-    with_q = bool(re.search(r"static void scdd_free_accelerations\(" rf"const {P}_params \*p, const scdd_real q\[NQ\]", c_text))
+    with_q = bool(re.search(rf"static void scdd_free_accelerations\(const {P}_params \*p, const scdd_real q\[NQ\]",
+                            c_text))
     free_call = "scdd_free_accelerations_lane(p, ql, tl, &dl)" if with_q else "scdd_free_accelerations_lane(p, tl, &dl)"
     decl, run, to_row, ranges, qd_rows, q_rows = [], [], [], [], [], []
     for i, (fn, qo, vo, outs) in enumerate(calls):
@@ -208,8 +210,8 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
         run.append(f"        {fn}_x{B}(p, c{i}_q, c{i}_qd, " +
                    ", ".join(f"c{i}_{a}" for a, _ in args if a not in ("q", "qd")) + ");")
         for (a, m), dst in zip([x for x in args if x[0] not in ("q", "qd")], outs):
-            if not dst.startswith("d->"):
-                raise ValueError(f"{fn}: an output not in the data structure")
+            if not dst.startswith("d->"):  # not an output into the data structure: not this form
+                return stub(P)
             dst = "dl." + dst[3:]
             to_row += [f"            ({dst})[{j}] = c{i}_{a}[{j}][s];" for j in range(m)]
         ranges += [f"SCDD_FABS(q[(k + s) * NQ + {int(qo) + kk}]) <= SCDD_SINCOS_LANE_MAX" if v == "q" else
@@ -299,6 +301,12 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
                 *first = rc;
             }}
         }}
+    }}
+    if (k > 0 && k == n && !bad_row[{B} - 1]) {{
+        /* the side outputs in d (multipliers, tip forces, ...) are the last row's, as after a loop
+         * of forward: its forward once more (the same result) */
+        scdd_real last[NT];
+        (void){P}_forward(p, o, SCDD_METHOD_SCDD, q + (k - 1) * NQ, qd + (k - 1) * NT, tau + (k - 1) * NAE, last, d);
     }}
     return k;
 }}
