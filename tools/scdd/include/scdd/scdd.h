@@ -166,7 +166,7 @@ static inline void scdd_sincosf(float x, float *s, float *c)
 }
 
 /* scdd_sincosf without its branches, for |x| <= SCDD_SINCOS_LANE_MAX only (the caller checks):
- * the same arithmetic, the quadrant applied by selections (see scdd_sincos_lane) */
+ * the same arithmetic, the quadrant applied by bit operations (see scdd_sincos_lane) */
 static inline void scdd_sincosf_lane(float x, float *s, float *c)
 {
     static const float PIO2_1 = 1.5707855225e+00f;  /* 0x3fc90f80 */
@@ -177,9 +177,9 @@ static inline void scdd_sincosf_lane(float x, float *s, float *c)
                        S3 = -1.98393348360966317347e-04f, S4 = 2.7183114939898219064e-06f;
     static const float C0 = -4.99999997251031003120e-01f, C1 = 4.16666233237390631894e-02f,
                        C2 = -1.38867637746099294692e-03f, C3 = 2.43904487962774090654e-05f;
-    float fk, r, r2, sn, cs, s0, c0;
+    float fk, r, r2, sn, cs;
     int k;
-    unsigned u;
+    uint32_t u, us, uc, m, u0, u1;
     k = (int)(x * INV_PIO2 + (x >= 0.0f ? 0.5f : -0.5f));
     fk = (float)k;
     r = (x - fk * PIO2_1) - fk * PIO2_2;
@@ -187,11 +187,14 @@ static inline void scdd_sincosf_lane(float x, float *s, float *c)
     r2 = r * r;
     sn = r + r * r2 * (S1 + r2 * (S2 + r2 * (S3 + r2 * S4)));
     cs = 1.0f + r2 * (C0 + r2 * (C1 + r2 * (C2 + r2 * C3)));
-    u = (unsigned)k;
-    s0 = (u & 1u) ? cs : sn;
-    c0 = (u & 1u) ? sn : cs;
-    *s = (u & 2u) ? -s0 : s0;
-    *c = ((u + 1u) & 2u) ? -c0 : c0;
+    u = (uint32_t)k;
+    memcpy(&us, &sn, sizeof us);
+    memcpy(&uc, &cs, sizeof uc);
+    m = (uint32_t)0 - (u & 1u);
+    u0 = ((us & ~m) | (uc & m)) ^ ((u & 2u) << 30);
+    u1 = ((uc & ~m) | (us & m)) ^ (((u + 1u) & 2u) << 30);
+    memcpy(s, &u0, sizeof u0);
+    memcpy(c, &u1, sizeof u1);
 }
 #endif
 
@@ -261,8 +264,8 @@ static inline void scdd_sincos(double x, double *s, double *c)
 
 /* scdd_sincos without its branches, for |x| <= SCDD_SINCOS_LANE_MAX only (the caller checks; the
  * structure-of-arrays blocks of forward_batch do, per block): the same arithmetic and so the same
- * bits, the quadrant taken from the low bits of the shifted value and applied by selections, so
- * that a loop of it vectorizes */
+ * bits, the quadrant taken from the low bits of the shifted value and applied by bit operations,
+ * so that a loop of it vectorizes */
 static inline void scdd_sincos_lane(double x, double *s, double *c)
 {
     static const double INVPIO2 = 6.36619772367581382433e-01, SHIFT = 6755399441055744.0; /* 1.5 2^52 */
@@ -274,8 +277,8 @@ static inline void scdd_sincos_lane(double x, double *s, double *c)
     static const double C1 = 4.16666666666666019037e-02, C2 = -1.38888888888741095749e-03,
                         C3 = 2.48015872894767294178e-05, C4 = -2.75573143513906633035e-07,
                         C5 = 2.08757232129817482790e-09, C6 = -1.13596475577881948265e-11;
-    double sh, fn, r, t, w, y0, y1, z, zz, v, rs, rc, sn, cs, s0, c0;
-    uint64_t n;
+    double sh, fn, r, t, w, y0, y1, z, zz, v, rs, rc, sn, cs;
+    uint64_t n, us, uc, m, u0, u1;
     sh = x * INVPIO2 + SHIFT;
     fn = sh - SHIFT;
     memcpy(&n, &sh, sizeof n); /* the low bits of sh are those of the integer fn */
@@ -294,10 +297,15 @@ static inline void scdd_sincos_lane(double x, double *s, double *c)
     t = 0.5 * z;
     w = 1.0 - t;
     cs = w + (((1.0 - w) - t) + (z * rc - y0 * y1));
-    s0 = (n & 1u) ? cs : sn;
-    c0 = (n & 1u) ? sn : cs;
-    *s = (n & 2u) ? -s0 : s0;
-    *c = ((n + 1u) & 2u) ? -c0 : c0;
+    /* odd quadrant: swap; sine negative in quadrants 2, 3, cosine in 1, 2 (the sign bit flipped,
+     * as a negation does); bit operations, no branch even where the compiler does not vectorize */
+    memcpy(&us, &sn, sizeof us);
+    memcpy(&uc, &cs, sizeof uc);
+    m = (uint64_t)0 - (n & 1u);
+    u0 = ((us & ~m) | (uc & m)) ^ ((n & 2u) << 62);
+    u1 = ((uc & ~m) | (us & m)) ^ (((n + 1u) & 2u) << 62);
+    memcpy(s, &u0, sizeof u0);
+    memcpy(c, &u1, sizeof u1);
 }
 #endif
 
