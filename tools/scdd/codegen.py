@@ -854,7 +854,7 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     least this many of them. ``batch_blocks``: forward_batch runs SCDD on blocks of states in
     straight-line code a vectorizing compiler spreads across them (x86 -O3 -march=native: about
     3.8 times the single-call rate on the FIVE-BAR, `scdd bench --batch`; on a Cortex-M4F about
-    11.6 kB more code, double at -O2, for nothing, hence off by default).
+    14.5 kB more code, double at -O2, for nothing, hence off by default).
     Returns the manifest (files, sizes, methods, operation counts)."""
     methods = check_methods(methods)
     if prefix is not None:
