@@ -252,7 +252,7 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
                 bad_row[s] = 1;
             }}
         }} else {{
-{nl.join(run)}
+{nl.join(nl.join("    " + x for x in r.split(nl)) for r in run)}
             for (s = 0; s < {B}; ++s) {{
                 for (j = 0; j < NAE; ++j) {{
                     b_tau[j][s] = tau[(k + s) * NAE + j];
