@@ -9,6 +9,8 @@
 #define SCDD_SCDD_H
 
 #include <math.h>
+#include <stdint.h>
+#include <string.h>
 
 #ifdef __cplusplus
 extern "C" {
@@ -26,6 +28,15 @@ typedef float scdd_real;
 #else
 #define SCDD_SINCOS(x, s, c) scdd_sincosf((x), (s), (c))
 #endif
+/* SCDD_SINCOS without branches for |x| <= SCDD_SINCOS_LANE_MAX (forward_batch's blocks check the
+ * range per block): the same results */
+#ifdef SCDD_LIBM_SINCOS
+#define SCDD_SINCOS_LANE(x, s, c) (*(s) = sinf(x), *(c) = cosf(x))
+#define SCDD_SINCOS_LANE_MAX HUGE_VALF
+#else
+#define SCDD_SINCOS_LANE(x, s, c) scdd_sincosf_lane((x), (s), (c))
+#define SCDD_SINCOS_LANE_MAX 201.0f
+#endif
 #define SCDD_SQRT(x) sqrtf(x)
 #define SCDD_FABS(x) fabsf(x)
 /* relative pivot below which a factorization reports SCDD_ERR_SINGULAR */
@@ -42,6 +53,15 @@ typedef double scdd_real;
 #define SCDD_SINCOS(x, s, c) (*(s) = sin(x), *(c) = cos(x))
 #else
 #define SCDD_SINCOS(x, s, c) scdd_sincos((x), (s), (c))
+#endif
+/* SCDD_SINCOS without branches for |x| <= SCDD_SINCOS_LANE_MAX (forward_batch's blocks check the
+ * range per block): the same results */
+#ifdef SCDD_LIBM_SINCOS
+#define SCDD_SINCOS_LANE(x, s, c) (*(s) = sin(x), *(c) = cos(x))
+#define SCDD_SINCOS_LANE_MAX HUGE_VAL
+#else
+#define SCDD_SINCOS_LANE(x, s, c) scdd_sincos_lane((x), (s), (c))
+#define SCDD_SINCOS_LANE_MAX 8.0e5
 #endif
 #define SCDD_SQRT(x) sqrt(x)
 #define SCDD_FABS(x) fabs(x)
@@ -144,6 +164,38 @@ static inline void scdd_sincosf(float x, float *s, float *c)
         break;
     }
 }
+
+/* scdd_sincosf without its branches, for |x| <= SCDD_SINCOS_LANE_MAX only (the caller checks):
+ * the same arithmetic, the quadrant applied by bit operations (see scdd_sincos_lane) */
+static inline void scdd_sincosf_lane(float x, float *s, float *c)
+{
+    static const float PIO2_1 = 1.5707855225e+00f;  /* 0x3fc90f80 */
+    static const float PIO2_2 = 1.0804273188e-05f;  /* 0x37354400 */
+    static const float PIO2_2T = 6.0770999344e-11f; /* 0x2e85a308 */
+    static const float INV_PIO2 = 6.3661977236e-01f;
+    static const float S1 = -1.66666666416265235595e-01f, S2 = 8.3333293858894631756e-03f,
+                       S3 = -1.98393348360966317347e-04f, S4 = 2.7183114939898219064e-06f;
+    static const float C0 = -4.99999997251031003120e-01f, C1 = 4.16666233237390631894e-02f,
+                       C2 = -1.38867637746099294692e-03f, C3 = 2.43904487962774090654e-05f;
+    float fk, r, r2, sn, cs;
+    int k;
+    uint32_t u, us, uc, m, u0, u1;
+    k = (int)(x * INV_PIO2 + (x >= 0.0f ? 0.5f : -0.5f));
+    fk = (float)k;
+    r = (x - fk * PIO2_1) - fk * PIO2_2;
+    r -= fk * PIO2_2T;
+    r2 = r * r;
+    sn = r + r * r2 * (S1 + r2 * (S2 + r2 * (S3 + r2 * S4)));
+    cs = 1.0f + r2 * (C0 + r2 * (C1 + r2 * (C2 + r2 * C3)));
+    u = (uint32_t)k;
+    memcpy(&us, &sn, sizeof us);
+    memcpy(&uc, &cs, sizeof uc);
+    m = (uint32_t)0 - (u & 1u);
+    u0 = ((us & ~m) | (uc & m)) ^ ((u & 2u) << 30);
+    u1 = ((uc & ~m) | (us & m)) ^ (((u + 1u) & 2u) << 30);
+    memcpy(s, &u0, sizeof u0);
+    memcpy(c, &u1, sizeof u1);
+}
 #endif
 
 #ifndef SCDD_USE_FLOAT
@@ -208,6 +260,52 @@ static inline void scdd_sincos(double x, double *s, double *c)
         *c = sn;
         break;
     }
+}
+
+/* scdd_sincos without its branches, for |x| <= SCDD_SINCOS_LANE_MAX only (the caller checks; the
+ * structure-of-arrays blocks of forward_batch do, per block): the same arithmetic and so the same
+ * bits, the quadrant taken from the low bits of the shifted value and applied by bit operations,
+ * so that a loop of it vectorizes */
+static inline void scdd_sincos_lane(double x, double *s, double *c)
+{
+    static const double INVPIO2 = 6.36619772367581382433e-01, SHIFT = 6755399441055744.0; /* 1.5 2^52 */
+    static const double PIO2_1 = 1.57079632673412561417e+00, PIO2_2 = 6.07710050630396597660e-11,
+                        PIO2_2T = 2.02226624879595063154e-21;
+    static const double S1 = -1.66666666666666324348e-01, S2 = 8.33333333332248946124e-03,
+                        S3 = -1.98412698298579493134e-04, S4 = 2.75573137070700676789e-06,
+                        S5 = -2.50507602534068634195e-08, S6 = 1.58969099521155010221e-10;
+    static const double C1 = 4.16666666666666019037e-02, C2 = -1.38888888888741095749e-03,
+                        C3 = 2.48015872894767294178e-05, C4 = -2.75573143513906633035e-07,
+                        C5 = 2.08757232129817482790e-09, C6 = -1.13596475577881948265e-11;
+    double sh, fn, r, t, w, y0, y1, z, zz, v, rs, rc, sn, cs;
+    uint64_t n, us, uc, m, u0, u1;
+    sh = x * INVPIO2 + SHIFT;
+    fn = sh - SHIFT;
+    memcpy(&n, &sh, sizeof n); /* the low bits of sh are those of the integer fn */
+    t = x - fn * PIO2_1;
+    w = fn * PIO2_2;
+    r = t - w;
+    w = fn * PIO2_2T - ((t - r) - w);
+    y0 = r - w;
+    y1 = (r - y0) - w;
+    z = y0 * y0;
+    zz = z * z;
+    v = z * y0;
+    rs = S2 + z * (S3 + z * S4) + z * zz * (S5 + z * S6);
+    sn = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * S1);
+    rc = z * (C1 + z * (C2 + z * C3)) + zz * zz * (C4 + z * (C5 + z * C6));
+    t = 0.5 * z;
+    w = 1.0 - t;
+    cs = w + (((1.0 - w) - t) + (z * rc - y0 * y1));
+    /* odd quadrant: swap; sine negative in quadrants 2, 3, cosine in 1, 2 (the sign bit flipped,
+     * as a negation does); bit operations, no branch even where the compiler does not vectorize */
+    memcpy(&us, &sn, sizeof us);
+    memcpy(&uc, &cs, sizeof uc);
+    m = (uint64_t)0 - (n & 1u);
+    u0 = ((us & ~m) | (uc & m)) ^ ((n & 2u) << 62);
+    u1 = ((uc & ~m) | (us & m)) ^ (((n + 1u) & 2u) << 62);
+    memcpy(s, &u0, sizeof u0);
+    memcpy(c, &u1, sizeof u1);
 }
 #endif
 
