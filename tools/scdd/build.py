@@ -33,13 +33,15 @@ REALS = ("double", "float")
 
 
 def _key(desc: Description, real: str = "double", defines=(), methods=None,
-         share_min: int = codegen.SHARE_MIN_CHAINS) -> str:
+         share_min: int = codegen.SHARE_MIN_CHAINS, articulated_min: int | None = None) -> str:
     h = hashlib.sha256()
     h.update(repr(desc).encode())
     h.update(real.encode())
     h.update(repr(sorted(defines)).encode())
     h.update(repr(codegen.check_methods(methods)).encode())
     h.update(str(share_min).encode())
+    if articulated_min is not None:
+        h.update(f"articulated_min={int(articulated_min)}".encode())
     h.update(codegen.generator_fingerprint().encode())
     for f in LIB_SOURCES + sorted(INCLUDE.rglob("*.h")):
         h.update(f.read_bytes())
@@ -47,16 +49,17 @@ def _key(desc: Description, real: str = "double", defines=(), methods=None,
 
 
 def build(desc: Description, root: Path | None = None, real: str = "double",
-          defines=(), methods=None, share_min: int = codegen.SHARE_MIN_CHAINS) -> tuple[Path, Path]:
+          defines=(), methods=None, share_min: int = codegen.SHARE_MIN_CHAINS,
+          articulated_min: int | None = None) -> tuple[Path, Path]:
     """Return (shared library, generated folder) for this description, building if needed.
     ``real``: "double", or "float" (the single-precision build a Cortex-M4F runs, -DSCDD_USE_FLOAT);
     ``defines``: extra preprocessor macros (measurements only, e.g. SCDD_NO_COMPENSATED_SUM);
-    ``methods``: the direct-dynamics methods to generate (default all); ``share_min``: see
-    codegen.generate."""
+    ``methods``: the direct-dynamics methods to generate (default all); ``share_min``,
+    ``articulated_min``: see codegen.generate."""
     if real not in REALS:
         raise ValueError(f"real must be one of {', '.join(REALS)}, got {real!r}")
     root = Path(root) if root else build_root()
-    out = root / f"{desc.name}-{_key(desc, real, defines, methods, share_min)}"
+    out = root / f"{desc.name}-{_key(desc, real, defines, methods, share_min, articulated_min)}"
     so = out / f"libscdd_{desc.name}.so"
     gen = out / "gen"
     if so.is_file():
@@ -64,7 +67,8 @@ def build(desc: Description, root: Path | None = None, real: str = "double",
     tmp = out.with_name(out.name + f".tmp{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     # the Python library runs forward over many states: the block form of SCDD (scdd.soa)
-    codegen.generate(desc, tmp / "gen", methods=methods, share_min=share_min, batch_blocks=True)
+    codegen.generate(desc, tmp / "gen", methods=methods, share_min=share_min, batch_blocks=True,
+                     articulated_min=articulated_min)
     cc = os.environ.get("CC", "cc")
     srcs = [str(p) for p in sorted((tmp / "gen").glob("*.c"))] + [str(p) for p in LIB_SOURCES]
     cmd = [cc, *STRICT_FLAGS, "-O2", "-fPIC", "-shared",

@@ -221,6 +221,119 @@ def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN
     return "\n\n".join(funcs), protos, counts
 
 
+# SCDD's per-chain quantities in the articulated-body form (ChainModel.articulated, O(n)) or the
+# dense form (M by the CRBA, its Cholesky factor, one forward substitution of NX + 1 columns, O(n^3)):
+# a chain takes the articulated form from this many joints on. Measured with callgrind (instructions
+# per SCDD forward call, -O2, x86-64, FIVE-BAR with n_ek elastic DOF per link: chains of n_ek + 2
+# joints; the README of the helper report has the table): the articulated form is dearer at 3
+# joints and cheaper from 4 on, by a margin that grows with n: the crossover lies between 3 and 4.
+ARTICULATED_MIN_JOINTS = 4
+
+
+def chain_forms(desc: Description, methods=ALL_METHODS, articulated_min: int | None = None) -> list:
+    """Per chain "articulated" or "dense": the form of SCDD's per-chain quantities (only SCDD has
+    the choice; the other methods read M and its factor)."""
+    k = ARTICULATED_MIN_JOINTS if articulated_min is None else int(articulated_min)
+    return ["articulated" if "scdd" in methods and len(c.joints) >= k else "dense" for c in desc.chains]
+
+
+def _articulated_kernels(desc: Description, P: str, i: int):
+    """Chain i's SCDD quantities in the articulated-body form, two straight-line kernels in the
+    world frame (never shared by a class of chains):
+
+    P_chain<i>_articulated(p, q, qd, tau) -> bias, tip, J, jdqd, pivot (as the dynamics kernel),
+      the sweeps u0 = F^-1 (tau - bias), ux = F^-1 J^T (M = F D F^T, ChainModel.articulated), the
+      tip mobility J M^-1 J^T = ux^T D^-1 ux, the free tip acceleration ux^T D^-1 u0 + Jdot qd, and
+      in ab what the back-substitution reads (1/D_k and the entries of U_k, S_k that are not
+      structural constants); SCDD_ERR_NOT_POSITIVE_DEFINITE when a pivot D_k is not positive (the
+      outputs are scratch: written all the same).
+    P_chain<i>_articulated_back(ab, u0, ux, f) -> qdd = M^-1 (tau - bias - J^T f), the sweep of
+      u0 - ux f from the base to the tip.
+
+    Returns (source, prototypes, {"articulated": counts, "articulated_back": counts}, len(ab))."""
+    n = len(desc.chains[i].joints)
+    dims = desc.closure.dims
+    nx = len(dims)
+    passive = [k for k, j in enumerate(desc.chains[i].joints) if j.role == "passive"]
+    kp = passive[-1] if passive else n - 1
+    tape = sym.Tape()
+    par = SymParams(desc, tape)
+    q = [tape.input(f"q[{k}]") for k in range(n)]
+    qd = [tape.input(f"qd[{k}]") for k in range(n)]
+    tau = [tape.input(f"tau[{k}]") for k in range(n)]
+    cm = ChainModel(desc, i, par)
+    fk = cm.fk(q)
+    bias, jdqd = cm.bias(q, qd, fk)
+    Jv, _ = cm.jac_point(fk, fk["tip"], n - 1)
+    Jr = [[Jv[dims[x]][k] for k in range(n)] for x in range(nx)]
+    S6, U, iD, us = cm.articulated(fk, [[tau[k] - bias[k] for k in range(n)]] + Jr)
+    # the back-substitution on its own tape, every non-constant entry of U_k and S_k an input named
+    # by a placeholder; the entries its code reads (after folding) are the ones ab carries
+    bt = sym.Tape()
+    ph = {}
+
+    def inp(key, v):
+        if not isinstance(v, sym.Sym):
+            return v
+        ph[key] = v
+        return bt.input(f"ab[@{len(ph) - 1}@]")
+
+    Ub = [[inp(("U", k, r), U[k][r]) for r in range(6)] for k in range(n)]
+    Sb = [[inp(("S", k, r), S6[k][r]) for r in range(6)] for k in range(n)]
+    iDb = [inp(("D", k, 0), iD[k]) for k in range(n)]
+    f = [bt.input(f"f[{x}]") for x in range(nx)]
+    ut = [bt.input(f"u0[{k}]") - sum((bt.input(f"ux[{k * nx + x}]") * f[x] for x in range(nx)), 0.0)
+          for k in range(n)]
+    qdd = ChainModel.articulated_forward(Sb, Ub, iDb, ut)
+    blines, bcnt = sym.emit([(f"qdd[{k}]", qdd[k]) for k in range(n)])
+    keys = list(ph)
+    used = sorted({int(m) for ln in blines for m in re.findall(r"ab\[@(\d+)@\]", ln)})
+    slot = {u_: s_ for s_, u_ in enumerate(used)}
+    blines = [re.sub(r"ab\[@(\d+)@\]", lambda m: f"ab[{slot[int(m.group(1))]}]", ln) for ln in blines]
+    K = len(used)
+    out = [(f"bias[{k}]", bias[k]) for k in range(n)]
+    out += [(f"tip[{c}]", fk["tip"][c]) for c in range(3)]
+    out += [(f"J[{x * n + k}]", Jr[x][k]) for x in range(nx) for k in range(n)]
+    out += [(f"jdqd[{x}]", jdqd[dims[x]]) for x in range(nx)]
+    out += [(f"pivot[{c}]", fk["o"][kp][c]) for c in range(3)]
+    out += [(f"ab[{slot[u_]}]", ph[keys[u_]]) for u_ in used]
+    out += [(f"u0[{k}]", us[0][k]) for k in range(n)]
+    out += [(f"ux[{k * nx + x}]", us[1 + x][k]) for k in range(n) for x in range(nx)]
+    w = [[us[1 + x][k] * iD[k] for k in range(n)] for x in range(nx)]
+    mob = {}
+    for x in range(nx):
+        for y in range(x + 1):
+            mob[x, y] = mob[y, x] = sum((w[x][k] * us[1 + y][k] for k in range(1, n)), w[x][0] * us[1 + y][0])
+    out += [(f"mob[{x * nx + y}]", mob[x, y]) for x in range(nx) for y in range(nx)]
+    out += [(f"acc[{x}]", sum((w[x][k] * us[0][k] for k in range(n)), jdqd[dims[x]])) for x in range(nx)]
+    lines, cnt = sym.emit(out)
+    # the pivots: D_k = 1 / (1 / D_k) is not recomputed, the tape holds D_k itself
+    dnames = []
+    for k in range(n):
+        op, args = tape.nodes[iD[k].id]
+        dnames.append(f"t{args[1]}")
+    conds = [f"{d_} > SCDD_C(0.0)" for d_ in dnames]
+    check = "    if (!(" + " &&\n          ".join(" && ".join(conds[k:k + 4]) for k in range(0, n, 4)) + ")) {"
+    lines += [check, "        return SCDD_ERR_NOT_POSITIVE_DEFINITE;", "    }"]
+    head = (f"int {P}_chain{i}_articulated(const {P}_params *p, const scdd_real q[{n}], const scdd_real qd[{n}], "
+            f"const scdd_real tau[{n}], scdd_real bias[{n}], scdd_real tip[3], scdd_real J[{nx * n}], "
+            f"scdd_real jdqd[{nx}], scdd_real pivot[3], scdd_real ab[{K}], scdd_real u0[{n}], "
+            f"scdd_real ux[{n * nx}], scdd_real mob[{nx * nx}], scdd_real acc[{nx}])")
+    bhead = (f"void {P}_chain{i}_articulated_back(const scdd_real ab[{K}], const scdd_real u0[{n}], "
+             f"const scdd_real ux[{n * nx}], const scdd_real f[{nx}], scdd_real qdd[{n}])")
+    src = "\n".join([
+        f"/* articulated:(p,q[{n}],qd[{n}],tau[{n}])->(bias[{n}],tip[3],J[{nx * n}],jdqd[{nx}],pivot[3],ab[{K}],"
+        f"u0[{n}],ux[{n * nx}],mob[{nx * nx}],acc[{nx}]): SCDD's chain quantities in the articulated-body form, "
+        "M = F D F^T never formed: u0 = F^-1 (tau - bias), ux = F^-1 J^T, mob = J M^-1 J^T = ux^T D^-1 ux, "
+        "acc = ux^T D^-1 u0 + Jdot qd, ab = 1/D_k and the non-constant entries of U_k, S_k; "
+        "SCDD_ERR_NOT_POSITIVE_DEFINITE if a pivot D_k is not positive */",
+        head, "{", "    (void)p;", *lines, "    return SCDD_OK;", "}", "",
+        f"/* articulated_back:(ab[{K}],u0[{n}],ux[{n * nx}],f[{nx}])->(qdd[{n}]): qdd = M^-1 (tau - bias - J^T f), "
+        "the base-to-tip sweep of u0 - ux f */",
+        bhead, "{", *blines, "}"])
+    return src, [head + ";", bhead + ";"], {"articulated": cnt, "articulated_back": bcnt}, K
+
+
 def _platform_kernels(desc: Description, P: str):
     """C source of the platform's kernels (no platform: nothing)."""
     if desc.platform is None:
@@ -280,7 +393,7 @@ def _platform_kernels(desc: Description, P: str):
 # header
 
 
-def _structs(desc: Description, P: str, U: str, numeric: bool, methods=ALL_METHODS):
+def _structs(desc: Description, P: str, U: str, numeric: bool, methods=ALL_METHODS, ab_k: int = 0):
     """The params, options and data structs from the one table of scdd.schema; ``numeric``: sizes
     as numbers (the cffi declarations) instead of the header's macros."""
     sizes = _sizes(desc)
@@ -294,7 +407,7 @@ def _structs(desc: Description, P: str, U: str, numeric: bool, methods=ALL_METHO
     options = schema.struct_text(schema.OPTIONS, f"{P}_options", sizes, u, desc, methods,
                                  f"/* Runtime options (defaults: {P}_default_options). */")
     data = schema.struct_text(
-        schema.DATA, f"{P}_data", sizes, u, desc, methods,
+        schema.data_fields(ab_k), f"{P}_data", sizes, u, desc, methods,
         "/* Caller-owned data: scratch and side outputs of every entry point, grouped by stage, each\n"
         " * field with what fills it [in brackets]. Zero it once before use. Tree vectors have NT\n"
         " * entries (joints, then the platform twist); configurations NQ (joints, then the platform\n"
@@ -423,7 +536,7 @@ def _api_protos(P: str, U: str, numeric: bool, s):
     return out
 
 
-def _header(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS):
+def _header(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS, ab_k: int = 0):
     s = _sizes(desc)
     lines = [_banner(desc, "sizes, structs and prototypes"), f"#ifndef {U}_H", f"#define {U}_H", "",
              '#include "scdd/scdd.h"', "", "#ifdef __cplusplus", 'extern "C" {', "#endif", ""]
@@ -469,7 +582,7 @@ def _header(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS
     lines.append("/* the direct-dynamics methods this build carries (scdd gen --methods) */")
     for m in ALL_METHODS:
         lines.append(f"#define {U}_HAS_{m.upper()} {int(m in methods)}")
-    lines.append(_structs(desc, P, U, numeric=False, methods=methods))
+    lines.append(_structs(desc, P, U, numeric=False, methods=methods, ab_k=ab_k))
     for docs, proto in _api_protos(P, U, False, s):
         lines.append(f"/**\n * {docs}\n */")
         lines.append(_wrap_proto(proto + ";"))
@@ -523,12 +636,12 @@ def _wrap_proto(proto: str, width: int = 100) -> str:
     return "\n".join(lines)
 
 
-def _cdef(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS):
+def _cdef(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS, ab_k: int = 0):
     s = _sizes(desc)
     text = ["typedef double scdd_real;", "typedef int scdd_status;", "typedef int scdd_method;",
             "typedef int scdd_integrator;", "typedef int scdd_inverse_form;",
             "const char *scdd_error_message(int code);",
-            _structs(desc, P, U, numeric=True, methods=methods)]
+            _structs(desc, P, U, numeric=True, methods=methods, ab_k=ab_k)]
     for _, proto in _api_protos(P, U, True, s):
         text.append(proto + ";")
     for cp in chain_protos:
@@ -705,6 +818,44 @@ def _chain_calls(desc: Description, P: str, kind: str):
     return "\n".join(out)
 
 
+def _scdd_eval_code(desc: Description, P: str, forms) -> str:
+    """SCDD's per-chain stages, written out chain by chain in each chain's form: (scdd_eval(p, q,
+    qd, tau, d): the tree torques, the ripple, then per chain the dynamics kernel, its Cholesky
+    factor and the reduction, or the articulated kernel, the closure from the tips;
+    scdd_back_substitute(qdd, d))."""
+    sl = desc.chain_slices()
+    ripple = desc.has_ripple
+    ev = [f"static int scdd_eval(const {P}_params *p, const scdd_real q[NQ], const scdd_real qd[NT], "
+          f"const scdd_real tau[NAE], {P}_data *d)", "{", "    int rc;", "    scdd_real tau_t[NT];",
+          f"    {P}__tau_tree(p, tau, tau_t);"]
+    if ripple:
+        ev.append(f"    {P}__ripple_add(p, q, tau_t);")
+    back = [f"static void scdd_back_substitute(scdd_real qdd[NT], {P}_data *d)", "{", f"    {P}__tip_forces(d);"]
+    for i, form in enumerate(forms):
+        off, n = sl[i].start, sl[i].stop - sl[i].start
+        if form == "articulated":
+            ev += [f"    rc = {P}_chain{i}_articulated(p, q + {off}, qd + {off}, tau_t + {off}, d->bias + {off}, "
+                   f"d->tip[{i}],", f"            d->J[{i}], d->jdqd[{i}], d->pivot[{i}], d->ab[{i}], "
+                   f"d->a_free + {off}, d->Y[{i}], d->tip_mob[{i}], d->tip_acc[{i}]);"]
+            back.append(f"    {P}_chain{i}_articulated_back(d->ab[{i}], d->a_free + {off}, d->Y[{i}], d->f_tip[{i}], "
+                        f"qdd + {off});")
+        else:
+            ev += [f"    {P}_chain{i}_dynamics(p, q + {off}, qd + {off}, d->M[{i}], d->bias + {off}, d->tip[{i}], "
+                   f"d->J[{i}], d->jdqd[{i}], d->pivot[{i}]);",
+                   f"    rc = scdd_fx_chol(d->L[{i}], d->M[{i}], {n});"]
+            back.append(f"    scdd_fx_back(d->L[{i}], {n}, NX, d->Y[{i}], d->a_free + {off}, d->f_tip[{i}], qdd + {off});")
+        ev += ["    if (rc != SCDD_OK) {", "        return rc;", "    }"]
+        if form != "articulated":
+            ev.append(f"    scdd_fx_reduce(d->L[{i}], {n}, NX, d->J[{i}], tau_t + {off}, d->bias + {off}, d->jdqd[{i}], "
+                      f"d->Y[{i}], d->a_free + {off},\n                   d->tip_mob[{i}], d->tip_acc[{i}]);")
+    if desc.platform is not None:
+        nj = desc.n_t
+        ev.append(f"    {P}_platform_dynamics(p, q + {nj}, qd + {nj}, d->Mx, d->bx, d->axd, d->att, d->Ax);")
+    ev += [f"    {P}__closure_from_tips(qd, d);", "    return SCDD_OK;", "}"]
+    back.append("}")
+    return "\n".join(ev), "\n".join(back)
+
+
 def _defaults(desc: Description, P: str, methods=ALL_METHODS):
     schema.check_all_real([f for f in schema.PARAMS if f.present(desc, methods)])
     return schema.default_params_c(P, desc, _sizes(desc), methods)
@@ -846,7 +997,8 @@ def _product_files(desc: Description, P: str, U: str, sources, methods=ALL_METHO
 
 
 def generate(desc: Description, outdir, prefix: str | None = None, standalone: bool = False,
-             methods=None, share_min: int = SHARE_MIN_CHAINS, batch_blocks: bool = False) -> dict:
+             methods=None, share_min: int = SHARE_MIN_CHAINS, batch_blocks: bool = False,
+             articulated_min: int | None = None) -> dict:
     """Write the robot's C folder: sources, header, build files, example and consistency test;
     with ``standalone`` also the core in scdd/ (the same files in every robot's folder, built once).
     ``methods``: the direct-dynamics methods to carry (default all of ALL_METHODS); the data struct
@@ -854,7 +1006,10 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     least this many of them. ``batch_blocks``: forward_batch runs SCDD on blocks of states in
     straight-line code a vectorizing compiler spreads across them (x86 -O3: about 1.4 times the
     single-call rate; on a Cortex-M4F about 5.7 kB more code for nothing, hence off by default).
-    Returns the manifest (files, sizes, methods, operation counts)."""
+    ``articulated_min``: SCDD takes a chain's quantities in the articulated-body form from this
+    many joints on, the dense form below (default ARTICULATED_MIN_JOINTS; 1 forces the articulated
+    form on every chain, a large number the dense form).
+    Returns the manifest (files, sizes, methods, chain forms, operation counts)."""
     methods = check_methods(methods)
     if prefix is not None:
         from .description import c_name_problem
@@ -872,12 +1027,21 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
         chain_src.append(src)
         chain_protos += protos
         counts[f"chain{i}"] = cnt
+    forms = chain_forms(desc, methods, articulated_min)
+    ab_k = 0
+    for i, form in enumerate(forms):
+        if form == "articulated":
+            src, protos, cnt, k = _articulated_kernels(desc, P, i)
+            chain_src.append(src)
+            chain_protos += protos
+            counts[f"chain{i}"].update(cnt)
+            ab_k = max(ab_k, k)
     pf_src, pf_protos, pf_counts = _platform_kernels(desc, P)
     if pf_counts:
         counts["platform"] = pf_counts
     chain_protos += pf_protos
     files = {}
-    files[f"{P}.h"] = _header(desc, P, U, chain_protos, methods)
+    files[f"{P}.h"] = _header(desc, P, U, chain_protos, methods, ab_k)
     files[f"{P}_kernels.h"] = _kernels_header(desc, P, U, chain_protos)
     files[f"{P}_kernels.c"] = (_banner(desc, "per-chain (and platform) kinematics and dynamics kernels") +
                                f'#include "{P}_kernels.h"\n\n' + "\n\n".join(chain_src + ([pf_src] if pf_src else [])) + "\n")
@@ -889,6 +1053,7 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
                                 for k in range(_sizes(desc)["NC"])), "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"),
              "CALL_KINEMATICS": _chain_calls(desc, P, "kinematics"), "CALL_RNEA": _chain_calls(desc, P, "rnea"),
              "CALL_ENERGY": _chain_calls(desc, P, "energy"), "DEFAULTS": _defaults(desc, P, methods),
+             **dict(zip(("SCDD_EVAL", "SCDD_BACK"), _scdd_eval_code(desc, P, forms))),
              "FIXED_LINALG": fixed_linalg.source(_linalg_sizes(desc, methods)) + _reduce_linalg(desc, methods, ax_patterns) +
              "\n" + fixed_linalg.finite_source([_sizes(desc)[k] for k in ("NQ", "NT", "NAE")])}
     # one translation unit: every internal function is static, only the API is exported
@@ -903,11 +1068,12 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
                        ("sim.c.in", "defaults, integrators and the simulation loop")):
         parts.append(f"\n/* {'=' * 92}\n * {what}\n * {'=' * 92} */\n" + _render(tmpl, desc, P, U, extra, methods))
     text = "".join(parts)
-    blocks = ("" if "scdd" not in methods else soa.source(text, files[f"{P}_kernels.c"], P, desc.platform is not None)
+    blocks = ("" if "scdd" not in methods else
+              soa.source(text, files[f"{P}_kernels.c"], P, desc.platform is not None or "articulated" in forms)
               if batch_blocks else soa.stub(P))
     files[f"{P}.c"] = _drop_unused_tables(text.replace("@SOA_BLOCKS@", blocks), P)
     if not standalone:
-        files[f"{P}_cdef.h"] = _cdef(desc, P, U, chain_protos, methods)
+        files[f"{P}_cdef.h"] = _cdef(desc, P, U, chain_protos, methods, ab_k)
     sources = sorted(f for f in files if f.endswith(".c"))
     files.update(_product_files(desc, P, U, sources, methods))
     for name, text in files.items():
@@ -921,6 +1087,7 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
             shutil.copy(src, out / "scdd" / src.name)
     manifest = {"robot": desc.name, "prefix": P, "generator_version": GENERATOR_VERSION,
                 "sizes": _sizes(desc), "sources": sources, "methods": list(methods), "batch_blocks": bool(batch_blocks),
+                "chain_forms": forms,
                 "op_counts": counts}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return manifest

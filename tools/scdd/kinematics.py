@@ -376,6 +376,86 @@ class ChainModel:
             M[k][k] = M[k][k] + P.rotor(self.g0 + k)
         return M
 
+    # --- articulated-body sweeps (ABA without velocities): M^-1 in O(n), M never formed ---
+    def _axis6(self, fk, k):
+        a, o = fk["a"][k], fk["o"][k]
+        if self.chain.joints[k].type == "revolute":
+            return a + cross(o, a)
+        return [0.0, 0.0, 0.0] + a
+
+    def _body6_upper(self, m, c, Ic):
+        """The spatial inertia of a body about the world origin (angular part first), as the
+        mass_matrix's body(), built from its upper triangle (entries [r][k], r <= k; the lower ones
+        are the same values): I_O = [[Ic - m [c]x^2, m [c]x], [m [c]x^T, m 1]]."""
+        S = skew(c)
+        SS = mm(S, S)
+        I6 = [[0.0] * 6 for _ in range(6)]
+        for r in range(3):
+            for k in range(r, 3):
+                I6[r][k] = (Ic[r][k] if Ic is not None else 0.0) - m * SS[r][k]
+            for k in range(3):
+                I6[r][3 + k] = m * S[r][k]
+            I6[3 + r][3 + r] = m
+        for r in range(6):
+            for k in range(r):
+                I6[r][k] = I6[k][r]
+        return I6
+
+    def articulated(self, fk, rhs):
+        """The articulated-body factorization of M (Featherstone's ABA with zero velocity and
+        gravity, in world Plucker coordinates about the origin, so that no spatial transforms
+        appear): from the tip to the base, I^A_k (the articulated inertia of bodies k..n-1),
+        U_k = I^A_k S_k, D_k = S_k^T U_k + rotor_k, I^A_{k-1} = I_{k-1} + I^A_k - U_k U_k^T / D_k.
+        This is M = F D F^T with F unit upper triangular; every column b of ``rhs`` (length n
+        each) is swept, u_k = b_k - S_k^T p_k, p_{k-1} = p_k + U_k u_k / D_k: u = F^-1 b. Then
+        b^T M^-1 c = sum_k u_k(b) u_k(c) / D_k, and M^-1 b is the base-to-tip sweep of
+        articulated_forward. Returns (S, U, 1/D, [u per column])."""
+        n, P = self.n, self.P
+        S6 = [self._axis6(fk, k) for k in range(n)]
+        IA = self._body6_upper(P.tip_mass(self.i), fk["tip"], None)
+        pk = [[0.0] * 6 for _ in rhs]
+        U, iD = [None] * n, [None] * n
+        us = [[None] * n for _ in rhs]
+        for k in range(n - 1, -1, -1):
+            if self.chain.joints[k].link is not None:
+                B = self._body6_upper(P.mass(self.g0 + k), fk["c"][k], self.inertia_world(fk, k))
+                IA = [[IA[r][c] + B[r][c] if c >= r else None for c in range(6)] for r in range(6)]
+                for r in range(6):
+                    for c in range(r):
+                        IA[r][c] = IA[c][r]
+            S = S6[k]
+            Uk = [sum(IA[r][c] * S[c] for c in range(6)) for r in range(6)]
+            D = sum(S[r] * Uk[r] for r in range(6)) + P.rotor(self.g0 + k)
+            invD = 1.0 / D
+            U[k], iD[k] = Uk, invD
+            for j, b in enumerate(rhs):
+                u = b[k] - sum(S[r] * pk[j][r] for r in range(6))
+                us[j][k] = u
+                if k > 0:
+                    w = u * invD
+                    pk[j] = [pk[j][r] + Uk[r] * w for r in range(6)]
+            if k > 0:
+                W = [Uk[r] * invD for r in range(6)]
+                IA = [[IA[r][c] - Uk[r] * W[c] if c >= r else None for c in range(6)] for r in range(6)]
+                for r in range(6):
+                    for c in range(r):
+                        IA[r][c] = IA[c][r]
+        return S6, U, iD, us
+
+    @staticmethod
+    def articulated_forward(S6, U, iD, u):
+        """M^-1 b from the sweep u = F^-1 b of ``articulated``: from the base to the tip,
+        qdd_k = (u_k - U_k^T a) / D_k, a += S_k qdd_k (a the spatial acceleration of link k)."""
+        n = len(u)
+        a = [0.0] * 6
+        qdd = [None] * n
+        for k in range(n):
+            x = (u[k] - sum(U[k][r] * a[r] for r in range(6))) * iD[k]
+            qdd[k] = x
+            if k < n - 1:
+                a = [a[r] + S6[k][r] * x for r in range(6)]
+        return qdd
+
     # --- mass matrix (Jacobian form), kept as an independent check of the CRBA ---
     def mass_matrix_jacobian(self, q, fk=None):
         fk = fk or self.fk(q)

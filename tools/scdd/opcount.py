@@ -124,8 +124,19 @@ def method_counts(desc, manifest, paper_sweeps=0):
     def fwd(k, m=1):
         return m * sum((C(mul=i + 1, sub=i) for i in range(k)), Counter())
 
+    # a chain in the articulated-body form (manifest chain_forms, codegen.chain_forms): its two
+    # straight-line kernels, counted by the tape, instead of the dynamics kernel, the Cholesky
+    # factor, the reduction and the back-substitution
+    forms = manifest.get("chain_forms") or ["dense"] * len(n)
     c = tree + Counter()
-    for k in n:
+    for i, k in enumerate(n):
+        if forms[i] == "articulated":
+            ops = manifest["op_counts"][f"chain{i}"]
+            own = Counter({key: v for key, v in ops["dynamics"].items() if key in OPS or key in ("sin", "cos")})
+            c = c + Counter({key: -v for key, v in (own + chol(k)).items()})
+            for name in ("articulated", "articulated_back"):
+                c += Counter({key: v for key, v in ops[name].items() if key in OPS or key in ("sin", "cos")})
+            continue
         c += C(sub=k) + fwd(k, NX + 1) + (NX * (NX + 1) // 2) * C(mul=k, add=k - 1) + NX * dot(k)
         c += NX * C(mul=k, sub=k) + fwd(k)
     if DX:

@@ -111,10 +111,12 @@ class Robot:
     float32 for ``real="float"``)."""
 
     def __init__(self, desc: _description.Description, real: str = "double", defines=(), methods=None,
-                 share_min=None):
+                 share_min=None, articulated_min=None):
         self.desc = desc
         self.real = real
         extra = {} if share_min is None else {"share_min": share_min}
+        if articulated_min is not None:  # SCDD's chain form (codegen.generate): tests and measurements
+            extra["articulated_min"] = articulated_min
         so, gen = _build.build(desc, real=real, defines=defines, methods=methods, **extra)
         self.gen_dir = gen
         manifest = json.loads((gen / "manifest.json").read_text())

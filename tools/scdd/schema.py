@@ -157,8 +157,10 @@ _PL = "CHAPTER LOOP"
 _ST = "STATUS"
 _EVAL = "every evaluation (eval_tree)"
 DATA = (
-    Field("M", ("NCH", ("NMAX", "NMAX")), "chain inertia matrices M_i (n_i x n_i)", stage=_PV, filled_by=_EVAL),
-    Field("L", ("NCH", ("NMAX", "NMAX")), "their Cholesky factors", stage=_PV, filled_by=_EVAL),
+    Field("M", ("NCH", ("NMAX", "NMAX")), "chain inertia matrices M_i (n_i x n_i)", stage=_PV,
+          filled_by=_EVAL + "; forward (SCDD) not for a chain in the articulated form"),
+    Field("L", ("NCH", ("NMAX", "NMAX")), "their Cholesky factors", stage=_PV,
+          filled_by=_EVAL + "; forward (SCDD) not for a chain in the articulated form"),
     Field("bias", ("NT",), "C qd + eta + K q + D qd + friction (joints)", stage=_PV, filled_by=_EVAL),
     Field("tip", ("NCH", 3), "tip positions, world frame", stage=_PV, filled_by=_EVAL),
     Field("pivot", ("NCH", 3), "origin of each chain's last passive joint, world frame", stage=_PV, filled_by=_EVAL),
@@ -178,10 +180,11 @@ DATA = (
           stage=_PF, filled_by="forward (SCDD)",
           when=_scdd_platform),
     Field("lam_r", ("NB", 3), "L_b^-1 r_b", stage=_PF, filled_by="forward (SCDD)", when=_scdd_platform),
-    Field("a_free", ("NT",), "L_i^-1 (tau_i - bias_i), M_i = L_i L_i^T (the free accelerations are L_i^-T of it)",
+    Field("a_free", ("NT",), "L_i^-1 (tau_i - bias_i), M_i = L_i L_i^T (the free accelerations are L_i^-T of it); "
+          "a chain in the articulated form: F_i^-1 (tau_i - bias_i), M_i = F_i D_i F_i^T (chain<i>_articulated)",
           stage=_AC, filled_by="forward (SCDD)", when=_has("scdd")),
-    Field("Y", ("NCH", ("NMAX", "NX")), "L_i^-1 J_i^T (n_i x NX)", stage=_AC, filled_by="forward (SCDD)",
-          when=_has("scdd")),
+    Field("Y", ("NCH", ("NMAX", "NX")), "L_i^-1 J_i^T (n_i x NX); articulated form: F_i^-1 J_i^T", stage=_AC,
+          filled_by="forward (SCDD)", when=_has("scdd")),
     Field("tip_mob", ("NCH", ("NX", "NX")), "tip mobility J_i M_i^-1 J_i^T = Y_i^T Y_i", stage=_AC,
           filled_by="forward (SCDD)", when=_has("scdd")),
     Field("tip_acc", ("NCH", "NX"), "free tip acceleration J_i M_i^-1 (tau_i - bias_i) + Jdot_i qd_i", stage=_AC,
@@ -224,6 +227,17 @@ DATA = (
     Field("newton_iterations", (), "iterations of the last closure solve", ctype="int", stage=_ST,
           filled_by="assemble, the Newton solve"),
 )
+
+
+def data_fields(ab_k: int = 0) -> tuple:
+    """DATA, with the articulated-body chains' field ab (ab_k entries per chain, the largest chain's
+    count) after tip_acc when some chain takes SCDD's articulated form (codegen.chain_forms)."""
+    if not ab_k:
+        return DATA
+    k = [f.name for f in DATA].index("tip_acc") + 1
+    ab = Field("ab", ("NCH", int(ab_k)), "articulated form: 1/D_k and the non-constant entries of U_k, S_k "
+               "(chain<i>_articulated, read by its back-substitution)", stage=_AC, filled_by="forward (SCDD)")
+    return DATA[:k] + (ab,) + DATA[k:]
 
 
 def struct_text(fields, name: str, sizes: dict, U: str | None, desc, methods, header: str = "",

@@ -5,8 +5,9 @@ rest of SCDD (Cholesky factors, coupling solve, back-substitution) per state. Th
 in the same order as forward: the results are equal bit for bit (without floating-point
 contraction; with it, to round-off).
 
-Generated for robots without a platform whose kernels take sines and cosines of coordinates only
-(the FIVE-BAR); for the others a stub that handles no rows. Measured by `scdd bench --batch`."""
+Generated for robots without a platform, every chain in SCDD's dense form (codegen.chain_forms),
+whose kernels take sines and cosines of coordinates only (the FIVE-BAR with short chains); for the
+others a stub that handles no rows. Measured by `scdd bench --batch`."""
 from __future__ import annotations
 
 import re
@@ -84,14 +85,17 @@ def stub(P: str) -> str:
     return (HEAD.format(P=P, B=0) + "\n    (void)p; (void)o; (void)n; (void)q; (void)qd; (void)tau; (void)qdd;"
             " (void)status; (void)first; (void)d;\n    return 0;\n}\n").replace(
         "SCDD: rows k .. k + 0 - 1 at a time; returns the rows handled",
-        "SCDD in blocks: not for this robot (a platform, or a kernel the transformation does not take)")
+        "SCDD in blocks: not for this robot (a platform, a chain in the articulated form, or a kernel the "
+        "transformation does not take)")
 
 
 def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = BLOCK) -> str:
-    """The static P__forward_soa of the generated P.c (after the SCDD section), or its stub."""
+    """The static P__forward_soa of the generated P.c (after the SCDD section), or its stub.
+    ``has_platform``: a robot these blocks do not take (a platform, or a chain in SCDD's
+    articulated form, codegen.chain_forms)."""
     try:
         if has_platform:
-            raise ValueError("a platform")
+            raise ValueError("a platform or an articulated chain")
         ev = re.search(rf"static int {P}__eval_tree\([^;{{]*\)\n\{{\n(.*?)\n\}}\n", c_text, flags=re.S).group(1)
         calls = re.findall(rf"^\s*({P}_chain\d+_dynamics)\(p, q \+ (\d+), qd \+ (\d+), (.*?)\);$", ev, flags=re.M)
         rest = re.sub(rf"^\s*{P}_chain\d+_dynamics\(.*?\);\n", "", ev, flags=re.M)
@@ -103,9 +107,15 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
         kernels = [_block_kernel(kernels_text, fn, P, B) for fn in dict.fromkeys(f for f, *_ in calls)]
     except ValueError:
         return stub(P)
-    # the free accelerations take the configuration too when the robot has torque ripple
-    free_call = ("scdd_free_accelerations(p, qk, tk, d)" if re.search(r"static void scdd_free_accelerations\("
-                 rf"const {P}_params \*p, const scdd_real q\[NQ\]", c_text) else "scdd_free_accelerations(p, tk, d)")
+    # the free accelerations as scdd_eval has them (every chain in the dense form here): the tree
+    # torques, with the torque ripple when the robot has one, and the chains' reductions
+    ripple = f"\n                    {P}__ripple_add(p, qk, tau_t);" if re.search(
+        rf"static void {P}__ripple_add\(", c_text) else ""
+    free_call = (f"{P}__tau_tree(p, tk, tau_t);{ripple}\n"
+                 "                    for (i = 0; i < NCH; ++i) {\n"
+                 "                        scdd_fx_reduce(d->L[i], CH_N[i], NX, d->J[i], tau_t + CH_OFF[i], d->bias + CH_OFF[i],\n"
+                 "                                       d->jdqd[i], d->Y[i], d->a_free + CH_OFF[i], d->tip_mob[i], d->tip_acc[i]);\n"
+                 "                    }")
     decl, run, scatter = [], [], []
     for i, (fn, qo, vo, outs) in enumerate(calls):
         args, _ = _kernel(kernels_text, fn)
@@ -124,7 +134,7 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
     nl = "\n"
     body = f"""{HEAD.format(P=P, B=B)}
     int k, s, j, i, rc;
-    scdd_real gamma[NC];
+    scdd_real gamma[NC], tau_t[NT];
 {nl.join(decl)}
     for (k = 0; k + {B} <= n; k += {B}) {{
 {nl.join(run)}
@@ -140,7 +150,7 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
                 }}
                 if (rc == SCDD_OK) {{
                     {P}__closure_from_tips(qdk, d);
-                    {free_call};
+                    {free_call}
                     {P}__gamma(o, d, gamma);
                     rc = scdd_coupling_solve(gamma, out, d);
                 }}

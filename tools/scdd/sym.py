@@ -188,66 +188,103 @@ def _ctext_const(v: float) -> str:
     return f"SCDD_C({r})"
 
 
-def emit(outputs, indent="    ", prefix="t"):
+def emit(outputs, indent="    ", prefix="t", late_stores=False):
     """Straight-line C for ``outputs``: a list of ``(lvalue, value)``.
 
     Returns ``(lines, counts)``: the C statements and the operation counts by type of what was
     emitted (only what the outputs need).
+
+    Order: output by output, each value right after the values it needs that are not yet written
+    (a depth-first walk from the outputs), and its store right after it. A value then lives from
+    its first use on instead of from where the recording made it (the model's positions before its
+    velocities before its forces), and an output is not held until the end: on a 2-operand target
+    (x86-64 SSE2) this roughly halves the spills of the long kernels. The arithmetic of every value
+    is the same in any order, so is every result. ``late_stores``: every store after the
+    arithmetic instead (an output may then alias an input).
     """
     tape = None
     for _, v in outputs:
         if isinstance(v, Sym):
             tape = v.tape
             break
-    lines = []
+    lines, stores = [], []
     counts = {"+": 0, "-": 0, "*": 0, "/": 0, "sqrt": 0, "sin": 0, "cos": 0}
-    if tape is not None:
-        need = set()
-        stack = [v.id for _, v in outputs if isinstance(v, Sym)]
-        while stack:
-            n = stack.pop()
-            if n in need:
-                continue
-            need.add(n)
-            op, args = tape.nodes[n]
-            if op != "in":
-                stack.extend(a for a in args if isinstance(a, int))
+    if tape is None:
+        for lv, v in outputs:
+            lines.append(f"{indent}{lv} = {_ctext_const(v)};")
+        return lines, counts
 
-        def arg(a):
-            return f"{prefix}{a}" if isinstance(a, int) else _ctext_const(a[1])
+    def arg(a):
+        return f"{prefix}{a}" if isinstance(a, int) else _ctext_const(a[1])
 
-        # sin and cos of one argument: one SCDD_SINCOS at the first of the two
-        trig = {}
-        for n in need:
-            op, args = tape.nodes[n]
-            if op in ("sin", "cos"):
-                trig.setdefault(args[0], {})[op] = n
-        done = set()
-        for n in sorted(need):
-            op, args = tape.nodes[n]
-            if n in done:
-                continue
-            if op in ("sin", "cos") and len(trig[args[0]]) == 2:
-                ns, nc = trig[args[0]]["sin"], trig[args[0]]["cos"]
-                lines.append(f"{indent}scdd_real {prefix}{ns}, {prefix}{nc};")
-                lines.append(f"{indent}SCDD_SINCOS({arg(args[0])}, &{prefix}{ns}, &{prefix}{nc});")
-                counts["sin"] += 1
-                counts["cos"] += 1
-                done.update((ns, nc))
-                continue
-            if op == "in":
-                rhs = args
-            elif op in _BINARY:
-                rhs = f"{arg(args[0])} {_BINARY[op]} {arg(args[1])}"
-                counts[_BINARY[op]] += 1
-            elif op == "neg":
-                rhs = f"-{arg(args[0])}"
-                counts["-"] += 1
-            else:
-                rhs = f"SCDD_{op.upper()}({arg(args[0])})"
-                counts[op] += 1
-            lines.append(f"{indent}const scdd_real {prefix}{n} = {rhs};")
+    # sin and cos of one argument: one SCDD_SINCOS where the first of the two is needed
+    need = set()
+    stack = [v.id for _, v in outputs if isinstance(v, Sym)]
+    while stack:
+        n = stack.pop()
+        if n in need:
+            continue
+        need.add(n)
+        op, args = tape.nodes[n]
+        if op != "in":
+            stack.extend(a for a in args if isinstance(a, int))
+    trig = {}
+    for n in need:
+        op, args = tape.nodes[n]
+        if op in ("sin", "cos"):
+            trig.setdefault(args[0], {})[op] = n
+    done = set()
+
+    def write(n):
+        op, args = tape.nodes[n]
+        if op in ("sin", "cos") and len(trig[args[0]]) == 2:
+            ns, nc = trig[args[0]]["sin"], trig[args[0]]["cos"]
+            lines.append(f"{indent}scdd_real {prefix}{ns}, {prefix}{nc};")
+            lines.append(f"{indent}SCDD_SINCOS({arg(args[0])}, &{prefix}{ns}, &{prefix}{nc});")
+            counts["sin"] += 1
+            counts["cos"] += 1
+            done.update((ns, nc))
+            return
+        if op == "in":
+            rhs = args
+        elif op in _BINARY:
+            rhs = f"{arg(args[0])} {_BINARY[op]} {arg(args[1])}"
+            counts[_BINARY[op]] += 1
+        elif op == "neg":
+            rhs = f"-{arg(args[0])}"
+            counts["-"] += 1
+        else:
+            rhs = f"SCDD_{op.upper()}({arg(args[0])})"
+            counts[op] += 1
+        lines.append(f"{indent}const scdd_real {prefix}{n} = {rhs};")
+        done.add(n)
+
+    def deps(n):
+        op, args = tape.nodes[n]
+        if op == "in":
+            return []
+        d = [a for a in args if isinstance(a, int)]
+        if op in ("sin", "cos") and len(trig[args[0]]) == 2:
+            d = [args[0]]
+        return d
+
     for lv, v in outputs:
-        rhs = f"{prefix}{v.id}" if isinstance(v, Sym) else _ctext_const(v)
-        lines.append(f"{indent}{lv} = {rhs};")
-    return lines, counts
+        if isinstance(v, Sym):
+            # post-order walk without recursion (chains of a long kernel are deep)
+            work = [(v.id, False)]
+            while work:
+                n, expanded = work.pop()
+                if n in done:
+                    continue
+                if expanded:
+                    write(n)
+                    continue
+                work.append((n, True))
+                for a in reversed(deps(n)):
+                    if a not in done:
+                        work.append((a, False))
+            rhs = f"{prefix}{v.id}"
+        else:
+            rhs = _ctext_const(v)
+        (stores if late_stores else lines).append(f"{indent}{lv} = {rhs};")
+    return lines + stores, counts
