@@ -12,10 +12,14 @@ from scdd import description as D
 REPO = Path(__file__).resolve().parents[1]  # the checkout (its root CMakeLists.txt)
 
 
-@pytest.fixture(scope="module", params=["five_bar", "triglide", "hexa"])
+# five_bar:4: chains of 6 joints, in SCDD's articulated-body form (codegen.chain_forms)
+@pytest.fixture(scope="module", params=["five_bar", "triglide", "hexa", "five_bar:4"])
 def gen_dir(tmp_path_factory, request):
-    d = tmp_path_factory.mktemp("gen") / request.param
-    codegen.generate(D.load(request.param), d)
+    name, _, n_ek = request.param.partition(":")
+    desc = D.load(name).with_elastic_dof(int(n_ek)) if n_ek else D.load(name)
+    d = tmp_path_factory.mktemp("gen") / desc.name
+    manifest = codegen.generate(desc, d)
+    assert ("articulated" in manifest["chain_forms"]) == bool(n_ek)
     return d
 
 

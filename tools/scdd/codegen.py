@@ -221,20 +221,56 @@ def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN
     return "\n\n".join(funcs), protos, counts
 
 
-# SCDD's per-chain quantities in the articulated-body form (ChainModel.articulated, O(n)) or the
-# dense form (M by the CRBA, its Cholesky factor, one forward substitution of NX + 1 columns, O(n^3)):
-# a chain takes the articulated form from this many joints on. Measured with callgrind (instructions
-# per SCDD forward call, -O2, x86-64, FIVE-BAR with n_ek elastic DOF per link: chains of n_ek + 2
-# joints; the README of the helper report has the table): the articulated form is dearer at 3
-# joints and cheaper from 4 on, by a margin that grows with n: the crossover lies between 3 and 4.
-ARTICULATED_MIN_JOINTS = 4
+# SCDD's per-chain quantities come in two forms: dense (M by the CRBA, its Cholesky factor, one
+# forward substitution of NX + 1 columns: O(n^3)) or articulated-body (ChainModel.articulated:
+# M = F D F^T never formed, O(n)). A chain of at least ARTICULATED_MIN_JOINTS joints takes the
+# articulated form when its two kernels count fewer floating-point operations (the tape's exact
+# counts) than the dense form (its dynamics kernel by the tape, the rest by opcount.dense_chain).
+# The flop count predicts the instructions: measured with callgrind (instructions per SCDD forward
+# call, -O2, x86-64), articulated / dense in instructions and in flops:
+#   FIVE-BAR (planar), n_ek + 2 joints per chain:  3 joints 1.09 / 1.06,  4: 1.03 / 1.06,
+#     5: 1.006 / 1.03,  6: 0.99 / 0.98,  10: 0.85 / 0.80,  18: 0.62 / 0.52
+#   TRIGLIDE (3-D):  4 joints 1.14 / 1.17,  7: 1.07 / 1.11
+#   HEXA (3-D):      4 joints 1.29 / 1.38,  7: 1.17 / 1.21,  19: 0.87 / 0.84
+# so the crossover lies between 5 and 6 joints for a planar chain and between 7 and 19 for these
+# 3-D ones (a 3-D articulated inertia has 21 entries, a planar one 6), and the flops decide it
+# where the instructions do. Below 5 joints no chain of these robots comes near: not recorded.
+ARTICULATED_MIN_JOINTS = 5
 
 
-def chain_forms(desc: Description, methods=ALL_METHODS, articulated_min: int | None = None) -> list:
-    """Per chain "articulated" or "dense": the form of SCDD's per-chain quantities (only SCDD has
-    the choice; the other methods read M and its factor)."""
-    k = ARTICULATED_MIN_JOINTS if articulated_min is None else int(articulated_min)
-    return ["articulated" if "scdd" in methods and len(c.joints) >= k else "dense" for c in desc.chains]
+def _choose_forms(desc: Description, P: str, methods, articulated_min, dense_counts):
+    """(forms, {chain: articulated kernels}) per chain; ``articulated_min`` None: the choice above
+    (``dense_counts[i]``: the ops of chain i's dynamics kernel), else every chain of at least that
+    many joints takes the articulated form (1: all, a large number: none)."""
+    from . import opcount
+
+    forms, kernels = [], {}
+    for i, c in enumerate(desc.chains):
+        n = len(c.joints)
+        k = ARTICULATED_MIN_JOINTS if articulated_min is None else int(articulated_min)
+        if "scdd" not in methods or n < k:
+            forms.append("dense")
+            continue
+        art = _articulated_kernels(desc, P, i)
+        if articulated_min is None:
+            a = sum(opcount.total(opcount.Ops(art[2][name])) for name in ("articulated", "articulated_back"))
+            dn = opcount.total(opcount.Ops(dense_counts[i]) + opcount.dense_chain(n, len(desc.closure.dims)))
+            if not a < dn:
+                forms.append("dense")
+                continue
+        forms.append("articulated")
+        kernels[i] = art
+    return forms, kernels
+
+
+def chain_forms(desc: Description, methods=ALL_METHODS, articulated_min: int | None = None,
+                share_min: int = SHARE_MIN_CHAINS) -> list:
+    """Per chain "articulated" or "dense": the form of SCDD's per-chain quantities that generate
+    chooses (only SCDD has the choice; the other methods read M and its factor)."""
+    methods = check_methods(methods)
+    dense = [_chain_kernels(desc, desc.name, i, share_min)[2]["dynamics"] if "scdd" in methods else {}
+             for i in range(len(desc.chains))]
+    return _choose_forms(desc, desc.name, methods, articulated_min, dense)[0]
 
 
 def _articulated_kernels(desc: Description, P: str, i: int):
@@ -1006,9 +1042,9 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     least this many of them. ``batch_blocks``: forward_batch runs SCDD on blocks of states in
     straight-line code a vectorizing compiler spreads across them (x86 -O3: about 1.4 times the
     single-call rate; on a Cortex-M4F about 5.7 kB more code for nothing, hence off by default).
-    ``articulated_min``: SCDD takes a chain's quantities in the articulated-body form from this
-    many joints on, the dense form below (default ARTICULATED_MIN_JOINTS; 1 forces the articulated
-    form on every chain, a large number the dense form).
+    ``articulated_min``: None, SCDD takes each chain's quantities in the form of fewer operations
+    (ARTICULATED_MIN_JOINTS); a number: in the articulated-body form from that many joints on, the
+    dense form below (1 forces the articulated form on every chain, a large number the dense form).
     Returns the manifest (files, sizes, methods, chain forms, operation counts)."""
     methods = check_methods(methods)
     if prefix is not None:
@@ -1027,11 +1063,12 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
         chain_src.append(src)
         chain_protos += protos
         counts[f"chain{i}"] = cnt
-    forms = chain_forms(desc, methods, articulated_min)
+    forms, art = _choose_forms(desc, P, methods, articulated_min,
+                               [counts[f"chain{i}"]["dynamics"] for i in range(len(desc.chains))])
     ab_k = 0
     for i, form in enumerate(forms):
         if form == "articulated":
-            src, protos, cnt, k = _articulated_kernels(desc, P, i)
+            src, protos, cnt, k = art[i]
             chain_src.append(src)
             chain_protos += protos
             counts[f"chain{i}"].update(cnt)

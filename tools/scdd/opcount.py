@@ -91,6 +91,18 @@ def lu_solve(n, m=1):
     return c
 
 
+def dense_chain(k, nx):
+    """SCDD's dense form of one chain of k joints and nx closure directions beyond its dynamics
+    kernel: the Cholesky factor, one forward substitution of nx + 1 columns (Y = L^-1 J^T,
+    a = L^-1 u), the mobility Y^T Y, Y^T a + Jdot qd, and after the coupling one backward
+    substitution of a - Y f."""
+    def fwd(m=1):
+        return m * sum((C(mul=i + 1, sub=i) for i in range(k)), Counter())
+
+    c = chol(k) + C(sub=k) + fwd(nx + 1) + (nx * (nx + 1) // 2) * C(mul=k, add=k - 1) + nx * dot(k)
+    return c + nx * C(mul=k, sub=k) + fwd()
+
+
 def kernel_counts(manifest, name):
     """Sum of one kernel over all chains (and the platform's, if named)."""
     c = Counter()
@@ -137,8 +149,7 @@ def method_counts(desc, manifest, paper_sweeps=0):
             for name in ("articulated", "articulated_back"):
                 c += Counter({key: v for key, v in ops[name].items() if key in OPS or key in ("sin", "cos")})
             continue
-        c += C(sub=k) + fwd(k, NX + 1) + (NX * (NX + 1) // 2) * C(mul=k, add=k - 1) + NX * dot(k)
-        c += NX * C(mul=k, sub=k) + fwd(k)
+        c += dense_chain(k, NX) + Counter({key: -v for key, v in chol(k).items()})  # chol: in tree
     if DX:
         for i in range(NB):
             c += C(sub=2 * NX) + chol(NX) + fwd(NX, DX + 1)  # r_b, the mobility's factor, H_b, h_b
