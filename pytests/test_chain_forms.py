@@ -70,9 +70,10 @@ def test_default_form_by_chain_length(tmp_path):
     # only SCDD has the choice: without it every chain is dense (the other methods read M)
     assert codegen.chain_forms(long_, ("lda", "kkt")) == ["dense", "dense"]
     # the choice follows the operation counts, not the joints alone: 7 joints of the (3-D) HEXA stay
-    # dense, where the FIVE-BAR's planar chains of 6 already take the articulated form
+    # dense, where the FIVE-BAR's planar chains of 7 take the articulated form (of 6 not yet)
     assert codegen.chain_forms(_desc("hexa", 4)) == ["dense"] * 6
-    assert codegen.chain_forms(_desc("five_bar", 4)) == ["articulated"] * 2
+    assert codegen.chain_forms(_desc("five_bar", 5)) == ["articulated"] * 2
+    assert codegen.chain_forms(_desc("five_bar", 4)) == ["dense"] * 2
 
 
 def test_articulated_form_reports_a_pivot_that_is_not_positive():

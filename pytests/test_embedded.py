@@ -12,8 +12,8 @@ from scdd import description as D
 REPO = Path(__file__).resolve().parents[1]  # the checkout (its root CMakeLists.txt)
 
 
-# five_bar:4: chains of 6 joints, in SCDD's articulated-body form (codegen.chain_forms)
-@pytest.fixture(scope="module", params=["five_bar", "triglide", "hexa", "five_bar:4"])
+# five_bar:6: chains of 8 joints, in SCDD's articulated-body form (codegen.chain_forms)
+@pytest.fixture(scope="module", params=["five_bar", "triglide", "hexa", "five_bar:6"])
 def gen_dir(tmp_path_factory, request):
     name, _, n_ek = request.param.partition(":")
     desc = D.load(name).with_elastic_dof(int(n_ek)) if n_ek else D.load(name)

@@ -224,18 +224,23 @@ def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN
 # SCDD's per-chain quantities come in two forms: dense (M by the CRBA, its Cholesky factor, one
 # forward substitution of NX + 1 columns: O(n^3)) or articulated-body (ChainModel.articulated:
 # M = F D F^T never formed, O(n)). A chain of at least ARTICULATED_MIN_JOINTS joints takes the
-# articulated form when its two kernels count fewer floating-point operations (the tape's exact
-# counts) than the dense form (its dynamics kernel by the tape, the rest by opcount.dense_chain).
-# The flop count predicts the instructions: measured with callgrind (instructions per SCDD forward
-# call, -O2, x86-64), articulated / dense in instructions and in flops:
-#   FIVE-BAR (planar), n_ek + 2 joints per chain:  3 joints 1.09 / 1.06,  4: 1.03 / 1.06,
-#     5: 1.006 / 1.03,  6: 0.99 / 0.98,  10: 0.85 / 0.80,  18: 0.62 / 0.52
-#   TRIGLIDE (3-D):  4 joints 1.14 / 1.17,  7: 1.07 / 1.11
-#   HEXA (3-D):      4 joints 1.29 / 1.38,  7: 1.17 / 1.21,  19: 0.87 / 0.84
-# so the crossover lies between 5 and 6 joints for a planar chain and between 7 and 19 for these
-# 3-D ones (a 3-D articulated inertia has 21 entries, a planar one 6), and the flops decide it
-# where the instructions do. Below 5 joints no chain of these robots comes near: not recorded.
+# articulated form when its two kernels count fewer than ARTICULATED_FLOP_RATIO times the
+# floating-point operations of the dense form (the tape's exact counts: the dynamics kernel by
+# the tape, the rest by opcount.dense_chain). Measured with callgrind, instructions per SCDD
+# forward call (-O2, x86-64), articulated / dense, and the flop ratio:
+#   FIVE-BAR (planar), n_ek + 2 joints per chain:
+#     joints        3     4     5     6     7     8    10    18
+#     instr art  2425  3379  4355  5417  6509  7555  9490 18045
+#     instr den  2395  3311  4344  5354  6602  7905 ~11100 ~28500
+#     flops      1.06  1.06  1.03  0.98  0.94  0.89  0.80  0.52
+#   TRIGLIDE (3-D), 4 / 7 joints: instr 1.14 / 1.07, flops 1.17 / 1.11
+#   HEXA (3-D), 4 / 7 / 19 joints: instr 1.29 / 1.17 / 0.93, flops 1.38 / 1.21 / 0.84
+# The instructions cross over between 6 and 7 joints for the planar chains (flop ratio 0.98 and
+# 0.94: the articulated kernel spends a little more instructions per flop) and between 7 and 19
+# for the 3-D ones (a 3-D articulated inertia has 21 entries, a planar one 6), hence the ratio
+# 0.95. Below 5 joints no chain of these robots comes near: not even recorded.
 ARTICULATED_MIN_JOINTS = 5
+ARTICULATED_FLOP_RATIO = 0.95
 
 
 def _choose_forms(desc: Description, P: str, methods, articulated_min, dense_counts):
@@ -255,7 +260,7 @@ def _choose_forms(desc: Description, P: str, methods, articulated_min, dense_cou
         if articulated_min is None:
             a = sum(opcount.total(opcount.Ops(art[2][name])) for name in ("articulated", "articulated_back"))
             dn = opcount.total(opcount.Ops(dense_counts[i]) + opcount.dense_chain(n, len(desc.closure.dims)))
-            if not a < dn:
+            if not a < ARTICULATED_FLOP_RATIO * dn:
                 forms.append("dense")
                 continue
         forms.append("articulated")
@@ -321,7 +326,7 @@ def _articulated_kernels(desc: Description, P: str, i: int):
     ut = [bt.input(f"u0[{k}]") - sum((bt.input(f"ux[{k * nx + x}]") * f[x] for x in range(nx)), 0.0)
           for k in range(n)]
     qdd = ChainModel.articulated_forward(Sb, Ub, iDb, ut)
-    blines, bcnt = sym.emit([(f"qdd[{k}]", qdd[k]) for k in range(n)])
+    blines, bcnt = sym.emit([(f"qdd[{k}]", qdd[k]) for k in range(n)], order="dfs")
     keys = list(ph)
     used = sorted({int(m) for ln in blines for m in re.findall(r"ab\[@(\d+)@\]", ln)})
     slot = {u_: s_ for s_, u_ in enumerate(used)}
@@ -342,7 +347,7 @@ def _articulated_kernels(desc: Description, P: str, i: int):
             mob[x, y] = mob[y, x] = sum((w[x][k] * us[1 + y][k] for k in range(1, n)), w[x][0] * us[1 + y][0])
     out += [(f"mob[{x * nx + y}]", mob[x, y]) for x in range(nx) for y in range(nx)]
     out += [(f"acc[{x}]", sum((w[x][k] * us[0][k] for k in range(n)), jdqd[dims[x]])) for x in range(nx)]
-    lines, cnt = sym.emit(out)
+    lines, cnt = sym.emit(out, order="dfs")
     # the pivots: D_k = 1 / (1 / D_k) is not recomputed, the tape holds D_k itself
     dnames = []
     for k in range(n):
@@ -867,6 +872,21 @@ def _scdd_eval_code(desc: Description, P: str, forms) -> str:
     if ripple:
         ev.append(f"    {P}__ripple_add(p, q, tau_t);")
     back = [f"static void scdd_back_substitute(scdd_real qdd[NT], {P}_data *d)", "{", f"    {P}__tip_forces(d);"]
+    if all(f == "dense" for f in forms):
+        # every chain dense: the loops over the chains (one call site of each unrolled routine)
+        ev[2] = "    int i, rc;"
+        ev[4:4] = [_chain_calls(desc, P, "dynamics"), "    for (i = 0; i < NCH; ++i) {",
+                   "        rc = scdd_fx_chol(d->L[i], d->M[i], CHN(i));", "        if (rc != SCDD_OK) {",
+                   "            return rc;", "        }", "    }"]
+        ev += ["    for (i = 0; i < NCH; ++i) {",
+               "        scdd_fx_reduce(d->L[i], CHN(i), NX, d->J[i], tau_t + CH_OFF[i], d->bias + CH_OFF[i], d->jdqd[i],",
+               "                       d->Y[i], d->a_free + CH_OFF[i], d->tip_mob[i], d->tip_acc[i]);", "    }",
+               f"    {P}__closure_from_tips(qd, d);", "    return SCDD_OK;", "}"]
+        back[2:2] = ["    int i;"]
+        back += ["    for (i = 0; i < NCH; ++i) {",
+                 "        scdd_fx_back(d->L[i], CHN(i), NX, d->Y[i], d->a_free + CH_OFF[i], d->f_tip[i], qdd + CH_OFF[i]);",
+                 "    }", "}"]
+        return "\n".join(ev), "\n".join(back)
     for i, form in enumerate(forms):
         off, n = sl[i].start, sl[i].stop - sl[i].start
         if form == "articulated":

@@ -188,19 +188,20 @@ def _ctext_const(v: float) -> str:
     return f"SCDD_C({r})"
 
 
-def emit(outputs, indent="    ", prefix="t", late_stores=False):
+def emit(outputs, indent="    ", prefix="t", order="tape"):
     """Straight-line C for ``outputs``: a list of ``(lvalue, value)``.
 
     Returns ``(lines, counts)``: the C statements and the operation counts by type of what was
     emitted (only what the outputs need).
 
-    Order: output by output, each value right after the values it needs that are not yet written
-    (a depth-first walk from the outputs), and its store right after it. A value then lives from
-    its first use on instead of from where the recording made it (the model's positions before its
-    velocities before its forces), and an output is not held until the end: on a 2-operand target
-    (x86-64 SSE2) this roughly halves the spills of the long kernels. The arithmetic of every value
-    is the same in any order, so is every result. ``late_stores``: every store after the
-    arithmetic instead (an output may then alias an input).
+    ``order``: "tape", the values in the order of the recording and every store after the
+    arithmetic (an output may alias an input); "dfs", output by output, each value right after the
+    values it needs that are not yet written (a depth-first walk from the outputs) and its store
+    right after it: a value then lives from its first use on and an output is not held until the
+    end. The arithmetic of every value is the same in either order, so is every result; which
+    order spills less depends on the kernel (measured, x86-64 -O2: "dfs" saves 2-6% of the
+    articulated kernels' instructions and costs 2-10% on the dynamics kernels, so only the
+    articulated ones use it).
     """
     tape = None
     for _, v in outputs:
@@ -268,6 +269,10 @@ def emit(outputs, indent="    ", prefix="t", late_stores=False):
             d = [args[0]]
         return d
 
+    if order == "tape":
+        for n in sorted(need):
+            if n not in done:
+                write(n)
     for lv, v in outputs:
         if isinstance(v, Sym):
             # post-order walk without recursion (chains of a long kernel are deep)
@@ -286,5 +291,7 @@ def emit(outputs, indent="    ", prefix="t", late_stores=False):
             rhs = f"{prefix}{v.id}"
         else:
             rhs = _ctext_const(v)
-        (stores if late_stores else lines).append(f"{indent}{lv} = {rhs};")
+        stores.append(f"{indent}{lv} = {rhs};")
+        if order == "dfs":
+            lines.append(stores.pop())
     return lines + stores, counts
