@@ -22,7 +22,7 @@ def test_one_sincos_per_angle(name, tmp_path):
     import re
 
     for fn in re.split(r"\n(?=void )", text):
-        pairs = re.findall(r"SCDD_SINCOS\((\w+),", fn)
+        pairs = re.findall(r"SCDD_SINCOS(?:_SMALL)?\((\w+),", fn)
         assert len(pairs) == len(set(pairs)), f"{name}: an angle reduced twice in one kernel"
         lone = set(re.findall(r"SCDD_(?:SIN|COS)\((\w+)\)", fn))
         assert not lone & set(pairs), f"{name}: a lone SCDD_SIN/SCDD_COS beside the pair of {lone & set(pairs)}"

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import re
 import shutil
 import textwrap
@@ -126,10 +127,22 @@ def _kernel_bodies(desc: Description, i: int, n: int):
     return sig
 
 
+def _small_angles(desc: Description, i: int):
+    """The revolute joints of chain i whose angle is expected below pi/4: the elastic ones (a
+    link's deflection) and those whose home angle is below pi/4. Their sine and cosine skip the
+    argument reduction there (SCDD_SINCOS_SMALL: the same bits as SCDD_SINCOS for every angle; a
+    wrong guess costs a compare). Measured, x86-64 -O3: about 14 instructions fewer per angle below
+    pi/4, 3 more per angle above."""
+    g0 = desc.chain_slices()[i].start
+    return [k for k, j in enumerate(desc.chains[i].joints) if j.type == "revolute" and
+            (j.role == "elastic" or abs(desc.home[g0 + k]) < math.pi / 4)]
+
+
 def _record(desc, i, n, body_fn, uses, shared):
     tape = sym.Tape()
     par = ChainParams(desc, tape, i) if shared else SymParams(desc, tape)
     q = [tape.input(f"q[{k}]") for k in range(n)]
+    tape.small.update(q[k].id for k in _small_angles(desc, i))
     qd = [tape.input(f"qd[{k}]") for k in range(n)] if "qd" in uses else None
     qdd = [tape.input(f"qdd[{k}]") for k in range(n)] if "qdd" in uses else None
     cm = ChainModel(desc, i, par, base_frame=shared)
@@ -221,6 +234,161 @@ def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN
     return "\n\n".join(funcs), protos, counts
 
 
+# SCDD's per-chain quantities come in two forms: dense (M by the CRBA, its Cholesky factor, one
+# forward substitution of NX + 1 columns: O(n^3)) or articulated-body (ChainModel.articulated:
+# M = F D F^T never formed, O(n)). A chain of at least ARTICULATED_MIN_JOINTS joints takes the
+# articulated form when its two kernels count fewer than ARTICULATED_FLOP_RATIO times the
+# floating-point operations of the dense form (the tape's exact counts: the dynamics kernel by
+# the tape, the rest by opcount.dense_chain). Measured with callgrind, instructions per SCDD
+# forward call (x86-64, build.HOST_OPT: -O3), articulated / dense, and the ratio of the call's flops:
+#   FIVE-BAR (planar), n_ek + 2 joints per chain:
+#     joints        3     4     5     6     7     8    10    18
+#     instr art  2146  2901  3835  4706  5651  6551  8333 15702
+#     instr den  1999  2705  3585  4526  5614  6938  9670 26960
+#     flops      1.11  1.11  1.07  1.02  0.97  0.91  0.81  0.51
+#   HEXA (3-D), 7 joints: instr 1.23, flops 1.25; 19 joints (at -O2): instr 0.93, flops 0.84
+#   TRIGLIDE (3-D), 4 / 7 joints (at -O2): instr 1.14 / 1.07, flops 1.17 / 1.11
+# The instructions cross over between 7 and 8 joints for the planar chains (the articulated
+# kernel spends a little more instructions per flop) and between 7 and 19 for the 3-D ones (a 3-D
+# articulated inertia has 21 entries, a planar one 6), hence the ratio 0.95 of the chain's flops.
+# Below 5 joints no chain of these robots comes near: not even recorded.
+ARTICULATED_MIN_JOINTS = 5
+ARTICULATED_FLOP_RATIO = 0.95
+
+
+def _choose_forms(desc: Description, P: str, methods, articulated_min, dense_counts):
+    """(forms, {chain: articulated kernels}) per chain; ``articulated_min`` None: the choice above
+    (``dense_counts[i]``: the ops of chain i's dynamics kernel), else every chain of at least that
+    many joints takes the articulated form (1: all, a large number: none)."""
+    from . import opcount
+
+    forms, kernels = [], {}
+    for i, c in enumerate(desc.chains):
+        n = len(c.joints)
+        k = ARTICULATED_MIN_JOINTS if articulated_min is None else int(articulated_min)
+        if "scdd" not in methods or n < k:
+            forms.append("dense")
+            continue
+        art = _articulated_kernels(desc, P, i)
+        if articulated_min is None:
+            a = sum(opcount.total(opcount.Ops(art[2][name])) for name in ("articulated", "articulated_back"))
+            dn = opcount.total(opcount.Ops(dense_counts[i]) + opcount.dense_chain(n, len(desc.closure.dims)))
+            if not a < ARTICULATED_FLOP_RATIO * dn:
+                forms.append("dense")
+                continue
+        forms.append("articulated")
+        kernels[i] = art
+    return forms, kernels
+
+
+def chain_forms(desc: Description, methods=ALL_METHODS, articulated_min: int | None = None,
+                share_min: int = SHARE_MIN_CHAINS) -> list:
+    """Per chain "articulated" or "dense": the form of SCDD's per-chain quantities that generate
+    chooses (only SCDD has the choice; the other methods read M and its factor)."""
+    methods = check_methods(methods)
+    dense = [_chain_kernels(desc, desc.name, i, share_min)[2]["dynamics"] if "scdd" in methods else {}
+             for i in range(len(desc.chains))]
+    return _choose_forms(desc, desc.name, methods, articulated_min, dense)[0]
+
+
+def _articulated_kernels(desc: Description, P: str, i: int):
+    """Chain i's SCDD quantities in the articulated-body form, two straight-line kernels in the
+    world frame (never shared by a class of chains):
+
+    P_chain<i>_articulated(p, q, qd, tau) -> bias, tip, J, jdqd, pivot (as the dynamics kernel),
+      the sweeps u0 = F^-1 (tau - bias), ux = F^-1 J^T (M = F D F^T, ChainModel.articulated), the
+      tip mobility J M^-1 J^T = ux^T D^-1 ux, the free tip acceleration ux^T D^-1 u0 + Jdot qd, and
+      in ab what the back-substitution reads (1/D_k and the entries of U_k, S_k that are not
+      structural constants); SCDD_ERR_NOT_POSITIVE_DEFINITE when a pivot D_k is not positive (the
+      outputs are scratch: written all the same).
+    P_chain<i>_articulated_back(ab, u0, ux, f) -> qdd = M^-1 (tau - bias - J^T f), the sweep of
+      u0 - ux f from the base to the tip.
+
+    Returns (source, prototypes, {"articulated": counts, "articulated_back": counts}, len(ab))."""
+    n = len(desc.chains[i].joints)
+    dims = desc.closure.dims
+    nx = len(dims)
+    passive = [k for k, j in enumerate(desc.chains[i].joints) if j.role == "passive"]
+    kp = passive[-1] if passive else n - 1
+    tape = sym.Tape()
+    par = SymParams(desc, tape)
+    q = [tape.input(f"q[{k}]") for k in range(n)]
+    tape.small.update(q[k].id for k in _small_angles(desc, i))
+    qd = [tape.input(f"qd[{k}]") for k in range(n)]
+    tau = [tape.input(f"tau[{k}]") for k in range(n)]
+    cm = ChainModel(desc, i, par)
+    fk = cm.fk(q)
+    bias, jdqd = cm.bias(q, qd, fk)
+    Jv, _ = cm.jac_point(fk, fk["tip"], n - 1)
+    Jr = [[Jv[dims[x]][k] for k in range(n)] for x in range(nx)]
+    S6, U, iD, us = cm.articulated(fk, [[tau[k] - bias[k] for k in range(n)]] + Jr)
+    # the back-substitution on its own tape, every non-constant entry of U_k and S_k an input named
+    # by a placeholder; the entries its code reads (after folding) are the ones ab carries
+    bt = sym.Tape()
+    ph = {}
+
+    def inp(key, v):
+        if not isinstance(v, sym.Sym):
+            return v
+        ph[key] = v
+        return bt.input(f"ab[@{len(ph) - 1}@]")
+
+    Ub = [[inp(("U", k, r), U[k][r]) for r in range(6)] for k in range(n)]
+    Sb = [[inp(("S", k, r), S6[k][r]) for r in range(6)] for k in range(n)]
+    iDb = [inp(("D", k, 0), iD[k]) for k in range(n)]
+    f = [bt.input(f"f[{x}]") for x in range(nx)]
+    ut = [bt.input(f"u0[{k}]") - sum((bt.input(f"ux[{k * nx + x}]") * f[x] for x in range(nx)), 0.0)
+          for k in range(n)]
+    qdd = ChainModel.articulated_forward(Sb, Ub, iDb, ut)
+    blines, bcnt = sym.emit([(f"qdd[{k}]", qdd[k]) for k in range(n)], order="dfs")
+    keys = list(ph)
+    used = sorted({int(m) for ln in blines for m in re.findall(r"ab\[@(\d+)@\]", ln)})
+    slot = {u_: s_ for s_, u_ in enumerate(used)}
+    blines = [re.sub(r"ab\[@(\d+)@\]", lambda m: f"ab[{slot[int(m.group(1))]}]", ln) for ln in blines]
+    K = len(used)
+    out = [(f"bias[{k}]", bias[k]) for k in range(n)]
+    out += [(f"tip[{c}]", fk["tip"][c]) for c in range(3)]
+    out += [(f"J[{x * n + k}]", Jr[x][k]) for x in range(nx) for k in range(n)]
+    out += [(f"jdqd[{x}]", jdqd[dims[x]]) for x in range(nx)]
+    out += [(f"pivot[{c}]", fk["o"][kp][c]) for c in range(3)]
+    out += [(f"ab[{slot[u_]}]", ph[keys[u_]]) for u_ in used]
+    out += [(f"u0[{k}]", us[0][k]) for k in range(n)]
+    out += [(f"ux[{k * nx + x}]", us[1 + x][k]) for k in range(n) for x in range(nx)]
+    w = [[us[1 + x][k] * iD[k] for k in range(n)] for x in range(nx)]
+    mob = {}
+    for x in range(nx):
+        for y in range(x + 1):
+            mob[x, y] = mob[y, x] = sum((w[x][k] * us[1 + y][k] for k in range(1, n)), w[x][0] * us[1 + y][0])
+    out += [(f"mob[{x * nx + y}]", mob[x, y]) for x in range(nx) for y in range(nx)]
+    out += [(f"acc[{x}]", sum((w[x][k] * us[0][k] for k in range(n)), jdqd[dims[x]])) for x in range(nx)]
+    lines, cnt = sym.emit(out, order="dfs")
+    # the pivots: D_k = 1 / (1 / D_k) is not recomputed, the tape holds D_k itself
+    dnames = []
+    for k in range(n):
+        op, args = tape.nodes[iD[k].id]
+        dnames.append(f"t{args[1]}")
+    conds = [f"{d_} > SCDD_C(0.0)" for d_ in dnames]
+    check = "    if (!(" + " &&\n          ".join(" && ".join(conds[k:k + 4]) for k in range(0, n, 4)) + ")) {"
+    lines += [check, "        return SCDD_ERR_NOT_POSITIVE_DEFINITE;", "    }"]
+    head = (f"int {P}_chain{i}_articulated(const {P}_params *p, const scdd_real q[{n}], const scdd_real qd[{n}], "
+            f"const scdd_real tau[{n}], scdd_real bias[{n}], scdd_real tip[3], scdd_real J[{nx * n}], "
+            f"scdd_real jdqd[{nx}], scdd_real pivot[3], scdd_real ab[{K}], scdd_real u0[{n}], "
+            f"scdd_real ux[{n * nx}], scdd_real mob[{nx * nx}], scdd_real acc[{nx}])")
+    bhead = (f"void {P}_chain{i}_articulated_back(const scdd_real ab[{K}], const scdd_real u0[{n}], "
+             f"const scdd_real ux[{n * nx}], const scdd_real f[{nx}], scdd_real qdd[{n}])")
+    src = "\n".join([
+        f"/* articulated:(p,q[{n}],qd[{n}],tau[{n}])->(bias[{n}],tip[3],J[{nx * n}],jdqd[{nx}],pivot[3],ab[{K}],"
+        f"u0[{n}],ux[{n * nx}],mob[{nx * nx}],acc[{nx}]): SCDD's chain quantities in the articulated-body form, "
+        "M = F D F^T never formed: u0 = F^-1 (tau - bias), ux = F^-1 J^T, mob = J M^-1 J^T = ux^T D^-1 ux, "
+        "acc = ux^T D^-1 u0 + Jdot qd, ab = 1/D_k and the non-constant entries of U_k, S_k; "
+        "SCDD_ERR_NOT_POSITIVE_DEFINITE if a pivot D_k is not positive */",
+        head, "{", "    (void)p;", *lines, "    return SCDD_OK;", "}", "",
+        f"/* articulated_back:(ab[{K}],u0[{n}],ux[{n * nx}],f[{nx}])->(qdd[{n}]): qdd = M^-1 (tau - bias - J^T f), "
+        "the base-to-tip sweep of u0 - ux f */",
+        bhead, "{", *blines, "}"])
+    return src, [head + ";", bhead + ";"], {"articulated": cnt, "articulated_back": bcnt}, K
+
+
 def _platform_kernels(desc: Description, P: str):
     """C source of the platform's kernels (no platform: nothing)."""
     if desc.platform is None:
@@ -280,7 +448,7 @@ def _platform_kernels(desc: Description, P: str):
 # header
 
 
-def _structs(desc: Description, P: str, U: str, numeric: bool, methods=ALL_METHODS):
+def _structs(desc: Description, P: str, U: str, numeric: bool, methods=ALL_METHODS, ab_k: int = 0):
     """The params, options and data structs from the one table of scdd.schema; ``numeric``: sizes
     as numbers (the cffi declarations) instead of the header's macros."""
     sizes = _sizes(desc)
@@ -294,7 +462,7 @@ def _structs(desc: Description, P: str, U: str, numeric: bool, methods=ALL_METHO
     options = schema.struct_text(schema.OPTIONS, f"{P}_options", sizes, u, desc, methods,
                                  f"/* Runtime options (defaults: {P}_default_options). */")
     data = schema.struct_text(
-        schema.DATA, f"{P}_data", sizes, u, desc, methods,
+        schema.data_fields(ab_k), f"{P}_data", sizes, u, desc, methods,
         "/* Caller-owned data: scratch and side outputs of every entry point, grouped by stage, each\n"
         " * field with what fills it [in brackets]. Zero it once before use. Tree vectors have NT\n"
         " * entries (joints, then the platform twist); configurations NQ (joints, then the platform\n"
@@ -435,7 +603,7 @@ def _api_protos(P: str, U: str, numeric: bool, s):
     return out
 
 
-def _header(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS):
+def _header(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS, ab_k: int = 0):
     s = _sizes(desc)
     lines = [_banner(desc, "sizes, structs and prototypes"), f"#ifndef {U}_H", f"#define {U}_H", "",
              '#include "scdd/scdd.h"', "", "#ifdef __cplusplus", 'extern "C" {', "#endif", ""]
@@ -481,7 +649,7 @@ def _header(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS
     lines.append("/* the direct-dynamics methods this build carries (scdd gen --methods) */")
     for m in ALL_METHODS:
         lines.append(f"#define {U}_HAS_{m.upper()} {int(m in methods)}")
-    lines.append(_structs(desc, P, U, numeric=False, methods=methods))
+    lines.append(_structs(desc, P, U, numeric=False, methods=methods, ab_k=ab_k))
     for docs, proto in _api_protos(P, U, False, s):
         lines.append(f"/**\n * {docs}\n */")
         lines.append(_wrap_proto(proto + ";"))
@@ -535,12 +703,12 @@ def _wrap_proto(proto: str, width: int = 100) -> str:
     return "\n".join(lines)
 
 
-def _cdef(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS):
+def _cdef(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS, ab_k: int = 0):
     s = _sizes(desc)
     text = ["typedef double scdd_real;", "typedef int scdd_status;", "typedef int scdd_method;",
             "typedef int scdd_integrator;", "typedef int scdd_inverse_form;",
             "const char *scdd_error_message(int code);",
-            _structs(desc, P, U, numeric=True, methods=methods)]
+            _structs(desc, P, U, numeric=True, methods=methods, ab_k=ab_k)]
     for _, proto in _api_protos(P, U, True, s):
         text.append(proto + ";")
     for cp in chain_protos:
@@ -717,6 +885,59 @@ def _chain_calls(desc: Description, P: str, kind: str):
     return "\n".join(out)
 
 
+def _scdd_eval_code(desc: Description, P: str, forms) -> str:
+    """SCDD's per-chain stages, written out chain by chain in each chain's form: (scdd_eval(p, q,
+    qd, tau, d): the tree torques, the ripple, then per chain the dynamics kernel, its Cholesky
+    factor and the reduction, or the articulated kernel, the closure from the tips;
+    scdd_back_substitute(qdd, d))."""
+    sl = desc.chain_slices()
+    ripple = desc.has_ripple
+    ev = [f"static int scdd_eval(const {P}_params *p, const scdd_real q[NQ], const scdd_real qd[NT], "
+          f"const scdd_real tau[NAE], {P}_data *d)", "{", "    int rc;", "    scdd_real tau_t[NT];",
+          f"    {P}__tau_tree(p, tau, tau_t);"]
+    if ripple:
+        ev.append(f"    {P}__ripple_add(p, q, tau_t);")
+    back = [f"static void scdd_back_substitute(scdd_real qdd[NT], {P}_data *d)", "{", f"    {P}__tip_forces(d);"]
+    if all(f == "dense" for f in forms):
+        # every chain dense: the loops over the chains (one call site of each unrolled routine)
+        ev[2] = "    int i, rc;"
+        ev[4:4] = [_chain_calls(desc, P, "dynamics"), "    for (i = 0; i < NCH; ++i) {",
+                   "        rc = scdd_fx_chol(d->L[i], d->M[i], CHN(i));", "        if (rc != SCDD_OK) {",
+                   "            return rc;", "        }", "    }"]
+        ev += ["    for (i = 0; i < NCH; ++i) {",
+               "        scdd_fx_reduce(d->L[i], CHN(i), NX, d->J[i], tau_t + CH_OFF[i], d->bias + CH_OFF[i], d->jdqd[i],",
+               "                       d->Y[i], d->a_free + CH_OFF[i], d->tip_mob[i], d->tip_acc[i]);", "    }",
+               f"    {P}__closure_from_tips(qd, d);", "    return SCDD_OK;", "}"]
+        back[2:2] = ["    int i;"]
+        back += ["    for (i = 0; i < NCH; ++i) {",
+                 "        scdd_fx_back(d->L[i], CHN(i), NX, d->Y[i], d->a_free + CH_OFF[i], d->f_tip[i], qdd + CH_OFF[i]);",
+                 "    }", "}"]
+        return "\n".join(ev), "\n".join(back)
+    for i, form in enumerate(forms):
+        off, n = sl[i].start, sl[i].stop - sl[i].start
+        if form == "articulated":
+            ev += [f"    rc = {P}_chain{i}_articulated(p, q + {off}, qd + {off}, tau_t + {off}, d->bias + {off}, "
+                   f"d->tip[{i}],", f"            d->J[{i}], d->jdqd[{i}], d->pivot[{i}], d->ab[{i}], "
+                   f"d->a_free + {off}, d->Y[{i}], d->tip_mob[{i}], d->tip_acc[{i}]);"]
+            back.append(f"    {P}_chain{i}_articulated_back(d->ab[{i}], d->a_free + {off}, d->Y[{i}], d->f_tip[{i}], "
+                        f"qdd + {off});")
+        else:
+            ev += [f"    {P}_chain{i}_dynamics(p, q + {off}, qd + {off}, d->M[{i}], d->bias + {off}, d->tip[{i}], "
+                   f"d->J[{i}], d->jdqd[{i}], d->pivot[{i}]);",
+                   f"    rc = scdd_fx_chol(d->L[{i}], d->M[{i}], {n});"]
+            back.append(f"    scdd_fx_back(d->L[{i}], {n}, NX, d->Y[{i}], d->a_free + {off}, d->f_tip[{i}], qdd + {off});")
+        ev += ["    if (rc != SCDD_OK) {", "        return rc;", "    }"]
+        if form != "articulated":
+            ev.append(f"    scdd_fx_reduce(d->L[{i}], {n}, NX, d->J[{i}], tau_t + {off}, d->bias + {off}, d->jdqd[{i}], "
+                      f"d->Y[{i}], d->a_free + {off},\n                   d->tip_mob[{i}], d->tip_acc[{i}]);")
+    if desc.platform is not None:
+        nj = desc.n_t
+        ev.append(f"    {P}_platform_dynamics(p, q + {nj}, qd + {nj}, d->Mx, d->bx, d->axd, d->att, d->Ax);")
+    ev += [f"    {P}__closure_from_tips(qd, d);", "    return SCDD_OK;", "}"]
+    back.append("}")
+    return "\n".join(ev), "\n".join(back)
+
+
 def _defaults(desc: Description, P: str, methods=ALL_METHODS):
     schema.check_all_real([f for f in schema.PARAMS if f.present(desc, methods)])
     return schema.default_params_c(P, desc, _sizes(desc), methods)
@@ -858,7 +1079,8 @@ def _product_files(desc: Description, P: str, U: str, sources, methods=ALL_METHO
 
 
 def generate(desc: Description, outdir, prefix: str | None = None, standalone: bool = False,
-             methods=None, share_min: int = SHARE_MIN_CHAINS, batch_blocks: bool = False) -> dict:
+             methods=None, share_min: int = SHARE_MIN_CHAINS, batch_blocks: bool = False,
+             articulated_min: int | None = None) -> dict:
     """Write the robot's C folder: sources, header, build files, example and consistency test;
     with ``standalone`` also the core in scdd/ (the same files in every robot's folder, built once).
     ``methods``: the direct-dynamics methods to carry (default all of ALL_METHODS); the data struct
@@ -867,7 +1089,10 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     straight-line code a vectorizing compiler spreads across them (x86 -O3 -march=native: about
     3.8 times the single-call rate on the FIVE-BAR, `scdd bench --batch`; on a Cortex-M4F about
     14.5 kB more code, double at -O2, for nothing, hence off by default).
-    Returns the manifest (files, sizes, methods, operation counts)."""
+    ``articulated_min``: None, SCDD takes each chain's quantities in the form of fewer operations
+    (ARTICULATED_MIN_JOINTS); a number: in the articulated-body form from that many joints on, the
+    dense form below (1 forces the articulated form on every chain, a large number the dense form).
+    Returns the manifest (files, sizes, methods, chain forms, operation counts)."""
     methods = check_methods(methods)
     if prefix is not None:
         from .description import c_name_problem
@@ -885,12 +1110,22 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
         chain_src.append(src)
         chain_protos += protos
         counts[f"chain{i}"] = cnt
+    forms, art = _choose_forms(desc, P, methods, articulated_min,
+                               [counts[f"chain{i}"]["dynamics"] for i in range(len(desc.chains))])
+    ab_k = 0
+    for i, form in enumerate(forms):
+        if form == "articulated":
+            src, protos, cnt, k = art[i]
+            chain_src.append(src)
+            chain_protos += protos
+            counts[f"chain{i}"].update(cnt)
+            ab_k = max(ab_k, k)
     pf_src, pf_protos, pf_counts = _platform_kernels(desc, P)
     if pf_counts:
         counts["platform"] = pf_counts
     chain_protos += pf_protos
     files = {}
-    files[f"{P}.h"] = _header(desc, P, U, chain_protos, methods)
+    files[f"{P}.h"] = _header(desc, P, U, chain_protos, methods, ab_k)
     files[f"{P}_kernels.h"] = _kernels_header(desc, P, U, chain_protos)
     files[f"{P}_kernels.c"] = (_banner(desc, "per-chain (and platform) kinematics and dynamics kernels") +
                                f'#include "{P}_kernels.h"\n\n' + "\n\n".join(chain_src + ([pf_src] if pf_src else [])) + "\n")
@@ -902,6 +1137,7 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
                                 for k in range(_sizes(desc)["NC"])), "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"),
              "CALL_KINEMATICS": _chain_calls(desc, P, "kinematics"), "CALL_RNEA": _chain_calls(desc, P, "rnea"),
              "CALL_ENERGY": _chain_calls(desc, P, "energy"), "DEFAULTS": _defaults(desc, P, methods),
+             **dict(zip(("SCDD_EVAL", "SCDD_BACK"), _scdd_eval_code(desc, P, forms))),
              "FIXED_LINALG": fixed_linalg.source(_linalg_sizes(desc, methods)) + _reduce_linalg(desc, methods, ax_patterns) +
              "\n" + fixed_linalg.finite_source([_sizes(desc)[k] for k in ("NQ", "NT", "NAE")])}
     # one translation unit: every internal function is static, only the API is exported
@@ -916,11 +1152,12 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
                        ("sim.c.in", "defaults, integrators and the simulation loop")):
         parts.append(f"\n/* {'=' * 92}\n * {what}\n * {'=' * 92} */\n" + _render(tmpl, desc, P, U, extra, methods))
     text = "".join(parts)
-    blocks = ("" if "scdd" not in methods else soa.source(text, files[f"{P}_kernels.c"], P, desc.platform is not None)
+    blocks = ("" if "scdd" not in methods else
+              soa.source(text, files[f"{P}_kernels.c"], P, desc.platform is not None or "articulated" in forms)
               if batch_blocks else soa.stub(P))
     files[f"{P}.c"] = _drop_unused_tables(text.replace("@SOA_BLOCKS@", blocks), P)
     if not standalone:
-        files[f"{P}_cdef.h"] = _cdef(desc, P, U, chain_protos, methods)
+        files[f"{P}_cdef.h"] = _cdef(desc, P, U, chain_protos, methods, ab_k)
     sources = sorted(f for f in files if f.endswith(".c"))
     files.update(_product_files(desc, P, U, sources, methods))
     for name, text in files.items():
@@ -934,6 +1171,7 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
             shutil.copy(src, out / "scdd" / src.name)
     manifest = {"robot": desc.name, "prefix": P, "generator_version": GENERATOR_VERSION,
                 "sizes": _sizes(desc), "sources": sources, "methods": list(methods), "batch_blocks": bool(batch_blocks),
+                "chain_forms": forms,
                 "op_counts": counts}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return manifest

@@ -15,6 +15,9 @@ UNROLL_MAX = 24
 
 
 def _chol(n: int) -> list[str]:
+    """The factor's entries are kept in locals and stored at the end (L and A may alias, so a
+    store would make the compiler reload every entry read after it); the upper triangle is not
+    written (no solve reads it; a data struct zeroed once keeps its zeros there)."""
     out = [f"static inline int scdd_fx_chol{n}(scdd_real *L, const scdd_real *A)", "{",
            "    scdd_real s, tol = SCDD_FABS(A[0]);"]
     for i in range(1, n):
@@ -22,15 +25,14 @@ def _chol(n: int) -> list[str]:
     out.append("    tol *= SCDD_SINGULAR_TOL;")
     for i in range(n):
         for j in range(i + 1):
-            terms = "".join(f" - L[{i * n + k}] * L[{j * n + k}]" for k in range(j))
+            terms = "".join(f" - l{i}_{k} * l{j}_{k}" for k in range(j))
             out.append(f"    s = A[{i * n + j}]{terms};")
             if i == j:
                 out.append("    if (!(s > tol)) return SCDD_ERR_NOT_POSITIVE_DEFINITE;")
-                out.append(f"    L[{i * n + i}] = SCDD_C(1.0) / SCDD_SQRT(s);")
+                out.append(f"    const scdd_real l{i}_{i} = SCDD_C(1.0) / SCDD_SQRT(s);")
             else:
-                out.append(f"    L[{i * n + j}] = s * L[{j * n + j}];")
-        for j in range(i + 1, n):
-            out.append(f"    L[{i * n + j}] = SCDD_C(0.0);")
+                out.append(f"    const scdd_real l{i}_{j} = s * l{j}_{j};")
+    out += [f"    L[{i * n + j}] = l{i}_{j};" for i in range(n) for j in range(i + 1)]
     out += ["    return SCDD_OK;", "}"]
     return out
 

@@ -94,6 +94,18 @@ def lu_solve(n, m=1):
     return c
 
 
+def dense_chain(k, nx):
+    """SCDD's dense form of one chain of k joints and nx closure directions beyond its dynamics
+    kernel: the Cholesky factor, one forward substitution of nx + 1 columns (Y = L^-1 J^T,
+    a = L^-1 u), the mobility Y^T Y, Y^T a + Jdot qd, and after the coupling one backward
+    substitution of a - Y f."""
+    def fwd(m=1):
+        return m * sum((C(mul=i + 1, sub=i) for i in range(k)), Counter())
+
+    c = chol(k) + C(sub=k) + fwd(nx + 1) + (nx * (nx + 1) // 2) * C(mul=k, add=k - 1) + nx * dot(k)
+    return c + nx * C(mul=k, sub=k) + fwd()
+
+
 def kernel_counts(manifest, name):
     """Sum of one kernel over all chains (and the platform's, if named)."""
     c = Counter()
@@ -127,10 +139,20 @@ def method_counts(desc, manifest, paper_sweeps=0):
     def fwd(k, m=1):
         return m * sum((C(mul=i + 1, sub=i) for i in range(k)), Counter())
 
+    # a chain in the articulated-body form (manifest chain_forms, codegen.chain_forms): its two
+    # straight-line kernels, counted by the tape, instead of the dynamics kernel, the Cholesky
+    # factor, the reduction and the back-substitution
+    forms = manifest.get("chain_forms") or ["dense"] * len(n)
     c = tree + Counter()
-    for k in n:
-        c += C(sub=k) + fwd(k, NX + 1) + (NX * (NX + 1) // 2) * C(mul=k, add=k - 1) + NX * dot(k)
-        c += NX * C(mul=k, sub=k) + fwd(k)
+    for i, k in enumerate(n):
+        if forms[i] == "articulated":
+            ops = manifest["op_counts"][f"chain{i}"]
+            own = Counter({key: v for key, v in ops["dynamics"].items() if key in OPS or key in ("sin", "cos")})
+            c = c + Counter({key: -v for key, v in (own + chol(k)).items()})
+            for name in ("articulated", "articulated_back"):
+                c += Counter({key: v for key, v in ops[name].items() if key in OPS or key in ("sin", "cos")})
+            continue
+        c += dense_chain(k, NX) + Counter({key: -v for key, v in chol(k).items()})  # chol: in tree
     if DX:
         for i in range(NB):
             c += C(sub=2 * NX) + chol(NX) + fwd(NX, DX + 1)  # r_b, the mobility's factor, H_b, h_b

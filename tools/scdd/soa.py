@@ -47,7 +47,7 @@ def _block_kernel(src: str, name: str, P: str, B: int) -> str:
         dm = re.fullmatch(r"\s*scdd_real (t\d+), (t\d+);", ln)
         if dm:  # the outputs of a shared sine-cosine pair: read from the first loop's arrays below
             continue
-        pm = re.fullmatch(r"\s*SCDD_SINCOS\((t\d+), &(t\d+), &(t\d+)\);", ln)
+        pm = re.fullmatch(r"\s*SCDD_SINCOS(?:_SMALL)?\((t\d+), &(t\d+), &(t\d+)\);", ln)
         if pm:
             arg = loads.get(pm.group(1))
             if arg is None:
@@ -97,7 +97,8 @@ def stub(P: str) -> str:
     return (HEAD.format(P=P, B=0) + "\n    (void)p; (void)o; (void)n; (void)q; (void)qd; (void)tau; (void)qdd;"
             " (void)status; (void)first; (void)d;\n    return 0;\n}\n").replace(
         "SCDD: rows k .. k + 0 - 1 at a time; returns the rows handled",
-        "SCDD in blocks: not for this robot (a platform, or a kernel the transformation does not take)")
+        "SCDD in blocks: not for this robot (a platform, a chain in the articulated form, or a kernel the "
+        "transformation does not take)")
 
 
 def _func(c_text: str, head: str) -> tuple[str, str]:
@@ -165,6 +166,26 @@ def _lane_copy(c_text: str, head: str, name: str) -> str:
     return f"{sig}\n{{\n{body}\n}}\n"
 
 
+def _lane_free(c_text: str, P: str) -> tuple[str, bool]:
+    """scdd_free_accelerations_lane: the free accelerations as scdd_eval computes them after the
+    Cholesky factors (every chain dense): the tree torques (with the torque ripple, which takes the
+    configuration, when the robot has one) and each chain's reduction; and whether it takes q."""
+    _, body = _func(c_text, "static int scdd_eval(")
+    m = re.search(rf"^(    {P}__tau_tree\(p, tau, tau_t\);\n.*?)^    {P}__closure_from_tips\(qd, d\);", body,
+                  flags=re.M | re.S)
+    if not m:
+        raise ValueError("scdd_eval: not the dense form this takes")
+    part = m.group(1)
+    with_q = f"{P}__ripple_add(p, q, tau_t);" in part
+    rest = re.sub(r"\s+", " ", part.replace(f"{P}__ripple_add(p, q, tau_t);", "")).strip()
+    if not rest.startswith(f"{P}__tau_tree(p, tau, tau_t); for (i = 0; i < NCH; ++i) {{ scdd_fx_reduce(") or \
+            re.search(r"\b(if|return|goto)\b", rest):
+        raise ValueError("scdd_eval: its free accelerations are not the tree torques and the reductions")
+    q_arg = "const scdd_real q[NQ], " if with_q else ""
+    return (f"SCDD_LANE void scdd_free_accelerations_lane(const {P}_params *p, {q_arg}const scdd_real tau[NAE], "
+            f"{P}_data *d)\n{{\n    int i;\n    scdd_real tau_t[NT];\n{part}}}\n", with_q)
+
+
 def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = BLOCK) -> str:
     """The static P__forward_soa of the generated P.c (after the SCDD section), or its stub.
 
@@ -178,7 +199,7 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
     input or an angle out of range goes row by row through forward."""
     try:
         if has_platform:
-            raise ValueError("a platform")
+            raise ValueError("a platform or an articulated chain")
         ev = re.search(rf"static int {P}__eval_tree\([^;{{]*\)\n\{{\n(.*?)\n\}}\n", c_text, flags=re.S).group(1)
         calls = re.findall(rf"^\s*({P}_chain\d+_dynamics)\(p, q \+ (\d+), qd \+ (\d+), (.*?)\);$", ev, flags=re.M)
         rest = re.sub(rf"^\s*{P}_chain\d+_dynamics\(.*?\);\n", "", ev, flags=re.M)
@@ -188,14 +209,12 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
                 for chn in ("CH_N[i]", "CHN(i)")):
             raise ValueError("eval_tree is not kernels, Cholesky factors and the closure")
         kernels = {fn: _block_kernel(kernels_text, fn, P, B) for fn in dict.fromkeys(f for f, *_ in calls)}
-        lanes = "\n".join([_lane_chol(c_text), _lane_coupling(c_text)] + [
+        free, with_q = _lane_free(c_text, P)
+        lanes = "\n".join([_lane_chol(c_text), _lane_coupling(c_text), free] + [
             _lane_copy(c_text, f"static void {fn}(", fn)
-            for fn in (f"{P}__closure_from_tips", "scdd_free_accelerations", "scdd_back_substitute")])
+            for fn in (f"{P}__closure_from_tips", "scdd_back_substitute")])
     except (ValueError, AttributeError):
         return stub(P)
-    # the free accelerations take the configuration too when the robot has torque ripple
-    with_q = bool(re.search(rf"static void scdd_free_accelerations\(const {P}_params \*p, const scdd_real q\[NQ\]",
-                            c_text))
     free_call = "scdd_free_accelerations_lane(p, ql, tl, &dl)" if with_q else "scdd_free_accelerations_lane(p, tl, &dl)"
     decl, run, to_row, ranges, qd_rows, q_rows = [], [], [], [], [], []
     for i, (fn, qo, vo, outs) in enumerate(calls):

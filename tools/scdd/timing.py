@@ -49,7 +49,9 @@ int main(int argc, char **argv)
     for (m = 0; m < 4; ++m) {
         if (argc > 3 && m != atoi(argv[3])) continue; /* one method only (heap and instruction counts) */
         for (r = 0; r < reps; ++r) {
-            double t0 = now_ns();
+            /* counting one method (argv[3]: heap calls, instructions) reads no clock: the vDSO's
+             * clock_gettime retries a varying number of times under valgrind */
+            double t0 = argc > 3 ? 0.0 : now_ns();
             for (i = 0; i < n; ++i) {
                 /* the chapter loop's lagged guess diverges on some robots: time one pass from
                  * a fixed guess */
@@ -57,7 +59,7 @@ int main(int argc, char **argv)
                 if (@P@_forward(&p, &o, m, q, qd, tau, qdd, &d) != 0) return 2;
                 tau[0] += (scdd_real)1e-15 * qdd[0];
             }
-            t[r] = (now_ns() - t0) / n;
+            t[r] = argc > 3 ? 0.0 : (now_ns() - t0) / n;
         }
         qsort(t, reps, sizeof t[0], cmp_double);
         printf("%s %.1f %.1f %.1f\n", names[m], t[reps / 2], t[0], t[reps - 1]);
@@ -67,11 +69,12 @@ int main(int argc, char **argv)
 """
 
 
-def build_harness(desc, folder: Path) -> Path:
-    """The timing harness of a robot, compiled into folder (kept for the benchmark's counts)."""
+def build_harness(desc, folder: Path, articulated_min=None) -> Path:
+    """The timing harness of a robot, compiled into folder (kept for the benchmark's counts);
+    ``articulated_min``: as for codegen.generate (None: the generator's choice of chain forms)."""
     P, U = desc.name, desc.name.upper()
     folder = Path(folder)
-    codegen.generate(desc, folder / "gen")
+    codegen.generate(desc, folder / "gen", articulated_min=articulated_min)
     (folder / "harness.c").write_text(HARNESS.replace("@P@", P).replace("@U@", U))
     exe = folder / "harness"
     srcs = [str(s) for s in sorted((folder / "gen").glob("*.c"))] + [str(s) for s in LIB_SOURCES]

@@ -25,8 +25,10 @@ typedef float scdd_real;
  * -DSCDD_LIBM_SINCOS for libm's sinf and cosf */
 #ifdef SCDD_LIBM_SINCOS
 #define SCDD_SINCOS(x, s, c) (*(s) = sinf(x), *(c) = cosf(x))
+#define SCDD_SINCOS_SMALL(x, s, c) (*(s) = sinf(x), *(c) = cosf(x))
 #else
 #define SCDD_SINCOS(x, s, c) scdd_sincosf((x), (s), (c))
+#define SCDD_SINCOS_SMALL(x, s, c) scdd_sincosf_small((x), (s), (c))
 #endif
 /* SCDD_SINCOS without branches for |x| <= SCDD_SINCOS_LANE_MAX (forward_batch's blocks check the
  * range per block): the same results */
@@ -51,8 +53,10 @@ typedef double scdd_real;
  * call where libm has it) */
 #ifdef SCDD_LIBM_SINCOS
 #define SCDD_SINCOS(x, s, c) (*(s) = sin(x), *(c) = cos(x))
+#define SCDD_SINCOS_SMALL(x, s, c) (*(s) = sin(x), *(c) = cos(x))
 #else
 #define SCDD_SINCOS(x, s, c) scdd_sincos((x), (s), (c))
+#define SCDD_SINCOS_SMALL(x, s, c) scdd_sincos_small((x), (s), (c))
 #endif
 /* SCDD_SINCOS without branches for |x| <= SCDD_SINCOS_LANE_MAX (forward_batch's blocks check the
  * range per block): the same results */
@@ -165,6 +169,25 @@ static inline void scdd_sincosf(float x, float *s, float *c)
     }
 }
 
+/* scdd_sincosf of an angle that is small by design (the kernels use it for the deflection of an
+ * elastic joint, SCDD_SINCOS_SMALL): for |x| <= 0.785 the reduction gives k = 0 and r = x
+ * exactly, so it is skipped; the same bits as scdd_sincosf for every x */
+static inline void scdd_sincosf_small(float x, float *s, float *c)
+{
+    static const float S1 = -1.66666666416265235595e-01f, S2 = 8.3333293858894631756e-03f,
+                       S3 = -1.98393348360966317347e-04f, S4 = 2.7183114939898219064e-06f;
+    static const float C0 = -4.99999997251031003120e-01f, C1 = 4.16666233237390631894e-02f,
+                       C2 = -1.38867637746099294692e-03f, C3 = 2.43904487962774090654e-05f;
+    float r2;
+    if (!(fabsf(x) <= 0.785f)) {
+        scdd_sincosf(x, s, c);
+        return;
+    }
+    r2 = x * x;
+    *s = x + x * r2 * (S1 + r2 * (S2 + r2 * (S3 + r2 * S4)));
+    *c = 1.0f + r2 * (C0 + r2 * (C1 + r2 * (C2 + r2 * C3)));
+}
+
 /* scdd_sincosf without its branches, for |x| <= SCDD_SINCOS_LANE_MAX only (the caller checks):
  * the same arithmetic, the quadrant applied by bit operations (see scdd_sincos_lane) */
 static inline void scdd_sincosf_lane(float x, float *s, float *c)
@@ -199,6 +222,28 @@ static inline void scdd_sincosf_lane(float x, float *s, float *c)
 #endif
 
 #ifndef SCDD_USE_FLOAT
+/* the sine and cosine of y0 + y1 on [-pi/4, pi/4] (fdlibm's __kernel_sin with its tail, FreeBSD's
+ * __kernel_cos): scdd_sincos's polynomials */
+static inline void scdd__sincos_poly(double y0, double y1, double *sn, double *cs)
+{
+    static const double S1 = -1.66666666666666324348e-01, S2 = 8.33333333332248946124e-03,
+                        S3 = -1.98412698298579493134e-04, S4 = 2.75573137070700676789e-06,
+                        S5 = -2.50507602534068634195e-08, S6 = 1.58969099521155010221e-10;
+    static const double C1 = 4.16666666666666019037e-02, C2 = -1.38888888888741095749e-03,
+                        C3 = 2.48015872894767294178e-05, C4 = -2.75573143513906633035e-07,
+                        C5 = 2.08757232129817482790e-09, C6 = -1.13596475577881948265e-11;
+    double z, zz, v, rs, rc, t, w;
+    z = y0 * y0;
+    zz = z * z;
+    v = z * y0;
+    rs = S2 + z * (S3 + z * S4) + z * zz * (S5 + z * S6);
+    *sn = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * S1);
+    rc = z * (C1 + z * (C2 + z * C3)) + zz * zz * (C4 + z * (C5 + z * C6));
+    t = 0.5 * z;
+    w = 1.0 - t;
+    *cs = w + (((1.0 - w) - t) + (z * rc - y0 * y1));
+}
+
 /* *s = sin(x), *c = cos(x) in double with one argument reduction, for |x| <= 8e5 without a
  * branch or a call (the kernels call it once per joint angle; libm's sincos costs about 120
  * instructions); beyond, and for NaN or infinity, libm's sin and cos.
@@ -212,13 +257,7 @@ static inline void scdd_sincos(double x, double *s, double *c)
     static const double INVPIO2 = 6.36619772367581382433e-01, SHIFT = 6755399441055744.0; /* 1.5 2^52 */
     static const double PIO2_1 = 1.57079632673412561417e+00, PIO2_2 = 6.07710050630396597660e-11,
                         PIO2_2T = 2.02226624879595063154e-21;
-    static const double S1 = -1.66666666666666324348e-01, S2 = 8.33333333332248946124e-03,
-                        S3 = -1.98412698298579493134e-04, S4 = 2.75573137070700676789e-06,
-                        S5 = -2.50507602534068634195e-08, S6 = 1.58969099521155010221e-10;
-    static const double C1 = 4.16666666666666019037e-02, C2 = -1.38888888888741095749e-03,
-                        C3 = 2.48015872894767294178e-05, C4 = -2.75573143513906633035e-07,
-                        C5 = 2.08757232129817482790e-09, C6 = -1.13596475577881948265e-11;
-    double fn, r, t, w, y0, y1, z, zz, v, rs, rc, sn, cs;
+    double fn, r, t, w, y0, y1, sn, cs;
     int n;
     if (!(fabs(x) <= 8.0e5)) {
         *s = sin(x);
@@ -233,15 +272,7 @@ static inline void scdd_sincos(double x, double *s, double *c)
     w = fn * PIO2_2T - ((t - r) - w);
     y0 = r - w;
     y1 = (r - y0) - w;
-    z = y0 * y0;
-    zz = z * z;
-    v = z * y0;
-    rs = S2 + z * (S3 + z * S4) + z * zz * (S5 + z * S6);
-    sn = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * S1);
-    rc = z * (C1 + z * (C2 + z * C3)) + zz * zz * (C4 + z * (C5 + z * C6));
-    t = 0.5 * z;
-    w = 1.0 - t;
-    cs = w + (((1.0 - w) - t) + (z * rc - y0 * y1));
+    scdd__sincos_poly(y0, y1, &sn, &cs);
     switch (n & 3) {
     case 0:
         *s = sn;
@@ -260,6 +291,18 @@ static inline void scdd_sincos(double x, double *s, double *c)
         *c = sn;
         break;
     }
+}
+
+/* scdd_sincos of an angle that is small by design (the kernels use it for the deflection of an
+ * elastic joint, SCDD_SINCOS_SMALL): below pi/4 the reduction gives k = 0, y0 = x and y1 = +0
+ * exactly, so it is skipped; the same bits as scdd_sincos for every x */
+static inline void scdd_sincos_small(double x, double *s, double *c)
+{
+    if (!(fabs(x) <= 0.785398)) {
+        scdd_sincos(x, s, c);
+        return;
+    }
+    scdd__sincos_poly(x, 0.0, s, c);
 }
 
 /* scdd_sincos without its branches, for |x| <= SCDD_SINCOS_LANE_MAX only (the caller checks; the
