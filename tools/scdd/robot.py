@@ -371,15 +371,20 @@ class Robot:
         rc = self._fn("forward_batch")(self.params, self.options, m, n, qb, qdb, tb,
                                        self.ffi.from_buffer(self._ct, out),
                                        self.ffi.cast("scdd_status *", self.ffi.from_buffer("int[]", status)), self.data)
+        self._check_batch(rc, status, f"forward({method})")
+        return out
+
+    def _check_batch(self, rc, status, where):
+        """A batch call's error as ScddError naming the first failing row (``row``) and carrying
+        every row's ``status``."""
         if rc != 0:
             bad = np.flatnonzero(status)
             row = int(bad[0]) if bad.size else 0
             try:
-                self._check(rc, f"forward({method}), row {row} of {n}")
+                self._check(rc, f"{where}, row {row} of {len(status)}")
             except ScddError as e:
-                e.row, e.status = row, status  # the first failing row, every row's status
+                e.row, e.status = row, status
                 raise
-        return out
 
     def multipliers(self):
         """Closure multipliers (n_c,) of the last forward call by SCDD (exact) or KKT."""
@@ -432,14 +437,7 @@ class Robot:
                                        self.ffi.from_buffer(self._ct, out),
                                        self.ffi.from_buffer(self._ct, W) if with_w else self.ffi.NULL,
                                        self.ffi.cast("scdd_status *", self.ffi.from_buffer("int[]", status)), self.data)
-        if rc != 0:
-            bad = np.flatnonzero(status)
-            row = int(bad[0]) if bad.size else 0
-            try:
-                self._check(rc, f"inverse({form}), row {row} of {n}")
-            except ScddError as e:
-                e.row, e.status = row, status
-                raise
+        self._check_batch(rc, status, f"inverse({form})")
         return (out, W) if with_w else out
 
     def assemble(self, q_ae, qd_ae=None, guess=None):

@@ -119,6 +119,18 @@ const char *scdd_error_message(int code);
 int scdd_all_finite(const scdd_real *x, int n);
 
 #ifdef SCDD_USE_FLOAT
+/* the sine and cosine of r on [-pi/4, pi/4]: musl's __sindf and __cosdf polynomials in float */
+static inline void scdd__sincosf_poly(float r, float *sn, float *cs)
+{
+    static const float S1 = -1.66666666416265235595e-01f, S2 = 8.3333293858894631756e-03f,
+                       S3 = -1.98393348360966317347e-04f, S4 = 2.7183114939898219064e-06f;
+    static const float C0 = -4.99999997251031003120e-01f, C1 = 4.16666233237390631894e-02f,
+                       C2 = -1.38867637746099294692e-03f, C3 = 2.43904487962774090654e-05f;
+    const float r2 = r * r;
+    *sn = r + r * r2 * (S1 + r2 * (S2 + r2 * (S3 + r2 * S4)));
+    *cs = 1.0f + r2 * (C0 + r2 * (C1 + r2 * (C2 + r2 * C3)));
+}
+
 /* *s = sin(x), *c = cos(x) in float with one argument reduction (Cody-Waite in three parts of
  * pi/2 for |x| <= 201, polynomials on [-pi/4, pi/4]); beyond, and for NaN or infinity, libm's
  * sinf and cosf. Inline: the kernels call it once per joint angle. */
@@ -131,11 +143,7 @@ static inline void scdd_sincosf(float x, float *s, float *c)
     static const float PIO2_2 = 1.0804273188e-05f;  /* 0x37354400 */
     static const float PIO2_2T = 6.0770999344e-11f; /* 0x2e85a308 */
     static const float INV_PIO2 = 6.3661977236e-01f;
-    static const float S1 = -1.66666666416265235595e-01f, S2 = 8.3333293858894631756e-03f,
-                       S3 = -1.98393348360966317347e-04f, S4 = 2.7183114939898219064e-06f;
-    static const float C0 = -4.99999997251031003120e-01f, C1 = 4.16666233237390631894e-02f,
-                       C2 = -1.38867637746099294692e-03f, C3 = 2.43904487962774090654e-05f;
-    float fk, r, r2, sn, cs;
+    float fk, r, sn, cs;
     int k;
     if (!(fabsf(x) <= 201.0f)) {
         *s = sinf(x);
@@ -146,9 +154,7 @@ static inline void scdd_sincosf(float x, float *s, float *c)
     fk = (float)k;
     r = (x - fk * PIO2_1) - fk * PIO2_2;
     r -= fk * PIO2_2T;
-    r2 = r * r;
-    sn = r + r * r2 * (S1 + r2 * (S2 + r2 * (S3 + r2 * S4)));
-    cs = 1.0f + r2 * (C0 + r2 * (C1 + r2 * (C2 + r2 * C3)));
+    scdd__sincosf_poly(r, &sn, &cs);
     switch (k & 3) {
     case 0:
         *s = sn;
@@ -174,18 +180,11 @@ static inline void scdd_sincosf(float x, float *s, float *c)
  * exactly, so it is skipped; the same bits as scdd_sincosf for every x */
 static inline void scdd_sincosf_small(float x, float *s, float *c)
 {
-    static const float S1 = -1.66666666416265235595e-01f, S2 = 8.3333293858894631756e-03f,
-                       S3 = -1.98393348360966317347e-04f, S4 = 2.7183114939898219064e-06f;
-    static const float C0 = -4.99999997251031003120e-01f, C1 = 4.16666233237390631894e-02f,
-                       C2 = -1.38867637746099294692e-03f, C3 = 2.43904487962774090654e-05f;
-    float r2;
     if (!(fabsf(x) <= 0.785f)) {
         scdd_sincosf(x, s, c);
         return;
     }
-    r2 = x * x;
-    *s = x + x * r2 * (S1 + r2 * (S2 + r2 * (S3 + r2 * S4)));
-    *c = 1.0f + r2 * (C0 + r2 * (C1 + r2 * (C2 + r2 * C3)));
+    scdd__sincosf_poly(x, s, c);
 }
 
 /* scdd_sincosf without its branches, for |x| <= SCDD_SINCOS_LANE_MAX only (the caller checks):
@@ -196,20 +195,14 @@ static inline void scdd_sincosf_lane(float x, float *s, float *c)
     static const float PIO2_2 = 1.0804273188e-05f;  /* 0x37354400 */
     static const float PIO2_2T = 6.0770999344e-11f; /* 0x2e85a308 */
     static const float INV_PIO2 = 6.3661977236e-01f;
-    static const float S1 = -1.66666666416265235595e-01f, S2 = 8.3333293858894631756e-03f,
-                       S3 = -1.98393348360966317347e-04f, S4 = 2.7183114939898219064e-06f;
-    static const float C0 = -4.99999997251031003120e-01f, C1 = 4.16666233237390631894e-02f,
-                       C2 = -1.38867637746099294692e-03f, C3 = 2.43904487962774090654e-05f;
-    float fk, r, r2, sn, cs;
+    float fk, r, sn, cs;
     int k;
     uint32_t u, us, uc, m, u0, u1;
     k = (int)(x * INV_PIO2 + (x >= 0.0f ? 0.5f : -0.5f));
     fk = (float)k;
     r = (x - fk * PIO2_1) - fk * PIO2_2;
     r -= fk * PIO2_2T;
-    r2 = r * r;
-    sn = r + r * r2 * (S1 + r2 * (S2 + r2 * (S3 + r2 * S4)));
-    cs = 1.0f + r2 * (C0 + r2 * (C1 + r2 * (C2 + r2 * C3)));
+    scdd__sincosf_poly(r, &sn, &cs);
     u = (uint32_t)k;
     memcpy(&us, &sn, sizeof us);
     memcpy(&uc, &cs, sizeof uc);
@@ -314,13 +307,7 @@ static inline void scdd_sincos_lane(double x, double *s, double *c)
     static const double INVPIO2 = 6.36619772367581382433e-01, SHIFT = 6755399441055744.0; /* 1.5 2^52 */
     static const double PIO2_1 = 1.57079632673412561417e+00, PIO2_2 = 6.07710050630396597660e-11,
                         PIO2_2T = 2.02226624879595063154e-21;
-    static const double S1 = -1.66666666666666324348e-01, S2 = 8.33333333332248946124e-03,
-                        S3 = -1.98412698298579493134e-04, S4 = 2.75573137070700676789e-06,
-                        S5 = -2.50507602534068634195e-08, S6 = 1.58969099521155010221e-10;
-    static const double C1 = 4.16666666666666019037e-02, C2 = -1.38888888888741095749e-03,
-                        C3 = 2.48015872894767294178e-05, C4 = -2.75573143513906633035e-07,
-                        C5 = 2.08757232129817482790e-09, C6 = -1.13596475577881948265e-11;
-    double sh, fn, r, t, w, y0, y1, z, zz, v, rs, rc, sn, cs;
+    double sh, fn, r, t, w, y0, y1, sn, cs;
     uint64_t n, us, uc, m, u0, u1;
     sh = x * INVPIO2 + SHIFT;
     fn = sh - SHIFT;
@@ -331,15 +318,7 @@ static inline void scdd_sincos_lane(double x, double *s, double *c)
     w = fn * PIO2_2T - ((t - r) - w);
     y0 = r - w;
     y1 = (r - y0) - w;
-    z = y0 * y0;
-    zz = z * z;
-    v = z * y0;
-    rs = S2 + z * (S3 + z * S4) + z * zz * (S5 + z * S6);
-    sn = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * S1);
-    rc = z * (C1 + z * (C2 + z * C3)) + zz * zz * (C4 + z * (C5 + z * C6));
-    t = 0.5 * z;
-    w = 1.0 - t;
-    cs = w + (((1.0 - w) - t) + (z * rc - y0 * y1));
+    scdd__sincos_poly(y0, y1, &sn, &cs);
     /* odd quadrant: swap; sine negative in quadrants 2, 3, cosine in 1, 2 (the sign bit flipped,
      * as a negation does); bit operations, no branch even where the compiler does not vectorize */
     memcpy(&us, &sn, sizeof us);
