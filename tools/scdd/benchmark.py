@@ -204,7 +204,7 @@ def _limit(desc, exe, tmp):
     groups, fns = cgprof.profile(exe, lambda n: [str(n), "0", "0"], 20, 60, tmp,
                                  [*sorted(gen.glob("*.c")), *LIB_SOURCES, Path(INCLUDE) / "scdd" / "scdd.h",
                                   Path(exe).parent / "harness.c"], desc.name)
-    return dict(floor=fl, breakdown=groups, functions=dict(list(fns.items())[:12]))
+    return dict(floor=fl, breakdown=groups, functions=fns)
 
 
 def _markdown(rows, emb, calls):

@@ -16,7 +16,7 @@ from pathlib import Path
 
 # what a function does, by its name (the first pattern that matches; names without the robot prefix)
 GROUPS = [
-    ("sin/cos", r"^scdd_sincosf?$"),
+    ("sin/cos", r"^scdd_+sincos"),
     ("kernels", r"^chain\d+_|^class\d+_|^platform_"),
     ("factorizations", r"^scdd_fx_chol\d*$|^scdd_chol$|^scdd_ldlt|^scdd_lu$|^_passive_lu$"),
     ("reduction and back-substitution", r"^scdd_fx_(reduce|back|fwd|bwd)|^scdd_gen_|^scdd_chol_solve$|"
