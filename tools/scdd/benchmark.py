@@ -413,6 +413,7 @@ def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False, json_ou
               f"({diag['seconds_with_plots']:.2f} s with the plots)")
     doc = dict(machine=machine(), command="scdd bench", cases=rows, embedded=emb, diagnose=diag, batch=bat)
     if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
         md = _markdown(rows, emb, calls)
         md += ["", "Batched forward (`Robot.forward` with (N, n_q) arrays, one call of `five_bar_forward_batch`; "
                "SCDD in structure-of-arrays blocks of 4 states), `scdd bench --batch`:", "", "```",
@@ -424,5 +425,6 @@ def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False, json_ou
         Path(out).write_text("\n".join(md) + "\n")
         Path(out).with_suffix(".json").write_text(json.dumps(doc, indent=1))
     if json_out:
+        Path(json_out).parent.mkdir(parents=True, exist_ok=True)
         Path(json_out).write_text(json.dumps(doc, indent=1))
     return doc
