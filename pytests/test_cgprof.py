@@ -9,8 +9,6 @@ import pytest
 
 from scdd import cgprof, timing
 from scdd import description as D
-from scdd.build import LIB_SOURCES
-from scdd.resources import INCLUDE
 
 SRC = """static int helper(int x);
 static inline int small(int x)
@@ -70,9 +68,8 @@ def test_line_costs_and_mapping(tmp_path):
 def test_breakdown_adds_up_to_the_call(tmp_path):
     desc = D.load("five_bar")
     exe = timing.build_harness(desc, tmp_path / "h")
-    gen = tmp_path / "h" / "gen"
-    sources = [*sorted(gen.glob("*.c")), *LIB_SOURCES, INCLUDE / "scdd" / "scdd.h", tmp_path / "h" / "harness.c"]
-    groups, fns = cgprof.profile(exe, lambda n: [str(n), "0", "0"], 5, 15, tmp_path, sources, desc.name)
+    groups, fns = cgprof.profile(exe, lambda n: [str(n), "0", "0"], 5, 15, tmp_path,
+                                 cgprof.harness_sources(tmp_path / "h"), desc.name)
     total = []
     for n in (5, 15):
         out = tmp_path / f"cgprof_{n}.out"

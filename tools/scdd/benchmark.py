@@ -193,8 +193,6 @@ def _limit(desc, exe, tmp):
     """SCDD's floor (opcount.floor of the generated code's operation counts) and where the
     instructions of one forward call go (cgprof: callgrind by source line, grouped)."""
     from . import cgprof, opcount
-    from .build import LIB_SOURCES
-    from .resources import INCLUDE
 
     gen = Path(exe).parent / "gen"
     manifest = json.loads((gen / "manifest.json").read_text())
@@ -202,8 +200,7 @@ def _limit(desc, exe, tmp):
     if not shutil.which("valgrind"):
         return dict(floor=fl)
     groups, fns = cgprof.profile(exe, lambda n: [str(n), "0", "0"], 20, 60, tmp,
-                                 [*sorted(gen.glob("*.c")), *LIB_SOURCES, Path(INCLUDE) / "scdd" / "scdd.h",
-                                  Path(exe).parent / "harness.c"], desc.name)
+                                 cgprof.harness_sources(Path(exe).parent), desc.name)
     return dict(floor=fl, breakdown=groups, functions=fns)
 
 

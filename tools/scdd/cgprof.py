@@ -20,7 +20,7 @@ GROUPS = [
     ("kernels", r"^chain\d+_|^class\d+_|^platform_"),
     ("factorizations", r"^scdd_fx_chol\d*$|^scdd_chol$|^scdd_ldlt|^scdd_lu$|^_passive_lu$"),
     ("reduction and back-substitution", r"^scdd_fx_(reduce|back|fwd|bwd)|^scdd_gen_|^scdd_chol_solve$|"
-                                        r"^scdd_free_accelerations$|^scdd_back_substitute$|^_tip_forces$"),
+                                        r"^scdd_back_substitute$|^_tip_forces$"),
     ("coupling and closure", r"^scdd_coupling_solve$|^scdd_fx_block_|^_gamma$|^_closure_from_tips$|^_tau_tree$|^_platform_|"
                              r"^_adot_qd$|^_coupling|^scdd_baumgarte"),
     ("checks", r"^_check$|^scdd_fx_finite|^scdd_all_finite$"),
@@ -117,6 +117,17 @@ def breakdown(out_small: Path, out_large: Path, calls: int, sources, prefix: str
         groups[g] += v
     return ({g: round(groups[g], 1) for g in GROUP_ORDER if abs(groups.get(g, 0)) >= 0.05},
             {k: round(v, 1) for k, v in sorted(by_fn.items(), key=lambda kv: -kv[1]) if abs(v) >= 0.05})
+
+
+def harness_sources(folder: Path):
+    """The C files whose lines a timing harness built in ``folder`` (timing.build_harness) executes:
+    the generated ones, the core, the inline functions of scdd.h and the harness itself."""
+    from .build import LIB_SOURCES
+    from .resources import INCLUDE
+
+    folder = Path(folder)
+    return [*sorted((folder / "gen").glob("*.c")), *LIB_SOURCES, Path(INCLUDE) / "scdd" / "scdd.h",
+            folder / "harness.c"]
 
 
 def profile(exe: Path, args_of, small: int, large: int, tmp: Path, sources, prefix: str, repeats: int = 15):
