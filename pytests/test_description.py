@@ -85,6 +85,8 @@ MALFORMED = [
      "chain[0].joint[1].stiffness", "must be > 0"),
     ("stiffness on a rigid joint", lambda t: _mutate(t, "rotor_inertia = 2e-4", "rotor_inertia = 2e-4\n  stiffness = 1.0"),
      "chain[0].joint[0].stiffness", "only an elastic joint"),
+    ("friction on an elastic joint", lambda t: _mutate(t, "stiffness = 5.464e6", "stiffness = 5.464e6\n  coulomb = 0.1"),
+     "chain[0].joint[1].coulomb", "an elastic joint has no friction"),
     ("misspelled field", lambda t: _mutate(t, "rotor_inertia = 2e-4", "rotor_inertai = 2e-4"),
      "chain[0].joint[0].rotor_inertai", "unknown field; allowed:"),
     ("duplicate chain name", lambda t: _mutate(t, 'name = "right"', 'name = "left"'),

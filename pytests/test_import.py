@@ -139,6 +139,8 @@ def test_bad_mjcf_inputs_give_named_errors(tmp_path):
     assert '<body name="fore2">' in msg and "has no <inertial>" in msg and "geom-derived" in msg
     msg = _bad(tmp_path, 'armature="2e-4"/>', 'armature="2e-4" springref="0.1"/>')
     assert "springref" in msg and "relaxed at q = 0" in msg
+    msg = _bad(tmp_path, 'stiffness="5.464e6"', 'stiffness="5.464e6" frictionloss="0.1"')
+    assert '<joint name="e1"' in msg and "elastic joint (a spring) has no friction" in msg
     msg = _bad(tmp_path, 'stiffness="5.464e6"', 'stiffnes="5.464e6"')
     assert "attribute 'stiffnes' is not supported" in msg and "stiffness" in msg
     msg = _bad(tmp_path, "<equality>", '<equality><weld body1="fore1" body2="fore2"/>')
@@ -273,6 +275,12 @@ def test_urdf_bad_inputs(tmp_path):
         importer.urdf_to_toml(p, **{**args, "closure": "point2d:lefty,right"})
     with pytest.raises(importer.ImportModelError, match="--elastic.*no joint named 'e9'"):
         importer.urdf_to_toml(p, **{**args, "elastic": "e9=1e6"})
+    f = tmp_path / "friction.urdf"
+    f.write_text(p.read_text().replace('<joint name="e1" type="prismatic">',
+                                       '<joint name="e1" type="prismatic"><dynamics friction="0.1"/>'))
+    assert f.read_text() != p.read_text()
+    with pytest.raises(importer.ImportModelError, match="'e1' is elastic.*has friction"):
+        importer.urdf_to_toml(f, **args)
     q = tmp_path / "ball.urdf"
     q.write_text(p.read_text().replace('name="th_p1" type="continuous"', 'name="th_p1" type="floating"'))
     with pytest.raises(importer.ImportModelError, match=r'<joint name="th_p1">.*floating.*allowed'):

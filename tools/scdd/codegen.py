@@ -12,6 +12,7 @@ Files (``P`` = the robot's prefix):
 """
 from __future__ import annotations
 
+import os
 import hashlib
 import json
 import math
@@ -146,7 +147,7 @@ def _record(desc, i, n, body_fn, uses, shared):
     qd = [tape.input(f"qd[{k}]") for k in range(n)] if "qd" in uses else None
     qdd = [tape.input(f"qdd[{k}]") for k in range(n)] if "qdd" in uses else None
     cm = ChainModel(desc, i, par, base_frame=shared)
-    return sym.emit(body_fn(cm, q, qd, qdd))
+    return sym.emit(body_fn(cm, q, qd, qdd), order="pressure")
 
 
 def _to_world(desc: Description, i: int, n: int, name: str):
@@ -340,7 +341,7 @@ def _articulated_kernels(desc: Description, P: str, i: int):
     ut = [bt.input(f"u0[{k}]") - sum((bt.input(f"ux[{k * nx + x}]") * f[x] for x in range(nx)), 0.0)
           for k in range(n)]
     qdd = ChainModel.articulated_forward(Sb, Ub, iDb, ut)
-    blines, bcnt = sym.emit([(f"qdd[{k}]", qdd[k]) for k in range(n)], order="dfs")
+    blines, bcnt = sym.emit([(f"qdd[{k}]", qdd[k]) for k in range(n)], order="pressure")
     keys = list(ph)
     used = sorted({int(m) for ln in blines for m in re.findall(r"ab\[@(\d+)@\]", ln)})
     slot = {u_: s_ for s_, u_ in enumerate(used)}
@@ -361,7 +362,7 @@ def _articulated_kernels(desc: Description, P: str, i: int):
             mob[x, y] = mob[y, x] = sum((w[x][k] * us[1 + y][k] for k in range(1, n)), w[x][0] * us[1 + y][0])
     out += [(f"mob[{x * nx + y}]", mob[x, y]) for x in range(nx) for y in range(nx)]
     out += [(f"acc[{x}]", sum((w[x][k] * us[0][k] for k in range(n)), jdqd[dims[x]])) for x in range(nx)]
-    lines, cnt = sym.emit(out, order="dfs")
+    lines, cnt = sym.emit(out, order="pressure")
     # the pivots: D_k = 1 / (1 / D_k) is not recomputed, the tape holds D_k itself
     dnames = []
     for k in range(n):
@@ -405,7 +406,7 @@ def _platform_kernels(desc: Description, P: str):
         x = [tape.input(f"x[{k}]") for k in range(nq)]
         nu = [tape.input(f"nu[{k}]") for k in range(dx)]
         outputs = body(PlatformModel(desc, par), x, nu)
-        lines, cnt = sym.emit(outputs)
+        lines, cnt = sym.emit(outputs, order="pressure")
         counts[name] = cnt
         used = {str(v) for v in lines}
         head = f"void {P}_platform_{name}({params})"

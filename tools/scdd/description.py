@@ -520,6 +520,10 @@ def _joint(ctx, d, fld):
     if role == "elastic":
         kw["stiffness"] = ctx.number(d, "stiffness", fld, None, 0.0, strict=True)
         kw["damping"] = ctx.number(d, "damping", fld, 0.0, 0.0)
+        for k in ("coulomb", "viscous", "coulomb_asymmetry"):
+            if k in d:
+                ctx.fail(f"{fld}.{k}", f"an elastic joint has no friction ({k}): it is a lumped spring of a "
+                         "link, its losses are its damping; friction belongs to an active or passive joint")
     else:
         for k in ("stiffness", "damping"):
             if k in d:

@@ -404,6 +404,9 @@ def mjcf_to_toml(path, name=None, plane=None) -> str:
                 if j["name"] in gear:
                     ctx.fail(el, "has stiffness and an actuator: a description's joint is elastic (a spring) or "
                              "active (driven), not both; put the spring on a joint of its own")
+                if j["coulomb"] > 0:
+                    ctx.fail(el, "has stiffness and frictionloss: a description's elastic joint (a spring) has no "
+                             "friction, its losses are its damping; put the friction on a joint of its own")
                 j["role"] = "elastic"
             else:
                 j["role"] = "active" if j["name"] in gear else "passive"
@@ -1200,6 +1203,9 @@ def urdf_to_toml(path, closure=None, active=None, elastic=None, rotor_inertia=No
                   "world_axis": W.R @ axis / np.linalg.norm(axis),
                   "comment": f'<joint name="{jn}"> (line {ctx.lines.get(jel, "?")}), child link {child!r}'}
             if role == "elastic":
+                if fric > 0:
+                    ctx.fail(dyn[0], f"joint {jn!r} is elastic (--elastic) and has friction: a description's "
+                             "elastic joint (a spring) has no friction, its losses are its damping")
                 jd["stiffness"] = el_map[jn][0]
                 jd["damping"] = el_map[jn][1] if len(el_map[jn]) > 1 else damp
                 jd["comment"] += ", spring from --elastic"

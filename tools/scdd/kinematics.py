@@ -4,8 +4,9 @@ Run with plain floats (``NumParams``) it evaluates; run with :class:`scdd.sym.Sy
 (``SymParams``) it records the straight-line code the generator emits. World frame throughout.
 
 Per chain (19, 33): ``M q'' + bias(q, q') = tau - J^T f`` with
-``bias = C q' + eta + K q + D q' + friction``, friction = viscous q' + coulomb s +
-coulomb_asymmetry s^2 with the smoothed sign s = q' / sqrt(q'^2 + eps^2).
+``bias = C q' + eta + K q + D q' + friction``: K and D of the elastic joints, friction of the active
+and passive ones, viscous q' + coulomb s + coulomb_asymmetry s^2 with the smoothed sign
+s = q' / sqrt(q'^2 + eps^2).
 """
 from __future__ import annotations
 
@@ -550,12 +551,15 @@ class ChainModel:
             t = t + P.rotor(gk) * qdd[k]
             if elastic:
                 t = t + P.stiffness(gk) * q[k] + P.damping(gk) * qd[k]
-            # friction: viscous qd + coulomb s + coulomb_asymmetry s^2, s = qd / sqrt(qd^2 + eps^2) the
-            # smoothed sign (the Coulomb level is coulomb + asymmetry forward, coulomb - asymmetry back);
-            # written s (coulomb + asymmetry s): one multiplication and one addition per joint more than
-            # the symmetric term coulomb s
-            s = qd[k] / sym.sqrt(qd[k] * qd[k] + P.friction_eps() * P.friction_eps())
-            t = t + P.viscous(gk) * qd[k] + s * (P.coulomb(gk) + P.coulomb_asymmetry(gk) * s)
+            # friction of an active or passive joint (a bearing, a drive): viscous qd + coulomb s +
+            # coulomb_asymmetry s^2, s = qd / sqrt(qd^2 + eps^2) the smoothed sign (the Coulomb level is
+            # coulomb + asymmetry forward, coulomb - asymmetry back); written s (coulomb + asymmetry s):
+            # one multiplication and one addition per joint more than the symmetric term coulomb s.
+            # An elastic joint is a lumped spring of a link, not a bearing: its losses are its damping
+            # (the description rejects friction on it), and its deflection costs no square root
+            if j.role != "elastic":
+                s = qd[k] / sym.sqrt(qd[k] * qd[k] + P.friction_eps() * P.friction_eps())
+                t = t + P.viscous(gk) * qd[k] + s * (P.coulomb(gk) + P.coulomb_asymmetry(gk) * s)
             tau[k] = t
         return tau, acc_tip
 

@@ -215,10 +215,15 @@ def emit(outputs, indent="    ", prefix="t", order="tape"):
     arithmetic (an output may alias an input); "dfs", output by output, each value right after the
     values it needs that are not yet written (a depth-first walk from the outputs) and its store
     right after it: a value then lives from its first use on and an output is not held until the
-    end. The arithmetic of every value is the same in either order, so is every result; which
-    order spills less depends on the kernel (measured, x86-64 -O2: "dfs" saves 2-6% of the
-    articulated kernels' instructions and costs 2-10% on the dynamics kernels, so only the
-    articulated ones use it).
+    end; "pressure", a list schedule that keeps few values alive (``_pressure_order``), each store
+    right after its value unless the output array is also read (then at the end, as in "tape"). The
+    arithmetic of every value is the same in any order, so is every result; the order decides how
+    much the compiler spills. Measured, x86-64 -O3 (instructions per forward call, against the
+    previous choice of "tape" for the dynamics and platform kernels and "dfs" for the articulated
+    ones): "pressure" is 1-4% fewer on every reference case (FIVE-BAR n_ek = 1: 1999 -> 1966,
+    n_ek = 8: 8333 -> 8242, TRIGLIDE 6439 -> 6186, HEXA 15579 -> 15366), so every chain and
+    platform kernel uses it. The caller's arrays must not overlap across differently named
+    parameters (the kernels' own calls never do).
     """
     tape = None
     for _, v in outputs:
@@ -291,6 +296,34 @@ def emit(outputs, indent="    ", prefix="t", order="tape"):
         for n in sorted(need):
             if n not in done:
                 write(n)
+    elif order == "pressure":
+        partner = {}
+        for pair in trig.values():
+            if len(pair) == 2:
+                partner[pair["sin"]], partner[pair["cos"]] = pair["cos"], pair["sin"]
+        # an output may alias an input (an array both read and written): its stores wait for the end
+        read = {str(tape.nodes[n][1]).split("[")[0].strip() for n in need if tape.nodes[n][0] == "in"}
+        store_of, late = {}, []
+        for lv, v in outputs:
+            if isinstance(v, Sym):
+                if lv.split("[")[0].strip() in read:
+                    late.append(f"{indent}{lv} = {prefix}{v.id};")
+                else:
+                    store_of.setdefault(v.id, []).append(lv)
+
+        def on_written(m):
+            for lv in store_of.get(m, ()):
+                lines.append(f"{indent}{lv} = {prefix}{m};")
+
+        _pressure_order(tape, need, deps, write, done, partner, on_written)
+        for lv, v in outputs:  # an input stored as it is (no consumer scheduled it)
+            if isinstance(v, Sym) and v.id not in done:
+                write(v.id)
+                on_written(v.id)
+        for lv, v in outputs:
+            if not isinstance(v, Sym):
+                late.append(f"{indent}{lv} = {_ctext_const(v)};")
+        return lines + late, counts
     for lv, v in outputs:
         if isinstance(v, Sym):
             # post-order walk without recursion (chains of a long kernel are deep)
@@ -313,3 +346,62 @@ def emit(outputs, indent="    ", prefix="t", order="tape"):
         if order == "dfs":
             lines.append(stores.pop())
     return lines + stores, counts
+
+
+
+def _pressure_order(tape, need, deps, write, done, partner, on_written):
+    """Writes every needed value in an order that keeps few values alive (a greedy list
+    scheduler, as for the register allocation of straight-line code): of the values whose
+    operands are all written, the next is the one that ends the most live ranges net of those it
+    starts, ties to the one whose operands were written last (it continues the computation at
+    hand), then to the first recorded. An input (a load) is written right before its first
+    consumer. ``partner``: the other half of a sin/cos pair (written together);
+    ``on_written(n)``: called for each value once it is written (its stores follow it)."""
+    import heapq
+    units = {n: list(dict.fromkeys(deps(n))) for n in need if tape.nodes[n][0] != "in"}
+    users = {n: [] for n in need}
+    for n, d in units.items():
+        for a in d:
+            users[a].append(n)
+    rem = {n: len(users[n]) for n in need}  # users not yet written
+    waiting = {n: sum(1 for a in d if a in units) for n, d in units.items()}
+    wtime, heap, key = {}, [], {}
+
+    def push(n):
+        freed = sum(1 for a in units[n] if rem[a] == 1)
+        made = [n] + ([partner[n]] if n in partner else [])
+        starts = sum(1 for m in made if users[m])
+        k = (starts - freed, -max((wtime.get(a, -1) for a in units[n]), default=-1), n)
+        key[n] = k
+        heapq.heappush(heap, k)
+
+    def finished(m):
+        wtime[m] = len(wtime)
+        on_written(m)
+        for a in units.get(m, ()):
+            rem[a] -= 1
+            if rem[a] == 1:
+                for u in users[a]:
+                    if u not in done and waiting[u] == 0:
+                        push(u)
+        if m in units:
+            for u in users[m]:
+                waiting[u] -= 1
+                if waiting[u] == 0:
+                    push(u)
+
+    for n, w in waiting.items():
+        if w == 0:
+            push(n)
+    while heap:
+        k = heapq.heappop(heap)
+        n = k[2]
+        if n in done or key.get(n) != k:
+            continue
+        for a in units[n]:
+            if a not in done:
+                write(a)  # an input
+                finished(a)
+        write(n)
+        for m in [n] + ([partner[n]] if n in partner else []):
+            finished(m)

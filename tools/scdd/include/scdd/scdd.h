@@ -16,6 +16,16 @@
 extern "C" {
 #endif
 
+/* a helper that the kernels call at many joint angles, inlined even where the compiler's size
+ * heuristics would call it: on x86-64 a call clobbers every floating-point register, so the
+ * kernel spills what it holds around each call (measured, FIVE-BAR n_ek = 8, -O3: 4% of the
+ * instructions of a forward call) */
+#if defined(__GNUC__)
+#define SCDD_ALWAYS_INLINE static inline __attribute__((always_inline))
+#else
+#define SCDD_ALWAYS_INLINE static inline
+#endif
+
 #ifdef SCDD_USE_FLOAT
 typedef float scdd_real;
 #define SCDD_SIN(x) sinf(x)
@@ -289,7 +299,7 @@ static inline void scdd_sincos(double x, double *s, double *c)
 /* scdd_sincos of an angle that is small by design (the kernels use it for the deflection of an
  * elastic joint, SCDD_SINCOS_SMALL): below pi/4 the reduction gives k = 0, y0 = x and y1 = +0
  * exactly, so it is skipped; the same bits as scdd_sincos for every x */
-static inline void scdd_sincos_small(double x, double *s, double *c)
+SCDD_ALWAYS_INLINE void scdd_sincos_small(double x, double *s, double *c)
 {
     if (!(fabs(x) <= 0.785398)) {
         scdd_sincos(x, s, c);
