@@ -26,7 +26,7 @@ import numpy as np
 from . import fixed_linalg, schema, soa, sym
 from .description import Description
 from .description import rpy_matrix
-from .kinematics import ChainModel, ChainParams, SymParams, chain_classes
+from .kinematics import ChainModel, ChainParams, SymParams, chain_classes, cross
 from .resources import TEMPLATES
 
 GENERATOR_VERSION = "1"
@@ -129,14 +129,23 @@ def _kernel_bodies(desc: Description, i: int, n: int):
 
 
 def _small_angles(desc: Description, i: int):
-    """The revolute joints of chain i whose angle is expected below pi/4: the elastic ones (a
-    link's deflection) and those whose home angle is below pi/4. Their sine and cosine skip the
-    argument reduction there (SCDD_SINCOS_SMALL: the same bits as SCDD_SINCOS for every angle; a
-    wrong guess costs a compare). Measured, x86-64 -O3: about 14 instructions fewer per angle below
-    pi/4, 3 more per angle above."""
+    """The revolute joints of chain i whose angle is expected below pi/4: those whose home angle is
+    below pi/4 (elastic ones excepted: _tiny_angles). Their sine and cosine skip the argument
+    reduction there (SCDD_SINCOS_SMALL: the same bits as SCDD_SINCOS for every angle; a wrong guess
+    costs a compare). Measured, x86-64 -O3: about 14 instructions fewer per angle below pi/4, 3
+    more per angle above."""
     g0 = desc.chain_slices()[i].start
-    return [k for k, j in enumerate(desc.chains[i].joints) if j.type == "revolute" and
-            (j.role == "elastic" or abs(desc.home[g0 + k]) < math.pi / 4)]
+    return [k for k, j in enumerate(desc.chains[i].joints) if j.type == "revolute" and j.role != "elastic"
+            and abs(desc.home[g0 + k]) < math.pi / 4]
+
+
+def _tiny_angles(desc: Description, i: int):
+    """The elastic revolute joints of chain i: a link's deflection, far below a degree by design.
+    Their sine and cosine take the short series below 2^-7 rad (SCDD_SINCOS_TINY, within 0.5 ulp
+    there; SCDD_SINCOS_SMALL's polynomials beyond). Measured, x86-64 -O3, instructions per forward
+    call against SCDD_SINCOS_SMALL for these joints: FIVE-BAR n_ek = 4 (6 bending joints) 4369 ->
+    4207, n_ek = 8 (14) 7573 -> 7143, n_ek = 16 (30) 13789 -> 12952."""
+    return [k for k, j in enumerate(desc.chains[i].joints) if j.type == "revolute" and j.role == "elastic"]
 
 
 def _record(desc, i, n, body_fn, uses, shared):
@@ -144,6 +153,7 @@ def _record(desc, i, n, body_fn, uses, shared):
     par = ChainParams(desc, tape, i) if shared else SymParams(desc, tape)
     q = [tape.input(f"q[{k}]") for k in range(n)]
     tape.small.update(q[k].id for k in _small_angles(desc, i))
+    tape.tiny.update(q[k].id for k in _tiny_angles(desc, i))
     qd = [tape.input(f"qd[{k}]") for k in range(n)] if "qd" in uses else None
     qdd = [tape.input(f"qdd[{k}]") for k in range(n)] if "qdd" in uses else None
     cm = ChainModel(desc, i, par, base_frame=shared)
@@ -315,6 +325,7 @@ def _articulated_kernels(desc: Description, P: str, i: int):
     par = SymParams(desc, tape)
     q = [tape.input(f"q[{k}]") for k in range(n)]
     tape.small.update(q[k].id for k in _small_angles(desc, i))
+    tape.tiny.update(q[k].id for k in _tiny_angles(desc, i))
     qd = [tape.input(f"qd[{k}]") for k in range(n)]
     tau = [tape.input(f"tau[{k}]") for k in range(n)]
     cm = ChainModel(desc, i, par)
@@ -322,7 +333,10 @@ def _articulated_kernels(desc: Description, P: str, i: int):
     bias, jdqd = cm.bias(q, qd, fk)
     Jv, _ = cm.jac_point(fk, fk["tip"], n - 1)
     Jr = [[Jv[dims[x]][k] for k in range(n)] for x in range(nx)]
-    S6, U, iD, us = cm.articulated(fk, [[tau[k] - bias[k] for k in range(n)]] + Jr)
+    # the columns of J^T as the wrenches of unit tip forces (moment t x e about the origin, then e)
+    units = [[1.0 if c == dims[x] else 0.0 for c in range(3)] for x in range(nx)]
+    S6, U, iD, us = cm.articulated(fk, [[tau[k] - bias[k] for k in range(n)]],
+                                   wrenches=[cross(fk["tip"], e) + e for e in units])
     # the back-substitution on its own tape, every non-constant entry of U_k and S_k an input named
     # by a placeholder; the entries its code reads (after folding) are the ones ab carries
     bt = sym.Tape()
@@ -341,7 +355,7 @@ def _articulated_kernels(desc: Description, P: str, i: int):
     ut = [bt.input(f"u0[{k}]") - sum((bt.input(f"ux[{k * nx + x}]") * f[x] for x in range(nx)), 0.0)
           for k in range(n)]
     qdd = ChainModel.articulated_forward(Sb, Ub, iDb, ut)
-    blines, bcnt = sym.emit([(f"qdd[{k}]", qdd[k]) for k in range(n)], order="pressure")
+    blines, bcnt = sym.emit([(f"qdd[{k}]", qdd[k]) for k in range(n)], order="pressure_depth")
     keys = list(ph)
     used = sorted({int(m) for ln in blines for m in re.findall(r"ab\[@(\d+)@\]", ln)})
     slot = {u_: s_ for s_, u_ in enumerate(used)}
@@ -362,7 +376,7 @@ def _articulated_kernels(desc: Description, P: str, i: int):
             mob[x, y] = mob[y, x] = sum((w[x][k] * us[1 + y][k] for k in range(1, n)), w[x][0] * us[1 + y][0])
     out += [(f"mob[{x * nx + y}]", mob[x, y]) for x in range(nx) for y in range(nx)]
     out += [(f"acc[{x}]", sum((w[x][k] * us[0][k] for k in range(n)), jdqd[dims[x]])) for x in range(nx)]
-    lines, cnt = sym.emit(out, order="pressure")
+    lines, cnt = sym.emit(out, order="pressure_depth")
     # the pivots: D_k = 1 / (1 / D_k) is not recomputed, the tape holds D_k itself
     dnames = []
     for k in range(n):
@@ -830,10 +844,13 @@ def _closure_code(desc: Description, ax_patterns=None):
 
 
 def _tau_tree_code(desc: Description) -> str:
-    """The body of P__tau_tree: each tree entry its actuator's gain times its input, or 0."""
+    """The body of P__tau_tree: each active joint's entry its actuator's gain times its input, an
+    elastic joint's its input (an external force on the spring: no drive, no gain), others 0."""
     s = _sizes(desc)
     src = {t: k for k, t in enumerate(desc.idx_ae)}
-    return "\n".join(f"    tau_t[{t}] = p->actuator_gain[{t}] * tau[{src[t]}];" if t in src else
+    act = set(desc.idx_a)
+    return "\n".join(f"    tau_t[{t}] = p->actuator_gain[{t}] * tau[{src[t]}];" if t in act else
+                     f"    tau_t[{t}] = tau[{src[t]}];" if t in src else
                      f"    tau_t[{t}] = SCDD_C(0.0);" for t in range(s["NT"]))
 
 

@@ -204,7 +204,8 @@ class Prepared:
         if not with_w:
             return r.inverse_batch(self._Q, self._QD, self._A)  # every sample in one C call
         out, Ws = r.inverse_batch(self._Q, self._QD, self._A, with_w=True)
-        return out, Ws / np.array([r.params.actuator_gain[g] for g in r.idx_ae])
+        act = set(r.idx_a)
+        return out, Ws / np.array([r.params.actuator_gain[g] if g in act else 1.0 for g in r.idx_ae])
 
     def needed(self, robot: Robot | None = None):
         return self.smooth(self.needed_raw(robot))

@@ -402,7 +402,7 @@ class ChainModel:
                 I6[r][k] = I6[k][r]
         return I6
 
-    def articulated(self, fk, rhs):
+    def articulated(self, fk, rhs, wrenches=()):
         """The articulated-body factorization of M (Featherstone's ABA with zero velocity and
         gravity, in world Plucker coordinates about the origin, so that no spatial transforms
         appear): from the tip to the base, I^A_k (the articulated inertia of bodies k..n-1),
@@ -410,11 +410,17 @@ class ChainModel:
         This is M = F D F^T with F unit upper triangular; every column b of ``rhs`` (length n
         each) is swept, u_k = b_k - S_k^T p_k, p_{k-1} = p_k + U_k u_k / D_k: u = F^-1 b. Then
         b^T M^-1 c = sum_k u_k(b) u_k(c) / D_k, and M^-1 b is the base-to-tip sweep of
-        articulated_forward. Returns (S, U, 1/D, [u per column])."""
+        articulated_forward. A column given as a wrench W on the last link (6 entries about the
+        origin, moment first: b = J_W^T W, e.g. a unit tip force) is swept as P_k = W - p_k,
+        u_k = S_k^T P_k, P_{k-1} = P_k - U_k u_k / D_k: the same u without forming b, one
+        operation per joint fewer. Returns (S, U, 1/D, [u per column of rhs, then per wrench])."""
         n, P = self.n, self.P
         S6 = [self._axis6(fk, k) for k in range(n)]
         IA = self._body6_upper(P.tip_mass(self.i), fk["tip"], None)
-        pk = [[0.0] * 6 for _ in rhs]
+        rhs = list(rhs)
+        nr = len(rhs)
+        pk = [[0.0] * 6 for _ in rhs] + [list(w) for w in wrenches]
+        rhs += [None] * len(wrenches)
         U, iD = [None] * n, [None] * n
         us = [[None] * n for _ in rhs]
         for k in range(n - 1, -1, -1):
@@ -430,11 +436,14 @@ class ChainModel:
             invD = 1.0 / D
             U[k], iD[k] = Uk, invD
             for j, b in enumerate(rhs):
-                u = b[k] - sum(S[r] * pk[j][r] for r in range(6))
+                if j < nr:
+                    u = b[k] - sum(S[r] * pk[j][r] for r in range(6))
+                else:
+                    u = sum(S[r] * pk[j][r] for r in range(6))
                 us[j][k] = u
                 if k > 0:
                     w = u * invD
-                    pk[j] = [pk[j][r] + Uk[r] * w for r in range(6)]
+                    pk[j] = [pk[j][r] + Uk[r] * w if j < nr else pk[j][r] - Uk[r] * w for r in range(6)]
             if k > 0:
                 W = [Uk[r] * invD for r in range(6)]
                 IA = [[IA[r][c] - Uk[r] * W[c] if c >= r else None for c in range(6)] for r in range(6)]

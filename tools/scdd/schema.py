@@ -112,7 +112,7 @@ PARAMS = (
           default=lambda d: np.array(d.gravity, dtype=float)),
     Field("friction_eps", (), "Coulomb smoothing: c qd / sqrt(qd^2 + eps^2)", "1/s or m/s",
           default=lambda d: np.array(1e-3)),
-    Field("actuator_gain", ("NJ",), "applied input = gain x commanded input (active joints; 1 elsewhere)", "",
+    Field("actuator_gain", ("NJ",), "applied input = gain x commanded input (active joints; no other joint has a drive: unused)", "",
           default=_gain),
     Field("ripple_amplitude", ("NJ",), "torque ripple A sin(N q + phi) added to the applied input (active joints)",
           "N m or N", when=_ripple, default=lambda d: _ripple_of(d, "amplitude")),

@@ -47,14 +47,15 @@ def _block_kernel(src: str, name: str, P: str, B: int) -> str:
         dm = re.fullmatch(r"\s*scdd_real (t\d+), (t\d+);", ln)
         if dm:  # the outputs of a shared sine-cosine pair: read from the first loop's arrays below
             continue
-        pm = re.fullmatch(r"\s*SCDD_SINCOS(?:_SMALL)?\((t\d+), &(t\d+), &(t\d+)\);", ln)
+        pm = re.fullmatch(r"\s*SCDD_SINCOS(_SMALL|_TINY)?\((t\d+), &(t\d+), &(t\d+)\);", ln)
         if pm:
-            arg = loads.get(pm.group(1))
+            arg = loads.get(pm.group(2))
             if arg is None:
                 raise ValueError(f"{name}: a sine or cosine of an expression, not of a coordinate")
-            trig.append(((pm.group(2), pm.group(3)), "SINCOS", arg))
-            rest.append(f"        const scdd_real {pm.group(2)} = trig_{pm.group(2)}[s];")
+            # the small angles' pairs are SCDD_SINCOS's bits, the tiny ones' their own
+            trig.append(((pm.group(3), pm.group(4)), "SINCOS_TINY" if pm.group(1) == "_TINY" else "SINCOS", arg))
             rest.append(f"        const scdd_real {pm.group(3)} = trig_{pm.group(3)}[s];")
+            rest.append(f"        const scdd_real {pm.group(4)} = trig_{pm.group(4)}[s];")
             continue
         tm = re.fullmatch(r"\s*const scdd_real (t\d+) = SCDD_(SIN|COS)\((t\d+)\);", ln)
         if tm:
@@ -78,10 +79,11 @@ def _block_kernel(src: str, name: str, P: str, B: int) -> str:
     names_t = [x for t, _, _ in trig for x in (t if isinstance(t, tuple) else (t,))]
     out += [f"    scdd_real trig_{t}[{B}];" for t in names_t]
     out += [f"    (void)p;", f"    for (s = 0; s < {B}; ++s) {{"]
-    if any(fn != "SINCOS" for _, fn, _ in trig):  # a lone sine or cosine: libm's, a call in the loop
+    if any(fn not in ("SINCOS", "SINCOS_TINY") for _, fn, _ in trig):  # a lone sine or cosine: libm's, a call
         raise ValueError(f"{name}: a sine or a cosine alone")
-    # the branch-free sine-cosine (the same bits as SCDD_SINCOS); the block checks its range
-    out += [f"        SCDD_SINCOS_LANE({v}[{k}][s], &trig_{t[0]}[s], &trig_{t[1]}[s]);" for t, fn, (v, k) in trig]
+    # the branch-free sine-cosine (the same bits as SCDD_SINCOS, or SCDD_SINCOS_TINY); the block checks
+    # its range
+    out += [f"        SCDD_{fn}_LANE({v}[{k}][s], &trig_{t[0]}[s], &trig_{t[1]}[s]);" for t, fn, (v, k) in trig]
     out += ["    }", f"    for (s = 0; s < {B}; ++s) {{", *rest, "    }", "}", ""]
     return "\n".join(out), sorted({arg for _, _, arg in trig})
 

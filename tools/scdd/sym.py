@@ -22,6 +22,7 @@ class Tape:
     nodes: list = field(default_factory=list)  # (op, args) ; args: node ids or C text for 'in'
     index: dict = field(default_factory=dict)
     small: set = field(default_factory=set)  # nodes that are small angles by design (SCDD_SINCOS_SMALL)
+    tiny: set = field(default_factory=set)  # nodes that are elastic deflections (SCDD_SINCOS_TINY)
 
     def _node(self, op, args):
         key = (op, args)
@@ -216,14 +217,18 @@ def emit(outputs, indent="    ", prefix="t", order="tape"):
     values it needs that are not yet written (a depth-first walk from the outputs) and its store
     right after it: a value then lives from its first use on and an output is not held until the
     end; "pressure", a list schedule that keeps few values alive (``_pressure_order``), each store
-    right after its value unless the output array is also read (then at the end, as in "tape"). The
-    arithmetic of every value is the same in any order, so is every result; the order decides how
-    much the compiler spills. Measured, x86-64 -O3 (instructions per forward call, against the
-    previous choice of "tape" for the dynamics and platform kernels and "dfs" for the articulated
-    ones): "pressure" is 1-4% fewer on every reference case (FIVE-BAR n_ek = 1: 1999 -> 1966,
-    n_ek = 8: 8333 -> 8242, TRIGLIDE 6439 -> 6186, HEXA 15579 -> 15366), so every chain and
-    platform kernel uses it. The caller's arrays must not overlap across differently named
-    parameters (the kernels' own calls never do).
+    right after its value unless the output array is also read (then at the end, as in "tape");
+    "pressure_depth", the same schedule continuing the computation at hand first. The arithmetic
+    of every value is the same in any order, so is every result; the order decides how much the
+    compiler spills. Measured, x86-64 -O3 (instructions per forward call, against the previous
+    choice of "tape" for the dynamics and platform kernels and "dfs" for the articulated ones):
+    "pressure" is 1-4% fewer on every reference case (FIVE-BAR n_ek = 1: 1999 -> 1966, n_ek = 8:
+    8333 -> 8242, TRIGLIDE 6439 -> 6186, HEXA 15579 -> 15366), so the dynamics and platform
+    kernels use it; on the articulated kernels "pressure_depth" is 1.6% fewer again than
+    "pressure" (FIVE-BAR n_ek = 8: 7261 -> 7143, n_ek = 16: 13034 -> 12952), on the dense ones it
+    is mixed (n_ek = 4: 4207 -> 4235, TRIGLIDE 6164 -> 6113, HEXA 15148 -> 15218). The caller's
+    arrays must not overlap across differently named parameters (the kernels' own calls never
+    do).
     """
     tape = None
     for _, v in outputs:
@@ -263,7 +268,8 @@ def emit(outputs, indent="    ", prefix="t", order="tape"):
         if op in ("sin", "cos") and len(trig[args[0]]) == 2:
             ns, nc = trig[args[0]]["sin"], trig[args[0]]["cos"]
             lines.append(f"{indent}scdd_real {prefix}{ns}, {prefix}{nc};")
-            macro = "SCDD_SINCOS_SMALL" if args[0] in tape.small else "SCDD_SINCOS"
+            macro = ("SCDD_SINCOS_TINY" if args[0] in tape.tiny else
+                     "SCDD_SINCOS_SMALL" if args[0] in tape.small else "SCDD_SINCOS")
             lines.append(f"{indent}{macro}({arg(args[0])}, &{prefix}{ns}, &{prefix}{nc});")
             counts["sin"] += 1
             counts["cos"] += 1
@@ -296,7 +302,7 @@ def emit(outputs, indent="    ", prefix="t", order="tape"):
         for n in sorted(need):
             if n not in done:
                 write(n)
-    elif order == "pressure":
+    elif order in ("pressure", "pressure_depth"):
         partner = {}
         for pair in trig.values():
             if len(pair) == 2:
@@ -315,7 +321,7 @@ def emit(outputs, indent="    ", prefix="t", order="tape"):
             for lv in store_of.get(m, ()):
                 lines.append(f"{indent}{lv} = {prefix}{m};")
 
-        _pressure_order(tape, need, deps, write, done, partner, on_written)
+        _pressure_order(tape, need, deps, write, done, partner, on_written, depth=order == "pressure_depth")
         for lv, v in outputs:  # an input stored as it is (no consumer scheduled it)
             if isinstance(v, Sym) and v.id not in done:
                 write(v.id)
@@ -349,13 +355,14 @@ def emit(outputs, indent="    ", prefix="t", order="tape"):
 
 
 
-def _pressure_order(tape, need, deps, write, done, partner, on_written):
+def _pressure_order(tape, need, deps, write, done, partner, on_written, depth=False):
     """Writes every needed value in an order that keeps few values alive (a greedy list
     scheduler, as for the register allocation of straight-line code): of the values whose
     operands are all written, the next is the one that ends the most live ranges net of those it
     starts, ties to the one whose operands were written last (it continues the computation at
-    hand), then to the first recorded. An input (a load) is written right before its first
-    consumer. ``partner``: the other half of a sin/cos pair (written together);
+    hand), then to the first recorded; ``depth``: the other way round, the computation at hand
+    continued first and the live ranges as the tie-break. An input (a load) is written right
+    before its first consumer. ``partner``: the other half of a sin/cos pair (written together);
     ``on_written(n)``: called for each value once it is written (its stores follow it)."""
     import heapq
     units = {n: list(dict.fromkeys(deps(n))) for n in need if tape.nodes[n][0] != "in"}
@@ -371,7 +378,8 @@ def _pressure_order(tape, need, deps, write, done, partner, on_written):
         freed = sum(1 for a in units[n] if rem[a] == 1)
         made = [n] + ([partner[n]] if n in partner else [])
         starts = sum(1 for m in made if users[m])
-        k = (starts - freed, -max((wtime.get(a, -1) for a in units[n]), default=-1), n)
+        net, rec = starts - freed, -max((wtime.get(a, -1) for a in units[n]), default=-1)
+        k = (rec, net, n) if depth else (net, rec, n)
         key[n] = k
         heapq.heappush(heap, k)
 

@@ -36,17 +36,21 @@ typedef float scdd_real;
 #ifdef SCDD_LIBM_SINCOS
 #define SCDD_SINCOS(x, s, c) (*(s) = sinf(x), *(c) = cosf(x))
 #define SCDD_SINCOS_SMALL(x, s, c) (*(s) = sinf(x), *(c) = cosf(x))
+#define SCDD_SINCOS_TINY(x, s, c) (*(s) = sinf(x), *(c) = cosf(x))
 #else
 #define SCDD_SINCOS(x, s, c) scdd_sincosf((x), (s), (c))
 #define SCDD_SINCOS_SMALL(x, s, c) scdd_sincosf_small((x), (s), (c))
+#define SCDD_SINCOS_TINY(x, s, c) scdd_sincosf_tiny((x), (s), (c))
 #endif
 /* SCDD_SINCOS without branches for |x| <= SCDD_SINCOS_LANE_MAX (forward_batch's blocks check the
  * range per block): the same results */
 #ifdef SCDD_LIBM_SINCOS
 #define SCDD_SINCOS_LANE(x, s, c) (*(s) = sinf(x), *(c) = cosf(x))
+#define SCDD_SINCOS_TINY_LANE(x, s, c) (*(s) = sinf(x), *(c) = cosf(x))
 #define SCDD_SINCOS_LANE_MAX HUGE_VALF
 #else
 #define SCDD_SINCOS_LANE(x, s, c) scdd_sincosf_lane((x), (s), (c))
+#define SCDD_SINCOS_TINY_LANE(x, s, c) scdd_sincosf_tiny_lane((x), (s), (c))
 #define SCDD_SINCOS_LANE_MAX 201.0f
 #endif
 #define SCDD_SQRT(x) sqrtf(x)
@@ -64,17 +68,21 @@ typedef double scdd_real;
 #ifdef SCDD_LIBM_SINCOS
 #define SCDD_SINCOS(x, s, c) (*(s) = sin(x), *(c) = cos(x))
 #define SCDD_SINCOS_SMALL(x, s, c) (*(s) = sin(x), *(c) = cos(x))
+#define SCDD_SINCOS_TINY(x, s, c) (*(s) = sin(x), *(c) = cos(x))
 #else
 #define SCDD_SINCOS(x, s, c) scdd_sincos((x), (s), (c))
 #define SCDD_SINCOS_SMALL(x, s, c) scdd_sincos_small((x), (s), (c))
+#define SCDD_SINCOS_TINY(x, s, c) scdd_sincos_tiny((x), (s), (c))
 #endif
 /* SCDD_SINCOS without branches for |x| <= SCDD_SINCOS_LANE_MAX (forward_batch's blocks check the
  * range per block): the same results */
 #ifdef SCDD_LIBM_SINCOS
 #define SCDD_SINCOS_LANE(x, s, c) (*(s) = sin(x), *(c) = cos(x))
+#define SCDD_SINCOS_TINY_LANE(x, s, c) (*(s) = sin(x), *(c) = cos(x))
 #define SCDD_SINCOS_LANE_MAX HUGE_VAL
 #else
 #define SCDD_SINCOS_LANE(x, s, c) scdd_sincos_lane((x), (s), (c))
+#define SCDD_SINCOS_TINY_LANE(x, s, c) scdd_sincos_tiny_lane((x), (s), (c))
 #define SCDD_SINCOS_LANE_MAX 8.0e5
 #endif
 #define SCDD_SQRT(x) sqrt(x)
@@ -197,6 +205,28 @@ static inline void scdd_sincosf_small(float x, float *s, float *c)
     scdd__sincosf_poly(x, s, c);
 }
 
+/* the sine and cosine of a tiny angle, |x| <= SCDD_TINY_ANGLE (2^-7 rad): the Taylor series to
+ * x^3 and x^2 (the first terms left out are below 2^-32 relative to the result, against the float
+ * ulp of 2^-24) */
+static inline void scdd__sincosf_tiny(float x, float *sn, float *cs)
+{
+    const float z = x * x;
+    const float w = z * -1.66666666666666667e-01f + 0.0f; /* + 0: w = +0 at x = 0, so sin(-0) = -0 */
+    *sn = x + x * w;
+    *cs = 1.0f - 0.5f * z;
+}
+
+/* scdd_sincosf of an elastic joint's deflection (SCDD_SINCOS_TINY): the short series of
+ * scdd__sincosf_tiny up to 2^-7 rad, scdd_sincosf_small beyond */
+static inline void scdd_sincosf_tiny(float x, float *s, float *c)
+{
+    if (!(fabsf(x) <= 7.8125e-3f)) {
+        scdd_sincosf_small(x, s, c);
+        return;
+    }
+    scdd__sincosf_tiny(x, s, c);
+}
+
 /* scdd_sincosf without its branches, for |x| <= SCDD_SINCOS_LANE_MAX only (the caller checks):
  * the same arithmetic, the quadrant applied by bit operations (see scdd_sincos_lane) */
 static inline void scdd_sincosf_lane(float x, float *s, float *c)
@@ -221,6 +251,24 @@ static inline void scdd_sincosf_lane(float x, float *s, float *c)
     u1 = ((uc & ~m) | (us & m)) ^ (((u + 1u) & 2u) << 30);
     memcpy(s, &u0, sizeof u0);
     memcpy(c, &u1, sizeof u1);
+}
+
+/* scdd_sincosf_tiny without its branch (see scdd_sincos_tiny_lane) */
+static inline void scdd_sincosf_tiny_lane(float x, float *s, float *c)
+{
+    float s1, c1, s2, c2;
+    uint32_t m, a1, b1, a2, b2;
+    scdd_sincosf_lane(x, &s1, &c1);
+    scdd__sincosf_tiny(x, &s2, &c2);
+    m = (uint32_t)0 - (uint32_t)(fabsf(x) <= 7.8125e-3f);
+    memcpy(&a1, &s1, sizeof a1);
+    memcpy(&b1, &c1, sizeof b1);
+    memcpy(&a2, &s2, sizeof a2);
+    memcpy(&b2, &c2, sizeof b2);
+    a1 = (a1 & ~m) | (a2 & m);
+    b1 = (b1 & ~m) | (b2 & m);
+    memcpy(s, &a1, sizeof a1);
+    memcpy(c, &b1, sizeof b1);
 }
 #endif
 
@@ -308,6 +356,38 @@ SCDD_ALWAYS_INLINE void scdd_sincos_small(double x, double *s, double *c)
     scdd__sincos_poly(x, 0.0, s, c);
 }
 
+/* the sine and cosine of a tiny angle, |x| <= 2^-7 rad: the Taylor series to x^7 and x^6 (the
+ * first terms left out, x^9/9! and x^8/8!, are below 2^-70 relative to the result); written as
+ * fdlibm writes its kernels, the leading term added last and 1 - x^2/2 with its rounding error
+ * carried, so both stay within an ulp (test_sincos.py) at a third of the full polynomials' work */
+static inline void scdd__sincos_tiny(double x, double *sn, double *cs)
+{
+    static const double S1 = -1.66666666666666666667e-01, S2 = 8.33333333333333333333e-03,
+                        S3 = -1.98412698412698412698e-04;
+    static const double C1 = 4.16666666666666666667e-02, C2 = -1.38888888888888888889e-03;
+    double z, zz, hz, w;
+    z = x * x;
+    zz = z * z;
+    /* x (1 + w), w = z S1 + z^2 (S2 + z S3): written so that w = +0 at x = 0 and sin(-0) = -0 */
+    w = z * S1 + zz * (S2 + z * S3);
+    *sn = x + x * w;
+    hz = 0.5 * z;
+    w = 1.0 - hz;
+    *cs = w + (((1.0 - w) - hz) + zz * (C1 + z * C2));
+}
+
+/* scdd_sincos of an elastic joint's deflection, an angle that stays far below a degree by design
+ * (SCDD_SINCOS_TINY): the short series of scdd__sincos_tiny up to 2^-7 rad (0.45 degrees),
+ * scdd_sincos_small beyond (a wrong guess costs a compare) */
+SCDD_ALWAYS_INLINE void scdd_sincos_tiny(double x, double *s, double *c)
+{
+    if (!(fabs(x) <= 7.8125e-3)) {
+        scdd_sincos_small(x, s, c);
+        return;
+    }
+    scdd__sincos_tiny(x, s, c);
+}
+
 /* scdd_sincos without its branches, for |x| <= SCDD_SINCOS_LANE_MAX only (the caller checks; the
  * structure-of-arrays blocks of forward_batch do, per block): the same arithmetic and so the same
  * bits, the quadrant taken from the low bits of the shifted value and applied by bit operations,
@@ -338,6 +418,25 @@ static inline void scdd_sincos_lane(double x, double *s, double *c)
     u1 = ((uc & ~m) | (us & m)) ^ (((n + 1u) & 2u) << 62);
     memcpy(s, &u0, sizeof u0);
     memcpy(c, &u1, sizeof u1);
+}
+
+/* scdd_sincos_tiny without its branch, for |x| <= SCDD_SINCOS_LANE_MAX: both results, the one
+ * scdd_sincos_tiny returns chosen by a mask (the same bits, a loop of it vectorizes) */
+static inline void scdd_sincos_tiny_lane(double x, double *s, double *c)
+{
+    double s1, c1, s2, c2;
+    uint64_t m, a1, b1, a2, b2;
+    scdd_sincos_lane(x, &s1, &c1);
+    scdd__sincos_tiny(x, &s2, &c2);
+    m = (uint64_t)0 - (uint64_t)(fabs(x) <= 7.8125e-3);
+    memcpy(&a1, &s1, sizeof a1);
+    memcpy(&b1, &c1, sizeof b1);
+    memcpy(&a2, &s2, sizeof a2);
+    memcpy(&b2, &c2, sizeof b2);
+    a1 = (a1 & ~m) | (a2 & m);
+    b1 = (b1 & ~m) | (b2 & m);
+    memcpy(s, &a1, sizeof a1);
+    memcpy(c, &b1, sizeof b1);
 }
 #endif
 
