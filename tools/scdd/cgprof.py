@@ -23,7 +23,7 @@ GROUPS = [
                                         r"^scdd_back_substitute$|^_tip_forces$"),
     ("coupling and closure", r"^scdd_coupling_solve$|^scdd_fx_block_|^_gamma$|^_closure_from_tips$|^_tau_tree$|^_platform_|"
                              r"^_adot_qd$|^_coupling|^scdd_baumgarte"),
-    ("checks", r"^_check$|^scdd_fx_finite|^scdd_all_finite$"),
+    ("checks", r"^_check$|^_check_state$|^scdd_fx_finite|^scdd_all_finite$|^scdd_finite_n$"),
     ("harness", r"^main$|^now_ns$"),
 ]
 GROUP_ORDER = [g for g, _ in GROUPS] + ["dispatch and glue", "libm", "other"]

@@ -251,24 +251,14 @@ def reduce_source(pairs, tri_sizes=()) -> str:
 
 
 def finite_source(sizes) -> str:
-    """scdd_fx_finite(x, n): the branchless finiteness test of scdd_all_finite (x * 0 is 0 for a
-    finite x, NaN otherwise; one comparison of the sum) written out for the sizes a robot checks on
-    every call (its state, inputs and result), the core's loop for any other n."""
+    """scdd_fx_finite(x, n): the branchless finiteness test of scdd_finite_n (scdd.h) at the sizes a
+    robot checks on every call (its state, inputs and result), the core's loop for any other n."""
     ns = sorted({int(n) for n in sizes if 0 < int(n) <= 64})
-    out = ["/* finiteness of the fixed-size vectors checked on every call. Double: on the bits, an entry",
-           " * is an infinity or a NaN when its exponent field is all ones, and then adding 1 to that field",
-           " * carries into the sign bit; one OR of all such sums tests them all, in a loop of integer",
-           " * operations that a compiler vectorizes (two entries per SSE2 instruction). Float (the",
-           " * Cortex-M4F has no vector unit): scdd_all_finite's test unrolled, x * 0 is 0 for every finite",
-           " * x, NaN for an infinity or a NaN */"]
+    out = ["/* finiteness of the fixed-size vectors checked on every call: scdd_finite_n with the size",
+           " * known, so the compiler unrolls it (and in double vectorizes it) */"]
     for n in ns:
-        terms = " + ".join(f"x[{k}] * SCDD_C(0.0)" for k in range(n))
-        out += [f"static inline int scdd_fx_finite{n}(const scdd_real *x)", "{", "#ifdef SCDD_USE_FLOAT",
-                f"    const scdd_real s = {terms};", "    return s == s;", "#else",
-                "    uint64_t acc = 0, u;", "    int k;", f"    for (k = 0; k < {n}; ++k) {{",
-                "        memcpy(&u, x + k, sizeof u);",
-                "        acc |= (u & UINT64_C(0x7ff0000000000000)) + UINT64_C(0x0010000000000000);", "    }",
-                "    return (int)(1u ^ (unsigned)(acc >> 63));", "#endif", "}", ""]
+        out += [f"static inline int scdd_fx_finite{n}(const scdd_real *x)", "{",
+                f"    return scdd_finite_n(x, {n});", "}", ""]
     out += ["static inline int scdd_fx_finite(const scdd_real *x, int n)", "{", "    switch (n) {"]
     out += [f"    case {n}:\n        return scdd_fx_finite{n}(x);" for n in ns]
     out += ["    default:", "        return scdd_all_finite(x, n);", "    }", "}", ""]
