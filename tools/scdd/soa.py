@@ -300,7 +300,7 @@ def source(c_text: str, kernels_text: str, P: str, has_platform: bool, B: int = 
                 {P}__gamma(o, &dl, gl);
                 bad |= scdd_coupling_solve_lane(gl, out, &dl);
                 scdd_back_substitute_lane(out, &dl);
-                bad |= !scdd_fx_finite(out, NT);
+                bad |= !scdd_finite_fp_n(out, NT);
                 for (j = 0; j < NT; ++j) {{
                     b_qdd[j][s] = out[j];
                 }}

@@ -136,24 +136,33 @@ const char *scdd_error_message(int code);
 /* 1 if all n entries of x are finite, else 0. */
 int scdd_all_finite(const scdd_real *x, int n);
 
+/* scdd_all_finite inline, by its arithmetic: x * 0 is 0 for every finite x and NaN for an
+ * infinity or a NaN, one comparison of the sum (the form that vectorizes across the rows of
+ * forward_batch's blocks, and the float build's scdd_finite_n) */
+static inline int scdd_finite_fp_n(const scdd_real *x, int n)
+{
+    int k;
+    scdd_real s = SCDD_C(0.0);
+    for (k = 0; k < n; ++k) {
+        s += x[k] * SCDD_C(0.0);
+    }
+    return s == s;
+}
+
 /* scdd_all_finite inline, for a size the caller knows (the generated code's fixed sizes). Double,
  * on the bits: an entry is an infinity or a NaN when its exponent field is all ones, and then
  * adding 1 to that field carries into the sign bit; one OR of all such sums tests them all,
- * integer operations that a compiler vectorizes (two entries per SSE2 instruction). Float (the Cortex-M4F has no vector unit): x * 0 is 0 for every finite x and NaN
- * for an infinity or a NaN, one comparison of the sum; a loop (measured on the Cortex-M4F, FIVE-BAR:
- * written out it takes 50 instructions off a forward call and 100 off an RK4 step, and costs the
- * HEXA 2.7 kB of flash). */
+ * integer operations that a compiler vectorizes (two entries per SSE2 instruction). Float (the
+ * Cortex-M4F has no vector unit): scdd_finite_fp_n, a loop (measured on the Cortex-M4F,
+ * FIVE-BAR: written out it takes 50 instructions off a forward call and 100 off an RK4 step, and
+ * costs the HEXA 2.7 kB of flash). */
 static inline int scdd_finite_n(const scdd_real *x, int n)
 {
-    int k;
 #ifdef SCDD_USE_FLOAT
-    scdd_real s = 0.0f;
-    for (k = 0; k < n; ++k) {
-        s += x[k] * 0.0f;
-    }
-    return s == s;
+    return scdd_finite_fp_n(x, n);
 #else
     uint64_t acc = 0, u;
+    int k;
     for (k = 0; k < n; ++k) {
         memcpy(&u, x + k, sizeof u);
         acc |= (u & UINT64_C(0x7ff0000000000000)) + UINT64_C(0x0010000000000000);
