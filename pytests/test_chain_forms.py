@@ -70,11 +70,11 @@ def test_default_form_by_chain_length(tmp_path):
     # only SCDD has the choice: without it every chain is dense (the other methods read M)
     assert codegen.chain_forms(long_, ("lda", "kkt")) == ["dense", "dense"]
     # the choice follows the operation counts, not the joints alone: 7 joints of the (3-D) HEXA stay
-    # dense, where the FIVE-BAR's planar chains of 8 take the articulated form (of 7 not yet: there
-    # the two forms are within 1% in instructions, codegen's table)
+    # dense, where the FIVE-BAR's planar chains of 7 take the articulated form (of 6 not: there
+    # the dense form is 1.5% fewer instructions, codegen's table)
     assert codegen.chain_forms(_desc("hexa", 4)) == ["dense"] * 6
-    assert codegen.chain_forms(_desc("five_bar", 6)) == ["articulated"] * 2
-    assert codegen.chain_forms(_desc("five_bar", 5)) == ["dense"] * 2
+    assert codegen.chain_forms(_desc("five_bar", 5)) == ["articulated"] * 2
+    assert codegen.chain_forms(_desc("five_bar", 4)) == ["dense"] * 2
 
 
 def test_articulated_form_reports_a_pivot_that_is_not_positive():

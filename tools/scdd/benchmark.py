@@ -211,7 +211,7 @@ def _markdown(rows, emb, calls):
     for r in rows:
         by.setdefault((r["robot"], r["n_ek"]), {})[r["impl"]] = r
     md = ["# Benchmark: generated SCDD against Pinocchio and MuJoCo", "",
-          f"`scdd bench` on {machine()}. ns per direct-dynamics call, median of 15 repeats (min and max "
+          f"`scdd bench` on {machine(' '.join(HOST_OPT))}. ns per direct-dynamics call, median of 15 repeats (min and max "
           "in docs/benchmarks.json), pinned to one core (taskset). All implementations get the same 32 random "
           "consistent states near home (the tests' generator).", "",
           f"- scdd (SCDD exact), chapter loop (k = 0, one pass), L-D'A, KKT: the generated `forward`, {calls} calls;",
@@ -408,7 +408,7 @@ def run(out="docs/benchmarks.md", calls=20000, cases=CASES, quiet=False, json_ou
     if not quiet:
         print(f"diagnose: {diag['seconds_median']:.2f} s per 8 s, 1 kHz FIVE-BAR dataset "
               f"({diag['seconds_with_plots']:.2f} s with the plots)")
-    doc = dict(machine=machine(), command="scdd bench", cases=rows, embedded=emb, diagnose=diag, batch=bat)
+    doc = dict(machine=machine(' '.join(HOST_OPT)), command="scdd bench", cases=rows, embedded=emb, diagnose=diag, batch=bat)
     if out:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         md = _markdown(rows, emb, calls)

@@ -251,20 +251,22 @@ def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN
 # articulated form when its two kernels count fewer than ARTICULATED_FLOP_RATIO times the
 # floating-point operations of the dense form (the tape's exact counts: the dynamics kernel by
 # the tape, the rest by opcount.dense_chain). Measured with callgrind, instructions per SCDD
-# forward call (x86-64, build.HOST_OPT: -O3), articulated / dense, and the ratio of the call's flops:
+# forward call (x86-64, build.HOST_OPT: -O3), articulated / dense, and the ratio of the chain's
+# flops:
 #   FIVE-BAR (planar), n_ek + 2 joints per chain:
 #     joints        3     4     5     6     7     8    10    18
-#     instr art  2146  2901  3835  4706  5651  6551  8333 15702
-#     instr den  1999  2705  3585  4526  5614  6938  9670 26960
-#     flops      1.11  1.11  1.07  1.02  0.97  0.91  0.81  0.51
-#   HEXA (3-D), 7 joints: instr 1.23, flops 1.25; 19 joints (at -O2): instr 0.93, flops 0.84
-#   TRIGLIDE (3-D), 4 / 7 joints (at -O2): instr 1.14 / 1.07, flops 1.17 / 1.11
-# The instructions cross over between 7 and 8 joints for the planar chains (the articulated
-# kernel spends a little more instructions per flop) and between 7 and 19 for the 3-D ones (a 3-D
-# articulated inertia has 21 entries, a planar one 6), hence the ratio 0.95 of the chain's flops.
-# Below 5 joints no chain of these robots comes near: not even recorded.
+#     instr art  2115  2806  3510  4223  4864  5658  7069 12874
+#     instr den  1951  2542  3318  4160  5101  6203  8603 24431
+#     flops      1.13  1.12  1.07  1.02  0.96  0.90  0.79  0.48
+#   HEXA (3-D), 7 joints: flops 1.31; TRIGLIDE (3-D), 7 joints: flops 1.13 (earlier rounds, in
+#   instructions: HEXA 7 joints 1.23, 19 joints 0.93; TRIGLIDE 4 / 7 joints 1.14 / 1.07)
+# The planar chains cross over between 6 and 7 joints, where the flops cross too: both forms now
+# spend about the same instructions per flop, hence the ratio 1 (a previous round's articulated
+# kernels spent more, and crossed between 7 and 8 joints at 0.95). A 3-D articulated inertia has
+# 21 entries, a planar one 6: the 3-D chains need many more joints. Below 5 joints no chain of
+# these robots comes near: not even recorded.
 ARTICULATED_MIN_JOINTS = 5
-ARTICULATED_FLOP_RATIO = 0.95
+ARTICULATED_FLOP_RATIO = 1.0
 
 
 def _choose_forms(desc: Description, P: str, methods, articulated_min, dense_counts):

@@ -49,7 +49,8 @@ def row(name, n_ek, time_it=True, calls=2000):
     return r
 
 
-def machine():
+def machine(flags="-O2"):
+    """The machine, compiler and flags of a measurement, for the reports."""
     cpu = "unknown CPU"
     try:
         for ln in Path("/proc/cpuinfo").read_text().splitlines():
@@ -59,7 +60,7 @@ def machine():
     except OSError:
         pass
     cc = subprocess.run(["cc", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
-    return f"{cpu}, {_platform.system()} {_platform.machine()}, {cc}, -O2, one core"
+    return f"{cpu}, {_platform.system()} {_platform.machine()}, {cc}, {flags}, one core"
 
 
 def run(out="docs/complexity.md", robots=ROBOTS, n_eks=N_EK, time_it=True, quiet=False):

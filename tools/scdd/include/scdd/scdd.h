@@ -26,6 +26,10 @@ extern "C" {
 #define SCDD_ALWAYS_INLINE static inline
 #endif
 
+/* the angle below which SCDD_SINCOS_TINY takes its short series: 2^-7 rad (0.45 degrees) */
+#define SCDD_TINY_ANGLE 7.8125e-3
+#define SCDD_TINY_ANGLE_F 7.8125e-3f
+
 #ifdef SCDD_USE_FLOAT
 typedef float scdd_real;
 #define SCDD_SIN(x) sinf(x)
@@ -240,7 +244,7 @@ static inline void scdd_sincosf_small(float x, float *s, float *c)
     scdd__sincosf_poly(x, s, c);
 }
 
-/* the sine and cosine of a tiny angle, |x| <= SCDD_TINY_ANGLE (2^-7 rad): the Taylor series to
+/* the sine and cosine of a tiny angle, |x| <= SCDD_TINY_ANGLE_F (2^-7 rad): the Taylor series to
  * x^3 and x^2 (the first terms left out are below 2^-32 relative to the result, against the float
  * ulp of 2^-24) */
 static inline void scdd__sincosf_tiny(float x, float *sn, float *cs)
@@ -255,7 +259,7 @@ static inline void scdd__sincosf_tiny(float x, float *sn, float *cs)
  * scdd__sincosf_tiny up to 2^-7 rad, scdd_sincosf_small beyond */
 static inline void scdd_sincosf_tiny(float x, float *s, float *c)
 {
-    if (!(fabsf(x) <= 7.8125e-3f)) {
+    if (!(fabsf(x) <= SCDD_TINY_ANGLE_F)) {
         scdd_sincosf_small(x, s, c);
         return;
     }
@@ -295,7 +299,7 @@ static inline void scdd_sincosf_tiny_lane(float x, float *s, float *c)
     uint32_t m, a1, b1, a2, b2;
     scdd_sincosf_lane(x, &s1, &c1);
     scdd__sincosf_tiny(x, &s2, &c2);
-    m = (uint32_t)0 - (uint32_t)(fabsf(x) <= 7.8125e-3f);
+    m = (uint32_t)0 - (uint32_t)(fabsf(x) <= SCDD_TINY_ANGLE_F);
     memcpy(&a1, &s1, sizeof a1);
     memcpy(&b1, &c1, sizeof b1);
     memcpy(&a2, &s2, sizeof a2);
@@ -391,7 +395,7 @@ SCDD_ALWAYS_INLINE void scdd_sincos_small(double x, double *s, double *c)
     scdd__sincos_poly(x, 0.0, s, c);
 }
 
-/* the sine and cosine of a tiny angle, |x| <= 2^-7 rad: the Taylor series to x^7 and x^6 (the
+/* the sine and cosine of a tiny angle, |x| <= SCDD_TINY_ANGLE: the Taylor series to x^7 and x^6 (the
  * first terms left out, x^9/9! and x^8/8!, are below 2^-70 relative to the result); written as
  * fdlibm writes its kernels, the leading term added last and 1 - x^2/2 with its rounding error
  * carried, so both stay within an ulp (test_sincos.py) at a third of the full polynomials' work */
@@ -416,7 +420,7 @@ static inline void scdd__sincos_tiny(double x, double *sn, double *cs)
  * scdd_sincos_small beyond (a wrong guess costs a compare) */
 SCDD_ALWAYS_INLINE void scdd_sincos_tiny(double x, double *s, double *c)
 {
-    if (!(fabs(x) <= 7.8125e-3)) {
+    if (!(fabs(x) <= SCDD_TINY_ANGLE)) {
         scdd_sincos_small(x, s, c);
         return;
     }
@@ -463,7 +467,7 @@ static inline void scdd_sincos_tiny_lane(double x, double *s, double *c)
     uint64_t m, a1, b1, a2, b2;
     scdd_sincos_lane(x, &s1, &c1);
     scdd__sincos_tiny(x, &s2, &c2);
-    m = (uint64_t)0 - (uint64_t)(fabs(x) <= 7.8125e-3);
+    m = (uint64_t)0 - (uint64_t)(fabs(x) <= SCDD_TINY_ANGLE);
     memcpy(&a1, &s1, sizeof a1);
     memcpy(&b1, &c1, sizeof b1);
     memcpy(&a2, &s2, sizeof a2);
