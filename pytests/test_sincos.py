@@ -77,19 +77,22 @@ def test_scdd_sincosf_within_an_ulp(tmp_path):
         assert all(np.isnan(float.fromhex(v)) if "nan" not in v else True for v in r)
 
 
-PROBE_DOUBLE = r"""
-#include <stdio.h>
-#include <math.h>
-#include "scdd/scdd.h"
-/* per angle: the error of scdd_sincos's sine and cosine in units of the double ulp of the true
- * value, against long double sinl and cosl (x87, 11 more bits: the reference's own error is
- * below 1/1000 ulp) */
+# the error of a double in units of the double ulp of the true value, against long double sinl and
+# cosl (x87, 11 more bits: the reference's own error is below 1/1000 ulp)
+ULP_ERR = r"""
 static double ulp_err(double got, long double ref)
 {
     const double r = (double)ref;
     const double u = nextafter(fabs(r), INFINITY) - fabs(r);
     return (double)fabsl((long double)got - ref) / (u > 0 ? u : 4.9e-324);
 }
+"""
+
+PROBE_DOUBLE = r"""
+#include <stdio.h>
+#include <math.h>
+#include "scdd/scdd.h"
+@ULP_ERR@
 int main(void)
 {
     double x, s, c;
@@ -109,7 +112,7 @@ def test_scdd_sincos_double_within_an_ulp(tmp_path):
     hardest cases near multiples of pi/2 and pi/4, and up to the reduction's limit; beyond it, and
     for NaN and infinity, libm's results."""
     src = tmp_path / "probe.c"
-    src.write_text(PROBE_DOUBLE)
+    src.write_text(PROBE_DOUBLE.replace("@ULP_ERR@", ULP_ERR))
     exe = tmp_path / "probe"
     subprocess.run(["cc", "-O2", *[f for f in STRICT_FLAGS if f != "-Wmissing-prototypes"],
                     f"-I{INCLUDE}", str(src), "-o", str(exe), "-lm"], check=True)
@@ -140,12 +143,7 @@ PROBE_TINY = r"""
 #include <math.h>
 #include <string.h>
 #include "scdd/scdd.h"
-static double ulp_err(double got, long double ref)
-{
-    const double r = (double)ref;
-    const double u = nextafter(fabs(r), INFINITY) - fabs(r);
-    return (double)fabsl((long double)got - ref) / (u > 0 ? u : 4.9e-324);
-}
+@ULP_ERR@
 int main(void)
 {
     double x, s, c, s1, c1;
@@ -173,7 +171,7 @@ def test_scdd_sincos_tiny(tmp_path):
     1 float ulp of the double sine and cosine below 2^-7 (the series' first term left out is below
     2^-32 relative), scdd_sincosf's bits beyond."""
     src = tmp_path / "probe.c"
-    src.write_text(PROBE_TINY.replace("scdd_sincosf_tiny(xf", "SCDD_F_TINY(xf").replace("scdd_sincosf(xf", "SCDD_F(xf"))
+    src.write_text(PROBE_TINY.replace("@ULP_ERR@", ULP_ERR).replace("scdd_sincosf_tiny(xf", "SCDD_F_TINY(xf").replace("scdd_sincosf(xf", "SCDD_F(xf"))
     (tmp_path / "float_part.c").write_text('#define SCDD_USE_FLOAT\n#include "scdd/scdd.h"\n'
                                            "void f_tiny(float x, float *s, float *c) { scdd_sincosf_tiny(x, s, c); }\n"
                                            "void f_full(float x, float *s, float *c) { scdd_sincosf(x, s, c); }\n")
