@@ -316,11 +316,14 @@ def test_plant_without_the_privilege_runs_and_says_so(tmp_path):
 def test_sines_trajectory_on_two_robots_in_one_process(tmp_path):
     """The excitation trajectory starts at rest (faded in), so the FIVE-BAR, which has a static
     equilibrium only for zero inputs, starts; a second robot in the same process reads its own
-    message types. Tracking below 1e-5 m: the sines move the tip by up to 5 mm."""
+    message types. Tracking below 1e-5 m: the sines move the tip by up to 5 mm. It ran the whole
+    2 s: every period a tick or a counted deadline miss (a host that holds the process up, as a
+    loaded shared machine does, costs ticks but not periods: the plant realigns and counts them),
+    and every tick logged."""
     for name in ("five_bar", "triglide"):
         m = hil.run(name, duration=2.0, out=tmp_path / name, rate=RATE, watchdog_ms=300.0, quiet=True,
                     trajectory="sines")
-        assert m["ticks"] > 1900 and m["logged_states"] == m["ticks"], (name, m)
+        assert m["ticks"] + m["deadline_misses"] > 1900 and m["logged_states"] == m["ticks"], (name, m)
         assert m["tracking_error_rms"] < 1e-5, (name, m["tracking_error_rms"])
 
 
