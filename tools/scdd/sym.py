@@ -374,10 +374,12 @@ def _pressure_order(tape, need, deps, write, done, partner, on_written, depth=Fa
     waiting = {n: sum(1 for a in d if a in units) for n, d in units.items()}
     wtime, heap, key = {}, [], {}
 
+    def made(n):  # the values writing n writes: n, and its sin/cos partner
+        return [n, partner[n]] if n in partner else [n]
+
     def push(n):
         freed = sum(1 for a in units[n] if rem[a] == 1)
-        made = [n] + ([partner[n]] if n in partner else [])
-        starts = sum(1 for m in made if users[m])
+        starts = sum(1 for m in made(n) if users[m])
         net, rec = starts - freed, -max((wtime.get(a, -1) for a in units[n]), default=-1)
         k = (rec, net, n) if depth else (net, rec, n)
         key[n] = k
@@ -411,5 +413,5 @@ def _pressure_order(tape, need, deps, write, done, partner, on_written, depth=Fa
                 write(a)  # an input
                 finished(a)
         write(n)
-        for m in [n] + ([partner[n]] if n in partner else []):
+        for m in made(n):
             finished(m)
