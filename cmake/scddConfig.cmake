@@ -13,6 +13,27 @@ get_filename_component(SCDD_DATA_DIR "${CMAKE_CURRENT_LIST_DIR}/../../../share/s
 set(SCDD_PYTHON_EXECUTABLE "" CACHE FILEPATH
     "a Python 3.11+ with numpy that runs the scdd generator (default: the one find_package(Python3) finds)")
 
+# the generator runs at build time: check once per interpreter, at configure time, that it can
+# run it (Python 3.11+, numpy), so that a missing module is a message here, not a traceback later
+function(_scdd_check_python python target)
+  string(MAKE_C_IDENTIFIER "${python}" key)
+  if(DEFINED _SCDD_PYTHON_OK_${key})
+    return()
+  endif()
+  execute_process(
+    COMMAND ${CMAKE_COMMAND} -E env "PYTHONPATH=${SCDD_DATA_DIR}/tools"
+            "${python}" -c "import sys; assert sys.version_info >= (3, 11), 'Python 3.11 or newer is needed, this is ' + sys.version.split()[0]; import scdd.codegen"
+    RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
+  if(NOT rc EQUAL 0)
+    string(STRIP "${err}" err)
+    string(REGEX REPLACE "^.*\n" "" last "${err}")  # the exception's line
+    message(FATAL_ERROR "scdd_add_robot(${target}): the Python interpreter ${python} cannot run the scdd "
+                        "generator: ${last}\nSet SCDD_PYTHON_EXECUTABLE to a Python 3.11+ with numpy "
+                        "(e.g. -DSCDD_PYTHON_EXECUTABLE=/path/to/venv/bin/python).")
+  endif()
+  set(_SCDD_PYTHON_OK_${key} 1 CACHE INTERNAL "")
+endfunction()
+
 # scdd_add_robot(<target> <description.toml> [FLOAT] [PREFIX name] [METHODS m ...]): generates the
 # robot's C at build time (again when the description changes) into the build tree and adds the
 # static library <target>, linked to the core in the chosen precision. PREFIX: the symbol prefix
@@ -42,6 +63,7 @@ function(scdd_add_robot target description)
     find_package(Python3 COMPONENTS Interpreter REQUIRED)
     set(python "${Python3_EXECUTABLE}")
   endif()
+  _scdd_check_python("${python}" ${target})
   set(out "${CMAKE_CURRENT_BINARY_DIR}/scdd_gen/${target}")
   set(srcs "${out}/${prefix}.c" "${out}/${prefix}_kernels.c")
   add_custom_command(

@@ -155,9 +155,9 @@ def test_simulation_error_keeps_the_last_good_state(robot):
 
 
 def test_error_messages_cover_every_code(robot):
-    msgs = {robot.ffi.string(robot.lib.scdd_error_message(c)).decode() for c in range(0, -8, -1)}
+    msgs = {robot.ffi.string(robot._error_message(c)).decode() for c in range(0, -8, -1)}
     assert len(msgs) == 8
-    assert robot.ffi.string(robot.lib.scdd_error_message(-99)).decode() == "unknown scdd error code"
+    assert robot.ffi.string(robot._error_message(-99)).decode() == "unknown scdd error code"
 
 
 def test_finite_inputs_whose_results_overflow(robot):

@@ -114,28 +114,123 @@ def test_two_robots_in_one_binary(folders, tmp_path):
         assert exported == api | kernels, exported - api - kernels
 
 
-def test_installed_package_from_another_project(tmp_path):
-    """cmake --install of this repository, then find_package(scdd) and scdd_add_robot in a
-    separate project generate, build and run a robot."""
-    b, prefix, proj = tmp_path / "b", tmp_path / "prefix", tmp_path / "proj"
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory):
+    """cmake --install of this repository (the core in both precisions, the generator, the CMake
+    package) into a prefix."""
+    tmp = tmp_path_factory.mktemp("install")
+    b, prefix = tmp / "b", tmp / "prefix"
     _run(["cmake", "-S", str(REPO), "-B", str(b), f"-DPython3_EXECUTABLE={sys.executable}", "-DSCDD_BUILD_TESTS=OFF",
           "-DSCDD_ROBOTS="])
     _run(["cmake", "--build", str(b), "-j2"])
     _run(["cmake", "--install", str(b), "--prefix", str(prefix)])
+    return prefix
+
+
+def _project(proj, prefix, body, files=(), python=sys.executable):
     proj.mkdir()
-    (proj / "main.c").write_text(MAIN)
+    for name, text in files:
+        (proj / name).write_text(text)
     (proj / "CMakeLists.txt").write_text(
-        "cmake_minimum_required(VERSION 3.16)\nproject(user C)\nfind_package(scdd REQUIRED)\n"
-        f"scdd_add_robot(five_bar {D.ROBOTS_DIR / 'five_bar.toml'} METHODS scdd kkt)\n"
-        f"scdd_add_robot(triglide {D.ROBOTS_DIR / 'triglide.toml'} METHODS scdd lda)\n"
-        "add_executable(user main.c)\ntarget_link_libraries(user PRIVATE five_bar triglide)\n")
-    _run(["cmake", "-S", str(proj), "-B", str(proj / "b"), f"-DCMAKE_PREFIX_PATH={prefix}",
-          f"-DSCDD_PYTHON_EXECUTABLE={sys.executable}"])
+        "cmake_minimum_required(VERSION 3.16)\nproject(user C)\nfind_package(scdd REQUIRED)\n" + body)
+    return subprocess.run(["cmake", "-S", str(proj), "-B", str(proj / "b"), f"-DCMAKE_PREFIX_PATH={prefix}",
+                           f"-DSCDD_PYTHON_EXECUTABLE={python}"], capture_output=True, text=True)
+
+
+def test_installed_package_from_another_project(installed, tmp_path):
+    """find_package(scdd) and scdd_add_robot in a separate project generate, build and run a robot."""
+    proj = tmp_path / "proj"
+    r = _project(proj, installed,
+                 f"scdd_add_robot(five_bar {D.ROBOTS_DIR / 'five_bar.toml'} METHODS scdd kkt)\n"
+                 f"scdd_add_robot(triglide {D.ROBOTS_DIR / 'triglide.toml'} METHODS scdd lda)\n"
+                 "add_executable(user main.c)\ntarget_link_libraries(user PRIVATE five_bar triglide)\n",
+                 [("main.c", MAIN)])
+    assert r.returncode == 0, r.stderr
     _run(["cmake", "--build", str(proj / "b"), "-j2"])
     assert "two robots: ok" in _run([str(proj / "b" / "user")])
     # METHODS reached the generator: the five_bar carries no L-D'A
     h = (proj / "b" / "scdd_gen" / "five_bar" / "five_bar.h").read_text()
     assert "#define FIVE_BAR_HAS_LDA 0" in h and "#define FIVE_BAR_HAS_KKT 1" in h
+
+
+# one robot's part of a firmware, in its own translation unit (a robot's header gives scdd_real the
+# precision of the core it links): assemble at home, forward with a torque, the results in hex
+PART = r'''#include <stdio.h>
+#include ROBOT_HEADER
+#define CAT_(a, b) a##b
+#define CAT(a, b) CAT_(a, b)
+#define F(name) CAT(ROBOT_PREFIX, CAT(_, name))
+#define U(name) CAT(ROBOT_UPPER, CAT(_, name))
+static F(params) p; static F(options) o; static F(data) d;
+int RUN(void);
+int RUN(void)
+{
+    static const scdd_real home[U(NQ)] = U(HOME_Q);
+    static const int ae[U(NAE)] = U(IDX_AE_INIT);
+    scdd_real q[U(NQ)], qd[U(NT)], y[U(NAE)], v[U(NAE)], tau[U(NAE)], qdd[U(NT)];
+    int k, rc, rc2;
+    F(default_params)(&p); F(default_options)(&o, 0);
+    for (k = 0; k < U(NQ); ++k) q[k] = home[k];
+    for (k = 0; k < U(NAE); ++k) { y[k] = home[ae[k]]; v[k] = SCDD_C(0.01) * k; tau[k] = SCDD_C(0.1) * (k + 1); }
+    rc = F(assemble)(&p, &o, y, v, q, qd, &d);
+    rc2 = F(forward)(&p, &o, SCDD_METHOD_SCDD, q, qd, tau, qdd, &d);
+    printf("%s %s %d %d", NAME, sizeof(scdd_real) == 4 ? "float" : "double", rc, rc2);
+    for (k = 0; k < U(NT); ++k) printf(" %a", (double)qdd[k]);
+    printf("\n");
+    return rc != 0 || rc2 != 0;
+}
+'''
+
+
+def _part(target, upper):
+    """CMake lines of one robot's part: a library of its own, linked PRIVATE to the robot (the
+    precision's SCDD_USE_FLOAT stays with that robot's code)."""
+    return (f"add_library(part_{target} STATIC part.c)\n"
+            f"target_link_libraries(part_{target} PRIVATE {target})\n"
+            f"target_compile_definitions(part_{target} PRIVATE ROBOT_HEADER=\"{target}.h\" ROBOT_PREFIX={target} "
+            f"ROBOT_UPPER={upper} RUN=run_{target} NAME=\"{target}\")\n")
+
+
+def test_float_and_double_robots_in_one_firmware(installed, tmp_path):
+    """A float robot and a double robot in one binary (the core in both precisions linked): each
+    calls its own core and gives, bit for bit, what it gives in a firmware of its precision alone;
+    both assemble from their home pose. The core's symbols carry the precision (scdd_lu_f32,
+    scdd_lu_f64): with one set of names the linker took one core for both robots."""
+    fbf = f"scdd_add_robot(fbf {D.ROBOTS_DIR / 'five_bar.toml'} FLOAT METHODS scdd)\n" + _part("fbf", "FBF")
+    tri = f"scdd_add_robot(tri {D.ROBOTS_DIR / 'triglide.toml'} METHODS scdd)\n" + _part("tri", "TRI")
+    out = {}
+    for name, body, runs in (("mixed", fbf + tri, ["fbf", "tri"]), ("float", fbf, ["fbf"]), ("double", tri, ["tri"])):
+        decl = "".join(f"int run_{r}(void);\n" for r in runs)
+        main = f"{decl}int main(void)\n{{\n    int bad = 0;\n" + "".join(f"    bad |= run_{r}();\n" for r in runs) \
+            + "    return bad;\n}\n"
+        proj = tmp_path / name
+        r = _project(proj, installed, body + "add_executable(fw main.c)\n"
+                     f"target_link_libraries(fw PRIVATE {' '.join('part_' + r for r in runs)})\n",
+                     [("main.c", main), ("part.c", PART)])
+        assert r.returncode == 0, r.stderr
+        _run(["cmake", "--build", str(proj / "b"), "-j2"])
+        out[name] = _run([str(proj / "b" / "fw")]).splitlines()
+    assert out["float"][0].startswith("fbf float 0 0 ") and out["double"][0].startswith("tri double 0 0 ")
+    assert out["mixed"] == out["float"] + out["double"]
+    # the robot of one precision alone does not link against the other's core: an undefined
+    # symbol names the precision, instead of a program on the wrong scalar type
+    lib = next((tmp_path / "mixed" / "b").glob("libfbf.a"))
+    undefined = _run(["nm", "-u", str(lib)])
+    assert "scdd_lu_f32" in undefined or "scdd_all_finite_f32" in undefined, undefined
+    assert "_f64" not in undefined
+
+
+def test_configure_names_a_python_that_cannot_run_the_generator(installed, tmp_path):
+    """scdd_add_robot with an interpreter that lacks the generator's dependencies (a bare venv: no
+    numpy) stops at configure time with a message that names the interpreter and the
+    variable to set, instead of a traceback in the build."""
+    venv = tmp_path / "bare"
+    _run([sys.executable, "-m", "venv", "--without-pip", str(venv)])  # no site-packages: no numpy
+    fake = venv / "bin" / "python"
+    r = _project(tmp_path / "proj", installed, f"scdd_add_robot(fb {D.ROBOTS_DIR / 'five_bar.toml'})\n",
+                 python=fake)
+    assert r.returncode != 0
+    assert str(fake) in r.stderr and "SCDD_PYTHON_EXECUTABLE" in r.stderr and "numpy" in r.stderr, r.stderr
 
 
 def test_api_is_typed_and_names_the_slots(folders):

@@ -724,7 +724,8 @@ def _cdef(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS, 
     s = _sizes(desc)
     text = ["typedef double scdd_real;", "typedef int scdd_status;", "typedef int scdd_method;",
             "typedef int scdd_integrator;", "typedef int scdd_inverse_form;",
-            "const char *scdd_error_message(int code);",
+            # the core's symbol carries the precision (scdd.h's SCDD_CORE_NAME; _f32 in a float build)
+            "const char *scdd_error_message_f64(int code);",
             _structs(desc, P, U, numeric=True, methods=methods, ab_k=ab_k)]
     for _, proto in _api_protos(P, U, True, s):
         text.append(proto + ";")

@@ -129,8 +129,11 @@ class Robot:
         cdef = (gen / f"{desc.name}_cdef.h").read_text()
         if real == "float":
             cdef = cdef.replace("typedef double scdd_real;", "typedef float scdd_real;", 1)
+            cdef = cdef.replace("scdd_error_message_f64(", "scdd_error_message_f32(", 1)
         self.ffi.cdef(cdef)
         self.lib = self.ffi.dlopen(str(so))
+        # the core's symbols carry the precision (scdd.h: SCDD_CORE_NAME)
+        self._error_message = getattr(self.lib, "scdd_error_message_" + ("f32" if real == "float" else "f64"))
         P = desc.name
         self._p = P
         self.params = self.ffi.new(f"{P}_params *")
@@ -205,7 +208,7 @@ class Robot:
 
     def _check(self, rc, where):
         if rc != 0:
-            raise ScddError(rc, self.ffi.string(self.lib.scdd_error_message(rc)).decode(), where)
+            raise ScddError(rc, self.ffi.string(self._error_message(rc)).decode(), where)
 
     def _tau(self, tau):
         tau = np.asarray(tau, dtype=float).ravel()

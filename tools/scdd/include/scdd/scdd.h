@@ -134,6 +134,33 @@ typedef enum {
     SCDD_INVERSE_COMPACT = 20 /* the compact form M_c qdd_ae + ... */
 } scdd_inverse_form;
 
+/* The core's functions carry their precision in the linker's name, as CMSIS-DSP's _f32 and _f64
+ * do: scdd_chol is scdd_chol_f32 in a float build and scdd_chol_f64 in a double one. Code spells
+ * the plain names (these macros rename them), so a firmware can link a float robot and a double
+ * robot with both cores, each robot calling its own; a robot built for one precision and linked
+ * only with the other's core fails to link (an undefined scdd_*_f32 or _f64), never runs on the
+ * wrong scalar type. SCDD_PRECISION_SUFFIX is the suffix (a string) of this build. */
+#ifdef SCDD_USE_FLOAT
+#define SCDD_CORE_NAME(name) name##_f32
+#define SCDD_PRECISION_SUFFIX "_f32"
+#else
+#define SCDD_CORE_NAME(name) name##_f64
+#define SCDD_PRECISION_SUFFIX "_f64"
+#endif
+#define scdd_error_message SCDD_CORE_NAME(scdd_error_message)
+#define scdd_all_finite SCDD_CORE_NAME(scdd_all_finite)
+#define scdd_chol SCDD_CORE_NAME(scdd_chol)
+#define scdd_chol_solve SCDD_CORE_NAME(scdd_chol_solve)
+#define scdd_ldlt SCDD_CORE_NAME(scdd_ldlt)
+#define scdd_ldlt_solve SCDD_CORE_NAME(scdd_ldlt_solve)
+#define scdd_lu SCDD_CORE_NAME(scdd_lu)
+#define scdd_lu_solve SCDD_CORE_NAME(scdd_lu_solve)
+#define scdd_lu_solve_transposed SCDD_CORE_NAME(scdd_lu_solve_transposed)
+#define scdd_axpy SCDD_CORE_NAME(scdd_axpy)
+#define scdd_baumgarte_target SCDD_CORE_NAME(scdd_baumgarte_target)
+#define scdd_baumgarte_default_gains SCDD_CORE_NAME(scdd_baumgarte_default_gains)
+#define scdd_add_compensated SCDD_CORE_NAME(scdd_add_compensated)
+
 /* Message for an error code (a static string; unknown codes get a generic message). */
 const char *scdd_error_message(int code);
 
