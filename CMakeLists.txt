@@ -8,8 +8,10 @@ option(SCDD_USE_FLOAT "scdd_real is float (single-precision FPU) instead of doub
 option(SCDD_BUILD_TESTS "build the C tests" ON)
 set(SCDD_ROBOTS five_bar triglide hexa CACHE STRING "reference robots generated into the build tree")
 
-# the Python package carries the C core, the reference robots and the loop's sources (one copy,
-# shipped by pip install as well): tools/scdd/{include,lib,robots,firmware_sim}
+# the layout: lib/ (the C core), include/scdd/ (its header), firmware_sim/ (the real-time loop's
+# plant and controller; target/ the emulated Cortex-M4F), pytests/c/ (the core's C test), and the
+# generator, a Python package with the reference robots and its templates, in tools/scdd/
+set(SCDD_SRC ${CMAKE_CURRENT_SOURCE_DIR})
 set(SCDD_PKG ${CMAKE_CURRENT_SOURCE_DIR}/tools/scdd)
 
 set(CMAKE_C_STANDARD 99)
@@ -24,10 +26,10 @@ include(GNUInstallDirs)
 
 # the hand-written core, a static library in the configured precision (scdd::scdd) and, for
 # installing, in the other one too: scdd_double and scdd_float carry their SCDD_USE_FLOAT
-set(SCDD_CORE_SOURCES ${SCDD_PKG}/lib/scdd_core.c ${SCDD_PKG}/lib/scdd_linalg.c)
+set(SCDD_CORE_SOURCES ${SCDD_SRC}/lib/scdd_core.c ${SCDD_SRC}/lib/scdd_linalg.c)
 foreach(prec double float)
   add_library(scdd_${prec} STATIC ${SCDD_CORE_SOURCES})
-  target_include_directories(scdd_${prec} PUBLIC $<BUILD_INTERFACE:${SCDD_PKG}/include>
+  target_include_directories(scdd_${prec} PUBLIC $<BUILD_INTERFACE:${SCDD_SRC}/include>
                              $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
   target_compile_options(scdd_${prec} PRIVATE ${SCDD_WARNINGS} -fstack-usage)
   target_link_libraries(scdd_${prec} PUBLIC m)
@@ -62,7 +64,7 @@ endforeach()
 
 if(SCDD_BUILD_TESTS)
   enable_testing()
-  add_executable(test_linalg ${SCDD_PKG}/fuzz/test_linalg.c)
+  add_executable(test_linalg ${SCDD_SRC}/pytests/c/test_linalg.c)
   target_link_libraries(test_linalg PRIVATE scdd)
   target_compile_options(test_linalg PRIVATE ${SCDD_TEST_WARNINGS})
   add_test(NAME linalg COMMAND test_linalg)
@@ -77,9 +79,9 @@ if(SCDD_BUILD_TESTS)
   endforeach()
 endif()
 
-# the simulated real-time loop (tools/scdd/firmware_sim/): plant and controller per robot, over LCM.
+# the simulated real-time loop (firmware_sim/): plant and controller per robot, over LCM.
 # LCM comes from the pinned PyPI package: -DCMAKE_PREFIX_PATH=<venv site-packages>
-option(SCDD_WITH_LCM "build the LCM plant and controller of tools/scdd/firmware_sim/" OFF)
+option(SCDD_WITH_LCM "build the LCM plant and controller of firmware_sim/" OFF)
 if(SCDD_WITH_LCM)
   find_package(lcm REQUIRED)
   foreach(robot IN LISTS SCDD_ROBOTS)
@@ -107,7 +109,7 @@ if(SCDD_WITH_LCM)
       DEPENDS ${SCDD_PKG}/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
       COMMENT "lcm types of ${robot}")
     foreach(prog plant controller)
-      add_executable(${prog}_${robot} ${SCDD_PKG}/firmware_sim/${prog}.c ${msgs})
+      add_executable(${prog}_${robot} ${SCDD_SRC}/firmware_sim/${prog}.c ${msgs})
       target_include_directories(${prog}_${robot} PRIVATE ${hil})
       target_compile_definitions(${prog}_${robot} PRIVATE HIL_HEADER="${robot}_hil.h")
       target_compile_options(${prog}_${robot} PRIVATE -Wall -Wextra -Werror)
@@ -125,10 +127,14 @@ endif()
 #   cmake --install build --prefix P;  then in a project: find_package(scdd) with
 #   CMAKE_PREFIX_PATH=P and scdd_add_robot(<target> <description.toml> [FLOAT] [PREFIX name])
 install(TARGETS scdd_double scdd_float EXPORT scddTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
-install(FILES ${SCDD_PKG}/include/scdd/scdd.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/scdd)
-# the generator, with the resources it carries inside the package (core, robots, templates)
+install(FILES ${SCDD_SRC}/include/scdd/scdd.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/scdd)
+# the generator (robots, templates inside), and the C it reads in scdd/_csrc/, as in a wheel
 install(DIRECTORY tools/scdd DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd/tools
         PATTERN "__pycache__" EXCLUDE PATTERN "*.pyc" EXCLUDE)
+foreach(dir include lib firmware_sim pytests/c)
+  get_filename_component(parent ${dir} DIRECTORY)
+  install(DIRECTORY ${dir} DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd/tools/scdd/_csrc/${parent})
+endforeach()
 install(FILES LICENSE DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd)
 install(EXPORT scddTargets NAMESPACE scdd:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/scdd)
 include(CMakePackageConfigHelpers)

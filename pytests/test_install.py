@@ -15,17 +15,19 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-# the core dependencies of tools/pyproject.toml, at the exact pins of requirements.txt
+# the core dependencies of pyproject.toml, at the exact pins of requirements.txt
 CORE = ("numpy", "cffi", "pycparser", "tomli_w", "tomlkit")
+# the build backend of pyproject.toml and its dependencies
+BACKEND = ("hatchling", "packaging", "pathspec", "pluggy", "trove-classifiers")
 
 
-def _pins():
+def _pins(names=CORE):
     pins = {}
     for ln in (REPO / "requirements.txt").read_text().splitlines():
         m = re.match(r"^([A-Za-z0-9_.-]+)==(\S+)", ln.strip())
         if m:
             pins[m.group(1).lower()] = f"{m.group(1)}=={m.group(2)}"
-    return [pins[n] for n in CORE]
+    return [pins[n] for n in names]
 
 
 def _run(cmd, **kw):
@@ -53,20 +55,18 @@ def test_installed_package_outside_the_checkout(tmp_path):
     env.update(PATH=f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}", SCDD_CACHE=str(cache),
                PIP_DISABLE_PIP_VERSION_CHECK="1")
     _run([py, "-m", "pip", "install", "-q", *_pins()], env=env)
-    # the package itself: without build isolation when the venv can build a wheel (setuptools, and
-    # before setuptools 70.1 the wheel package), else pip fetches setuptools (from its cache)
-    can_build = ("import importlib.util as u; import setuptools; "
-                 "assert u.find_spec('setuptools.command.bdist_wheel') or u.find_spec('wheel')")
-    isolation = [] if subprocess.run([py, "-c", can_build], env=env, capture_output=True).returncode \
-        else ["--no-build-isolation"]
-    # from a copy of tools/ as it is in the working tree: an in-tree build would leave build/ and
-    # scdd.egg-info/ in the checkout (ignored by git), and a stale build/lib/ would ship in the wheel
-    src = shutil.copytree(REPO / "tools", tmp_path / "src",
-                          ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__", "*.pyc"))
-    _run([py, "-m", "pip", "install", "-q", *isolation, src], env=env)
+    # the package itself, from the checkout's root (pyproject.toml, hatchling: the C of the top
+    # level goes into the wheel), built without isolation by the pinned backend; the wheel is
+    # built in a temporary folder, so the checkout stays as it was (checked below)
+    _run([py, "-m", "pip", "install", "-q", *_pins(BACKEND)], env=env)
+    _run([py, "-m", "pip", "install", "-q", "--no-build-isolation", "--no-deps", REPO], env=env)
     installed = Path(_run([py, "-c", "import scdd, pathlib; print(pathlib.Path(scdd.__file__).parent)"],
                           env=env, cwd=tmp_path).strip())
     assert installed.is_relative_to(venv), installed
+    # the C came along (scdd/_csrc/) and the installed package reads it, not the checkout's
+    c_root = _run([py, "-c", "from scdd import resources as r; print(r.C_ROOT)"], env=env, cwd=tmp_path).strip()
+    assert Path(c_root) == installed / "_csrc", c_root
+    assert (installed / "_csrc" / "lib" / "scdd_core.c").read_bytes() == (REPO / "lib" / "scdd_core.c").read_bytes()
     package_before = _tree(installed)
 
     work.mkdir()

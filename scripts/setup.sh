@@ -26,12 +26,13 @@ if [ ${#need[@]} -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}" >/dev/null
 fi
 
-stamp_src=$(cat requirements.txt tools/pyproject.toml | sha256sum | cut -c1-16)
+stamp_src=$(cat requirements.txt pyproject.toml | sha256sum | cut -c1-16)
 if [ ! -x .venv/bin/python ] || [ "$(cat .venv/.scdd-stamp 2>/dev/null)" != "$stamp_src" ]; then
   echo "setup: creating .venv with the pinned Python packages"
   python3 -m venv .venv
   .venv/bin/python -m pip install -q --upgrade pip >/dev/null
   .venv/bin/python -m pip install -q -r requirements.txt
-  .venv/bin/python -m pip install -q --no-deps -e tools
+  # scdd itself, editable: the venv runs the checkout's generator and C (nothing is copied)
+  .venv/bin/python -m pip install -q --no-deps --no-build-isolation -e .
   echo "$stamp_src" > .venv/.scdd-stamp
 fi

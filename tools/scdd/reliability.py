@@ -22,7 +22,7 @@ import numpy as np
 from . import codegen
 from . import description as _description
 from .build import INCLUDE, LIB_SOURCES, WARN_FLAGS
-from .resources import FIRMWARE_SIM, FUZZ
+from .resources import C_TESTS, FIRMWARE_SIM, FUZZ
 
 SAN = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g", "-O1"]
 ROBOTS = ("five_bar", "triglide", "hexa")
@@ -208,7 +208,7 @@ def fuzz(short=True, seed=1, quiet=False, out=None):
         tmp = Path(tmp)
         if not quiet:
             _say("fuzz: test_linalg under ASan+UBSan")
-        linalg = _cc([FUZZ / "test_linalg.c", *LIB_SOURCES], tmp / "test_linalg")
+        linalg = _cc([C_TESTS / "test_linalg.c", *LIB_SOURCES], tmp / "test_linalg")
         run_checked([linalg], "test_linalg under ASan+UBSan")
         rep["targets"]["c_tests"] = dict(programs=["test_linalg"] + [f"test_consistency ({r})" for r in ROBOTS])
         for r in ROBOTS:

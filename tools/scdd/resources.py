@@ -1,12 +1,16 @@
-"""Where scdd finds what ships inside the package, and where it writes its build cache.
+"""Where scdd finds its C sources and data, and where it writes its build cache.
 
-Every module takes these paths from here. The package carries its own data (the same in a
-checkout, with ``pip install``, or installed by CMake into share/scdd/tools):
+Every module takes these paths from here. The C lives at the repository's top level, beside the
+generator package (``tools/scdd``):
 
-    include/scdd/   the public C API (scdd.h)        lib/          the C core (*.c)
-    robots/         the reference robot files         c_templates/  the generator's templates
-    firmware_sim/   the simulated real-time loop      target/       the emulated Cortex-M4F's files
-    bench/          benchmark harnesses               fuzz/         fuzz drivers and the core's C test
+    include/scdd/        the public C API (scdd.h)       lib/              the C core (*.c)
+    firmware_sim/        the simulated real-time loop     firmware_sim/target/  the emulated Cortex-M4F
+    pytests/c/           the core's C test
+
+An installed package (``pip install``, or CMake's install into share/scdd/tools) carries the same
+folders in ``scdd/_csrc/`` (the wheel maps them there; see pyproject.toml). An editable install
+reads the checkout's own files. Inside the package: robots/ (the reference robots), c_templates/
+(the generator's templates), bench/ (benchmark harnesses), fuzz/ (fuzz drivers).
 
 Builds are cached outside the package and the current folder (see ``cache_root``).
 """
@@ -16,13 +20,26 @@ import os
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent
-INCLUDE = PACKAGE / "include"
-LIB = PACKAGE / "lib"
+
+
+def _c_root() -> Path:
+    """The folder that holds lib/, include/, firmware_sim/ and pytests/c/: the checkout's top level
+    when the package runs from it, else the copy inside the installed package."""
+    checkout = PACKAGE.parent.parent
+    if (checkout / "lib" / "scdd_core.c").is_file() and (checkout / "include" / "scdd" / "scdd.h").is_file():
+        return checkout
+    return PACKAGE / "_csrc"
+
+
+C_ROOT = _c_root()
+INCLUDE = C_ROOT / "include"
+LIB = C_ROOT / "lib"
 LIB_SOURCES = sorted(LIB.glob("*.c"))
+FIRMWARE_SIM = C_ROOT / "firmware_sim"
+TARGET = FIRMWARE_SIM / "target"
+C_TESTS = C_ROOT / "pytests" / "c"
 ROBOTS = PACKAGE / "robots"
 TEMPLATES = PACKAGE / "c_templates"
-FIRMWARE_SIM = PACKAGE / "firmware_sim"
-TARGET = PACKAGE / "target"
 BENCH = PACKAGE / "bench"
 FUZZ = PACKAGE / "fuzz"
 # the folder that holds the package (for PYTHONPATH of child processes)
