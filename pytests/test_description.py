@@ -161,7 +161,7 @@ def test_cli_reports_the_error_and_exits_2(tmp_path, capsys):
 def test_rigid_variant_keeps_mass_and_geometry():
     d = D.load("five_bar")
     r = d.rigid()
-    assert r.n_t == 4 and [j.role for j in r.joints] == ["active", "passive"] * 2
+    assert r.n_j == 4 and [j.role for j in r.joints] == ["active", "passive"] * 2
     m_el = sum(j.link.mass for j in d.joints if j.link)
     m_r = sum(j.link.mass for j in r.joints if j.link)
     assert math.isclose(m_el, m_r)

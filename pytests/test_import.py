@@ -63,7 +63,7 @@ def test_mjcf_round_trip_keeps_the_dynamics(name, tmp_path):
     assert desc.closure == a.closure and desc.platform == a.platform and desc.home == a.home
     assert [c.tip_mass for c in desc.chains] == [c.tip_mass for c in a.chains]
     # n_ek > 1 works on the imported description (the bending tables came back)
-    assert desc.with_elastic_dof(4).n_t == a.with_elastic_dof(4).n_t
+    assert desc.with_elastic_dof(4).n_j == a.with_elastic_dof(4).n_j
     imp = Robot(desc)
     assert imp.methods == ref.methods
     worst = _compare(ref, imp, seed=7)
@@ -178,7 +178,7 @@ def test_cli_import_writes_the_file_and_reports_errors(tmp_path):
     r = subprocess.run(env_py + ["import", str(DATA / "five_bar_hand.xml"), "-o", str(out)], capture_output=True,
                        text=True)
     assert r.returncode == 0, r.stderr
-    assert "five_bar" in r.stdout and D.load(str(out)).n_t == 6
+    assert "five_bar" in r.stdout and D.load(str(out)).n_j == 6
     r = subprocess.run(env_py + ["import", str(DATA / "five_bar_hand.xml"), "-o", str(out)], capture_output=True,
                        text=True)
     assert r.returncode == 2 and "exists" in r.stderr and "--force" in r.stderr

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from . import description as _description
-from . import peers, timing
+from . import peers, timing, vocabulary
 from .build import HOST_OPT
 from .complexity import machine
 from .robot import Robot
@@ -120,9 +120,9 @@ def _states(robot: Robot, n=32, seed=0):
     return out
 
 
-IMPLS = ["scdd", "scdd_paper", "lda", "kkt", "pinocchio_constraint_dynamics", "pinocchio_kkt", "mujoco_forward"]
-OURS = {"scdd": 0, "scdd_paper": 1, "lda": 2, "kkt": 3}  # the timing harness's method index
-LABEL = {"scdd": "SCDD", "scdd_paper": "chapter loop (k=0)", "lda": "L-D'A", "kkt": "KKT",
+OURS = vocabulary.values(vocabulary.METHODS)  # the timing harness's method index (scdd_method)
+IMPLS = [*OURS, "pinocchio_constraint_dynamics", "pinocchio_kkt", "mujoco_forward"]
+LABEL = {**vocabulary.LABELS, "scdd_paper": "chapter loop (k=0)",
          "pinocchio_constraint_dynamics": "Pinocchio constraintDynamics", "pinocchio_kkt": "Pinocchio KKT forwardDynamics",
          "mujoco_forward": "MuJoCo mj_forward"}
 

@@ -211,7 +211,7 @@ def _import(a):
         return 2
     out.write_text(text)
     desc = _description.load(str(out))
-    print(f"scdd import: {src} -> {out} ({desc.name}: {len(desc.chains)} chains, {desc.n_t} joints, "
+    print(f"scdd import: {src} -> {out} ({desc.name}: {len(desc.chains)} chains, {desc.n_j} joints, "
           f"closure {desc.closure.type}; check it with: scdd check {out})")
     return 0
 
@@ -245,8 +245,8 @@ def _float(a):
 
 def _check(a):
     desc = _description.load(a.robot)
-    print(json.dumps({"robot": desc.name, "joints": [j.name for j in desc.joints], "n_t": desc.n_t,
-                      "n_ae": len(desc.idx_ae), "n_c": desc.n_c}, indent=1))
+    print(json.dumps({"robot": desc.name, "joints": [j.name for j in desc.joints], "n_j": desc.n_j,
+                      "n_q": desc.n_q, "n_v": desc.n_v, "n_ae": len(desc.idx_ae), "n_c": desc.n_c}, indent=1))
 
 
 def _validate(a):

@@ -27,6 +27,7 @@ from . import fixed_linalg, schema, soa, sym
 from .description import Description
 from .description import rpy_matrix
 from .kinematics import ChainModel, ChainParams, SymParams, chain_classes, cross
+from . import vocabulary
 from .resources import TEMPLATES
 
 GENERATOR_VERSION = "1"
@@ -35,7 +36,9 @@ GENERATOR_VERSION = "1"
 CORIOLIS_MAX_JOINTS = 8
 _TEMPLATE_DIR = TEMPLATES
 # the direct-dynamics methods a build can carry (scdd_method order); a configuration picks some
-ALL_METHODS = ("scdd", "scdd_paper", "lda", "kkt")
+ALL_METHODS = vocabulary.METHOD_NAMES
+# a joint's role as the generated tables number it (<ROBOT>_ROLE_INIT)
+ROLE_NUMBER = vocabulary.values(vocabulary.JOINT_ROLES)
 TEMPLATE_DIR = _TEMPLATE_DIR
 
 
@@ -49,9 +52,12 @@ def _banner(desc: Description, what: str) -> str:
 
 def _sizes(desc: Description):
     n = [len(c.joints) for c in desc.chains]
-    return dict(NT=desc.n_v, NQ=desc.n_q, NJ=desc.n_t, DX=desc.dx, NA=len(desc.idx_a), NEL=len(desc.idx_e),
-                NP=len(desc.idx_p), ND=len(desc.idx_d), NAE=len(desc.idx_ae), NC=desc.n_c, NX=desc.n_x,
-                NE=desc.n_ee, NCH=len(desc.chains), NMAX=max(n), NB=desc.n_c // desc.n_x)
+    vals = vocabulary.sizes(desc)
+    named = {s.macro: vals[s.name] for s in vocabulary.SIZES}
+    extra = dict(DX=desc.dx, NX=desc.n_x, NE=desc.n_ee, NMAX=max(n), NB=desc.n_c // desc.n_x)
+    # the header's and the manifest's order
+    order = ("NT", "NQ", "NJ", "DX", "NA", "NEL", "NP", "ND", "NAE", "NC", "NX", "NE", "NCH", "NMAX", "NB")
+    return {k: {**named, **extra}[k] for k in order}
 
 
 # --------------------------------------------------------------------------------------------
@@ -649,7 +655,7 @@ def _header(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS
     lines.append("};")
     lines.append(f"/* tree indices of the independent coordinates q_ae (actuated and elastic) */")
     lines.append(f"#define {U}_IDX_AE_INIT {{{', '.join(str(k) for k in desc.idx_ae)}}}")
-    roles = {"active": 0, "elastic": 1, "passive": 2}
+    roles = ROLE_NUMBER
     lines.append(f"/* role of every tree coordinate: 0 active, 1 elastic, 2 passive */")
     lines.append(f"#define {U}_ROLE_INIT {{{', '.join(str(roles[j.role]) for j in desc.joints)}}}")
     lines.append(f"/* home pose (start of the closure Newton solve), tree order */")
@@ -741,7 +747,7 @@ def _cdef(desc: Description, P: str, U: str, chain_protos, methods=ALL_METHODS, 
 def _tables(desc: Description, P: str, U: str):
     s = _sizes(desc)
     sl = desc.chain_slices()
-    role = {"active": 0, "elastic": 1, "passive": 2}
+    role = ROLE_NUMBER
     cl = desc.closure.chains
     sign = _closure_signs(desc)
     block_chain = list(cl) if desc.platform is not None else [cl[0]] * s["NB"]  # unused without a platform
@@ -896,7 +902,7 @@ def _chain_calls(desc: Description, P: str, kind: str):
             out.append(f"    {P}_chain{i}_energy(p, q + {off}, qd + {off}, ec);\n"
                        f"    e[0] += ec[0];\n    e[1] += ec[1];")
     if desc.platform is not None:
-        nj = desc.n_t
+        nj = desc.n_j
         if kind == "dynamics":
             out.append(f"    {P}_platform_dynamics(p, q + {nj}, qd + {nj}, d->Mx, d->bx, d->axd, d->att, d->Ax);")
         elif kind == "kinematics":
@@ -952,7 +958,7 @@ def _scdd_eval_code(desc: Description, P: str, forms) -> str:
             ev.append(f"    scdd_fx_reduce(d->L[{i}], {n}, NX, d->J[{i}], tau_t + {off}, d->bias + {off}, d->jdqd[{i}], "
                       f"d->Y[{i}], d->a_free + {off},\n                   d->tip_mob[{i}], d->tip_acc[{i}]);")
     if desc.platform is not None:
-        nj = desc.n_t
+        nj = desc.n_j
         ev.append(f"    {P}_platform_dynamics(p, q + {nj}, qd + {nj}, d->Mx, d->bx, d->axd, d->att, d->Ax);")
     ev += [f"    {P}__closure_from_tips(qd, d);", "    return SCDD_OK;", "}"]
     back.append("}")
@@ -1007,10 +1013,11 @@ def _reduce_linalg(desc: Description, methods=ALL_METHODS, patterns=None) -> str
 def check_methods(methods) -> tuple:
     """The methods of a configuration in scdd_method order ("paper" is scdd_paper); ValueError
     naming the allowed ones."""
-    ms = tuple(ALL_METHODS) if methods is None else tuple("scdd_paper" if m == "paper" else m for m in methods)
+    ms = tuple(ALL_METHODS) if methods is None else tuple(vocabulary.METHOD_ALIASES.get(m, m) for m in methods)
     bad = [m for m in ms if m not in ALL_METHODS]
     if bad or not ms:
-        raise ValueError(f"methods: {', '.join(bad) or 'none given'}: allowed are {', '.join(ALL_METHODS)} (or paper)")
+        raise ValueError(f"methods: {', '.join(map(str, bad)) or 'none given'}: allowed are {', '.join(ALL_METHODS)} "
+                         f"(or {', '.join(vocabulary.METHOD_ALIASES)})")
     if set(ms) == {"scdd_paper"}:
         raise ValueError("methods: scdd_paper alone: the chapter's lagged loop is a reproduction that diverges on "
                          "the platform robots; build it beside scdd, lda or kkt")
@@ -1078,7 +1085,7 @@ def _product_files(desc: Description, P: str, U: str, sources, methods=ALL_METHO
     """What makes the folder a product: its CMakeLists.txt and Makefile, an example and the
     consistency test (forward by every method against each other, inverse against forward)."""
     first_in = desc.joints[desc.idx_ae[0]].name.upper()
-    label = {"scdd": "SCDD", "scdd_paper": "the chapter's SCDD loop", "lda": "L-D'A", "kkt": "KKT"}
+    label = {**vocabulary.LABELS, "scdd_paper": "the chapter's SCDD loop"}
     sub = {"@P@": P, "@U@": U, "@SOURCES@": " ".join(sources), "@FIRST_IN@": first_in,
            "@METHOD@": f"SCDD_METHOD_{methods[0].upper()}", "@METHOD_NAME@": label[methods[0]]}
 

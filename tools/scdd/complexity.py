@@ -7,7 +7,7 @@ import subprocess
 from pathlib import Path
 
 from . import description as _description
-from . import opcount, timing
+from . import opcount, timing, vocabulary
 from .build import build
 
 ROBOTS = ("five_bar", "triglide", "hexa")
@@ -38,7 +38,7 @@ def row(name, n_ek, time_it=True, calls=2000):
     n_pk = len(desc.idx_p) // len(desc.chains)
     n_ek_c = len(desc.idx_e) // len(desc.chains)
     counts = opcount.method_counts(desc, manifest)
-    r = dict(robot=name, n_ek=n_ek_c, n_a=n_a, n_pk=n_pk, n_ae=len(desc.idx_ae), n_t=desc.n_v,
+    r = dict(robot=name, n_ek=n_ek_c, n_a=n_a, n_pk=n_pk, n_ae=len(desc.idx_ae), n_v=desc.n_v,
              formula_scdd=n_a * (1 + n_pk + n_ek_c) ** 3, formula_lda=(n_a * (1 + n_ek_c)) ** 3,
              factorized=_sizes(desc, manifest),
              ops={m: {k: int(c.get(k, 0)) for k in opcount.OPS} for m, c in counts.items()},
@@ -101,7 +101,7 @@ def render(rows, t2, mach):
         ratio = f"{ns['lda'] / ns['scdd']:.2f}" if ns else ""
         L.append(f"| {r['robot']} | {r['n_a']} | {r['n_pk']} | {r['n_ek']} | {r['formula_scdd']} | {r['formula_lda']} | "
                  f"{r['ops_total']['scdd']} | {r['ops_total']['scdd_paper']} | {r['ops_total']['lda']} | {r['ops_total']['kkt']} | "
-                 + " | ".join(f"{ns[m]:.0f}" if ns else "" for m in ("scdd", "scdd_paper", "lda", "kkt")) + f" | {ratio} |")
+                 + " | ".join(f"{ns[m]:.0f}" if ns else "" for m in vocabulary.METHOD_NAMES) + f" | {ratio} |")
     L += ["", "Matrices factorized per call:", "", "| robot | n_ek | SCDD | chapter loop | L-D'A | KKT |", "|---|---|---|---|---|---|"]
     for r in rows:
         f = r["factorized"]

@@ -143,7 +143,7 @@ class Description:
         return [j for c in self.chains for j in c.joints]
 
     @property
-    def n_t(self):
+    def n_j(self):
         return len(self.joints)
 
     def chain_slices(self):
@@ -180,17 +180,17 @@ class Description:
     @property
     def n_v(self):
         """Tree velocity coordinates: joints, then the platform twist."""
-        return self.n_t + self.dx
+        return self.n_j + self.dx
 
     @property
     def n_q(self):
         """Tree configuration coordinates: joints, then platform position (and quaternion w x y z)."""
-        return self.n_t + (self.platform.nq if self.platform else 0)
+        return self.n_j + (self.platform.nq if self.platform else 0)
 
     @property
     def idx_d(self):
         """Dependent velocity coordinates: passive joints, then the platform twist."""
-        return self.idx_p + list(range(self.n_t, self.n_v))
+        return self.idx_p + list(range(self.n_j, self.n_v))
 
     @property
     def n_c(self):
@@ -288,7 +288,7 @@ class Description:
             chains.append(replace(c, joints=tuple(final), tip=_floats(tip), base_xyz=_floats(base_p),
                                   base_rpy=_floats(matrix_rpy(base_R))))
         keep = [k for k, j in enumerate(self.joints) if j.role != "elastic"]
-        keep += list(range(self.n_t, self.n_q))
+        keep += list(range(self.n_j, self.n_q))
         return replace(self, name=self.name + "_rigid", chains=tuple(chains),
                        home=tuple(self.home[k] for k in keep))
 
@@ -671,10 +671,10 @@ def parse(data: dict, source: str = "<string>") -> Description:
     ctx.table(home, "home", {"q"})
     default = [0.0] * desc.n_q
     if platform is not None and platform.type == "free":
-        default[desc.n_t + 3] = 1.0
+        default[desc.n_j + 3] = 1.0
     q = ctx.vector(home, "q", "home", desc.n_q, default)
     if platform is not None and platform.type == "free":
-        quat = q[desc.n_t + 3:]
+        quat = q[desc.n_j + 3:]
         if abs(math.sqrt(sum(x * x for x in quat)) - 1.0) > 1e-9:
             ctx.fail("home.q", f"the platform quaternion (w, x, y, z: the last 4 entries) must be unit, got {quat}")
     desc = replace(desc, home=q)

@@ -74,7 +74,7 @@ class Geometry:
     def __init__(self, desc: Description):
         self.desc = desc
         self.slices = desc.chain_slices()
-        self.n_j = desc.n_t
+        self.n_j = desc.n_j
         self.idx_d = list(desc.idx_p)  # dependent joint coordinates (the platform pose follows)
         pf = desc.platform
         self.pf_dof = pf.dx if pf else 0

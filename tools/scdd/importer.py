@@ -788,20 +788,20 @@ class _MjState:
     def home(self, keyframes):
         ctx = self.ctx
         keys = [k for kf in keyframes for k in ctx.children(kf, ("key",))]
-        n_t = sum(len(c.joints) for c in self.chains)
-        nq = n_t + (0 if self.platform is None else (7 if self.platform["type"] == "free" else 3))
+        n_j = sum(len(c.joints) for c in self.chains)
+        nq = n_j + (0 if self.platform is None else (7 if self.platform["type"] == "free" else 3))
         if not keys:
             self.home_note = "no keyframe in the file: joints at 0 (MuJoCo's qpos0); edit before use"
-            q = [0.0] * n_t + (self.home_platform if self.platform else [])
+            q = [0.0] * n_j + (self.home_platform if self.platform else [])
             return q
         key = next((k for k in keys if k.get("name") == "home"), keys[0])
         a = ctx.attrs(key, ("name", "qpos"), ("time", "qvel", "act", "ctrl", "mpos", "mquat"))
         qp = ctx.floats(key, a, "qpos", nq, None) if "qpos" in a else None
         if qp is None:
             self.home_note = f"keyframe {key.get('name') or 0} has no qpos: joints at 0"
-            return [0.0] * n_t + (self.home_platform if self.platform else [])
+            return [0.0] * n_j + (self.home_platform if self.platform else [])
         self.home_note = f'from <key name="{key.get("name", "")}"> (line {ctx.lines.get(key, "?")})'
-        home = [0.0] * n_t
+        home = [0.0] * n_j
         plat = []
         idx = {}
         k0 = 0
@@ -1257,17 +1257,17 @@ def urdf_to_toml(path, closure=None, active=None, elastic=None, rotor_inertia=No
                                        "(not all along one of x, y, z); give --plane xy, yz or xz")
             plane = {2: "xy", 0: "yz", 1: "xz"}[normals.pop()]
         cl["plane"] = plane
-    n_t = sum(len(c["joints"]) for c in chains)
+    n_j = sum(len(c["joints"]) for c in chains)
     if home is None:
-        q = [0.0] * n_t
+        q = [0.0] * n_j
         note = "not in URDF: zeros (give --home); edit before use"
     else:
         try:
             q = [float(x) for x in home.split(",")]
         except ValueError:
             raise ImportModelError(f"{path}: --home {home!r}: not a comma-separated list of numbers") from None
-        if len(q) != n_t:
-            raise ImportModelError(f"{path}: --home: {len(q)} numbers for {n_t} joints (chain by chain, in chain "
+        if len(q) != n_j:
+            raise ImportModelError(f"{path}: --home: {len(q)} numbers for {n_j} joints (chain by chain, in chain "
                                    "order)")
         note = "from --home"
     g = [0.0, 0.0, -9.81]

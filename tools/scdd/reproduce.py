@@ -63,7 +63,7 @@ def move_inputs(elastic: Robot, h: float, t_end: float | None = None):
     # start at rest in the static equilibrium that the first feedforward sample holds: springs
     # undeflected on the FIVE-BAR (gravity out of plane), carrying the weight on the others
     q0 = static_equilibrium(elastic, elastic_state_from_rigid(elastic, states[0][0]), tau[0])
-    return n_steps, tau, q0, np.zeros(elastic.n_t)
+    return n_steps, tau, q0, np.zeros(elastic.n_v)
 
 
 def run(robot_name="five_bar", out="out/five_bar", h=H, quiet=False):

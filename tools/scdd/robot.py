@@ -9,6 +9,7 @@ from cffi import FFI
 from . import build as _build
 from . import description as _description
 from . import schema as _schema
+from . import vocabulary
 from .cenums import INTEGRATORS, INVERSE_FORMS, METHODS, STATUS, WARNINGS
 
 WARN_PASSIVE_SINGULAR = WARNINGS["passive_singular"]
@@ -103,7 +104,7 @@ class Robot:
 
     ``params``, ``options`` and ``data`` are the C structs; ``p`` the parameters as numpy views
     (``robot.p.tip_mass``). Sizes: ``n_q`` configuration (joints, then the platform position and a
-    free platform's quaternion w x y z), ``n_v`` = ``n_t`` velocity and acceleration (joints, then
+    free platform's quaternion w x y z), ``n_v`` velocity and acceleration (joints, then
     the platform twist), ``n_j`` joints, ``n_ae`` independent coordinates (actuated + elastic, the
     slots of tau, in ``input_names`` order), ``n_c`` closure equations, ``n_ee`` end-effector
     coordinates. ``joint_names`` is the tree order of q, qd, qdd; ``joint(name)`` one joint's
@@ -144,8 +145,10 @@ class Robot:
         self._fn("default_options")(self.options, 0.0)
         self.n_q = desc.n_q  # configuration: joints, platform position (and quaternion w x y z)
         self.n_v = desc.n_v  # velocity and acceleration: joints, platform twist
-        self.n_j = desc.n_t
-        self.n_t = desc.n_v
+        self.n_j = desc.n_j  # joints of all chains
+        # every size of scdd.vocabulary.SIZES by its name (n_a, n_e, n_p, n_d, n_chains too)
+        for k, v in vocabulary.sizes(desc).items():
+            setattr(self, k, v)
         self.n_ae = len(desc.idx_ae)
         self.n_c = desc.n_c
         self.n_x = desc.n_x
@@ -220,9 +223,8 @@ class Robot:
         return self._buf(tau, self.n_ae, "tau (actuated + elastic inputs)")
 
     def _method(self, method):
-        m = METHODS.get(method)
-        if m is None:
-            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        method = vocabulary.canonical_method(method)  # ValueError naming the allowed ones
+        m = METHODS[method]
         if method not in self.methods:
             raise ValueError(f"method {method!r} is not generated into this build (it has {', '.join(self.methods)}; "
                              f"scdd.load(..., methods=...))")
@@ -312,9 +314,9 @@ class Robot:
         """Direct dynamics: tree accelerations from a consistent tree state and the inputs.
 
         One state: ``q`` (n_q,), ``qd`` (n_v,), ``tau`` (n_a,) actuated inputs or (n_ae,) actuated +
-        elastic (``input_names`` order); returns ``qdd`` (n_t,) in ``joint_names`` order, then the
+        elastic (``input_names`` order); returns ``qdd`` (n_v,) in ``joint_names`` order, then the
         platform. A batch: ``q`` (N, n_q), ``qd`` (N, n_v), ``tau`` (N, n_a) or (N, n_ae); returns
-        (N, n_t), all rows in one C call (``<robot>_forward_batch``), the first failing row named in
+        (N, n_v), all rows in one C call (``<robot>_forward_batch``), the first failing row named in
         the ScddError. ``method``: one of ``methods``; ``sweeps``, ``guess``: the chapter loop's
         extra sweeps and previous accelerations (scdd_paper; in a batch the guess carries from row
         to row as in a loop of single calls)."""

@@ -68,7 +68,7 @@ def _link(desc, get, width):
 
 def _gain(desc):
     gain = dict(zip(desc.idx_a, desc.actuator_gain or [1.0] * len(desc.idx_a)))
-    return np.array([float(gain.get(g, 1.0)) for g in range(desc.n_t)])
+    return np.array([float(gain.get(g, 1.0)) for g in range(desc.n_j)])
 
 
 def _platform(desc, methods):

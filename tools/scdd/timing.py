@@ -9,7 +9,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from . import codegen
+from . import codegen, vocabulary
 from . import description as _description
 from .build import HOST_OPT, INCLUDE, LIB_SOURCES
 from .resources import BENCH
@@ -32,7 +32,7 @@ int main(int argc, char **argv)
     static const int idx_ae[@U@_NAE] = @U@_IDX_AE_INIT;
     static const int role[@U@_NJ] = @U@_ROLE_INIT;
     scdd_real q[@U@_NQ], qd[@U@_NT], y[@U@_NAE], v[@U@_NAE], tau[@U@_NAE], qdd[@U@_NT];
-    const char *names[] = {"scdd", "scdd_paper", "lda", "kkt"};
+    const char *names[] = {@NAMES@};
     int n = argc > 1 ? atoi(argv[1]) : 20000, reps = 15, m, r, i, k;
     double t[15];
     @P@_default_params(&p);
@@ -46,7 +46,7 @@ int main(int argc, char **argv)
         tau[k] = el ? 0.0 : 0.1;
     }
     if (@P@_assemble(&p, &o, y, v, q, qd, &d) != 0) return 1;
-    for (m = 0; m < 4; ++m) {
+    for (m = 0; m < SCDD_METHOD_COUNT; ++m) {
         if (argc > 3 && m != atoi(argv[3])) continue; /* one method only (heap and instruction counts) */
         for (r = 0; r < reps; ++r) {
             /* counting one method (argv[3]: heap calls, instructions) reads no clock: the vDSO's
@@ -75,7 +75,8 @@ def build_harness(desc, folder: Path, articulated_min=None) -> Path:
     P, U = desc.name, desc.name.upper()
     folder = Path(folder)
     codegen.generate(desc, folder / "gen", articulated_min=articulated_min)
-    (folder / "harness.c").write_text(HARNESS.replace("@P@", P).replace("@U@", U))
+    names = ", ".join(f'"{m}"' for m in vocabulary.METHOD_NAMES)  # scdd_method order
+    (folder / "harness.c").write_text(HARNESS.replace("@P@", P).replace("@U@", U).replace("@NAMES@", names))
     exe = folder / "harness"
     srcs = [str(s) for s in sorted((folder / "gen").glob("*.c"))] + [str(s) for s in LIB_SOURCES]
     subprocess.run([os.environ.get("CC", "cc"), *HOST_OPT, "-g", "-std=c99", f"-I{INCLUDE}", f"-I{folder / 'gen'}",
