@@ -133,3 +133,32 @@ def test_cli_refuses_a_bad_timeout(capsys):
     for bad in ("nan", "-1", "0"):
         assert cli.main(["embedded", "five_bar", "--run", "--timeout", bad]) == 2
         assert "--timeout must be a positive number" in capsys.readouterr().err
+
+
+def _alive(pid):
+    """The process exists and is not a zombie (an orphan's zombie waits for its new parent)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_timeout_kills_the_emulator_a_wrapper_started(tmp_path, monkeypatch):
+    """A qemu-system-arm that is a wrapper script: the timeout must end the emulator it started
+    (here a long sleep), not just the wrapper; no tools needed."""
+    pidfile = tmp_path / "child.pid"
+    wrapper = tmp_path / "bin" / "qemu-system-arm"
+    wrapper.parent.mkdir()
+    wrapper.write_text(f"#!/bin/sh\nsleep 300 &\necho $! > {pidfile}\nwait\n")
+    wrapper.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{wrapper.parent}:/usr/bin:/bin")
+    t = time.monotonic()
+    with pytest.raises(target_run.TargetError, match="did not finish within 1 s"):
+        target_run.run_elf(tmp_path / "x.elf", timeout_s=1)
+    assert time.monotonic() - t < 5
+    pid = int(pidfile.read_text())
+    deadline = time.monotonic() + 2
+    while _alive(pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(pid), f"the wrapper's child {pid} survived the timeout"

@@ -133,13 +133,43 @@ def qemu_command(elf, extra=()):
             "-icount", f"shift={ICOUNT_SHIFT}", *extra, "-kernel", str(elf)]
 
 
+def run_in_group(cmd, timeout_s):
+    """subprocess.run(cmd, capture_output, text, timeout) with the command in its own process group
+    (session), and on a timeout or an interrupt the whole group killed: a ``qemu-system-arm`` that is
+    a wrapper script (a distribution's, a user's) would otherwise leave the emulator it started
+    running after only the wrapper was killed. Raises subprocess.TimeoutExpired with the output so far."""
+    p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    try:
+        out, err = p.communicate(timeout=timeout_s)
+    except BaseException as e:  # the timeout, KeyboardInterrupt, SIGTERM turned into an exception
+        _kill_group(p.pid)
+        out, err = p.communicate()
+        if isinstance(e, subprocess.TimeoutExpired):
+            raise subprocess.TimeoutExpired(cmd, timeout_s, output=out, stderr=err) from None
+        raise
+    # the leader exited by itself: a child it left behind in its group goes too
+    _kill_group(p.pid)
+    return subprocess.CompletedProcess(cmd, p.returncode, out, err)
+
+
+def _kill_group(pgid):
+    import os
+    import signal
+
+    try:
+        os.killpg(pgid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
 def run_elf(elf, timeout_s=30.0, extra=()):
     """Run an ELF on the emulated board; the semihosting output as a list of lines. Raises
     TargetError on a timeout, a fault report or a nonzero exit status."""
     elf = Path(elf)
     cmd = qemu_command(elf, extra)
     try:
-        r = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=timeout_s)
+        r = run_in_group(cmd, timeout_s)
     except subprocess.TimeoutExpired as e:
         out = e.stdout.decode(errors="replace") if isinstance(e.stdout, bytes) else (e.stdout or "")
         tail = " | ".join(out.strip().splitlines()[-3:]) or "no output"
