@@ -289,3 +289,24 @@ def test_urdf_bad_inputs(tmp_path):
                                        '<link name="th_p1_link"><inertial><foo/>'))
     with pytest.raises(importer.ImportModelError, match="<foo>"):
         importer.urdf_to_toml(q, **args)
+
+
+def test_huge_models_are_refused_while_parsing(tmp_path):
+    """2 x 50000 nested bodies (12.7 MB) and 20000 sibling bodies: refused at the element that passes
+    the limit (its line in the message, far before the end of the file), not after the whole tree
+    was built and walked. The limits follow from the description's: 64 chains of 64 joints."""
+    body = '<body name="b{i}_{k}" pos="0 0 0.1"><joint name="j{i}_{k}" type="hinge"/><inertial pos="0 0 0" mass="1" ' \
+           'diaginertia="1 1 1"/>\n'
+    chains = "".join("".join(body.format(i=i, k=k) for k in range(50000)) + "</body>" * 50000 for i in range(2))
+    nested = tmp_path / "nested.xml"
+    nested.write_text(f'<mujoco model="deep">\n<worldbody>\n{chains}</worldbody>\n</mujoco>\n')
+    assert nested.stat().st_size > 12e6
+    with pytest.raises(importer.ImportModelError, match=f"nested more than {importer.MAX_BODY_DEPTH} deep") as e:
+        importer.mjcf_to_toml(nested)
+    line = int(re.search(r"nested\.xml:(\d+):", str(e.value)).group(1))
+    assert line == importer.MAX_BODY_DEPTH + 3  # the first body too deep (two header lines before the first body)
+    flat = tmp_path / "flat.urdf"
+    flat.write_text('<robot name="flat">\n' + "".join(f'<link name="l{k}"/>\n' for k in range(20000)) + "</robot>\n")
+    with pytest.raises(importer.ImportModelError, match=f"more than {importer.MAX_MODEL_ELEMENTS} <link>") as e:
+        importer.urdf_to_toml(flat, closure="point2d:l0,l1")
+    assert f"flat.urdf:{importer.MAX_MODEL_ELEMENTS + 2}:" in str(e.value)

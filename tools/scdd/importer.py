@@ -46,6 +46,13 @@ import numpy as np
 from . import description as _d
 
 MAX_XML_BYTES = 16 << 20
+# counted while parsing, so that a huge model is refused in the parser (before its tree is built and
+# walked): a description holds at most MAX_CHAINS chains of MAX_JOINTS_PER_CHAIN joints; a model of it
+# has about one joint element per joint (twice that allows for URDF transmissions and MJCF defaults),
+# as many bodies or links, and bodies (a chain's links plus welded ones) nested at most twice a
+# chain's joints deep; more than that cannot become a description
+MAX_MODEL_ELEMENTS = 2 * _d.MAX_CHAINS * _d.MAX_JOINTS_PER_CHAIN  # of each of <joint>, <body>, <link>
+MAX_BODY_DEPTH = 2 * _d.MAX_JOINTS_PER_CHAIN
 
 
 class ImportModelError(_d.DescriptionError):
@@ -67,14 +74,34 @@ def _parse_xml(path: Path):
     p = expat.ParserCreate()
     lines = {}
 
+    counts = {"joint": 0, "body": 0, "link": 0}
+    depth = [0]  # open <body> elements
+
+    def refuse(tag, msg):
+        raise ImportModelError(f"{path}:{p.CurrentLineNumber}: <{tag}>: {msg}; refused while reading (a description "
+                               f"holds at most {_d.MAX_CHAINS} chains of {_d.MAX_JOINTS_PER_CHAIN} joints)")
+
     def start(tag, attrs):
+        if tag in counts:
+            counts[tag] += 1
+            if counts[tag] > MAX_MODEL_ELEMENTS:
+                refuse(tag, f"more than {MAX_MODEL_ELEMENTS} <{tag}> elements")
+            if tag == "body":
+                depth[0] += 1
+                if depth[0] > MAX_BODY_DEPTH:
+                    refuse(tag, f"bodies nested more than {MAX_BODY_DEPTH} deep")
         lines[tb.start(tag, attrs)] = p.CurrentLineNumber
+
+    def end(tag):
+        if tag == "body":
+            depth[0] -= 1
+        tb.end(tag)
 
     def doctype(*_a):
         raise ImportModelError(f"{path}:{p.CurrentLineNumber}: a DOCTYPE is not allowed in a model file")
 
     p.StartElementHandler = start
-    p.EndElementHandler = tb.end
+    p.EndElementHandler = end
     p.StartDoctypeDeclHandler = doctype
     try:
         p.Parse(data, True)
