@@ -50,7 +50,7 @@ foreach(robot IN LISTS SCDD_ROBOTS)
   add_custom_command(
     OUTPUT ${srcs} ${gen}/${robot}.h
     COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/tools
-            ${Python3_EXECUTABLE} -m scdd gen ${SCDD_PKG}/robots/${robot}.toml -o ${gen}
+            ${Python3_EXECUTABLE} -m scdd gen ${SCDD_PKG}/robots/${robot}.toml -o ${gen} --force
     DEPENDS ${SCDD_PKG}/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
     COMMENT "scdd gen ${robot}")
   add_library(scdd_${robot} STATIC ${srcs})
@@ -91,7 +91,7 @@ if(SCDD_WITH_LCM)
     add_custom_command(
       OUTPUT ${rsrcs} ${rgen}/${robot}_rigid.h
       COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/tools
-              ${Python3_EXECUTABLE} -m scdd gen ${SCDD_PKG}/robots/${robot}.toml --rigid -o ${rgen}
+              ${Python3_EXECUTABLE} -m scdd gen ${SCDD_PKG}/robots/${robot}.toml --rigid -o ${rgen} --force
       DEPENDS ${SCDD_PKG}/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
       COMMENT "scdd gen --rigid ${robot}")
     add_library(scdd_${robot}_rigid STATIC ${rsrcs})
@@ -102,7 +102,7 @@ if(SCDD_WITH_LCM)
     add_custom_command(
       OUTPUT ${msgs} ${hil}/${robot}_hil.h
       COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/tools
-              ${Python3_EXECUTABLE} -m scdd hilgen ${SCDD_PKG}/robots/${robot}.toml -o ${hil}
+              ${Python3_EXECUTABLE} -m scdd hilgen ${SCDD_PKG}/robots/${robot}.toml -o ${hil} --force
       COMMAND lcm-gen -c --c-cpath ${hil} --c-hpath ${hil} ${hil}/${robot}.lcm
       DEPENDS ${SCDD_PKG}/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
       COMMENT "lcm types of ${robot}")

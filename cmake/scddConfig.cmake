@@ -47,7 +47,7 @@ function(scdd_add_robot target description)
   add_custom_command(
     OUTPUT ${srcs} "${out}/${prefix}.h" "${out}/${prefix}_kernels.h"
     COMMAND ${CMAKE_COMMAND} -E env "PYTHONPATH=${SCDD_DATA_DIR}/tools"
-            "${python}" -m scdd gen "${desc}" -o "${out}" --prefix ${prefix} ${methods_arg}
+            "${python}" -m scdd gen "${desc}" -o "${out}" --prefix ${prefix} ${methods_arg} --force
     DEPENDS "${desc}"
     COMMENT "scdd gen ${description} (${target})")
   add_library(${target} STATIC ${srcs})

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from . import codegen
 from . import description as _description
+from . import outputs
 
 
 def _gen(a):
@@ -27,7 +28,7 @@ def _gen(a):
             print(f"scdd gen: --prefix {problem}", file=sys.stderr)
             return 2
     m = codegen.generate(desc, a.out, prefix=a.prefix, standalone=a.standalone, methods=methods,
-                         batch_blocks=a.batch_blocks)
+                         batch_blocks=a.batch_blocks, force=a.force)
     print(f"scdd gen: {desc.source} -> {a.out} ({', '.join(m['sources'])} and {m['prefix']}.h; "
           f"CMakeLists.txt, Makefile, example/{m['prefix']}_example.c, test/{m['prefix']}_consistency.c)")
     if a.standalone:
@@ -105,8 +106,7 @@ def _embedded(a):
                   f"flops ({fp}; a fused multiply-add is 2), {pr['instructions_per_flop']:.2f} instructions per flop, "
                   f"libm calls {pr['libm_calls'] or 'none'}; by function: {top}")
     if a.json:
-        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.json).write_text(json.dumps(out, indent=1))
+        outputs.write_file(a.json, json.dumps(out, indent=1))
         print(f"JSON: {a.json}")
     return 0
 
@@ -140,7 +140,7 @@ def _hil(a):
 def _hilgen(a):
     from . import hil
 
-    hil.write_sources(_description.load(a.robot), a.out)
+    hil.write_sources(_description.load(a.robot), a.out, force=a.force)
     print(f"scdd hilgen: {a.out}")
 
 
@@ -171,7 +171,7 @@ def _export(a):
         desc = desc.with_elastic_dof(a.n_ek)
     from pathlib import Path
 
-    Path(a.mjcf).write_text(peers.mjcf(desc))
+    outputs.write_file(a.mjcf, peers.mjcf(desc), make_parents=False)
     print(f"scdd export: {desc.name} -> {a.mjcf} (MuJoCo XML; python -m mujoco.viewer --mjcf {a.mjcf})")
 
 
@@ -209,7 +209,7 @@ def _import(a):
     except importer.ImportModelError as e:
         print(f"scdd import: {e}", file=sys.stderr)
         return 2
-    out.write_text(text)
+    outputs.write_file(out, text, force=a.force, make_parents=False)
     desc = _description.load(str(out))
     print(f"scdd import: {src} -> {out} ({desc.name}: {len(desc.chains)} chains, {desc.n_t} joints, "
           f"closure {desc.closure.type}; check it with: scdd check {out})")
@@ -222,7 +222,7 @@ def _bench(a):
     if a.batch:
         b = benchmark.batch(n=a.states, progress=_progress)
         if a.json:
-            Path(a.json).write_text(json.dumps(b, indent=1))
+            outputs.write_file(a.json, json.dumps(b, indent=1))
         return
     cases = benchmark.CASES
     if a.cases:
@@ -239,7 +239,7 @@ def _float(a):
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(md)
     if a.json:
-        Path(a.json).write_text(json.dumps(figures, indent=1, default=float))
+        outputs.write_file(a.json, json.dumps(figures, indent=1, default=float))
     print(md)
 
 
@@ -256,8 +256,7 @@ def _validate(a):
                        drift_steps=a.drift_steps, peers=not a.no_peers, progress=_progress)
     print(rep.table())
     if a.json:
-        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.json).write_text(json.dumps(rep.as_dict(), indent=1))
+        outputs.write_file(a.json, json.dumps(rep.as_dict(), indent=1))
         print(f"JSON: {a.json}")
     return 0 if rep.ok else 1
 
@@ -307,7 +306,7 @@ def _longrun(a):
               f"closure error {x['closure_error_final']:.2e} m (max {x['closure_error_max']:.2e}), energy drift "
               f"{x['relative_energy_drift']:+.2e} of the kinetic energy {x['kinetic0']:.3g} J")
     if a.out:
-        Path(a.out).write_text(json.dumps(res, indent=1))
+        outputs.write_file(a.out, json.dumps(res, indent=1))
 
 
 def _number(kind, low, strict):
@@ -350,6 +349,8 @@ def build_parser():
     g.add_argument("--batch-blocks", action="store_true",
                    help="forward_batch runs SCDD on blocks of 4 states that a vectorizing compiler (x86, -O3 "
                    "-march=native -fno-math-errno) spreads across them; more code, for hosts (default: state by state)")
+    g.add_argument("--force", action="store_true", help="replace the files of an earlier run in --out (a folder "
+                   "of another robot or prefix is refused even so)")
     g.set_defaults(fn=_gen)
     r = sub.add_parser("reproduce", help="the chapter's verification move (Figs. 2-4)")
     r.add_argument("robot", nargs="?", default="five_bar", help="a name in robots/ or a path to a .toml description")
@@ -400,6 +401,7 @@ def build_parser():
     hg = sub.add_parser("hilgen", help="the loop's LCM types and configuration header for a robot")
     hg.add_argument("robot", help="a name in robots/ or a path to a .toml description")
     hg.add_argument("-o", "--out", required=True, help="output folder")
+    hg.add_argument("--force", action="store_true", help="replace the files of an earlier run in --out")
     hg.set_defaults(fn=_hilgen)
     lg = sub.add_parser("log2csv", help="a run's LCM log as the measured-data CSV")
     lg.add_argument("log", help="the run.lcmlog of scdd hil")
@@ -494,6 +496,34 @@ def build_parser():
     return ap, sub
 
 
+# every output path of each subcommand, checked before any work (scdd.outputs.check_output): the
+# option's attribute and its kind: "folder"; "file" (its folder made if missing); "file_in" (its
+# folder must exist, as the command writes it); beside: the files written next to it (suffixes)
+_OUTPUTS = {
+    "gen": [("out", "folder")], "hilgen": [("out", "folder")], "reproduce": [("out", "folder")],
+    "diagnose": [("out", "folder")], "embedded": [("json", "file")], "complexity": [("out", "file", ".json")],
+    "bench": [("out", "file", ".json"), ("json", "file")], "float": [("out", "file"), ("json", "file")],
+    "validate": [("json", "file")], "longrun": [("out", "file")], "fuzz": [("out", "file_in")],
+    "export": [("mjcf", "file_in")], "import": [("out", "file_in")], "log2csv": [("out", "file_in")],
+    "synth": [("out", "file_in", ".truth.json")],
+}
+
+
+def check_outputs(a):
+    """Every output path of the command can be written (folder exists or can be made, not a folder
+    where a file goes, not a link), before the work: an OSError naming the path otherwise."""
+    for attr, kind, *beside in _OUTPUTS.get(a.cmd, ()):
+        path = getattr(a, attr, None)
+        if path is None:
+            continue
+        outputs.check_output(path, make_parents=kind != "file_in", folder=kind == "folder")
+        for suffix in beside:
+            if suffix == ".truth.json":
+                outputs.check_output(Path(path).with_suffix(suffix), make_parents=False)
+            else:
+                outputs.check_output(Path(path).with_suffix(suffix), make_parents=True)
+
+
 # the optional dependencies by the extra of tools/pyproject.toml that installs them
 _EXTRAS = {"matplotlib": "plots", "lcm": "loop", "pinocchio": "peers", "mujoco": "peers"}
 
@@ -506,8 +536,10 @@ def main(argv=None):
     from .robot import ScddError
 
     if a.debug:  # no translation of errors into messages: the traceback shows where
+        check_outputs(a)
         return a.fn(a) or 0
     try:
+        check_outputs(a)
         rc = a.fn(a)
     except _description.DescriptionError as e:
         print(f"scdd: {e}", file=sys.stderr)

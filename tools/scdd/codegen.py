@@ -12,18 +12,18 @@ Files (``P`` = the robot's prefix):
 """
 from __future__ import annotations
 
+import errno
 import os
 import hashlib
 import json
 import math
 import re
-import shutil
 import textwrap
 from pathlib import Path
 
 import numpy as np
 
-from . import fixed_linalg, schema, soa, sym
+from . import fixed_linalg, outputs, schema, soa, sym
 from .description import Description
 from .description import rpy_matrix
 from .kinematics import ChainModel, ChainParams, SymParams, chain_classes, cross
@@ -1100,7 +1100,7 @@ def _product_files(desc: Description, P: str, U: str, sources, methods=ALL_METHO
 
 def generate(desc: Description, outdir, prefix: str | None = None, standalone: bool = False,
              methods=None, share_min: int = SHARE_MIN_CHAINS, batch_blocks: bool = False,
-             articulated_min: int | None = None) -> dict:
+             articulated_min: int | None = None, force: bool = True) -> dict:
     """Write the robot's C folder: sources, header, build files, example and consistency test;
     with ``standalone`` also the core in scdd/ (the same files in every robot's folder, built once).
     ``methods``: the direct-dynamics methods to carry (default all of ALL_METHODS); the data struct
@@ -1112,6 +1112,11 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     ``articulated_min``: None, SCDD takes each chain's quantities in the form of fewer operations
     (ARTICULATED_MIN_JOINTS); a number: in the articulated-body form from that many joints on, the
     dense form below (1 forces the articulated form on every chain, a large number the dense form).
+    ``force``: replace files that exist (the library's callers write into folders of their own; the
+    command line passes its ``--force``, default off). Every file goes through scdd.outputs: no
+    write through a symbolic link, each file whole or not at all; a folder that holds another
+    robot's (another prefix's) output is refused, force or not: its shared build files and
+    manifest would drop that robot from the build.
     Returns the manifest (files, sizes, methods, chain forms, operation counts)."""
     methods = check_methods(methods)
     if prefix is not None:
@@ -1123,7 +1128,8 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     P = prefix or desc.name
     U = P.upper()
     out = Path(outdir)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() or out.is_symlink():
+        _check_folder_owner(out, desc.name, P)  # before the work; again just before writing
     chain_src, chain_protos, counts = [], [], {}
     for i in range(len(desc.chains)):
         src, protos, cnt = _chain_kernels(desc, P, i, share_min)
@@ -1180,21 +1186,39 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
         files[f"{P}_cdef.h"] = _cdef(desc, P, U, chain_protos, methods, ab_k)
     sources = sorted(f for f in files if f.endswith(".c"))
     files.update(_product_files(desc, P, U, sources, methods))
-    for name, text in files.items():
-        (out / name).parent.mkdir(parents=True, exist_ok=True)
-        (out / name).write_text(text)
     if standalone:
         from .build import INCLUDE, LIB_SOURCES
 
-        (out / "scdd").mkdir(exist_ok=True)
         for src in [INCLUDE / "scdd" / "scdd.h", *LIB_SOURCES]:
-            shutil.copy(src, out / "scdd" / src.name)
+            files[f"scdd/{src.name}"] = src.read_bytes()
     manifest = {"robot": desc.name, "prefix": P, "generator_version": GENERATOR_VERSION,
                 "sizes": _sizes(desc), "sources": sources, "methods": list(methods), "batch_blocks": bool(batch_blocks),
                 "chain_forms": forms,
                 "op_counts": counts}
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    files["manifest.json"] = json.dumps(manifest, indent=1)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_folder_owner(out, desc.name, P)
+    outputs.write_files(out, files, force=force, what=f"the generated files of {P}")
     return manifest
+
+
+def _check_folder_owner(out: Path, robot: str, prefix: str):
+    """Refuse a folder whose manifest.json names another robot or prefix (OutputError naming it)."""
+    if not out.is_dir():
+        return
+    raw = outputs.read_file(out, "manifest.json")
+    if raw is None:
+        return
+    try:
+        old = json.loads(raw)
+        old_prefix, old_robot = old.get("prefix"), old.get("robot")
+    except (ValueError, AttributeError):
+        return  # not a manifest of ours: an existing file like any other (--force replaces it)
+    if isinstance(old_prefix, str) and old_prefix != prefix:
+        raise outputs.OutputError(
+            errno.EEXIST, f"the folder holds the generated code of robot {old_robot!r} (prefix {old_prefix!r}): one "
+            f"robot per folder (its CMakeLists.txt, Makefile and manifest.json would drop {old_prefix} from the "
+            f"build); generate {prefix} into another folder, or remove this one first", str(out / "manifest.json"))
 
 
 def generator_fingerprint() -> str:

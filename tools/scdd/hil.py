@@ -117,12 +117,14 @@ def hil_header(desc, gauge_desc=None) -> str:
         f"#define GAUGE_K_INIT {init([repr(float(gauge_desc.joints[k].stiffness)) for k in axial])}", ""])
 
 
-def write_sources(desc, folder: Path, gauge_desc=None):
-    """The loop's generated inputs for a robot: its LCM types and configuration header."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / f"{desc.name}.lcm").write_text(msg_types(desc))
-    (folder / f"{desc.name}_hil.h").write_text(hil_header(desc, gauge_desc))
+def write_sources(desc, folder: Path, gauge_desc=None, force: bool = True):
+    """The loop's generated inputs for a robot: its LCM types and configuration header (through
+    scdd.outputs: no write through a link, whole files; existing ones replaced only with ``force``)."""
+    from . import outputs
+
+    outputs.write_files(Path(folder), {f"{desc.name}.lcm": msg_types(desc),
+                                       f"{desc.name}_hil.h": hil_header(desc, gauge_desc)},
+                        force=force, what=f"the loop sources of {desc.name}")
 
 
 def _key(*parts) -> str:
