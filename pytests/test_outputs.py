@@ -48,6 +48,9 @@ def test_a_planted_folder_link_receives_nothing(tmp_path, capsys):
     rc, err = _gen(capsys, "five_bar", "-o", d, "--standalone", "--force")
     assert rc == 2 and f"{d / 'scdd'}: is a symbolic link" in err
     assert os.listdir(other) == []
+    # the folder the user names may itself be a link (a build folder on another disk): written there
+    (tmp_path / "mine").symlink_to(other)
+    assert _gen(capsys, "five_bar", "-o", tmp_path / "mine")[0] == 0 and (other / "five_bar.c").is_file()
     # and the writer itself, past the command line's check: a link made between check and write
     with pytest.raises(outputs.OutputError, match="symbolic link"):
         outputs._open_dir("scdd", os.open(d, os.O_RDONLY | os.O_DIRECTORY), str(d / "scdd"))

@@ -186,11 +186,12 @@ def write_file(path, content, force: bool = True, make_parents: bool = True) -> 
 
 def check_output(path, make_parents: bool = True, folder: bool = False) -> Path:
     """Before any work: ``path`` can be written, i.e. it is not a folder (or, with ``folder``, not
-    a file), not a link, and its folder exists or can be made (the first existing folder above it
+    a file), not a link (a folder named by the user may be one: the links refused are those
+    below it), and its folder exists or can be made (the first existing folder above it
     is a writable folder). Raises OSError naming the path (FileNotFoundError, NotADirectoryError,
     ... as the write would; OutputError for a link)."""
     path = Path(path)
-    if path.is_symlink():
+    if path.is_symlink() and not (folder and path.is_dir()):  # the folder named may be a link: the user's
         raise OutputError(errno.ELOOP, LINK, str(path))
     if path.exists():
         if folder and not path.is_dir():
