@@ -95,7 +95,16 @@ def test_links_resolve(page):
             bad.append(f"{target}: no such file in the repository")
         elif anchor and (dest.suffix != ".md" or anchor not in anchors(dest)):
             bad.append(f"{target}: no heading #{anchor} in {dest.relative_to(REPO)}")
+    urls = re.findall(r"https?://\S+", _outside_code(page.read_text()))
+    bad += [f"{u}: an address outside the repository" for u in urls]
     assert not bad, f"{page.relative_to(REPO)}:\n  " + "\n  ".join(bad)
+
+
+def test_readme_points_to_every_page_of_docs():
+    """No page of docs/ is an orphan: the README links each one."""
+    linked = {(REPO / t.partition("#")[0]).resolve() for t in links(REPO / "README.md")}
+    orphans = [p.name for p in sorted((REPO / "docs").glob("*.md")) if p.resolve() not in linked]
+    assert not orphans, f"pages of docs/ the README does not link: {orphans}"
 
 
 def test_link_check_fails_on_a_broken_link(tmp_path):
