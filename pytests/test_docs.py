@@ -178,10 +178,17 @@ def _uses_loop(body):
     return "scdd hil" in body
 
 
+def _payload_found(cwd):
+    """The README's data path: the diagnosis names the payload, its mass within 10% of the 0.5 kg
+    the plant carries (test_hil.py's bound for a loop's log)."""
+    r = json.loads((cwd / "out" / "diag" / "diagnosis.json").read_text())
+    found = {e["effect"]: e["parameters"] for e in r["effects"]}
+    return r["effect"] == "payload" and abs(found["payload"]["mass"] - 0.5) <= 0.05
+
+
 # what the page says the block's output is, checked after it ran
 CLAIMS = {
-    ("README.md", ".venv/bin/scdd hil five_bar --effect payload"):
-        lambda cwd: json.loads((cwd / "out/diag/diagnosis.json").read_text())["effect"] == "payload",
+    ("README.md", ".venv/bin/scdd hil five_bar --effect payload"): lambda cwd: _payload_found(cwd),
     ("README.md", ".venv/bin/scdd check five_bar"):
         lambda cwd: (cwd / "fw" / "five_bar.h").exists() and (cwd / "fw" / "scdd" / "scdd.h").exists(),
     ("README.md", "import matplotlib.pyplot as plt"): lambda cwd: (cwd / "e1.png").stat().st_size > 0,
