@@ -197,31 +197,83 @@ def test_real_time_scheduling_by_role(run5, tmp_path):
         hil.run("five_bar", duration=1.0, out=tmp_path, rt_priority=5)
 
 
-@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
-def test_stopped_launcher_stops_its_processes(tmp_path, sig):
-    """A signal to `scdd hil` stops logger, plant and controller (by their process group) and still
-    writes metrics.json for what ran; nothing is left running."""
+def _start_launcher(out, duration=20, preexec_fn=None):
+    """`scdd hil five_bar` started in the background; returns once its plant runs."""
+    import subprocess
+    import sys
+    import time
+
+    p = subprocess.Popen([sys.executable, "-m", "scdd", "hil", "five_bar", "--duration", str(duration), "--out",
+                          str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=preexec_fn)
+    t = time.monotonic()
+    while not (out / "plant.stderr").exists() or "plant:" not in (out / "plant.stderr").read_text():
+        assert time.monotonic() - t < 120 and p.poll() is None, p.communicate()
+        time.sleep(0.1)
+    return p
+
+
+def _loop_processes(out):
+    """Processes whose command line names the run's folder (inner launcher, logger, plant,
+    controller all do), this one left out."""
     import os
+    import subprocess
+
+    left = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True).stdout.split()
+    return [x for x in left if int(x) != os.getpid()]
+
+
+def _ignore_sigint():
     import signal as signal_
+
+    signal_.signal(signal_.SIGINT, signal_.SIG_IGN)
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT", "SIGINT_ignored_at_start"])
+def test_stopped_launcher_stops_its_processes(tmp_path, sig):
+    """A signal to `scdd hil` stops logger, plant and controller and still writes metrics.json for
+    what ran, within the 2 s the issue asks (the children exit within a tick; the old launcher
+    waited 5 s for a group whose reaped-late leader kept it alive); nothing is left running. The
+    third case starts the launcher with SIGINT ignored, as a background job of a non-interactive
+    shell is: it installs its own handler, so SIGINT still stops it."""
+    import signal as signal_
+    import time
+
+    out = tmp_path / "run"
+    p = _start_launcher(out, preexec_fn=_ignore_sigint if sig.endswith("ignored_at_start") else None)
+    time.sleep(1.0)
+    t = time.monotonic()
+    p.send_signal(getattr(signal_, sig.split("_")[0]))
+    _, err = p.communicate(timeout=60)
+    took = time.monotonic() - t
+    assert p.returncode != 0 and "stopped" in err and "Traceback" not in err, err
+    assert took < 2.0, took
+    assert _loop_processes(out) == []
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["interrupted"] and m.get("ticks", 0) > 100
+
+
+def test_killed_launcher_leaves_no_loop_process_and_the_folder_is_locked(tmp_path):
+    """While a run holds --out, a second run into it is refused (naming the folder), even with
+    --force, and the first one's log stays; SIGKILL of the launcher (no handler can run) takes the
+    inner launcher, logger, plant and controller with it within 2 s (parent-death signals)."""
     import subprocess
     import sys
     import time
 
     out = tmp_path / "run"
-    p = subprocess.Popen([sys.executable, "-m", "scdd", "hil", "five_bar", "--duration", "60", "--out", str(out)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = _start_launcher(out)
+    r = subprocess.run([sys.executable, "-m", "scdd", "hil", "five_bar", "--duration", "1", "--out", str(out),
+                        "--force"], capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and "in use by another scdd hil run" in r.stderr and str(out) in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    assert (out / "run.lcmlog").stat().st_size > 0 and p.poll() is None  # the first run goes on
+    assert len(_loop_processes(out)) >= 4  # inner launcher, logger, plant, controller
+    p.kill()
+    p.wait()
     t = time.monotonic()
-    while not (out / "plant.stderr").exists() or "plant:" not in (out / "plant.stderr").read_text():
-        assert time.monotonic() - t < 120 and p.poll() is None, p.communicate()
-        time.sleep(0.2)
-    time.sleep(1.0)
-    p.send_signal(getattr(signal_, sig))
-    _, err = p.communicate(timeout=60)
-    assert p.returncode != 0 and "stopped" in err and "Traceback" not in err, err
-    left = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True).stdout.split()
-    assert [x for x in left if int(x) != os.getpid()] == [], left
-    m = json.loads((out / "metrics.json").read_text())
-    assert m["interrupted"] and m.get("ticks", 0) > 100
+    while _loop_processes(out) and time.monotonic() - t < 2.0:
+        time.sleep(0.05)
+    assert _loop_processes(out) == []
 
 
 def test_loop_arguments_are_checked(tmp_path):

@@ -344,13 +344,45 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise HilError(f"--out {out} is a file, not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    lock_fd = _lock_out(out)
+    try:
+        return _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watchdog_ms, inject, quiet, q0,
+                           sanitize, rt_priority, cpu, force, effects, params, seed)
+    finally:
+        os.close(lock_fd)
+
+
+LOCK_NAME = "hil.lock"
+
+
+def _lock_out(out):
+    """An exclusive lock on the output folder (flock on OUT/hil.lock), held for the run by this
+    process and the inner launcher: a second run into the same folder is refused while it runs."""
+    import fcntl
+
+    path = out / LOCK_NAME
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, 0o644)
+    except OSError as e:
+        raise HilError(f"--out {out}: cannot create its lock file {path}: {e.strerror}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise HilError(f"--out {out} is in use by another scdd hil run (it holds the lock {path}): wait for it "
+                       f"to end or give another --out") from None
+    return fd
+
+
+def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watchdog_ms, inject, quiet, q0,
+                sanitize, rt_priority, cpu, force, effects, params, seed):
     if (out / "run.lcmlog").exists() and not force:
         raise HilError(f"{out} holds the log of an earlier run (run.lcmlog): give another --out, or --force to "
                        f"replace it")
     drawn = draw_effects(desc, effects, params, seed)
     menu = [(e, p) for e, p in drawn if e not in _effects.OUTSIDE]
     outside = dict((e, p) for e, p in drawn if e in _effects.OUTSIDE)
-    out.mkdir(parents=True, exist_ok=True)
     folder, plant, ctrl, pydir = build(robot_name, sanitize=sanitize, effects=menu)
     plant_desc = _effects.bake(desc, menu) if menu else desc
     # two rows per tick: at the state's time (PD) and half a tick later (feedforward, see controller.c)
@@ -409,7 +441,7 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     env = dict(os.environ, PYTHONPATH=str(PYTHONPATH_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     if sanitize:  # a report ends the process with exit 23 and goes to its .stderr file (LCM's leaks are not ours)
         env.update(ASAN_OPTIONS="detect_leaks=0:exitcode=23", UBSAN_OPTIONS="halt_on_error=1:exitcode=23:print_stacktrace=1")
-    rc, so, se, interrupted = _run_inner(out, env, duration + 60)
+    rc, so, se, interrupted = _run_inner(out, env, duration + 60, lock_fd)
     if interrupted:
         # every child stopped; what ran is measured and kept
         try:
@@ -440,34 +472,66 @@ class _Stop(Exception):
     pass
 
 
-def _run_inner(out, env, timeout):
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _child_setup(sig=signal.SIGKILL):
+    """A preexec_fn for the loop's processes: the child gets ``sig`` when its parent dies
+    (prctl(PR_SET_PDEATHSIG); it survives exec), SIGINT back at its default (a background job's
+    SIG_IGN is inherited through exec otherwise), and it ends at once if the parent died between
+    fork and prctl. PDEATHSIG fires when the *thread* that forked ends: call Popen from the thread
+    that waits for the child (as _run_inner and _inner do)."""
+    import ctypes
+
+    prctl = ctypes.CDLL(None, use_errno=True).prctl  # looked up before the fork
+    parent = os.getpid()
+
+    def setup():
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(1)
+    return setup
+
+
+def _run_inner(out, env, timeout, lock_fd=None):
     """The namespace's launcher in a process group of its own, so that every exit path (a timeout,
-    SIGINT or SIGTERM to this process, an exception) stops logger, plant and controller too:
-    SIGTERM to the group (they write their statistics), SIGKILL to what is left after 5 s.
+    SIGINT or SIGTERM to this process, an exception) stops logger, plant and controller too: SIGTERM
+    to the inner launcher, which stops its children in order and reaps them (they write their
+    statistics), SIGKILL to what is left of the group after STOP_GRACE s. A SIGKILL of this process
+    takes the inner launcher with it (parent-death signal), and it takes its children. SIGINT gets a
+    handler of its own here, also where it was ignored (a background job of a script).
+    ``lock_fd``: the output folder's lock, passed on so that it is held until the inner launcher ends.
     Returns (exit code, stdout, stderr, None or what stopped it)."""
-    def on_term(signum, frame):
+    def on_stop(signum, frame):
         raise _Stop(f"signal {signal.Signals(signum).name}")
 
-    old = signal.signal(signal.SIGTERM, on_term) if _in_main_thread() else None
-    proc = subprocess.Popen(["unshare", "--net", "--", sys.executable, "-m", "scdd.hil", "--inner",
-                             str(out / "hil_config.json")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env, start_new_session=True)
+    main = _in_main_thread()
+    old = {sig: signal.signal(sig, on_stop) for sig in (signal.SIGTERM, signal.SIGINT)} if main else {}
     reason = None
+    proc = None
     try:
+        proc = subprocess.Popen(["unshare", "--net", "--", sys.executable, "-m", "scdd.hil", "--inner",
+                                 str(out / "hil_config.json")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, env=env, start_new_session=True, preexec_fn=_child_setup(),
+                                pass_fds=() if lock_fd is None else (lock_fd,))
         so, se = proc.communicate(timeout=timeout)
         return proc.returncode, so, se, None
     except subprocess.TimeoutExpired:
         reason = f"timeout after {timeout:g} s"
     except KeyboardInterrupt:
-        reason = "SIGINT"
+        reason = "signal SIGINT"
     except _Stop as e:
         reason = str(e)
     finally:
-        if old is not None:
-            signal.signal(signal.SIGTERM, old)
-        if proc.poll() is None or reason is not None:
+        # a second signal while stopping must not cut the stop short
+        for sig in old:
+            signal.signal(sig, signal.SIG_IGN)
+        if proc is not None and (proc.poll() is None or reason is not None):
             _stop_group(proc)
-    return proc.returncode, "", "", reason
+        for sig, h in old.items():
+            signal.signal(sig, h)
+    return (proc.returncode if proc is not None else None), "", "", reason
 
 
 def _in_main_thread() -> bool:
@@ -476,29 +540,55 @@ def _in_main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
-def _group_gone(pgid, wait):
-    """True once no process of the group is left, polling for up to ``wait`` s."""
-    t = time.monotonic()
-    while time.monotonic() - t < wait:
+def _group_members(pgid):
+    """The live processes of a process group (zombies left out: an orphan's zombie waits for its
+    reaper, not for us)."""
+    pids = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
         try:
-            os.killpg(pgid, 0)
-        except ProcessLookupError:
+            stat = Path(f"/proc/{d}/stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) ": state ppid pgrp ...
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            pids.append(int(d))
+    return pids
+
+
+def _group_gone(pgid, wait, proc=None):
+    """True once no live process of the group is left, polling for up to ``wait`` s; ``proc`` (the
+    group's leader, our child) is reaped on the way, so that its zombie does not count."""
+    t = time.monotonic()
+    while True:
+        if proc is not None:
+            proc.poll()
+        if not _group_members(pgid):
             return True
-        time.sleep(0.05)
-    return False
+        if time.monotonic() - t >= wait:
+            return False
+        time.sleep(0.02)
+
+
+STOP_GRACE = 1.2  # s for the inner launcher to stop its children in order before SIGKILL
 
 
 def _stop_group(proc):
-    """SIGTERM to the launcher's process group, SIGKILL to what is left after 5 s."""
-    for sig in (signal.SIGTERM, signal.SIGKILL):
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            break
-        if _group_gone(proc.pid, 5.0):
-            break
+    """SIGTERM to the inner launcher (it stops and reaps its children), SIGKILL to what is left of
+    its group after STOP_GRACE s."""
     try:
-        proc.communicate(timeout=5)
+        os.kill(proc.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        pass
+    if not _group_gone(proc.pid, STOP_GRACE, proc):
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        _group_gone(proc.pid, 1.0, proc)
+    try:
+        proc.communicate(timeout=1.0)
     except (subprocess.TimeoutExpired, ValueError):
         pass
 
@@ -543,17 +633,80 @@ def _inner(cfg_path):
     links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True, check=True).stdout
     (out / "namespace_links.txt").write_text(links)
     procs, logs = {}, {}
+    stopped = []
+
+    def on_stop(signum, frame):
+        stopped.append(signal.Signals(signum).name)
+        raise _Stop(stopped[0])
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, on_stop)
     for name in ("logger", "plant", "controller"):
         logs[name] = open(out / f"{name}.stderr", "w")  # files, never a pipe nobody reads
-    procs["logger"] = subprocess.Popen([cfg["logger"], "-f", str(out / "run.lcmlog")],
-                                       stdout=logs["logger"], stderr=logs["logger"])
-    (out / "logger_rt.txt").write_text(_rt_logger(procs["logger"].pid, cfg.get("logger_priority", 0)))
-    time.sleep(0.3)
-    # the controller first, so that it answers the plant's first state (a platform robot in safe
-    # mode, zero torque, falls under gravity)
-    procs["controller"] = subprocess.Popen(cfg["controller"], stdout=logs["controller"], stderr=logs["controller"])
-    time.sleep(0.3)
-    procs["plant"] = subprocess.Popen(cfg["plant"], stdout=logs["plant"], stderr=logs["plant"])
+    # every child dies with this process (SIGKILL by parent-death signal), so that nothing of the
+    # loop outlives a launcher that was killed
+    def start(cmd, name):
+        return subprocess.Popen(cmd, stdout=logs[name], stderr=logs[name], preexec_fn=_child_setup())
+
+    try:
+        procs["logger"] = start([cfg["logger"], "-f", str(out / "run.lcmlog")], "logger")
+        (out / "logger_rt.txt").write_text(_rt_logger(procs["logger"].pid, cfg.get("logger_priority", 0)))
+        time.sleep(0.3)
+        # the controller first, so that it answers the plant's first state (a platform robot in safe
+        # mode, zero torque, falls under gravity)
+        procs["controller"] = start(cfg["controller"], "controller")
+        time.sleep(0.3)
+        procs["plant"] = start(cfg["plant"], "plant")
+        _inner_events(cfg, out, procs, logs, start)
+    except _Stop:
+        pass
+    finally:
+        for sig in (signal.SIGTERM, signal.SIGINT):  # the stop below runs to its end
+            signal.signal(sig, signal.SIG_IGN)
+        _stop_children(procs, quick=bool(stopped))
+        for f in logs.values():
+            f.close()
+    if stopped:
+        return 1
+    failed = [f"{n}: exit {p.returncode}: {(out / f'{n}.stderr').read_text()[-500:]}" for n, p in procs.items()
+              if p.returncode not in (0, -signal.SIGKILL, -signal.SIGINT, -signal.SIGTERM)]
+    if failed:
+        print("\n".join(failed), file=sys.stderr)
+        return 1
+    return 0
+
+
+def _stop_children(procs, quick=False):
+    """Controller and plant by SIGTERM (they write their statistics), then the logger by SIGINT
+    once their last messages are out; each one waited for, SIGKILL after its grace. ``quick``: a
+    stop by signal (the launcher waits STOP_GRACE s for all of it)."""
+    grace = 0.4 if quick else 10.0
+    for name in ("controller", "plant"):
+        p = procs.get(name)
+        if p is not None and p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    for name in ("controller", "plant"):
+        p = procs.get(name)
+        if p is not None:
+            try:
+                p.wait(timeout=grace)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+    p = procs.get("logger")
+    if p is not None:
+        time.sleep(0.05 if quick else 0.2)
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+        try:
+            p.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def _inner_events(cfg, out, procs, logs, start):
+    """The injections of cfg["inject"] at their times, then the rest of the duration."""
     t0 = time.monotonic()
     events = sorted(cfg["inject"], key=lambda e: e[1])
     lc, msg_cls, captured = None, None, []
@@ -577,15 +730,17 @@ def _inner(cfg_path):
             procs["controller"].kill()  # by process id, the way a crash looks
             procs["controller"].wait()
         elif kind == "restart_controller":
-            procs["controller"] = subprocess.Popen(cfg["controller"], stdout=logs["controller"],
-                                                   stderr=logs["controller"])
+            procs["controller"] = start(cfg["controller"], "controller")
+        elif kind == "stall_plant":  # the plant held up for 50 ms, as a stalled host would
+            procs["plant"].send_signal(signal.SIGSTOP)
+            time.sleep(0.05)
+            procs["plant"].send_signal(signal.SIGCONT)
         elif kind == "kill_logger":
             procs["logger"].kill()
             procs["logger"].wait()
         elif kind == "restart_logger":
             n_logs += 1
-            procs["logger"] = subprocess.Popen([cfg["logger"], "-f", str(out / f"run.part{n_logs}.lcmlog")],
-                                               stdout=logs["logger"], stderr=logs["logger"])
+            procs["logger"] = start([cfg["logger"], "-f", str(out / f"run.part{n_logs}.lcmlog")], "logger")
         elif kind == "nan_command":
             fresh.tau = [float("nan")] * len(fresh.tau)
             lc.publish(cfg["channel_command"], fresh.encode())
@@ -610,22 +765,6 @@ def _inner(cfg_path):
         else:
             raise ValueError(f"unknown injection {kind!r}")
     time.sleep(max(0.0, cfg["duration"] - (time.monotonic() - t0)))
-    for name in ("controller", "plant"):
-        p = procs[name]
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-            p.wait(timeout=10)
-    time.sleep(0.2)
-    procs["logger"].send_signal(signal.SIGINT)
-    procs["logger"].wait(timeout=10)
-    for f in logs.values():
-        f.close()
-    failed = [f"{n}: exit {p.returncode}: {(out / f'{n}.stderr').read_text()[-500:]}" for n, p in procs.items()
-              if p.returncode not in (0, -signal.SIGKILL, -signal.SIGINT, -signal.SIGTERM)]
-    if failed:
-        print("\n".join(failed), file=sys.stderr)
-        return 1
-    return 0
 
 
 def _msg_class(pydir, robot_name, kind):
