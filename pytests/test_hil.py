@@ -18,7 +18,7 @@ def run5(tmp_path_factory):
     out = tmp_path_factory.mktemp("hil5")
     # the watchdog is tested below; here it is long so that a stall of this shared machine (up to
     # ~0.1 s is seen) does not zero the torques in the middle of the move
-    m = hil.run("five_bar", duration=5.0, out=out, rate=RATE, watchdog_ms=300.0, quiet=True)
+    m = hil.run("five_bar", duration=5.0, out=out, rate=RATE, watchdog_ms=300.0, quiet=True, miss_budget=None)
     return out, m
 
 
@@ -82,7 +82,7 @@ def test_fault_injection(tmp_path):
     """NaN commands and garbage bytes are rejected and counted; a killed controller puts the plant
     in safe mode within the watchdog limit, and the plant keeps running."""
     wd = 50.0
-    m = hil.run("five_bar", duration=3.0, out=tmp_path, rate=RATE, watchdog_ms=wd, quiet=True,
+    m = hil.run("five_bar", duration=3.0, out=tmp_path, rate=RATE, watchdog_ms=wd, quiet=True, miss_budget=None,
                 inject=[("nan_command", 0.8), ("garbage", 1.0), ("kill_controller", 1.5)])
     assert m["rejected_commands"] >= 1 and m["decode_errors"] >= 1
     _, _, _, pydir = hil.build("five_bar")
@@ -111,7 +111,7 @@ def test_bad_commands_are_rejected_and_the_loop_goes_on(tmp_path):
     truncated payload: each refused and counted (decode errors for the last two, stale for the
     replay and the old timestamp), none of them reaches the plant, and the commands around them keep
     it out of safe mode."""
-    m = hil.run("five_bar", duration=3.0, out=tmp_path, rate=RATE, watchdog_ms=50.0, quiet=True,
+    m = hil.run("five_bar", duration=3.0, out=tmp_path, rate=RATE, watchdog_ms=50.0, quiet=True, miss_budget=None,
                 inject=[("out_of_limit", 0.8), ("stale", 1.0), ("replay", 1.2), ("wrong_fingerprint", 1.4),
                         ("truncated", 1.6)])
     assert m["stale_commands"] >= 2
@@ -129,7 +129,7 @@ def test_controller_killed_and_restarted(tmp_path):
     """Safe mode within the watchdog limit after the kill; the restarted controller counts its
     sequence from 0 again, and the plant takes its fresh commands and leaves safe mode."""
     wd = 50.0
-    m = hil.run("five_bar", duration=4.0, out=tmp_path, rate=RATE, watchdog_ms=wd, quiet=True,
+    m = hil.run("five_bar", duration=4.0, out=tmp_path, rate=RATE, watchdog_ms=wd, quiet=True, miss_budget=None,
                 inject=[("kill_controller", 1.2), ("restart_controller", 2.0)])
     states = _states(tmp_path)
     status = np.array([s.status for s in states])
@@ -146,7 +146,7 @@ def test_controller_killed_and_restarted(tmp_path):
 def test_logger_killed_and_restarted_loses_only_its_downtime(tmp_path):
     """The states logged by the two loggers cover every tick except those published while no
     logger ran; the metrics report exactly that gap."""
-    m = hil.run("five_bar", duration=4.0, out=tmp_path, rate=RATE, watchdog_ms=50.0, quiet=True,
+    m = hil.run("five_bar", duration=4.0, out=tmp_path, rate=RATE, watchdog_ms=50.0, quiet=True, miss_budget=None,
                 inject=[("kill_logger", 1.5), ("restart_logger", 2.0)])
     assert m["log_files"] == ["run.lcmlog", "run.part2.lcmlog"]
     seqs = sorted({s.seq for s in _states(tmp_path)})
@@ -166,7 +166,7 @@ def test_plant_started_in_a_singular_configuration(tmp_path):
     elastic arms keep SCDD's closure Jacobian full rank, so the dynamics has no error here)."""
     a = math.acos(0.8)  # elbows 0.6 m apart, tip between them (as in test_bad_input)
     q0 = np.array([math.pi - a, 0.0, -(math.pi - a), a, 0.0, math.pi - a])
-    m = hil.run("five_bar", duration=2.0, out=tmp_path, rate=RATE, watchdog_ms=50.0, quiet=True, q0=q0)
+    m = hil.run("five_bar", duration=2.0, out=tmp_path, rate=RATE, watchdog_ms=50.0, quiet=True, miss_budget=None, q0=q0)
     states = _states(tmp_path)
     assert len(states) >= 0.95 * m["ticks"]
     for s in states:
@@ -186,11 +186,11 @@ def test_real_time_scheduling_by_role(run5, tmp_path):
     assert set(rt) == {"plant", "controller", "logger"}
     if os.geteuid() == 0:  # the privilege is there: granted
         assert rt["plant"].startswith("SCHED_FIFO 80,") and rt["controller"].startswith("SCHED_FIFO 70,")
-        assert rt["logger"] == "SCHED_FIFO 60"
+        assert rt["logger"].startswith("SCHED_FIFO 60,") and "memory locked" in rt["logger"]
         assert "memory locked" in rt["plant"] and f"CPU {hil.default_cpu()}" in rt["plant"]
     else:  # not granted: the loop runs and the note says why
         assert "refused" in rt["plant"] or rt["plant"].startswith("SCHED_FIFO")
-    m0 = hil.run("five_bar", duration=1.0, out=tmp_path, rate=RATE, watchdog_ms=300.0, quiet=True, rt_priority=0, cpu=-1)
+    m0 = hil.run("five_bar", duration=1.0, out=tmp_path, rate=RATE, watchdog_ms=300.0, quiet=True, miss_budget=None, rt_priority=0, cpu=-1)
     assert all(v.startswith("SCHED_OTHER") for v in m0["rt"].values()), m0["rt"]
     assert "no CPU pinning" in m0["rt"]["plant"]
     with pytest.raises(hil.HilError, match="rt_priority"):
@@ -281,12 +281,12 @@ def test_loop_arguments_are_checked(tmp_path):
                      (dict(watchdog_ms=1e30), "watchdog"), (dict(duration=-1.0), "duration"),
                      (dict(duration=float("nan")), "duration")):
         with pytest.raises(hil.HilError, match=what):
-            hil.run("five_bar", out=tmp_path / "x", quiet=True, **kw)
+            hil.run("five_bar", out=tmp_path / "x", quiet=True, miss_budget=None, **kw)
     # an earlier run's log is not overwritten unless asked
     (tmp_path / "y").mkdir()
     (tmp_path / "y" / "run.lcmlog").write_bytes(b"earlier")
     with pytest.raises(hil.HilError, match="--force"):
-        hil.run("five_bar", duration=1.0, out=tmp_path / "y", quiet=True)
+        hil.run("five_bar", duration=1.0, out=tmp_path / "y", quiet=True, miss_budget=None)
     assert (tmp_path / "y" / "run.lcmlog").read_bytes() == b"earlier"
 
 
@@ -373,7 +373,7 @@ def test_sines_trajectory_on_two_robots_in_one_process(tmp_path):
     loaded shared machine does, costs ticks but not periods: the plant realigns and counts them),
     and every tick logged."""
     for name in ("five_bar", "triglide"):
-        m = hil.run(name, duration=2.0, out=tmp_path / name, rate=RATE, watchdog_ms=300.0, quiet=True,
+        m = hil.run(name, duration=2.0, out=tmp_path / name, rate=RATE, watchdog_ms=300.0, quiet=True, miss_budget=None,
                     trajectory="sines")
         assert m["ticks"] + m["deadline_misses"] > 1900 and m["logged_states"] == m["ticks"], (name, m)
         assert m["tracking_error_rms"] < 1e-5, (name, m["tracking_error_rms"])
@@ -488,8 +488,10 @@ def _hil_cli(out, *args):
     import subprocess
     import sys
 
+    # deadline misses are the budget test's (a shared machine stalls); losing data still fails the run
     r = subprocess.run([sys.executable, "-m", "scdd", "hil", "five_bar", "--out", str(out), "--watchdog-ms", "300",
-                        "--trajectory", "sines", *args], capture_output=True, text=True, timeout=300)
+                        "--trajectory", "sines", "--miss-budget", "1", *args], capture_output=True, text=True,
+                       timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     return json.loads((out / "truth.json").read_text())
 
@@ -535,3 +537,49 @@ def test_vibration_outside_the_model_is_unexplained(tmp_path):
     r = diagnose.diagnose("five_bar", out / "run.lcmlog", quiet=True, plots=False)
     assert "unexplained" in r["verdict"], r["verdict"]
     assert any(abs(u.get("peak_hz", 0) - 20.0) < 1.0 for u in r["unexplained"]), r["unexplained"]
+
+
+def test_a_rate_that_cannot_hold_is_refused_before_the_run(tmp_path):
+    """Stiffness 5.464e16 (1e10 times the FIVE-BAR's axial springs) needs about 1.5 million RK4
+    substeps per tick at 1 kHz: the run is refused before anything is built or started (exit 2),
+    the message gives the substeps and the measured work per step; the old launcher ran it, made one
+    tick in 2 s and reported no deadline miss."""
+    import subprocess
+    import sys
+
+    from scdd.resources import ROBOTS
+
+    text = (ROBOTS / "five_bar.toml").read_text()
+    assert text.count("stiffness = 5.464e6") == 2
+    (tmp_path / "stiff.toml").write_text(text.replace("stiffness = 5.464e6", "stiffness = 5.464e16"))
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "scdd", "hil", str(tmp_path / "stiff.toml"), "--duration", "2",
+                        "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "cannot hold 1000 Hz" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    import re
+
+    sub = int(re.search(r"(\d+) RK4 substeps per tick", r.stderr).group(1))
+    # the independent figure: the stiffest axial mode, sqrt(k / m) with the forearm's mass, at least
+    # sqrt(5.464e16 / 1 kg) = 2.3e8 rad/s, and w h <= 0.25 at h = 1 ms / sub
+    assert sub >= 2.3e8 / (0.25 * 1000), sub
+    assert not (out / "hil_config.json").exists() and not (out / "run.lcmlog").exists()
+
+
+def test_a_run_over_its_budget_exits_nonzero_with_the_figures(tmp_path):
+    """The plant held up for 50 ms (SIGSTOP, then SIGCONT) misses about 50 of 1500 periods at 1 kHz
+    (3.3 %), beyond a 2 % budget (so large that the host probe before the run, 2 % of 500 empty
+    periods, passes on a loaded machine): the run exits 3, the message and metrics.json give the
+    figures."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "scdd", "hil", "five_bar", "--duration", "1.5", "--out", str(out),
+                        "--watchdog-ms", "300", "--stall-plant-at", "0.7", "--miss-budget", "0.02"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 3 and "over its budget" in r.stderr and "Traceback" not in r.stderr, r.stdout + r.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    b = m["budget"]
+    assert b["verdict"].startswith("over") and b["missed"] >= 40  # 50 ms of 1 ms periods, less the wake-up
+    assert b["missed_fraction"] == b["missed"] / b["periods"] > 0.02
+    assert f"{b['missed']} of {b['periods']} periods missed" in r.stderr

@@ -123,6 +123,8 @@ def _hil(a):
     inject = []
     if a.kill_controller_at is not None:
         inject.append(("kill_controller", a.kill_controller_at))
+    if a.stall_plant_at is not None:
+        inject.append(("stall_plant", a.stall_plant_at))
     try:
         effects = a.effect or []
         if a.param and not effects:
@@ -130,10 +132,11 @@ def _hil(a):
         params = hil.parse_params(a.param, effects, _description.load(a.robot))
         hil.run(a.robot, duration=a.duration, out=a.out, rate=a.rate, trajectory=a.trajectory,
                 watchdog_ms=a.watchdog_ms, inject=inject, rt_priority=a.rt_priority, cpu=a.cpu, force=a.force,
-                effects=effects, params=params, seed=a.seed)
+                effects=effects, params=params, seed=a.seed, miss_budget="auto" if a.miss_budget is None else a.miss_budget)
     except hil.HilError as e:
         print(f"scdd hil: {e}", file=sys.stderr)
-        return 1
+        # 2: refused before it ran (the rate cannot hold); 3: ran, over its budget; 1: failed or stopped
+        return 2 if isinstance(e, hil.HilRefused) else 3 if isinstance(e, hil.HilBudgetError) else 1
     return 0
 
 
@@ -328,6 +331,14 @@ _pos_float, _nonneg_float = _number(float, 0.0, True), _number(float, 0.0, False
 _pos_int, _nonneg_int = _number(int, 0, True), _number(int, 0, False)
 
 
+def _fraction(text):
+    """An argparse type: a number in [0, 1]."""
+    v = _nonneg_float(text)
+    if v > 1:
+        raise argparse.ArgumentTypeError(f"must be a fraction in [0, 1], got {text!r}")
+    return v
+
+
 def build_parser():
     """The command line: (parser, subparsers)."""
     from . import __version__
@@ -382,6 +393,8 @@ def build_parser():
                    help="the reference move of scdd reproduce, or sines about its middle (excitation)")
     h.add_argument("--watchdog-ms", type=_pos_float, default=20.0, help="command age that trips safe mode")
     h.add_argument("--kill-controller-at", type=_nonneg_float, default=None, help="fault injection, s")
+    h.add_argument("--stall-plant-at", type=_nonneg_float, default=None,
+                   help="fault injection, s: the plant held up for 50 ms (SIGSTOP, SIGCONT), as a stalled host would")
     h.add_argument("--rt-priority", type=int, default=80,
                    help="SCHED_FIFO priority of the plant (controller 10 below, logger 20 below), where permitted; "
                    "0: all SCHED_OTHER (default 80)")
@@ -396,6 +409,11 @@ def build_parser():
                    help="[EFFECT.]NAME=VALUE[,VALUE...] of an effect (else drawn with --seed); with several "
                    "--effect qualify it, e.g. payload.mass=0.5")
     h.add_argument("--seed", type=int, default=0, help="seed of the effects' drawn parameters")
+    h.add_argument("--miss-budget", type=_fraction, default=None,
+                   help="fraction of the periods the run may miss (default 0.001; not checked with a fault injection "
+                   "or --rt-priority 0 unless given); beyond it, or when a state or command is lost, the run exits 3 "
+                   "with the figures (metrics.json: budget). Exit 2: the rate cannot hold (refused before the run); "
+                   "1: the loop failed or was stopped")
     h.set_defaults(fn=_hil)
     hg = sub.add_parser("hilgen", help="the loop's LCM types and configuration header for a robot")
     hg.add_argument("robot", help="a name in robots/ or a path to a .toml description")

@@ -1,5 +1,5 @@
 """`scdd hil ROBOT`: the simulated real-time loop. Plant and controller are separate C processes
-that talk only over LCM, inside a private network namespace; lcm-logger records everything.
+that talk only over LCM, inside a private network namespace; a logger records everything.
 
     scdd hil five_bar --duration 5 --out out/hil   [--rate 1000] [--trajectory reference|sines]
     scdd hil five_bar --effect payload --param mass=0.5 [--effect ID2 --param ID2.NAME=V] [--seed N]
@@ -47,6 +47,24 @@ GAINS = {"five_bar": (150.0, 3.0), "triglide": (20000.0, 400.0), "hexa": (120.0,
 
 class HilError(RuntimeError):
     """The loop could not be built or run (missing LCM, no network namespace, a process failed)."""
+
+
+class HilRefused(HilError):
+    """The loop cannot hold its rate (substeps x measured work per step against the period):
+    refused before anything runs (command line: exit 2)."""
+
+
+class HilBudgetError(HilError):
+    """The run ended but missed more deadlines than its budget or lost states or commands; the
+    figures are in the message and in metrics.json ``budget`` (command line: exit 3)."""
+
+
+# a run may miss at most this fraction of its periods (ticks + deadline misses) and lose no state
+# or command (the issue's figure); a run over it fails
+MISS_BUDGET = 0.001
+# the plant's dynamics may take at most this fraction of the period: the controller runs on the
+# same CPU, and messages, the logger and the kernel need the rest
+WORK_FRACTION = 0.5
 
 
 def lcm_root() -> Path:
@@ -129,7 +147,8 @@ def _key(*parts) -> str:
     h = hashlib.sha256()
     for p in parts:
         h.update(p if isinstance(p, bytes) else str(p).encode())
-    for f in [FW / "plant.c", FW / "controller.c", FW / "hil_common.h", FW / "command_check.h", Path(__file__)]:
+    for f in [FW / "plant.c", FW / "controller.c", FW / "logger.c", FW / "hil_common.h", FW / "hil_udpm.h",
+              FW / "command_check.h", Path(__file__)]:
         h.update(f.read_bytes())
     h.update(codegen.generator_fingerprint().encode())
     for f in LIB_SOURCES:
@@ -152,7 +171,7 @@ def build(robot_name: str, sanitize=False, effects=()):
     key = _key(repr(desc)) if not effects else _key(repr(desc), repr(nominal))
     out = cache_dir("hil") / f"{desc.name}-{key}{'-asan' if sanitize else ''}"
     plant, ctrl = out / "plant", out / "controller"
-    if plant.is_file() and ctrl.is_file():
+    if plant.is_file() and ctrl.is_file() and (out / "logger").is_file():
         return out, plant, ctrl, out / "py"
     tmp = out.with_name(out.name + f".tmp{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -177,6 +196,9 @@ def build(robot_name: str, sanitize=False, effects=()):
         r = run(["cc", *common, *flags, *srcs, "-o", str(exe), *link])
         if r.returncode != 0:
             raise HilError(f"compiling {src.name} for {d_.name} failed:\n{r.stderr[-3000:]}")
+    r = run(["cc", *common[:-4], str(FW / "logger.c"), "-o", str(tmp / "logger")])
+    if r.returncode != 0:
+        raise HilError(f"compiling logger.c failed:\n{r.stderr[-3000:]}")
     try:
         tmp.rename(out)
     except OSError:
@@ -315,7 +337,7 @@ def draw_effects(desc, effects, params=None, seed=0):
 
 def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, trajectory="reference",
         watchdog_ms=20.0, inject=(), quiet=False, q0=None, sanitize=False, rt_priority=RT_PRIORITY, cpu=None,
-        force=False, effects=(), params=None, seed=0):
+        force=False, effects=(), params=None, seed=0, miss_budget="auto"):
     """Run the loop; returns the metrics dict (also written to out/metrics.json). ``q0``: the
     plant's start configuration instead of the move's static equilibrium (fault injection).
     ``effects``: effect names of scdd.effects.ALL injected into the plant (the controller stays
@@ -323,7 +345,15 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     the truth goes to out/truth.json (and hil_config.json).
     ``rt_priority``: SCHED_FIFO priority of the plant (controller 10 below, logger 20 below; 0: all
     SCHED_OTHER), granted where the process may; ``cpu``: the CPU of plant and controller (default
-    the last one; -1: no pinning). metrics["rt"] says what each process got."""
+    the last one; -1: no pinning). metrics["rt"] says what each process got.
+    ``miss_budget``: the fraction of periods the run may miss (HilBudgetError beyond it, or when a
+    state or command was lost; metrics["budget"]); None: not checked; "auto": MISS_BUDGET, or None
+    with fault injections (``inject``) or without real-time scheduling (rt_priority 0).
+    A rate whose dynamics cannot fit the period (see WORK_FRACTION) is a HilRefused before the run."""
+    if miss_budget == "auto":
+        miss_budget = MISS_BUDGET if not inject and rt_priority else None
+    if miss_budget is not None and not (0 <= miss_budget <= 1):
+        raise HilError(f"miss_budget must be a fraction in [0, 1] or None, got {miss_budget}")
     if not (0 <= int(rt_priority) <= 99) or (rt_priority and rt_priority < 21):
         raise HilError(f"rt_priority must be 0 (off) or in 21..99, got {rt_priority}")
     cpu = default_cpu() if cpu is None else int(cpu)
@@ -348,7 +378,7 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     lock_fd = _lock_out(out)
     try:
         return _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watchdog_ms, inject, quiet, q0,
-                           sanitize, rt_priority, cpu, force, effects, params, seed)
+                           sanitize, rt_priority, cpu, force, effects, params, seed, miss_budget)
     finally:
         os.close(lock_fd)
 
@@ -376,20 +406,23 @@ def _lock_out(out):
 
 
 def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watchdog_ms, inject, quiet, q0,
-                sanitize, rt_priority, cpu, force, effects, params, seed):
+                sanitize, rt_priority, cpu, force, effects, params, seed, miss_budget):
     if (out / "run.lcmlog").exists() and not force:
         raise HilError(f"{out} holds the log of an earlier run (run.lcmlog): give another --out, or --force to "
                        f"replace it")
     drawn = draw_effects(desc, effects, params, seed)
     menu = [(e, p) for e, p in drawn if e not in _effects.OUTSIDE]
     outside = dict((e, p) for e, p in drawn if e in _effects.OUTSIDE)
-    folder, plant, ctrl, pydir = build(robot_name, sanitize=sanitize, effects=menu)
     plant_desc = _effects.bake(desc, menu) if menu else desc
+    elastic = Robot(plant_desc)
+    sub = substeps_for(elastic, rate)
+    check_rate(elastic, rate, sub)  # before anything is built or started
+    folder, plant, ctrl, pydir = build(robot_name, sanitize=sanitize, effects=menu)
+    probe = probe_host(plant, rate, rt_priority, cpu, miss_budget) if miss_budget is not None and rt_priority else None
     # two rows per tick: at the state's time (PD) and half a tick later (feedforward, see controller.c)
     # the controller's static table holds up to 59000 ticks; a longer run holds the move's end
     table, rigid = trajectory_table(robot_name, min(duration + 0.5, 59000 / rate), 2 * rate, trajectory)
     table.astype("<f8").tofile(out / "trajectory.bin")
-    elastic = Robot(plant_desc)
     tau0 = rigid.inverse(table[0, :rigid.n_q], table[0, rigid.n_q:rigid.n_q + rigid.n_v], table[0, rigid.n_q + rigid.n_v:rigid.n_q + rigid.n_v + rigid.n_ae])
     if q0 is None:
         qs = elastic_state_from_rigid(elastic, table[0, :rigid.n_q])
@@ -398,7 +431,6 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
             tau0 = elastic.inverse(qs, np.zeros(elastic.n_v), np.zeros(elastic.n_ae))[pos_a]
         q0 = static_equilibrium(elastic, qs, tau0)
     np.asarray(q0, dtype="<f8").tofile(out / "q0.bin")
-    sub = substeps_for(elastic, rate)
     kp, kd = GAINS.get(desc.name, (100.0, 2.0))
     # torque limit of the plant: ten times the largest feedforward of the move (at least 50 N m or N)
     nq, nv, na = rigid.n_q, rigid.n_v, rigid.n_ae
@@ -421,7 +453,9 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
                  trajectory=trajectory, plant_options=plant_opts,
                  note="encoder readings = joint - offset; the command acts torque_delay late; outside-the-model "
                       "effects are plant options")
-    cfg = dict(duration=duration, out=str(out.resolve()), logger=str(lcm_root() / "bin" / "lcm-logger"),
+    cfg = dict(duration=duration, out=str(out.resolve()),
+               logger=[str(folder / "logger"), "--stats", str((out / "logger_stats.json").resolve()),
+                       "--rt-priority", str(max(0, int(rt_priority) - 20) if rt_priority else 0)],
                plant=[str(plant), "--rate", str(rate), "--substeps", str(sub), "--watchdog-ms", str(watchdog_ms),
                       "--tau-limit", repr(tau_limit),
                       "--q0", str((out / "q0.bin").resolve()), "--stats", str((out / "plant_stats.json").resolve()),
@@ -430,13 +464,12 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
                controller=[str(ctrl), "--table", str((out / "trajectory.bin").resolve()), "--dt", str(1.0 / rate),
                            "--kp", str(kp), "--kd", str(kd), "--stats", str((out / "controller_stats.json").resolve()),
                            "--rt-priority", str(max(0, int(rt_priority) - 10) if rt_priority else 0), "--cpu", str(cpu)],
-               logger_priority=max(0, int(rt_priority) - 20) if rt_priority else 0,
                pydir=str(pydir), robot=desc.name, inject=list(inject), channel_command=CHANNEL_COMMAND,
                effects=truth["effects"], seed=seed)
     (out / "hil_config.json").write_text(json.dumps(cfg, indent=1))
     (out / "truth.json").write_text(json.dumps(truth, indent=1))
     for f in ("run.lcmlog", "plant_stats.json", "controller_stats.json", "namespace_links.txt",
-              "plant.stderr", "controller.stderr", "logger.stderr", "logger_rt.txt"):
+              "plant.stderr", "controller.stderr", "logger.stderr", "logger_stats.json"):
         (out / f).unlink(missing_ok=True)
     env = dict(os.environ, PYTHONPATH=str(PYTHONPATH_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     if sanitize:  # a report ends the process with exit 23 and goes to its .stderr file (LCM's leaks are not ours)
@@ -457,15 +490,106 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
     metrics["tau_limit"] = tau_limit
     metrics["effects"] = truth["effects"]
     metrics["rt"] = _rt_notes(out)
+    metrics["budget"] = budget = _budget(metrics, miss_budget)
+    budget["host_probe"] = probe
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     _plots(out, desc, pydir, table, rate)
     if not quiet:
         print(f"scdd hil {desc.name}: {duration:g} s at {rate:g} Hz ({sub} RK4 substeps per tick), log {out / 'run.lcmlog'}")
         print("  real-time: " + "; ".join(f"{k} {v}" for k, v in metrics["rt"].items()))
-        for k in ("ticks", "deadline_misses", "period_jitter_us", "compute_us", "lost_states", "lost_commands",
-                  "rejected_commands", "watchdog_trips", "tracking_error_rms"):
+        for k in ("ticks", "deadline_misses", "period_jitter_us", "compute_us", "lost_states", "skipped_states",
+                  "lost_commands", "rejected_commands", "watchdog_trips", "tracking_error_rms"):
             print(f"  {k:20s} {metrics[k]}")
+        print(f"  {'budget':20s} {budget['verdict']}")
+    if budget["verdict"].startswith("over"):
+        raise HilBudgetError(f"{desc.name} at {rate:g} Hz: the run is over its budget: {budget['verdict']} "
+                             f"({out / 'metrics.json'})")
     return metrics
+
+
+def _budget(m, miss_budget):
+    """The run against its budget: the fraction of periods missed (a missed deadline is a period
+    with no tick) and every state and command accounted for (received by the controller, taken by
+    the plant, written to the log)."""
+    periods = m["ticks"] + m["deadline_misses"]
+    frac = m["deadline_misses"] / periods if periods else 1.0
+    lost = {k: m.get(k) for k in ("lost_states", "lost_commands", "log_missing_states", "log_command_seq_gaps",
+                                  "logger_dropped_datagrams")}
+    skipped = m.get("skipped_states") or 0  # received by the controller, superseded before it answered
+    b = dict(miss_budget=miss_budget, periods=periods, missed=m["deadline_misses"], missed_fraction=frac, lost=lost,
+             skipped_states=skipped)
+    if miss_budget is None:
+        b["verdict"] = "not checked (fault injection, no real-time scheduling, or asked)"
+        return b
+    over = []
+    if frac > miss_budget:
+        over.append(f"{m['deadline_misses']} of {periods} periods missed ({100 * frac:.3g}%, budget "
+                    f"{100 * miss_budget:.3g}%)")
+    if skipped > miss_budget * max(1, m["ticks"]):
+        over.append(f"{skipped} of {m['ticks']} states skipped by the controller (answered late; budget "
+                    f"{100 * miss_budget:.3g}%)")
+    if m["lost_states"] is None:
+        over.append("the controller's statistics are missing")
+    lost_any = {k: v for k, v in lost.items() if v}
+    if lost_any:
+        over.append("lost " + ", ".join(f"{k} {v}" for k, v in lost_any.items()))
+    b["verdict"] = ("over: " + "; ".join(over)) if over else (
+        f"within: {m['deadline_misses']} of {periods} periods missed ({100 * frac:.3g}%, budget "
+        f"{100 * miss_budget:.3g}%), nothing lost")
+    return b
+
+
+def step_seconds(robot, h, n=2000, repeats=3):
+    """Measured wall time of one RK4 step of SCDD exact (the plant's step), s: the fastest of
+    ``repeats`` runs of ``n`` steps in C (robot.simulate) from the home pose at rest."""
+    q, qd = robot.assemble(robot.home[robot.idx_ae])
+    tau = np.zeros(robot.n_ae)
+    best = math.inf
+    for _ in range(repeats):
+        t = time.perf_counter()
+        try:
+            robot.simulate(q, qd, tau, h, n, method="scdd", integrator="rk4", stride=n)
+        except Exception:  # noqa: BLE001 (the cost is what is measured; an error is the plant's to report)
+            pass
+        best = min(best, (time.perf_counter() - t) / n)
+    return best
+
+
+PROBE_SECONDS = 0.5
+
+
+def probe_host(plant, rate, rt_priority, cpu, miss_budget):
+    """HilRefused when this host misses more periods than the budget allows even for an empty loop
+    (the plant's --probe: the tick loop at the rate, priority and CPU of the run, without work or
+    messages, for PROBE_SECONDS; more than 2 misses and more than the budget's fraction). Returns
+    the probe's figures."""
+    try:
+        r = subprocess.run([str(plant), "--rate", repr(float(rate)), "--rt-priority", str(int(rt_priority)), "--cpu",
+                            str(cpu), "--probe", repr(PROBE_SECONDS)], capture_output=True, text=True, timeout=30)
+        res = json.loads(r.stdout.strip().splitlines()[-1])
+    except (OSError, subprocess.TimeoutExpired, ValueError, IndexError) as e:
+        raise HilError(f"the plant's probe of the host did not run: {e}") from None
+    n, missed = res["probe_periods"], res["probe_missed"]
+    if missed > max(2, miss_budget * n):
+        raise HilRefused(
+            f"{rate:g} Hz cannot hold on this host within the budget ({100 * miss_budget:.3g}% of the periods): an "
+            f"empty tick loop at the run's priority and CPU missed {missed} of {n} periods in {PROBE_SECONDS:g} s "
+            f"({100 * missed / n:.3g}%, the latest wake-up {res['probe_worst_us'] / 1e3:.3g} ms after its deadline): "
+            f"the host's wake-up latency, before any work; lower --rate, unload the machine, or give --miss-budget")
+    return res
+
+
+def check_rate(robot, rate, sub):
+    """HilRefused unless sub x (measured work per step) fits WORK_FRACTION of the period."""
+    step = step_seconds(robot, 1.0 / (rate * sub))
+    work, period = sub * step, 1.0 / rate
+    if work > WORK_FRACTION * period:
+        raise HilRefused(
+            f"{robot.desc.name} cannot hold {rate:g} Hz: {sub} RK4 substeps per tick (its stiffest mode wants "
+            f"w_max h <= 0.25) x {step * 1e6:.3g} us per step (measured) = {work * 1e3:.4g} ms of work per tick, "
+            f"more than {100 * WORK_FRACTION:g}% of the {period * 1e3:.4g} ms period (the controller shares the "
+            f"CPU); lower --rate or the stiffness")
+    return work
 
 
 class _Stop(Exception):
@@ -593,17 +717,6 @@ def _stop_group(proc):
         pass
 
 
-def _rt_logger(pid, priority):
-    """SCHED_FIFO for lcm-logger (not ours to build): set from outside, below plant and controller."""
-    if not priority:
-        return "SCHED_OTHER"
-    try:
-        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
-        return f"SCHED_FIFO {priority}"
-    except OSError as e:
-        return f"SCHED_FIFO {priority} refused ({e.strerror}: needs root, CAP_SYS_NICE or an rtprio limit): SCHED_OTHER"
-
-
 def _rt_notes(out):
     notes = {}
     for name in ("plant", "controller"):
@@ -612,9 +725,9 @@ def _rt_notes(out):
         except (OSError, ValueError):
             notes[name] = "unknown (no statistics)"
     try:
-        notes["logger"] = (out / "logger_rt.txt").read_text().strip()
-    except OSError:
-        notes["logger"] = "unknown"
+        notes["logger"] = json.loads((out / "logger_stats.json").read_text()).get("rt", "unknown")
+    except (OSError, ValueError):
+        notes["logger"] = "unknown (no statistics)"
     return notes
 
 
@@ -649,8 +762,7 @@ def _inner(cfg_path):
         return subprocess.Popen(cmd, stdout=logs[name], stderr=logs[name], preexec_fn=_child_setup())
 
     try:
-        procs["logger"] = start([cfg["logger"], "-f", str(out / "run.lcmlog")], "logger")
-        (out / "logger_rt.txt").write_text(_rt_logger(procs["logger"].pid, cfg.get("logger_priority", 0)))
+        procs["logger"] = start([*cfg["logger"], "-f", str(out / "run.lcmlog")], "logger")
         time.sleep(0.3)
         # the controller first, so that it answers the plant's first state (a platform robot in safe
         # mode, zero torque, falls under gravity)
@@ -740,7 +852,7 @@ def _inner_events(cfg, out, procs, logs, start):
             procs["logger"].wait()
         elif kind == "restart_logger":
             n_logs += 1
-            procs["logger"] = start([cfg["logger"], "-f", str(out / f"run.part{n_logs}.lcmlog")], "logger")
+            procs["logger"] = start([*cfg["logger"], "-f", str(out / f"run.part{n_logs}.lcmlog")], "logger")
         elif kind == "nan_command":
             fresh.tau = [float("nan")] * len(fresh.tau)
             lc.publish(cfg["channel_command"], fresh.encode())
@@ -812,6 +924,7 @@ def _gaps(seqs):
 def _metrics(out, desc, rate, sub, pydir):
     ps = json.loads((out / "plant_stats.json").read_text())
     cs = json.loads((out / "controller_stats.json").read_text()) if (out / "controller_stats.json").exists() else {}
+    ls = json.loads((out / "logger_stats.json").read_text()) if (out / "logger_stats.json").exists() else {}
     states, commands, bad = [], [], 0
     parts = [out / "run.lcmlog", *sorted(out.glob("run.part*.lcmlog"))]  # a restarted logger's files
     for part in parts:
@@ -822,7 +935,8 @@ def _metrics(out, desc, rate, sub, pydir):
     cmd_seqs = [c.seq for c in commands if c.seq < 10 ** 11]
     m = dict(robot=desc.name, rate_hz=rate, substeps=sub, ticks=ps["ticks"], deadline_misses=ps["deadline_misses"],
              period_jitter_us=ps["period_jitter_us"], compute_us=ps["compute_us"],
-             lost_states=cs.get("lost_states"), lost_commands=ps["lost_commands"],
+             lost_states=cs.get("lost_states"), skipped_states=cs.get("skipped_states"),
+             lost_commands=ps["lost_commands"], logger_dropped_datagrams=ls.get("dropped_datagrams"),
              rejected_commands=ps["rejected_commands"], stale_commands=ps["stale_commands"],
              accepted_commands=ps["accepted_commands"], dynamics_errors=ps["dynamics_errors"],
              decode_errors=ps["decode_errors"],

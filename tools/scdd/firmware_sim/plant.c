@@ -25,6 +25,7 @@
 #include <time.h>
 
 #include "hil_common.h"
+#include "hil_udpm.h"
 #include "command_check.h"
 
 #define STATUS_SAFE 1      /* watchdog: no fresh command, zero torque */
@@ -49,7 +50,8 @@ static double vib_amp = 0, vib_freq = 0, vib_phase = 0;
 
 static MSG(state) st;
 static MSG(command) cmd;
-static unsigned char out_buf[4096], in_copy[4096];
+static unsigned char out_buf[4096], in_copy[4096], rx_buf[UDPM_MAX + 64];
+static udpm_t net;
 static int64_t last_cmd_seq = -1, cmd_time_ns = -1;
 static long n_rejected = 0, n_decode_err = 0, n_lost_cmd = 0, n_trips = 0, n_accepted = 0, n_misses = 0;
 static long n_dyn_err = 0, n_stale = 0;
@@ -65,12 +67,10 @@ static int64_t now_ns(void)
     return (int64_t)t.tv_sec * 1000000000LL + t.tv_nsec;
 }
 
-static void on_command(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
+static void on_command(const unsigned char *data, int size)
 {
     int k, rc;
-    (void)channel;
-    (void)user;
-    rc = check_command(rbuf->data, (int)rbuf->data_size, (int)sizeof(in_copy), &cmd, last_cmd_seq,
+    rc = check_command(data, size, (int)sizeof(in_copy), &cmd, last_cmd_seq,
                        (st.status & STATUS_SAFE) != 0, published_utime, stale_us, tau_limit);
     if (rc == CMD_UNDECODABLE) {
         ++n_decode_err;
@@ -159,16 +159,44 @@ static void applied_input(double t, long tick, double rate, double delay, scdd_r
     }
 }
 
+/* --probe S: the tick loop without work or messages for S seconds, at the same rate, priority and
+ * CPU: how many periods this host misses for an empty loop (a wake-up later than a period), and
+ * the worst lateness. The launcher refuses a rate that the host cannot hold even so. */
+static int probe(double rate, double seconds)
+{
+    const int64_t period = (int64_t)(1e9 / rate);
+    int64_t next = now_ns(), worst = 0;
+    const int64_t end = next + (int64_t)(seconds * 1e9);
+    long periods = 0, missed = 0;
+    while (next < end && !stop_flag) {
+        struct timespec ts;
+        int64_t late;
+        next += period;
+        ts.tv_sec = (time_t)(next / 1000000000LL);
+        ts.tv_nsec = (long)(next % 1000000000LL);
+        while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) != 0 && !stop_flag) {
+        }
+        late = now_ns() - next;
+        ++periods;
+        if (late > worst) worst = late;
+        if (late > period) {
+            missed += (long)(late / period);
+            periods += (long)(late / period);
+            next += (late / period) * period;
+        }
+    }
+    printf("{\"probe_periods\": %ld, \"probe_missed\": %ld, \"probe_worst_us\": %.1f}\n", periods, missed, worst * 1e-3);
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
-    double rate = 1000.0, watchdog_ms = 20.0, max_seconds = 3600.0, delay = RU(TORQUE_DELAY);
+    double rate = 1000.0, watchdog_ms = 20.0, max_seconds = 3600.0, delay = RU(TORQUE_DELAY), probe_s = 0;
     int substeps = 10, k, s, i, rt_priority = 0, cpu = -1;
     static char rt_note[512];
     const char *q0_file = NULL, *stats_file = "plant_stats.json";
-    lcm_t *lcm;
     int64_t period, next, prev = 0, end_ns;
     long tick = 0;
-    struct pollfd pfd;
     for (i = 1; i + 1 < argc; i += 2) {
         if (!strcmp(argv[i], "--rate")) rate = atof(argv[i + 1]);
         else if (!strcmp(argv[i], "--substeps")) substeps = atoi(argv[i + 1]);
@@ -180,6 +208,7 @@ int main(int argc, char **argv)
         else if (!strcmp(argv[i], "--cpu")) cpu = atoi(argv[i + 1]);
         else if (!strcmp(argv[i], "--max-seconds")) max_seconds = atof(argv[i + 1]);
         else if (!strcmp(argv[i], "--torque-delay")) delay = atof(argv[i + 1]);
+        else if (!strcmp(argv[i], "--probe")) probe_s = atof(argv[i + 1]);
         else if (!strcmp(argv[i], "--torque-clip")) {
             if (parse_list(argv[i + 1], clip, RU(NA)) != 0) {
                 fprintf(stderr, "plant: --torque-clip wants %d comma-separated limits\n", RU(NA));
@@ -221,6 +250,10 @@ int main(int argc, char **argv)
         return 2;
     }
     rt_setup(rt_priority, cpu, rt_note, sizeof rt_note);
+    if (probe_s > 0) {
+        signal(SIGTERM, on_signal);
+        return probe(rate, probe_s < 10 ? probe_s : 10);
+    }
     printf("plant: %s\n", rt_note);
     fflush(stdout);
     stale_us = (int64_t)(watchdog_ms * 1e3);
@@ -236,16 +269,15 @@ int main(int argc, char **argv)
     }
     for (k = 0; k < RU(NT); ++k) qd[k] = 0;
     for (k = 0; k < RU(NAE); ++k) tau[k] = 0;
-    lcm = lcm_create(NULL);
-    if (!lcm) {
-        fprintf(stderr, "plant: lcm_create failed\n");
-        return 1;
+    {
+        static char err[256];
+        if (udpm_open(&net, CHANNEL_COMMAND, CHANNEL_STATE, err, sizeof err) != 0) {
+            fprintf(stderr, "plant: %s\n", err);
+            return 1;
+        }
     }
-    lcm_subscribe(lcm, CHANNEL_COMMAND, on_command, NULL);
     signal(SIGTERM, on_signal);
     signal(SIGINT, on_signal);
-    pfd.fd = lcm_get_fileno(lcm);
-    pfd.events = POLLIN;
     period = (int64_t)(1e9 / rate);
     next = now_ns();
     /* a limit of its own: the plant ends even if nobody stops it (--max-seconds) */
@@ -273,9 +305,12 @@ int main(int argc, char **argv)
             period_us[tick - 1] = (float)((start - prev) * 1e-3);
         }
         prev = start;
-        /* newest commands: drain the socket without blocking */
-        while (poll(&pfd, 1, 0) > 0 && (pfd.revents & POLLIN)) {
-            lcm_handle(lcm);
+        /* newest commands: drain the socket without blocking (in order; the newest valid one wins) */
+        for (;;) {
+            const unsigned char *payload = NULL;
+            const int len = udpm_next(&net, CHANNEL_COMMAND, rx_buf, (int)sizeof rx_buf, &payload);
+            if (len == -1) break;
+            if (len >= 0) on_command(payload, len);
         }
         /* watchdog */
         if (cmd_time_ns < 0 || start - cmd_time_ns > (int64_t)(watchdog_ms * 1e6)) {
@@ -332,12 +367,12 @@ int main(int argc, char **argv)
         if (tick < MAX_TICKS) compute_us[tick] = (float)st.compute_us;
         {
             int len = MSG(state_encode)(out_buf, 0, (int)sizeof(out_buf), &st);
-            if (len > 0) lcm_publish(lcm, CHANNEL_STATE, out_buf, len);
+            if (len > 0) udpm_publish(&net, CHANNEL_STATE, out_buf, len);
             published_utime = st.utime;
         }
         ++tick;
     }
-    lcm_destroy(lcm);
+    close(net.fd);
     {
         FILE *f = fopen(stats_file, "w");
         long n = tick < MAX_TICKS ? tick : MAX_TICKS;
