@@ -177,8 +177,8 @@ def test_plant_started_in_a_singular_configuration(tmp_path):
 
 
 def test_real_time_scheduling_by_role(run5, tmp_path):
-    """Plant, controller and logger ask for SCHED_FIFO by role (80 / 70 / 60), lock memory and pin
-    to one CPU, and say what they got; with rt_priority 0 all three stay SCHED_OTHER and say so."""
+    """Plant, controller and logger ask for SCHED_FIFO by role (80 / 70 / 60), lock memory, pin
+    plant and controller (to two CPUs where there are two), and say what they got; with rt_priority 0 all three stay SCHED_OTHER and say so."""
     import os
 
     _, m = run5
@@ -188,6 +188,9 @@ def test_real_time_scheduling_by_role(run5, tmp_path):
         assert rt["plant"].startswith("SCHED_FIFO 80,") and rt["controller"].startswith("SCHED_FIFO 70,")
         assert rt["logger"].startswith("SCHED_FIFO 60,") and "memory locked" in rt["logger"]
         assert "memory locked" in rt["plant"] and f"CPU {hil.default_cpu()}" in rt["plant"]
+        # the controller on another CPU where there is one
+        assert f"CPU {hil.controller_cpu(hil.default_cpu())}," in rt["controller"]
+        assert len(os.sched_getaffinity(0)) == 1 or hil.controller_cpu(hil.default_cpu()) != hil.default_cpu()
     else:  # not granted: the loop runs and the note says why
         assert "refused" in rt["plant"] or rt["plant"].startswith("SCHED_FIFO")
     m0 = hil.run("five_bar", duration=1.0, out=tmp_path, rate=RATE, watchdog_ms=300.0, quiet=True, miss_budget=None, rt_priority=0, cpu=-1)

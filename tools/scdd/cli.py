@@ -400,7 +400,8 @@ def build_parser():
                    "0: all SCHED_OTHER (default 80)")
     h.add_argument("--force", action="store_true", help="replace the log of an earlier run in --out")
     h.add_argument("--cpu", type=int, default=None,
-                   help="CPU of plant and controller (default: the last one; -1: no pinning)")
+                   help="CPU of the plant (default: the last one; the controller takes another one where there is one; "
+                   "-1: no pinning)")
     h.add_argument("--effect", action="append",
                    help="inject an effect into the plant (repeatable; scdd.effects: the menu's are baked into its "
                    "dynamics, torque_limit and vibration are plant options); the controller stays nominal and the "

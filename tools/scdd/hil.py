@@ -265,6 +265,15 @@ def default_cpu() -> int:
     return max(os.sched_getaffinity(0))
 
 
+def controller_cpu(cpu) -> int:
+    """The controller's CPU: another one than the plant's where this process has one (measured at
+    10 kHz under two CPU hogs: 57 missed periods and 70 skipped states in 5 s, against 229 and 593
+    with both on one CPU, whose time the plant's sends and the controller's wake-ups then share);
+    the plant's on a single CPU; -1 (no pinning) stays -1."""
+    others = sorted(c for c in os.sched_getaffinity(0) if c != cpu)
+    return cpu if cpu < 0 or not others else others[-1]
+
+
 def parse_params(texts, effects, desc=None):
     """``--param`` texts as {effect: {name: value}}. NAME=VALUE[,VALUE...] (numbers, as ``scdd
     synth``; a single non-number, e.g. a joint name, stays text) names a parameter of the only
@@ -344,8 +353,9 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     nominal), their parameters from ``params`` ({effect: {name: value}}) or drawn with ``seed``;
     the truth goes to out/truth.json (and hil_config.json).
     ``rt_priority``: SCHED_FIFO priority of the plant (controller 10 below, logger 20 below; 0: all
-    SCHED_OTHER), granted where the process may; ``cpu``: the CPU of plant and controller (default
-    the last one; -1: no pinning). metrics["rt"] says what each process got.
+    SCHED_OTHER), granted where the process may; ``cpu``: the CPU of the plant (default the last
+    one; the controller takes another one, see controller_cpu; -1: no pinning). metrics["rt"] says
+    what each process got.
     ``miss_budget``: the fraction of periods the run may miss (HilBudgetError beyond it, or when a
     state or command was lost; metrics["budget"]); None: not checked; "auto": MISS_BUDGET, or None
     with fault injections (``inject``) or without real-time scheduling (rt_priority 0).
@@ -463,7 +473,8 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
                       "--max-seconds", repr(float(duration) + 30.0), *plant_opts],
                controller=[str(ctrl), "--table", str((out / "trajectory.bin").resolve()), "--dt", str(1.0 / rate),
                            "--kp", str(kp), "--kd", str(kd), "--stats", str((out / "controller_stats.json").resolve()),
-                           "--rt-priority", str(max(0, int(rt_priority) - 10) if rt_priority else 0), "--cpu", str(cpu)],
+                           "--rt-priority", str(max(0, int(rt_priority) - 10) if rt_priority else 0), "--cpu",
+                           str(controller_cpu(cpu))],
                pydir=str(pydir), robot=desc.name, inject=list(inject), channel_command=CHANNEL_COMMAND,
                effects=truth["effects"], seed=seed)
     (out / "hil_config.json").write_text(json.dumps(cfg, indent=1))
