@@ -146,7 +146,7 @@ int main(int argc, char **argv)
 {
     const char *path = NULL, *stats = NULL;
     int i, prio = 0, cpu = -1, sock, fd, one = 1, size = 8 * 1024 * 1024;
-    char note[256], sched[160] = "SCHED_OTHER", pin[64] = "no CPU pinning", mem[64] = "memory locked";
+    char note[320], sched[160] = "SCHED_OTHER", pin[64] = "no CPU pinning", mem[64] = "memory locked";
     struct sockaddr_in addr;
     struct ip_mreq mreq;
     int64_t next;
