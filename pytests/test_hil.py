@@ -206,8 +206,11 @@ def _start_launcher(out, duration=20, preexec_fn=None):
     import sys
     import time
 
+    # --miss-budget 1: the stop is under test, not this host's wake-up latency (a busy machine must
+    # not refuse the rate or fail the run's budget here; test_a_run_over_its_budget... tests that)
     p = subprocess.Popen([sys.executable, "-m", "scdd", "hil", "five_bar", "--duration", str(duration), "--out",
-                          str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=preexec_fn)
+                          str(out), "--miss-budget", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=preexec_fn)
     t = time.monotonic()
     while not (out / "plant.stderr").exists() or "plant:" not in (out / "plant.stderr").read_text():
         assert time.monotonic() - t < 120 and p.poll() is None, p.communicate()

@@ -569,13 +569,18 @@ def step_seconds(robot, h, n=2000, repeats=3):
 
 
 PROBE_SECONDS = 0.5
+# the probe refuses a rate only when the empty loop alone misses PROBE_MARGIN times the budget (and
+# at least PROBE_MIN_MISSES periods): a host that cannot hold the rate at all, not one hiccup of a
+# busy machine in half a second (the run's own budget, checked at its end, judges the run)
+PROBE_MARGIN = 3.0
+PROBE_MIN_MISSES = 10
 
 
 def probe_host(plant, rate, rt_priority, cpu, miss_budget):
     """HilRefused when this host misses more periods than the budget allows even for an empty loop
     (the plant's --probe: the tick loop at the rate, priority and CPU of the run, without work or
-    messages, for PROBE_SECONDS; more than 2 misses and more than the budget's fraction). Returns
-    the probe's figures."""
+    messages, for PROBE_SECONDS; more than PROBE_MIN_MISSES misses and more than PROBE_MARGIN times
+    the budget's fraction). Returns the probe's figures."""
     try:
         r = subprocess.run([str(plant), "--rate", repr(float(rate)), "--rt-priority", str(int(rt_priority)), "--cpu",
                             str(cpu), "--probe", repr(PROBE_SECONDS)], capture_output=True, text=True, timeout=30)
@@ -583,7 +588,7 @@ def probe_host(plant, rate, rt_priority, cpu, miss_budget):
     except (OSError, subprocess.TimeoutExpired, ValueError, IndexError) as e:
         raise HilError(f"the plant's probe of the host did not run: {e}") from None
     n, missed = res["probe_periods"], res["probe_missed"]
-    if missed > max(2, miss_budget * n):
+    if missed > max(PROBE_MIN_MISSES, PROBE_MARGIN * miss_budget * n):
         raise HilRefused(
             f"{rate:g} Hz cannot hold on this host within the budget ({100 * miss_budget:.3g}% of the periods): an "
             f"empty tick loop at the run's priority and CPU missed {missed} of {n} periods in {PROBE_SECONDS:g} s "
