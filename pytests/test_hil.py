@@ -78,6 +78,153 @@ def test_log2csv_round_trip(run5, tmp_path):
         assert np.array_equal(got, want)
 
 
+def _lcm_gen_classes(desc, folder):
+    """The lcm-gen Python classes of a robot's messages (the independent reference of the layout
+    decoder), generated into ``folder`` and loaded by file, so that nothing lands on sys.path."""
+    import importlib.util
+    import subprocess
+
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "m.lcm").write_text(hil.msg_types(desc))
+    subprocess.run([str(hil.lcm_root() / "bin" / "lcm-gen"), "--python", "--ppath", str(folder), str(folder / "m.lcm")],
+                   check=True, capture_output=True)
+    out = []
+    for kind in ("state", "command"):
+        name = f"{desc.name}_{kind}"
+        spec = importlib.util.spec_from_file_location(f"_ref_{name}", folder / "scdd_msgs" / f"{name}.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        out.append(getattr(mod, name))
+    return out
+
+
+def test_layout_decoder_agrees_with_lcm_gen(tmp_path):
+    """scdd.lcmmsg decodes the loop's messages from their layout (size, fingerprint, members) without
+    importing anything: on random messages encoded by lcm-gen's own classes it returns every member
+    exactly, for all three robots; bytes of another robot's type, truncated or extended by a byte,
+    or with one fingerprint bit flipped are not decoded."""
+    from scdd import description as D
+    from scdd import lcmmsg
+
+    rng = np.random.default_rng(3)
+    encoded = {}
+    for name in ("five_bar", "triglide", "hexa"):
+        desc = D.load(name)
+        classes = _lcm_gen_classes(desc, tmp_path / name)
+        for cls, dec in zip(classes, lcmmsg.decoders(desc)):
+            msgs, datas = [], []
+            for _ in range(20):
+                m = cls()
+                for member, typ, dims in zip(cls.__slots__, cls.__typenames__, cls.__dimensions__):
+                    if typ == "double":
+                        v = (rng.standard_normal(dims[0]) * 10.0 ** rng.integers(-300, 300, dims[0])).tolist() \
+                            if dims else float(rng.standard_normal())
+                    else:
+                        bits = 31 if typ == "int32_t" else 63
+                        v = int(rng.integers(-(1 << bits), 1 << bits))
+                    setattr(m, member, v)
+                msgs.append(m)
+                datas.append(m.encode())
+            assert dec.size == len(datas[0]) and all(dec.matches(d) for d in datas)
+            got, bad = dec.decode_many(datas)
+            assert bad == 0 and len(got) == len(msgs)
+            for g, m in zip(got, msgs):
+                for member in cls.__slots__:
+                    want = getattr(m, member)
+                    assert getattr(g, member) == (list(want) if isinstance(want, (list, tuple)) else want), member
+                    assert type(getattr(g, member)) is type(want) or isinstance(want, (list, tuple))
+            d = datas[0]
+            flipped = bytes([d[0] ^ 0x10]) + d[1:]
+            assert dec.decode_many([d[:-1], d + b"\0", flipped]) == ([], 3)
+            encoded[(name, cls.__name__.split("_")[-1])] = d
+    fb_state = lcmmsg.decoders(D.load("five_bar"))[0]
+    assert not any(fb_state.matches(d) for k, d in encoded.items() if k != ("five_bar", "state"))
+
+
+def _plant_a_log_folder(root, log, cfg, relative):
+    """A log folder R as received from anyone: the log, and a hil_config.json whose pydir points at
+    planted message modules that write a marker file when imported."""
+    import json as json_
+
+    folder = root / "R"
+    folder.mkdir()
+    (folder / "run.lcmlog").write_bytes(Path(log).read_bytes())
+    marker = root / "marker"
+    evil = root / "evil" / "scdd_msgs"
+    evil.mkdir(parents=True)
+    code = f"open({str(marker)!r}, 'a').write('imported')\n"
+    (evil / "__init__.py").write_text(code)
+    for kind in ("state", "command"):
+        (evil / f"{cfg['robot']}_{kind}.py").write_text(code)
+    cfg = dict(cfg, pydir="evil" if relative else str(root / "evil"))  # relative: against the reader's folder
+    (folder / "hil_config.json").write_text(json_.dumps(cfg))
+    return folder, marker
+
+
+@pytest.mark.parametrize("relative", [False, True], ids=["absolute_pydir", "relative_pydir"])
+def test_a_log_folder_names_no_code_to_import(run5, tmp_path, relative):
+    """`scdd log2csv R/run.lcmlog`, run from R's parent, with a hil_config.json whose pydir points at
+    planted scdd_msgs modules (absolute, or relative to the reader's folder): the planted code never
+    runs (its marker file is not written), and the CSV holds the log's states, decoded here with the
+    classes of scdd's own build, row for row and bit for bit."""
+    import subprocess
+    import sys
+
+    out, _ = run5
+    cfg = json.loads((out / "hil_config.json").read_text())
+    folder, marker = _plant_a_log_folder(tmp_path, out / "run.lcmlog", cfg, relative)
+    r = subprocess.run([sys.executable, "-m", "scdd", "log2csv", "R/run.lcmlog", "-o", "R/run.csv"],
+                       cwd=tmp_path, capture_output=True, text=True)
+    assert not marker.exists(), "the planted module was imported"
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    _, _, _, pydir = hil.build("five_bar")  # scdd's own build: trusted
+    states, commands, _ = hil.read_log(out / "run.lcmlog", "five_bar", pydir)
+    by_seq = {s.seq: s for s in states}
+    want = [[s.utime * 1e-6, *by_seq[s.seq + 1].tau_cmd, *s.q_a, *s.tip[:2], *s.arm_force]
+            for s in states if s.seq + 1 in by_seq]
+    with open(folder / "run.csv") as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == ["t", "tau_1", "tau_2", "q_1", "q_2", "x", "y", "F_1", "F_2"]
+    assert len(want) > 1000 and np.array_equal(np.array(rows[1:], dtype=float), np.array(want))
+
+
+def test_diagnose_of_a_planted_log_folder_imports_nothing(tmp_path):
+    """`scdd diagnose five_bar R/run.lcmlog` on a log folder whose hil_config.json points at planted
+    modules (relative to the reader's folder): the planted code never runs, and the diagnosis of the
+    log (a synthesized dataset with an actuator gain of 0.8, written with lcm-gen's classes) is the
+    diagnosis of the same data as a CSV."""
+    import subprocess
+    import sys
+
+    import lcm
+
+    from scdd import description as D
+    from scdd import measured, synth
+
+    m, _ = synth.synth("five_bar", "actuator_gain", {"gain": 0.8}, seed=4, duration=3.0)
+    st_cls, _ = _lcm_gen_classes(D.load("five_bar"), tmp_path / "ref")
+    log = lcm.EventLog(str(tmp_path / "made.lcmlog"), "w", overwrite=True)
+    for k in range(len(m)):
+        s = st_cls()
+        s.utime, s.seq = int(round(m.t[k] * 1e6)), k
+        s.q_a, s.tau_cmd = list(m.q[k]), list(m.tau[k])
+        s.tip = list(m.ee[k]) + [0.0]
+        s.arm_force = list(m.F[k])
+        log.write_event(s.utime, hil.CHANNEL_STATE, s.encode())
+    log.close()
+    folder, marker = _plant_a_log_folder(tmp_path, tmp_path / "made.lcmlog", {"robot": "five_bar"}, relative=True)
+    measured.write_csv(tmp_path / "d.csv", m)
+    got = {}
+    for name, data in (("log", "R/run.lcmlog"), ("csv", "d.csv")):
+        r = subprocess.run([sys.executable, "-m", "scdd", "diagnose", "five_bar", data, "--out", f"out_{name}",
+                            "--no-plots"], cwd=tmp_path, capture_output=True, text=True)
+        assert not marker.exists(), "the planted module was imported"
+        assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+        got[name] = json.loads((tmp_path / f"out_{name}" / "diagnosis.json").read_text())
+    assert got["log"]["effect"] == got["csv"]["effect"] == "actuator_gain"
+    assert got["log"]["parameters"] == got["csv"]["parameters"]
+
+
 def test_fault_injection(tmp_path):
     """NaN commands and garbage bytes are rejected and counted; a killed controller puts the plant
     in safe mode within the watchdog limit, and the plant keeps running."""

@@ -155,7 +155,12 @@ def _log2csv(a):
 
     try:
         check_is_log(a.log)
-        n = hil.log2csv(a.log, a.out, a.robot)
+        robot = hil.config_robot(a.log) if a.robot is None else a.robot
+    except (hil.HilError, MeasuredDataError) as e:  # bad input: the log, its hil_config.json
+        print(f"scdd log2csv: {e}", file=sys.stderr)
+        return 2
+    try:
+        n = hil.log2csv(a.log, a.out, robot)
     except (hil.HilError, MeasuredDataError) as e:
         print(f"scdd log2csv: {e}", file=sys.stderr)
         return 1
@@ -275,14 +280,14 @@ def _effects_all():
 
 
 def _synth(a):
-    from . import effects, measured, synth
+    from . import effects, measured, outputs, synth
 
     names = [e for e in a.effect if e != "none"] or ["none"]
     m, truth = synth.synth(a.robot, effects.parse_params(names, a.param), seed=a.seed, duration=a.duration,
                            noise_scale=a.noise_scale, excitation_scale=a.excitation_scale)
     measured.write_csv(a.out, m)
     tp = Path(a.out).with_suffix(".truth.json")
-    tp.write_text(json.dumps(truth, indent=1))
+    outputs.write_text(tp, json.dumps(truth, indent=1))
     print(f"scdd synth: {len(m)} samples of {truth['robot']} with hidden effect(s) {'+'.join(names)} -> {a.out} "
           f"(truth in {tp})")
 

@@ -54,6 +54,7 @@ import numpy as np
 from . import description as _description
 from . import effects as _effects
 from . import geometry as _geometry
+from . import outputs
 from . import measured as _measured
 from .robot import Robot
 
@@ -1030,7 +1031,7 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
     out = Path(out) if out else None
     if out:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "extended.toml").write_text(ext_text)
+        outputs.write_text(out / "extended.toml", ext_text)
         ext_desc = _description.load(str(out / "extended.toml"))
     else:
         import tomllib
@@ -1083,13 +1084,13 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
                                     tip=[float(x) for x in sens["ee"]] if sens["ee"] is not None else None),
                   seconds=time.perf_counter() - t0)
     if out:
-        (out / "diagnosis.json").write_text(json.dumps(result, indent=1))
-        (out / "report.txt").write_text(summary(result, desc))
+        outputs.write_text(out / "diagnosis.json", json.dumps(result, indent=1))
+        outputs.write_text(out / "report.txt", summary(result, desc))
         if plots:
             say("plots")
             _plots(out, prep, res_before, res_after, n_fit, desc, "+".join(verdict) or "none")
         result["seconds"] = time.perf_counter() - t0
-        (out / "diagnosis.json").write_text(json.dumps(result, indent=1))
+        outputs.write_text(out / "diagnosis.json", json.dumps(result, indent=1))
     if not quiet:
         print(summary(result, desc))
     return result
@@ -1492,7 +1493,7 @@ def _plots(out, prep, before, after, n_fit, desc, effect):
     axs[0, 0].set_title("inverse-model residual: needed minus applied input (dashed: fit | held out)")
     axs[-1, 0].set_xlabel("t [s]")
     fig.tight_layout()
-    fig.savefig(out / "residual_time.png", dpi=90)
+    outputs.save_figure(fig, out / "residual_time.png", dpi=90)
     plt.close(fig)
     # against candidate explanatory signals, per actuated row
     na = len(prep.pos_a)
@@ -1509,7 +1510,7 @@ def _plots(out, prep, before, after, n_fit, desc, effect):
             ax.tick_params(labelsize=7)
     fig.suptitle("nominal residual against candidate explanatory signals")
     fig.tight_layout()
-    fig.savefig(out / "residual_vs_signals.png", dpi=90)
+    outputs.save_figure(fig, out / "residual_vs_signals.png", dpi=90)
     plt.close(fig)
     # spectra
     dt = prep.t[1] - prep.t[0]
@@ -1524,5 +1525,5 @@ def _plots(out, prep, before, after, n_fit, desc, effect):
     axs[0, 0].set_title("amplitude spectrum of the residual")
     axs[-1, 0].set_xlabel("frequency [Hz]")
     fig.tight_layout()
-    fig.savefig(out / "residual_spectra.png", dpi=90)
+    outputs.save_figure(fig, out / "residual_spectra.png", dpi=90)
     plt.close(fig)

@@ -646,7 +646,9 @@ def _msg_class(pydir, robot_name, kind):
 
 
 def read_log(path, robot_name, pydir):
-    """(states, commands): the messages of a run's log, decoded, in log order."""
+    """(states, commands, undecodable): the messages of a run's log, decoded by the lcm-gen classes
+    in ``pydir``, in log order. ``pydir`` must be scdd's own build (``build()``), never a path read
+    from a file: a log from elsewhere is read by decode_log, which imports nothing."""
     from . import lcmlog
 
     st_cls, cm_cls = (_msg_class(pydir, robot_name, kind) for kind in ("state", "command"))
@@ -725,42 +727,109 @@ def _plots(out, desc, pydir, table, rate):
     plt.close(fig)
 
 
-def log2csv(log, out_csv, robot_name=None):
-    """The measured-data CSV from a run's log: t, tau_1..n, q_1..n, x, y[, z], F_1..n; each row's tau
-    is the command that acts from the row's time on (see _aligned). Returns the number of rows."""
-    import csv
+def decode_log(path, desc):
+    """(states, commands, undecodable) of a run's log, decoded with the message layout computed
+    from ``desc`` (scdd.lcmmsg): nothing is imported, whatever the log's folder holds. A message of
+    the wrong size or fingerprint (another robot's, truncated, garbage) is counted, not decoded."""
+    from . import lcmlog, lcmmsg
 
+    st, cm = lcmmsg.decoders(desc)
+    events, _ = lcmlog.read(path)  # every header checked before it is used (LCM's reader trusts them)
+    states, bad_s = st.decode_many([ev.data for ev in events if ev.channel == CHANNEL_STATE])
+    commands, bad_c = cm.decode_many([ev.data for ev in events if ev.channel == CHANNEL_COMMAND])
+    return states, commands, bad_s + bad_c
+
+
+MAX_CONFIG_BYTES = 1 << 20  # a hil_config.json that scdd hil writes is a few kB
+
+
+def config_robot(log):
+    """The description of the robot named by the ``robot`` of the hil_config.json beside ``log``.
+    The name is only a key: a reference robot (robots/NAME.toml) or NAME.toml in the log's own
+    folder; never a path, and nothing else of the file (its pydir, its programs) is used. A
+    missing, unreadable or malformed file, or a name that is neither, is a HilError saying what
+    to fix (or to name the robot with --robot)."""
     log = Path(log)
     cfgp = log.with_name("hil_config.json")
-    if robot_name is None:
-        if not cfgp.exists():
-            raise HilError(f"{log}: no hil_config.json beside it: name the robot (--robot)")
-        robot_name = json.loads(cfgp.read_text())["robot"]
-    desc = _description.load(robot_name)
+    fix = "name the robot with --robot"
+    if not cfgp.exists():
+        raise HilError(f"{log}: no hil_config.json beside it: {fix}")
     try:
-        cfg = json.loads(cfgp.read_text()) if cfgp.exists() else {}
-    except (OSError, ValueError):
-        cfg = {}
-    if cfg.get("robot") == desc.name and (Path(cfg.get("pydir", "")) / "scdd_msgs").is_dir():
-        pydir = cfg["pydir"]  # the run's own build (a plant with effects has its own folder)
-    else:
-        _, _, _, pydir = build(robot_name)
-    states, commands, bad = read_log(log, desc.name, pydir)
+        if cfgp.stat().st_size > MAX_CONFIG_BYTES:
+            raise HilError(f"{cfgp}: {cfgp.stat().st_size} bytes, more than the {MAX_CONFIG_BYTES} of a loop's "
+                           f"configuration: {fix}")
+        cfg = json.loads(cfgp.read_bytes().decode("utf-8"))
+    except OSError as e:
+        raise HilError(f"{cfgp}: cannot read: {e.strerror}: {fix}") from None
+    except UnicodeDecodeError as e:
+        raise HilError(f"{cfgp}: not UTF-8 text (byte {e.start}): {fix}") from None
+    except json.JSONDecodeError as e:
+        raise HilError(f"{cfgp}: not valid JSON ({e.msg} at line {e.lineno}, column {e.colno}): {fix}") from None
+    except RecursionError:
+        raise HilError(f"{cfgp}: not valid JSON for a loop's configuration (nested too deeply): {fix}") from None
+    if not isinstance(cfg, dict) or "robot" not in cfg:
+        raise HilError(f"{cfgp}: no field \"robot\" (the robot's name, as scdd hil writes it): {fix}")
+    name = cfg["robot"]
+    refs = sorted(x.stem for x in _description.ROBOTS_DIR.glob("*.toml"))
+    if not isinstance(name, str):
+        raise HilError(f"{cfgp}: \"robot\" must be a robot's name (a string), got a JSON {type(name).__name__}: {fix}")
+    problem = _description.c_name_problem(name)
+    if problem:
+        raise HilError(f"{cfgp}: \"robot\" is not a robot's name: {problem}: {fix}")
+    here = log.parent / f"{name}.toml"
+    inside = here.is_file() and here.resolve().is_relative_to(log.parent.resolve())  # no link out of the folder
+    for cand in (_description.ROBOTS_DIR / f"{name}.toml", *([here] if inside else [])):
+        if cand.is_file():
+            desc = _description.load(cand)
+            if desc.name != name:
+                raise HilError(f"{cand}: describes the robot {desc.name!r}, not the {name!r} of {cfgp}: {fix}")
+            return desc
+    raise HilError(f"{cfgp}: \"robot\" {name!r} is neither a reference robot ({', '.join(refs)}) nor a description "
+                   f"{name}.toml in {log.parent}: {fix}")
+
+
+def log_columns(log, desc):
+    """The measured-data columns of a run's log ({name: list}: t, tau_1..n, q_1..n, x, y[, z],
+    F_1..n); each row's tau is the command that acts from the row's time on (see _aligned)."""
+    states, commands, bad = decode_log(log, desc)
     if not states:
         raise HilError(f"{log}: no state of {desc.name} in the log ({len(commands)} commands, {bad} messages that do "
                        f"not decode as {desc.name}'s: a log of another robot, or not of scdd hil?)")
     na = len(desc.idx_a)
     dims = "xyz" if desc.platform is not None or desc.closure.type != "point2d" else "xy"
-    with open(out_csv, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["t", *(f"tau_{k + 1}" for k in range(na)), *(f"q_{k + 1}" for k in range(na)), *dims,
-                    *(f"F_{k + 1}" for k in range(len(desc.chains)))])
-        rows = 0
-        for s, tau in _aligned(states, bool(commands)):
-            w.writerow([repr(s.utime * 1e-6), *(repr(v) for v in tau), *(repr(v) for v in s.q_a),
-                        *(repr(v) for v in s.tip[:len(dims)]), *(repr(v) for v in s.arm_force)])
-            rows += 1
-    return rows
+    rows = _aligned(states, bool(commands))
+    cols = {"t": [s.utime * 1e-6 for s, _ in rows]}
+    for k in range(na):
+        cols[f"tau_{k + 1}"] = [tau[k] for _, tau in rows]
+    for k in range(na):
+        cols[f"q_{k + 1}"] = [s.q_a[k] for s, _ in rows]
+    for k, c in enumerate(dims):
+        cols[c] = [s.tip[k] for s, _ in rows]
+    for k in range(len(desc.chains)):
+        cols[f"F_{k + 1}"] = [s.arm_force[k] for s, _ in rows]
+    return cols
+
+
+def log2csv(log, out_csv, robot_name=None):
+    """The measured-data CSV from a run's log: t, tau_1..n, q_1..n, x, y[, z], F_1..n; each row's tau
+    is the command that acts from the row's time on (see _aligned). Returns the number of rows.
+    ``robot_name``: a name, a description path or a Description (default: the ``robot`` of the
+    hil_config.json beside the log, see config_robot). The messages are decoded by their layout (decode_log): a
+    log's folder never names code to import."""
+    from . import outputs
+
+    if robot_name is None:
+        desc = config_robot(log)
+    elif isinstance(robot_name, _description.Description):
+        desc = robot_name
+    else:
+        desc = _description.load(robot_name)
+    cols = log_columns(log, desc)
+    names = list(cols)
+    n = len(cols["t"])
+    text = ",".join(names) + "\r\n" + "".join(",".join(repr(cols[c][k]) for c in names) + "\r\n" for k in range(n))
+    outputs.write_text(out_csv, text)
+    return n
 
 
 def _aligned(states, loop):

@@ -153,11 +153,11 @@ def write_csv(path, m: Measured):
     if m.F is not None:
         head += [f"F_{k + 1}" for k in range(m.F.shape[1])]
         cols += list(m.F.T)
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(head)
-        for row in np.column_stack(cols):
-            w.writerow([repr(float(v)) for v in row])
+    from . import outputs
+
+    text = ",".join(head) + "\r\n" + "".join(",".join(repr(float(v)) for v in row) + "\r\n"
+                                           for row in np.column_stack(cols))
+    outputs.write_text(path, text)  # a failed write names the path and leaves no truncated file
 
 
 def read(path, desc) -> Measured:
@@ -171,19 +171,13 @@ def read(path, desc) -> Measured:
         magic = f.read(4)
     if magic != bytes.fromhex("eda1da01"):  # the sync word of every LCM log event
         raise MeasuredDataError(f"{path}: neither a .csv file nor an LCM log")
-    import tempfile
-
     from . import hil
 
-    with tempfile.TemporaryDirectory() as tmp:
-        csv_path = Path(tmp) / "log.csv"
-        try:
-            hil.log2csv(path, csv_path, desc.name)
-            m = read_csv(csv_path, desc)
-        except hil.HilError as e:  # e.g. a log of another robot
-            raise MeasuredDataError(str(e)) from None
-        except MeasuredDataError as e:  # said of the temporary CSV: say it of the log
-            raise MeasuredDataError(str(e).replace(str(csv_path), f"{path} (as CSV)")) from None
+    try:
+        cols = hil.log_columns(path, desc)  # decoded by the messages' layout: nothing is imported
+    except hil.HilError as e:  # e.g. a log of another robot
+        raise MeasuredDataError(str(e)) from None
+    m = from_columns(cols, desc, f"{path} (as CSV)")  # its rows are those `scdd log2csv` writes
     m.source = str(path)
     return m
 

@@ -1,0 +1,64 @@
+"""Writing an output file so that a failure names its path and leaves nothing half-written.
+
+A regular file (or a new one) is written to a temporary file beside it and renamed over it: a full
+disk or a stopped process leaves the earlier file as it was (or none), never a truncated one, and a
+symbolic link at the path is replaced, not written through. A path that is not a regular file (a
+device such as /dev/null or /dev/full, a pipe) is written directly. Every OSError carries the
+output's path as its filename, so the command line's message says which file (`scdd CMD: PATH:
+No space left on device`)."""
+from __future__ import annotations
+
+import io
+import os
+import stat
+from pathlib import Path
+
+
+def _named(e: OSError, path) -> OSError:
+    """The same error (errno, subclass) with ``path`` as its file name."""
+    return OSError(e.errno, e.strerror or str(e), str(path))
+
+
+def write_bytes(path, data: bytes) -> None:
+    path = Path(path)
+    try:
+        special = not stat.S_ISREG(os.stat(path).st_mode)
+    except FileNotFoundError:
+        special = False
+    except OSError as e:  # a file where a folder is wanted, no permission, a name too long
+        raise _named(e, path) from None
+    if not special:
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+        try:
+            with open(tmp, "xb") as f:  # exclusive: never through an existing file or link
+                f.write(data)
+            os.replace(tmp, path)
+            return
+        except PermissionError:  # a folder we may not create files in: the file itself may be writable
+            _remove(tmp)
+        except OSError as e:
+            _remove(tmp)
+            raise _named(e, path) from None
+    try:
+        with open(path, "wb") as f:
+            f.write(data)
+    except OSError as e:
+        raise _named(e, path) from None
+
+
+def write_text(path, text: str) -> None:
+    write_bytes(path, text.encode("utf-8"))
+
+
+def save_figure(fig, path, **kw) -> None:
+    """A matplotlib figure as PNG through write_bytes."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", **kw)
+    write_bytes(path, buf.getvalue())
+
+
+def _remove(p: Path) -> None:
+    try:
+        p.unlink()
+    except OSError:
+        pass
