@@ -59,6 +59,68 @@ def test_nonfinite_parameter_the_structure_leaves_unused(robot):
         robot.forward(q, qd, tau)
 
 
+@pytest.mark.parametrize("bad", [("gravity", 2, math.nan), ("gravity", 2, math.inf), ("gravity", 1, -math.inf)],
+                         ids=["nan_gravity_z", "inf_gravity_z", "minus_inf_gravity_y"])
+def test_simulate_checks_the_parameters_as_forward_does(robot, bad):
+    """`simulate` from Python runs the same strict parameter check as forward, inverse, assemble,
+    energy and the batches: a NaN or infinite gravity z (which the planar FIVE-BAR's C never reads,
+    so the C simulate alone succeeds) raises, as an infinite gravity y (which the C reads) did
+    already, and the state given is left as it was."""
+    name, k, value = bad
+    q, qd = random_state(robot, np.random.default_rng(48))
+    q0, qd0 = q.copy(), qd.copy()
+    robot.param(name)[k] = value
+    with pytest.raises(scdd.ScddError, match="simulate: parameters: non-finite input") as e:
+        robot.simulate(q, qd, np.zeros(2), 1e-4, 5)
+    assert e.value.code == ERR_NONFINITE_INPUT
+    assert np.array_equal(q, q0) and np.array_equal(qd, qd0)
+    for call in (lambda: robot.forward(q, qd, np.zeros(2)), lambda: robot.energy(q, qd)):
+        with pytest.raises(scdd.ScddError, match="non-finite input"):
+            call()  # the reference: what the other entry points say of the same parameters
+
+
+def test_arrays_that_are_not_real_numbers_are_refused_by_name(robot):
+    """Complex arrays (numpy's cast to float would drop the imaginary part with only a warning),
+    object and text arrays, and ragged nesting, given to the batch and the single-state entry points,
+    the simulation and the parameters: a TypeError naming the argument, before any C call (the
+    parameters and the results of a later call are unchanged)."""
+    import warnings
+
+    q, qd = random_state(robot, np.random.default_rng(49))
+    tau = np.zeros(2)
+    n_ae = robot.n_ae
+    ref = robot.forward(q, qd, tau)
+    cq = q.astype(complex)
+    cq[0] += 1e-3j
+    Q, QD, A = q[None], qd[None], np.zeros((1, n_ae))
+    cases = [
+        ("q", lambda: robot.forward(cq, qd, tau)),
+        ("tau", lambda: robot.forward(q, qd, tau + 1j)),
+        ("q", lambda: robot.forward(cq[None], QD, tau[None])),
+        ("qd", lambda: robot.forward(Q, QD.astype(complex), tau[None])),
+        ("tau", lambda: robot.forward(Q, QD, np.array([["0.1", "0"]]))),
+        ("qdd_ae", lambda: robot.inverse(q, qd, np.zeros(n_ae, complex))),
+        ("qdd_ae", lambda: robot.inverse_batch(Q, QD, A.astype(object))),
+        ("q", lambda: robot.inverse_batch(cq[None], QD, A)),
+        ("q_ae", lambda: robot.assemble(np.array(robot.home[robot.idx_ae], dtype=complex))),
+        ("guess", lambda: robot.assemble(robot.home[robot.idx_ae], guess=robot.home.astype(object))),
+        ("q", lambda: robot.jacobian(cq)),
+        ("q", lambda: robot.closure_error(cq)),
+        ("qd", lambda: robot.energy(q, [*qd[:-1], [1.0, 2.0]])),
+        ("q0", lambda: robot.simulate(cq, qd, tau, 1e-4, 3)),
+        ("tau", lambda: robot.simulate(q, qd, tau.astype(complex), 1e-4, 3)),
+        ("h", lambda: robot.simulate(q, qd, tau, 1e-4 + 0j, 3)),
+        ("gravity", lambda: setattr(robot.p, "gravity", [0.0, 0.0, -9.81 + 1j])),
+    ]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a ComplexWarning would mean numpy dropped the imaginary part
+        for what, call in cases:
+            with pytest.raises(TypeError, match=f"^(parameter )?{what}\\b.*real number"):
+                call()
+    assert list(robot.p.gravity) == list(scdd.load("five_bar").p.gravity)
+    assert np.array_equal(robot.forward(q, qd, tau), ref)
+
+
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_nonfinite_torque(robot, method, bad):

@@ -14,6 +14,28 @@ from .cenums import INTEGRATORS, INVERSE_FORMS, METHODS, STATUS, WARNINGS
 WARN_PASSIVE_SINGULAR = WARNINGS["passive_singular"]
 
 
+def _real(a, what, one=False):
+    """``a`` as a float64 array, or a TypeError naming ``what``: complex values (numpy would drop the
+    imaginary part with only a warning), objects, strings, anything that is not real numbers."""
+    try:
+        x = np.asarray(a)
+    except (ValueError, TypeError) as e:  # ragged nesting and the like
+        raise TypeError(f"{what} must be an array of real numbers: {e}") from None
+    if x.dtype.kind not in "biuf":
+        kind = {"c": "complex numbers", "O": "Python objects", "U": "text", "S": "bytes"}.get(x.dtype.kind, "values")
+        raise TypeError(f"{what} must be {'a real number' if one else 'real numbers'} (int or float), got {kind} "
+                        f"(dtype {x.dtype})")
+    return x.astype(float, copy=False)
+
+
+def _real_scalar(x, what):
+    """A real number as a Python float, or a TypeError naming ``what``."""
+    a = _real(x, what, one=True)
+    if a.ndim != 0:
+        raise TypeError(f"{what} must be one real number, got an array of shape {a.shape}")
+    return float(a)
+
+
 class ScddError(RuntimeError):
     """An error code returned by the generated C, with its message."""
 
@@ -88,10 +110,10 @@ class ParamsView:
     def __setattr__(self, name, value):
         f = self._field(name)
         if not f.shape:
-            setattr(self._robot.params, name, float(value))
+            setattr(self._robot.params, name, _real_scalar(value, f"parameter {name}"))
         else:
             view = self.__getattr__(name)
-            view[...] = np.broadcast_to(np.asarray(value, dtype=float), view.shape)
+            view[...] = np.broadcast_to(_real(value, f"parameter {name}"), view.shape)
 
     def __repr__(self):
         return "<params " + ", ".join(f"{k}={getattr(self, k)!r}" if not self._field(k).shape else
@@ -189,7 +211,7 @@ class Robot:
 
     # ---- helpers ----
     def _buf(self, a, n=None, what="array"):
-        src = np.asarray(a, dtype=float)
+        src = _real(a, what)
         if n is not None and src.size != n:
             raise ValueError(f"{what} must have {n} entries, got shape {src.shape}")
         with np.errstate(over="ignore"):  # an overflow to float is reported below, by name
@@ -198,7 +220,7 @@ class Robot:
             # a finite value beyond float's range would arrive as infinity, a tiny one as 0
             big = np.isfinite(src) & ~np.isfinite(a)
             if big.any():
-                raise ValueError(f"{what}: {src.ravel()[big.ravel()][0]!r} is outside the float build's range "
+                raise ValueError(f"{what}: {float(src.ravel()[big.ravel()][0])!r} is outside the float build's range "
                                  f"(|x| < {float(np.finfo(np.float32).max):.3g})")
         return a, self.ffi.from_buffer(self._ct, a)
 
@@ -208,7 +230,7 @@ class Robot:
             raise ScddError(rc, self.ffi.string(self.lib.scdd_error_message(rc)).decode(), where)
 
     def _tau(self, tau):
-        tau = np.asarray(tau, dtype=float).ravel()
+        tau = _real(tau, "tau (actuated + elastic inputs)").ravel()
         if tau.size == len(self.idx_a) and tau.size != self.n_ae:
             full = np.zeros(self.n_ae)
             pos = [list(self.idx_ae).index(k) for k in self.idx_a]
@@ -232,10 +254,10 @@ class Robot:
             a = b = 0.0
         elif isinstance(gains, tuple) and len(gains) == 2 and gains[0] == "default":
             tmp = self.ffi.new(f"{self._p}_options *")
-            self._fn("default_options")(tmp, float(gains[1]))
+            self._fn("default_options")(tmp, _real_scalar(gains[1], "Baumgarte step h"))
             a, b = tmp.baumgarte_alpha, tmp.baumgarte_beta
         else:
-            a, b = (float(x) for x in gains)
+            a, b = (_real_scalar(x, "Baumgarte gains (alpha, beta)") for x in gains)
         self.options.baumgarte_alpha = a
         self.options.baumgarte_beta = b
 
@@ -333,13 +355,14 @@ class Robot:
     def _loop_settings(self, sweeps, guess):
         """The chapter loop's extra sweeps (options) and previous accelerations (data), checked."""
         if sweeps is not None:
+            sweeps = _real_scalar(sweeps, "sweeps (extra sweeps of the chapter loop)")
             if int(sweeps) != sweeps or not 0 <= sweeps <= 10_000:
                 raise ValueError(f"sweeps (extra sweeps of the chapter loop) must be an integer in 0..10000, got {sweeps!r}")
             self.options.paper_sweeps = int(sweeps)
         if guess is not None:
             if "scdd_paper" not in self.methods:
                 raise ValueError("guess is the chapter loop's previous accelerations: this build has no scdd_paper")
-            g = np.asarray(guess, dtype=float).ravel()
+            g = _real(guess, "guess (previous qdd_ae of the chapter loop)").ravel()
             if g.size != self.n_ae:
                 raise ValueError(f"guess (previous qdd_ae of the chapter loop) must have {self.n_ae} entries, "
                                  f"got shape {np.shape(guess)}")
@@ -347,9 +370,9 @@ class Robot:
                 self.data.qdd_guess[k] = g[k]
 
     def _forward_batch(self, q, qd, tau, method, sweeps, guess):
-        q = np.asarray(q, dtype=float)
-        qd = np.asarray(qd, dtype=float)
-        tau = np.asarray(tau, dtype=float)
+        q = _real(q, "q")
+        qd = _real(qd, "qd")
+        tau = _real(tau, "tau (actuated + elastic inputs)")
         n = q.shape[0]
         for name, a, w in (("q", q, (self.n_q,)), ("qd", qd, (self.n_v,)),
                            ("tau", tau, (self.n_ae,) + ((len(self.idx_a),) if len(self.idx_a) != self.n_ae else ()))):
@@ -421,7 +444,7 @@ class Robot:
         (``row``, and every row's ``status``)."""
         if form not in INVERSE_FORMS:
             raise ValueError(f"form must be one of {', '.join(map(str, INVERSE_FORMS))}, got {form!r}")
-        q, qd, a = (np.asarray(x, dtype=float) for x in (q, qd, qdd_ae))
+        q, qd, a = (_real(x, w) for x, w in ((q, "q"), (qd, "qd"), (qdd_ae, "qdd_ae")))
         n = q.shape[0] if q.ndim == 2 else None
         for name, x, w in (("q", q, self.n_q), ("qd", qd, self.n_v), ("qdd_ae", a, self.n_ae)):
             if x.ndim != 2 or x.shape != (n, w):
@@ -496,6 +519,8 @@ class Robot:
         steps, R = n_steps // stride + 1, plus the final state as a last row when ``n_steps`` is
         not a multiple of ``stride``. ``method`` one of ``methods``, ``integrator`` "rk4" or
         "semi_implicit_euler"."""
+        n_steps, stride = _real_scalar(n_steps, "n_steps"), _real_scalar(stride, "stride")
+        h = _real_scalar(h, "h (step, s)")
         if int(n_steps) != n_steps or n_steps < 0 or int(stride) != stride or stride < 1:
             raise ValueError(f"n_steps must be an integer >= 0 and stride >= 1, got {n_steps!r} and {stride!r}")
         n_steps, stride = int(n_steps), int(stride)
@@ -505,7 +530,7 @@ class Robot:
         it = INTEGRATORS.get(integrator)
         if it is None:
             raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
-        tau = np.atleast_2d(np.asarray(tau, dtype=float))
+        tau = np.atleast_2d(_real(tau, "tau (actuated + elastic inputs)"))
         if tau.shape[1] == len(self.idx_a) and tau.shape[1] != self.n_ae:
             full = np.zeros((tau.shape[0], self.n_ae))
             pos = [list(self.idx_ae).index(k) for k in self.idx_a]
@@ -517,6 +542,8 @@ class Robot:
         q = self._buf(q0, self.n_q, "q0")[0].copy()
         qd = self._buf(qd0, self.n_v, "qd0")[0].copy()
         rows = n_steps // stride + 1
+        # strict from Python, as forward: every parameter finite, also those the structure leaves unused
+        self._check(self._fn("check_params")(self.params), "simulate: parameters")
         oq = np.zeros((rows, self.n_q), dtype=self._dt)
         oqd = np.zeros((rows, self.n_v), dtype=self._dt)
         done = self.ffi.new("int *")
