@@ -122,6 +122,170 @@ def test_python_api_bad_counts():
         r.chain(5, "kinematics", q[:3])
 
 
+def _state_log(path, n=3, n_a=2, n_chains=2):
+    """A small LCM log of FIVE-BAR-sized state messages (the layout of scdd.lcmmsg), in the file
+    format lcm-logger writes (sync word, event number, time, channel and data lengths)."""
+    import struct
+
+    import numpy as np
+
+    from scdd import hil, lcmmsg
+
+    dec = lcmmsg.Decoder(lcmmsg.state_members(n_a, n_chains))
+    rec = np.zeros(n, dtype=dec.dtype)
+    rec["_fingerprint"] = dec.fingerprint
+    rec["utime"] = np.arange(n) * 1000
+    rec["seq"] = np.arange(n)
+    rec["q_a"] = 0.5
+    ch = hil.CHANNEL_STATE.encode()
+    out = b"".join(struct.pack(">IqqII", 0xEDA1DA01, k, k * 1000, len(ch), dec.size) + ch + rec[k].tobytes()
+                   for k in range(n))
+    path.write_bytes(out)
+
+
+@pytest.mark.parametrize("config,says", [
+    ("{not json", "not valid JSON"),
+    ("[1, 2]", 'no field "robot"'),
+    ('{"pydir": "x"}', 'no field "robot"'),
+    ('{"robot": 5}', "must be a robot's name (a string), got a JSON int"),
+    ('{"robot": ["five_bar"]}', "got a JSON list"),
+    ('{"robot": "../../five_bar"}', "not a robot's name"),
+    ('{"robot": "/etc/passwd"}', "not a robot's name"),
+    ('{"robot": "no_such_bot"}', "neither a reference robot (five_bar, hexa, triglide) nor a description no_such_bot.toml"),
+    (b"\xff\xfe{}", "not UTF-8"),
+], ids=["not_json", "a_list", "no_robot", "robot_a_number", "robot_a_list", "robot_a_path", "robot_absolute",
+        "robot_unknown", "not_utf8"])
+def test_log2csv_names_what_is_wrong_with_hil_config(tmp_path, config, says):
+    """`scdd log2csv LOG` without --robot reads the robot's name from the hil_config.json beside the
+    log: a file that is not JSON, has no robot, or names one that is not a string, not a name, or
+    neither a reference robot nor a description in the log's folder is a one-line message naming
+    the file and what to do (exit 2), never a traceback; no CSV is written."""
+    _state_log(tmp_path / "run.lcmlog")
+    cfg = tmp_path / "hil_config.json"
+    cfg.write_bytes(config if isinstance(config, bytes) else config.encode())
+    r = subprocess.run([sys.executable, "-m", "scdd", "log2csv", str(tmp_path / "run.lcmlog"), "-o",
+                        str(tmp_path / "out.csv")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.startswith(f"scdd log2csv: {cfg}: ") and says in r.stderr and "--robot" in r.stderr, r.stderr
+    assert not (tmp_path / "out.csv").exists()
+
+
+def test_log2csv_takes_the_robot_of_the_folder_by_name_only(tmp_path):
+    """A robot that is not a reference robot is looked up as NAME.toml in the log's own folder (and
+    a NAME.toml that links out of the folder is not taken): the log's states come out under that
+    description's columns."""
+    folder = tmp_path / "R"
+    folder.mkdir()
+    _state_log(folder / "run.lcmlog", n=3)
+    (folder / "hil_config.json").write_text('{"robot": "my_bot", "pydir": "/nowhere"}')
+    text = (D.ROBOTS_DIR / "five_bar.toml").read_text().replace('name = "five_bar"', 'name = "my_bot"', 1)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "my_bot.toml").write_text(text)
+    (folder / "my_bot.toml").symlink_to(elsewhere / "my_bot.toml")
+    argv = [sys.executable, "-m", "scdd", "log2csv", str(folder / "run.lcmlog"), "-o", str(tmp_path / "o.csv")]
+    r = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "neither a reference robot" in r.stderr, r.stderr
+    (folder / "my_bot.toml").unlink()
+    (folder / "my_bot.toml").write_text(text)
+    r = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    rows = (tmp_path / "o.csv").read_text().splitlines()
+    # a log of states alone: every state is a row, its own tau_cmd (0 here) and q_a = 0.5
+    assert rows[0] == "t,tau_1,tau_2,q_1,q_2,x,y,F_1,F_2" and rows[1:] == [
+        f"{k * 1e-3!r},0.0,0.0,0.5,0.5,0.0,0.0,0.0,0.0" for k in range(3)]
+
+
+def test_messages_show_numbers_not_numpy_reprs():
+    """Values that arrive as numpy scalars or arrays are shown as numbers in messages ("t = 0.099"),
+    never as numpy reprs ("np.float64(0.099)", "array([...])")."""
+    import tomllib
+
+    import numpy as np
+
+    from scdd import effects, measured
+
+    desc = D.load("five_bar")
+    t = np.arange(3000) * 1e-3
+    cols = {"t": t, **{f"{c}_{k}": np.zeros(3000) for c in ("tau", "F") for k in (1, 2)},
+            **{f"q_{k}": np.sin(t) for k in (1, 2)}}
+    msgs = []
+
+    def say(call):
+        try:
+            call()
+        except Exception as e:  # noqa: BLE001 (the message is what is checked)
+            msgs.append(str(e))
+        else:
+            raise AssertionError("no error")
+
+    t_rep = t.copy()
+    t_rep[100] = t_rep[99]
+    say(lambda: measured.from_columns({**cols, "t": t_rep}, desc))
+    t_jit = t.copy()
+    t_jit[100] += 0.5e-3
+    say(lambda: measured.from_columns({**cols, "t": t_jit}, desc))
+    say(lambda: measured.from_columns({**cols, "tau_1": np.full(3000, 3e6)}, desc))
+    data = tomllib.loads(D.resolve("five_bar").read_text())
+    say(lambda: D.parse({**data, "robot": {**data["robot"], "gravity": [0.0, 0.0, np.float64("nan")]}}, "x.toml"))
+    say(lambda: D.parse({**data, "robot": {**data["robot"], "gravity": np.zeros(2)}}, "x.toml"))
+    say(lambda: effects.check(desc, "payload", {"mass": np.float64(-1.0)}))
+    say(lambda: effects.check(desc, "payload", {"mass": np.array([np.nan])}))
+    r = scdd.load("five_bar")
+    say(lambda: r.inverse(r.home, np.zeros(r.n_v), np.zeros(r.n_ae), form=np.int64(18)))
+    say(lambda: r.chain(np.int64(5), "kinematics", np.zeros(3)))
+    assert "t = 0.099 after 0.099" in msgs[0] and "step 0.0015" in msgs[1] and "is 3000000.0" in msgs[2], msgs
+    for m in msgs:
+        assert "np." not in m and "array(" not in m, m
+
+
+def test_a_full_disk_names_the_output_and_keeps_the_earlier_file(files, tmp_path, monkeypatch):
+    """A write that fails for lack of space (/dev/full, or a write refused halfway) is a message
+    naming the output's path, exit 2, no traceback: `synth -o`, `log2csv -o`, and `diagnose --out`
+    (one of its files a link to /dev/full). In a folder the file is written beside and renamed:
+    the earlier file stays as it was and no temporary file is left."""
+    import errno
+
+    from scdd import measured, outputs, synth
+
+    _state_log(tmp_path / "run.lcmlog")
+    (tmp_path / "d").mkdir()
+    (tmp_path / "d" / "extended.toml").symlink_to("/dev/full")
+    for argv, path in (
+            (["synth", "five_bar", "--effect", "none", "--duration", "2", "-o", "/dev/full"], "/dev/full"),
+            (["log2csv", str(tmp_path / "run.lcmlog"), "-o", "/dev/full", "--robot", "five_bar"], "/dev/full"),
+            (["diagnose", "five_bar", str(files / "ok.csv"), "--out", str(tmp_path / "d"), "--no-plots"],
+             str(tmp_path / "d" / "extended.toml"))):
+        r = subprocess.run([sys.executable, "-m", "scdd", *argv], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[-2000:]
+        assert f"{path}: No space left on device" in r.stderr, r.stderr[-1000:]
+    m, _ = synth.synth("five_bar", "none", {}, seed=1, duration=2.0)
+    target = tmp_path / "data.csv"
+    target.write_text("earlier\n")
+    real_open = open
+
+    class HalfWritten:  # a disk that fills in the middle of the write
+        def __init__(self, f):
+            self.f = f
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.f.close()
+
+        def write(self, b):
+            self.f.write(b[:len(b) // 2])
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(outputs, "open", lambda p, mode: HalfWritten(real_open(p, mode)), raising=False)
+    with pytest.raises(OSError) as e:
+        measured.write_csv(target, m)
+    assert e.value.errno == errno.ENOSPC and e.value.filename == str(target)
+    assert target.read_text() == "earlier\n" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "d", "data.csv", "run.lcmlog"]
+
+
 def test_cli_usage_version_and_help_texts(capsys):
     """--version; an unknown option shows the subcommand's own usage; every option of every
     subcommand has a help text."""

@@ -219,7 +219,7 @@ class Description:
         if n_ek == 1:
             return self
         if not isinstance(n_ek, int) or n_ek < 1 or n_ek > 64:
-            raise DescriptionError(f"{self.source}: n_ek: must be an integer from 1 to 64, got {n_ek!r}")
+            raise DescriptionError(f"{self.source}: n_ek: must be an integer from 1 to 64, got {plain(n_ek)!r}")
         chains, home, k0 = [], [], 0
         for ci, c in enumerate(self.chains):
             split = [k for k, j in enumerate(c.joints) if j.bending is not None]
@@ -382,7 +382,7 @@ class _Ctx:
             return float(default)
         v = d[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            self.fail(f, f"must be a number, got {type(v).__name__} {v!r}")
+            self.fail(f, f"must be a number, got {type(v).__name__} {plain(v)!r}")
         v = float(v)
         if not math.isfinite(v):
             self.fail(f, f"must be finite, got {v}")
@@ -401,11 +401,11 @@ class _Ctx:
             return tuple(float(x) for x in default)
         v = d[key]
         if not isinstance(v, list) or len(v) != n:
-            self.fail(f, f"must be a list of {n} numbers, got {v!r}")
+            self.fail(f, f"must be a list of {n} numbers, got {plain(v)!r}")
         out = []
         for k, x in enumerate(v):
             if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-                self.fail(f"{f}[{k}]", f"must be a finite number, got {x!r}")
+                self.fail(f"{f}[{k}]", f"must be a finite number, got {plain(x)!r}")
             out.append(float(x))
         return tuple(out)
 
@@ -561,6 +561,16 @@ MAX_FILE_BYTES = 1 << 20  # a description is text of a few kB; refused before an
 MAX_CHAINS = 64
 MAX_JOINTS_PER_CHAIN = 64
 NAME_MAX = 48  # a prefix and the longest generated suffix stay well inside C's 63 significant characters
+
+
+def plain(v):
+    """A value as Python shows it in a message: numpy scalars and arrays (whose repr would read
+    ``np.float64(0.1)`` or ``array([...])``) become Python numbers and lists."""
+    if hasattr(v, "tolist") and type(v).__module__ == "numpy":
+        return v.tolist()
+    if isinstance(v, (list, tuple)):
+        return type(v)(plain(x) for x in v)
+    return v
 
 
 def c_name_problem(name) -> str | None:

@@ -26,6 +26,7 @@ from dataclasses import replace
 import numpy as np
 
 from .description import Ripple
+from .description import plain as _plain
 
 DYNAMIC = ("friction_active", "friction_passive", "payload", "stiffness", "actuator_gain", "torque_delay",
            "gravity_tilt", "torque_ripple")
@@ -111,7 +112,7 @@ def draw(desc, effect, rng, given=None):
         if name in given:
             v = given.pop(name)
             if v not in options:
-                raise EffectError(f"--param {name}: must be one of {', '.join(map(str, options))}, got {v!r}")
+                raise EffectError(f"--param {name}: must be one of {', '.join(map(str, options))}, got {_plain(v)!r}")
             return v
         return options[int(rng.integers(len(options)))]
 
@@ -204,16 +205,16 @@ def check(desc, effect, p):
             continue
         vals = np.atleast_1d(np.asarray(v, dtype=float))
         if not np.isfinite(vals).all():
-            raise EffectError(f"--param {name}: must be finite, got {v!r}")
+            raise EffectError(f"--param {name}: must be finite, got {_plain(v)!r}")
         if name in bounds:
             lo, strict = bounds[name]
             if (vals <= lo).any() if strict else (vals < lo).any():
-                raise EffectError(f"--param {name}: must be {'>' if strict else '>='} {lo:g}, got {v!r}")
+                raise EffectError(f"--param {name}: must be {'>' if strict else '>='} {lo:g}, got {_plain(v)!r}")
     if effect in ("friction_active", "friction_passive") and any(
             abs(a) > c + 1e-12 for a, c in zip(p["asymmetry"], p["coulomb"])):
         raise EffectError("--param asymmetry: at most the Coulomb level in magnitude (else friction would push)")
     if effect == "torque_limit" and p["fraction"] > 1.0:
-        raise EffectError(f"--param fraction: at most 1, got {p['fraction']!r}")
+        raise EffectError(f"--param fraction: at most 1, got {_plain(p['fraction'])!r}")
 
 
 # ---- applying effects -------------------------------------------------------------------------

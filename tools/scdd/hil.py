@@ -723,7 +723,9 @@ def _plots(out, desc, pydir, table, rate):
     axs[2].set_xlabel("t [s]")
     axs[0].set_title(f"scdd hil {desc.name}")
     fig.tight_layout()
-    fig.savefig(out / "hil.png", dpi=100)
+    from . import outputs
+
+    outputs.save_figure(fig, out / "hil.png", dpi=100)
     plt.close(fig)
 
 

@@ -82,12 +82,12 @@ def from_columns(cols: dict, desc, source="<data>") -> Measured:
     dt = np.diff(t)
     if np.any(dt <= 0):
         k = int(np.flatnonzero(dt <= 0)[0])
-        raise MeasuredDataError(f"{source}: time is not increasing at data row {k + 2} (t = {t[k + 1]!r} after "
-                                f"{t[k]!r})")
+        raise MeasuredDataError(f"{source}: time is not increasing at data row {k + 2} (t = {float(t[k + 1])!r} after "
+                                f"{float(t[k])!r})")
     med = float(np.median(dt))
     if np.max(np.abs(dt - med)) > 0.01 * med:
         k = int(np.argmax(np.abs(dt - med)))
-        raise MeasuredDataError(f"{source}: the sampling is not at a fixed rate: step {dt[k]!r} s at data row "
+        raise MeasuredDataError(f"{source}: the sampling is not at a fixed rate: step {float(dt[k])!r} s at data row "
                                 f"{k + 2}, median {med!r} s (1% allowed); resample first")
     if t[-1] - t[0] < MIN_DURATION:
         raise MeasuredDataError(f"{source}: {t[-1] - t[0]:.3g} s of data; at least {MIN_DURATION} s are needed")
@@ -100,7 +100,7 @@ def from_columns(cols: dict, desc, source="<data>") -> Measured:
         c = np.asarray(c, float)
         k = int(np.argmax(np.abs(c)))
         if abs(c[k]) > MAX_ABS_VALUE:
-            raise MeasuredDataError(f"{source}: column {name!r} is {c[k]!r} in data row {k + 1}: beyond "
+            raise MeasuredDataError(f"{source}: column {name!r} is {float(c[k])!r} in data row {k + 1}: beyond "
                                     f"{MAX_ABS_VALUE:g}, no robot's torque, angle or force: a unit or scaling error?")
     moves = [float(np.ptp(np.asarray(cols[f"q_{k + 1}"], float))) for k in range(n_a)]
     if max(moves) < MIN_MOTION:

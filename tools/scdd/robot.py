@@ -425,7 +425,7 @@ class Robot:
         (n_v,); ``form`` 17 (tree torques through W^T) or 20 (compact form). With (N, ...) arrays:
         ``inverse_batch``, (N, n_ae)."""
         if form not in INVERSE_FORMS:
-            raise ValueError(f"form must be one of {', '.join(map(str, INVERSE_FORMS))}, got {form!r}")
+            raise ValueError(f"form must be one of {', '.join(map(str, INVERSE_FORMS))}, got {_description.plain(form)!r}")
         if np.ndim(q) == 2:
             return self.inverse_batch(q, qd, qdd_ae, form)
         q, qb = self._buf(q, self.n_q, "q")
@@ -443,7 +443,7 @@ class Robot:
         row's W = dq_t/dq_ae (N, n_v, n_ae). A failing row raises ScddError naming the first one
         (``row``, and every row's ``status``)."""
         if form not in INVERSE_FORMS:
-            raise ValueError(f"form must be one of {', '.join(map(str, INVERSE_FORMS))}, got {form!r}")
+            raise ValueError(f"form must be one of {', '.join(map(str, INVERSE_FORMS))}, got {_description.plain(form)!r}")
         q, qd, a = (_real(x, w) for x, w in ((q, "q"), (qd, "qd"), (qdd_ae, "qdd_ae")))
         n = q.shape[0] if q.ndim == 2 else None
         for name, x, w in (("q", q, self.n_q), ("qd", qd, self.n_v), ("qdd_ae", a, self.n_ae)):
@@ -580,7 +580,7 @@ class Robot:
         J (n_x, n_i), jdqd (n_x,), pivot (3,); "kinematics": tip, J, pivot; "rnea": tau (n_i,);
         "coriolis": C (n_i, n_i); "energy": (2,) kinetic, potential."""
         if not (isinstance(i, (int, np.integer)) and 0 <= i < len(self.desc.chains)):
-            raise ValueError(f"chain index must be in 0..{len(self.desc.chains) - 1}, got {i!r}")
+            raise ValueError(f"chain index must be in 0..{len(self.desc.chains) - 1}, got {_description.plain(i)!r}")
         n = len(self.desc.chains[i].joints)
         f = self._fn(f"chain{i}_{kernel}")
         qb = self._buf(q, n, "q")[1]

@@ -105,7 +105,8 @@ def synth(robot_name, effect="none", params=None, seed=0, duration=8.0, rate=100
                 raise _effects.EffectError(f"effect {e!r} given twice")
             effects.append((e, _effects.draw(desc, e, rng, given)))
     if not (excitation_scale > 0 and math.isfinite(excitation_scale)):
-        raise _effects.EffectError(f"--excitation-scale: must be a positive number, got {excitation_scale!r}")
+        raise _effects.EffectError(f"--excitation-scale: must be a positive number, "
+                                   f"got {_description.plain(excitation_scale)!r}")
     structural = [(e, p) for e, p in effects if e in _effects.STRUCTURAL and e != "encoder_offset"]
     plant = Robot(_effects.describe(desc, structural) if structural else desc)
     for e, p in effects:
