@@ -151,7 +151,8 @@ def _state_log(path, n=3, n_a=2, n_chains=2):
     ('{"robot": ["five_bar"]}', "got a JSON list"),
     ('{"robot": "../../five_bar"}', "not a robot's name"),
     ('{"robot": "/etc/passwd"}', "not a robot's name"),
-    ('{"robot": "no_such_bot"}', "neither a reference robot (five_bar, hexa, triglide) nor a description no_such_bot.toml"),
+    ('{"robot": "no_such_bot"}',
+     "neither a reference robot (five_bar, hexa, triglide) nor a description no_such_bot.toml"),
     (b"\xff\xfe{}", "not UTF-8"),
 ], ids=["not_json", "a_list", "no_robot", "robot_a_number", "robot_a_list", "robot_a_path", "robot_absolute",
         "robot_unknown", "not_utf8"])

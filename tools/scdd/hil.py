@@ -119,10 +119,12 @@ def hil_header(desc, gauge_desc=None) -> str:
 
 def write_sources(desc, folder: Path, gauge_desc=None):
     """The loop's generated inputs for a robot: its LCM types and configuration header."""
+    from . import outputs
+
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / f"{desc.name}.lcm").write_text(msg_types(desc))
-    (folder / f"{desc.name}_hil.h").write_text(hil_header(desc, gauge_desc))
+    outputs.write_text(folder / f"{desc.name}.lcm", msg_types(desc))
+    outputs.write_text(folder / f"{desc.name}_hil.h", hil_header(desc, gauge_desc))
 
 
 def _key(*parts) -> str:

@@ -425,7 +425,8 @@ class Robot:
         (n_v,); ``form`` 17 (tree torques through W^T) or 20 (compact form). With (N, ...) arrays:
         ``inverse_batch``, (N, n_ae)."""
         if form not in INVERSE_FORMS:
-            raise ValueError(f"form must be one of {', '.join(map(str, INVERSE_FORMS))}, got {_description.plain(form)!r}")
+            raise ValueError(f"form must be one of {', '.join(map(str, INVERSE_FORMS))}, "
+                             f"got {_description.plain(form)!r}")
         if np.ndim(q) == 2:
             return self.inverse_batch(q, qd, qdd_ae, form)
         q, qb = self._buf(q, self.n_q, "q")
@@ -443,7 +444,8 @@ class Robot:
         row's W = dq_t/dq_ae (N, n_v, n_ae). A failing row raises ScddError naming the first one
         (``row``, and every row's ``status``)."""
         if form not in INVERSE_FORMS:
-            raise ValueError(f"form must be one of {', '.join(map(str, INVERSE_FORMS))}, got {_description.plain(form)!r}")
+            raise ValueError(f"form must be one of {', '.join(map(str, INVERSE_FORMS))}, "
+                             f"got {_description.plain(form)!r}")
         q, qd, a = (_real(x, w) for x, w in ((q, "q"), (qd, "qd"), (qdd_ae, "qdd_ae")))
         n = q.shape[0] if q.ndim == 2 else None
         for name, x, w in (("q", q, self.n_q), ("qd", qd, self.n_v), ("qdd_ae", a, self.n_ae)):
