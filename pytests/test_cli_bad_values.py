@@ -279,7 +279,7 @@ def test_a_full_disk_names_the_output_and_keeps_the_earlier_file(files, tmp_path
             self.f.write(b[:len(b) // 2])
             raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(outputs, "open", lambda p, mode: HalfWritten(real_open(p, mode)), raising=False)
+    monkeypatch.setattr(outputs, "open", lambda p, mode, **kw: HalfWritten(real_open(p, mode, **kw)), raising=False)
     with pytest.raises(OSError) as e:
         measured.write_csv(target, m)
     assert e.value.errno == errno.ENOSPC and e.value.filename == str(target)

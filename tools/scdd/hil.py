@@ -831,8 +831,10 @@ def log2csv(log, out_csv, robot_name=None):
     cols = log_columns(log, desc)
     names = list(cols)
     n = len(cols["t"])
-    text = ",".join(names) + "\r\n" + "".join(",".join(repr(cols[c][k]) for c in names) + "\r\n" for k in range(n))
-    outputs.write_text(out_csv, text)
+    with outputs.open_output(out_csv) as f:  # beside, then renamed: a failure names the path, keeps the old file
+        f.write(",".join(names) + "\r\n")
+        for k in range(n):
+            f.write(",".join(repr(cols[c][k]) for c in names) + "\r\n")
     return n
 
 

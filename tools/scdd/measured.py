@@ -155,9 +155,10 @@ def write_csv(path, m: Measured):
         cols += list(m.F.T)
     from . import outputs
 
-    text = ",".join(head) + "\r\n" + "".join(",".join(repr(float(v)) for v in row) + "\r\n"
-                                           for row in np.column_stack(cols))
-    outputs.write_text(path, text)  # a failed write names the path and leaves no truncated file
+    with outputs.open_output(path) as f:  # a failed write names the path and leaves no truncated file
+        f.write(",".join(head) + "\r\n")
+        for row in np.column_stack(cols):
+            f.write(",".join(repr(float(v)) for v in row) + "\r\n")
 
 
 def read(path, desc) -> Measured:

@@ -8,6 +8,7 @@ output's path as its filename, so the command line's message says which file (`s
 No space left on device`)."""
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import stat
@@ -19,35 +20,55 @@ def _named(e: OSError, path) -> OSError:
     return OSError(e.errno, e.strerror or str(e), str(path))
 
 
-def write_bytes(path, data: bytes) -> None:
+@contextlib.contextmanager
+def open_output(path, binary=False):
+    """A file object to write ``path`` with (text: UTF-8, newlines as written). The body should
+    only write: an OSError inside it is reported as the output's."""
     path = Path(path)
+    mode, kw = ("b", {}) if binary else ("", dict(encoding="utf-8", newline=""))
     try:
         special = not stat.S_ISREG(os.stat(path).st_mode)
     except FileNotFoundError:
         special = False
     except OSError as e:  # a file where a folder is wanted, no permission, a name too long
         raise _named(e, path) from None
+    target = path
     if not special:
-        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+        target = path.with_name(f".{path.name}.tmp{os.getpid()}")
         try:
-            with open(tmp, "xb") as f:  # exclusive: never through an existing file or link
-                f.write(data)
-            os.replace(tmp, path)
-            return
+            f = open(target, "x" + mode, **kw)  # exclusive: never through an existing file or link
         except PermissionError:  # a folder we may not create files in: the file itself may be writable
-            _remove(tmp)
+            target = path
         except OSError as e:
-            _remove(tmp)
+            raise _named(e, path) from None
+    if target == path:
+        try:
+            f = open(path, "w" + mode, **kw)
+        except OSError as e:
             raise _named(e, path) from None
     try:
-        with open(path, "wb") as f:
-            f.write(data)
+        with f:
+            yield f
+        if target != path:
+            os.replace(target, path)
     except OSError as e:
+        if target != path:
+            _remove(target)
         raise _named(e, path) from None
+    except BaseException:
+        if target != path:
+            _remove(target)
+        raise
+
+
+def write_bytes(path, data: bytes) -> None:
+    with open_output(path, binary=True) as f:
+        f.write(data)
 
 
 def write_text(path, text: str) -> None:
-    write_bytes(path, text.encode("utf-8"))
+    with open_output(path) as f:
+        f.write(text)
 
 
 def save_figure(fig, path, **kw) -> None:
