@@ -154,16 +154,23 @@ def _state_log(path, n=3, n_a=2, n_chains=2):
     ('{"robot": "no_such_bot"}',
      "neither a reference robot (five_bar, hexa, triglide) nor a description no_such_bot.toml"),
     (b"\xff\xfe{}", "not UTF-8"),
+    (None, "not a regular file"),
 ], ids=["not_json", "a_list", "no_robot", "robot_a_number", "robot_a_list", "robot_a_path", "robot_absolute",
-        "robot_unknown", "not_utf8"])
+        "robot_unknown", "not_utf8", "a_pipe"])
 def test_log2csv_names_what_is_wrong_with_hil_config(tmp_path, config, says):
     """`scdd log2csv LOG` without --robot reads the robot's name from the hil_config.json beside the
     log: a file that is not JSON, has no robot, or names one that is not a string, not a name, or
-    neither a reference robot nor a description in the log's folder is a one-line message naming
-    the file and what to do (exit 2), never a traceback; no CSV is written."""
+    neither a reference robot nor a description in the log's folder, or a named pipe in its place,
+    is a one-line message naming the file and what to do (exit 2), never a traceback or a hang; no
+    CSV is written."""
     _state_log(tmp_path / "run.lcmlog")
     cfg = tmp_path / "hil_config.json"
-    cfg.write_bytes(config if isinstance(config, bytes) else config.encode())
+    if config is None:  # a named pipe nobody writes: reading it would wait forever
+        import os
+
+        os.mkfifo(cfg)
+    else:
+        cfg.write_bytes(config if isinstance(config, bytes) else config.encode())
     r = subprocess.run([sys.executable, "-m", "scdd", "log2csv", str(tmp_path / "run.lcmlog"), "-o",
                         str(tmp_path / "out.csv")], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr

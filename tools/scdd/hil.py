@@ -758,6 +758,8 @@ def config_robot(log):
     fix = "name the robot with --robot"
     if not cfgp.exists():
         raise HilError(f"{log}: no hil_config.json beside it: {fix}")
+    if not cfgp.is_file():  # a folder, a pipe (reading it would wait forever), a device
+        raise HilError(f"{cfgp}: not a regular file: {fix}")
     try:
         if cfgp.stat().st_size > MAX_CONFIG_BYTES:
             raise HilError(f"{cfgp}: {cfgp.stat().st_size} bytes, more than the {MAX_CONFIG_BYTES} of a loop's "
