@@ -82,12 +82,12 @@ def from_columns(cols: dict, desc, source="<data>") -> Measured:
     dt = np.diff(t)
     if np.any(dt <= 0):
         k = int(np.flatnonzero(dt <= 0)[0])
-        raise MeasuredDataError(f"{source}: time is not increasing at data row {k + 2} (t = {t[k + 1]!r} after "
-                                f"{t[k]!r})")
+        raise MeasuredDataError(f"{source}: time is not increasing at data row {k + 2} (t = {float(t[k + 1])!r} after "
+                                f"{float(t[k])!r})")
     med = float(np.median(dt))
     if np.max(np.abs(dt - med)) > 0.01 * med:
         k = int(np.argmax(np.abs(dt - med)))
-        raise MeasuredDataError(f"{source}: the sampling is not at a fixed rate: step {dt[k]!r} s at data row "
+        raise MeasuredDataError(f"{source}: the sampling is not at a fixed rate: step {float(dt[k])!r} s at data row "
                                 f"{k + 2}, median {med!r} s (1% allowed); resample first")
     if t[-1] - t[0] < MIN_DURATION:
         raise MeasuredDataError(f"{source}: {t[-1] - t[0]:.3g} s of data; at least {MIN_DURATION} s are needed")
@@ -100,7 +100,7 @@ def from_columns(cols: dict, desc, source="<data>") -> Measured:
         c = np.asarray(c, float)
         k = int(np.argmax(np.abs(c)))
         if abs(c[k]) > MAX_ABS_VALUE:
-            raise MeasuredDataError(f"{source}: column {name!r} is {c[k]!r} in data row {k + 1}: beyond "
+            raise MeasuredDataError(f"{source}: column {name!r} is {float(c[k])!r} in data row {k + 1}: beyond "
                                     f"{MAX_ABS_VALUE:g}, no robot's torque, angle or force: a unit or scaling error?")
     moves = [float(np.ptp(np.asarray(cols[f"q_{k + 1}"], float))) for k in range(n_a)]
     if max(moves) < MIN_MOTION:
@@ -153,11 +153,12 @@ def write_csv(path, m: Measured):
     if m.F is not None:
         head += [f"F_{k + 1}" for k in range(m.F.shape[1])]
         cols += list(m.F.T)
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(head)
+    from . import outputs
+
+    with outputs.open_output(path) as f:  # a failed write names the path and leaves no truncated file
+        f.write(",".join(head) + "\r\n")
         for row in np.column_stack(cols):
-            w.writerow([repr(float(v)) for v in row])
+            f.write(",".join(repr(float(v)) for v in row) + "\r\n")
 
 
 def read(path, desc) -> Measured:
@@ -171,19 +172,13 @@ def read(path, desc) -> Measured:
         magic = f.read(4)
     if magic != bytes.fromhex("eda1da01"):  # the sync word of every LCM log event
         raise MeasuredDataError(f"{path}: neither a .csv file nor an LCM log")
-    import tempfile
-
     from . import hil
 
-    with tempfile.TemporaryDirectory() as tmp:
-        csv_path = Path(tmp) / "log.csv"
-        try:
-            hil.log2csv(path, csv_path, desc.name)
-            m = read_csv(csv_path, desc)
-        except hil.HilError as e:  # e.g. a log of another robot
-            raise MeasuredDataError(str(e)) from None
-        except MeasuredDataError as e:  # said of the temporary CSV: say it of the log
-            raise MeasuredDataError(str(e).replace(str(csv_path), f"{path} (as CSV)")) from None
+    try:
+        cols = hil.log_columns(path, desc)  # decoded by the messages' layout: nothing is imported
+    except hil.HilError as e:  # e.g. a log of another robot
+        raise MeasuredDataError(str(e)) from None
+    m = from_columns(cols, desc, f"{path} (as CSV)")  # its rows are those `scdd log2csv` writes
     m.source = str(path)
     return m
 
