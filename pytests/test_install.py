@@ -16,7 +16,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 # the core dependencies of pyproject.toml, at the exact pins of requirements.txt
-CORE = ("numpy", "cffi", "pycparser", "tomli_w", "tomlkit")
+CORE = ("numpy", "cffi", "pycparser", "tomli_w", "tomlkit", "jinja2", "markupsafe")
 # the build backend of pyproject.toml and its dependencies
 BACKEND = ("hatchling", "packaging", "pathspec", "pluggy", "trove-classifiers")
 
