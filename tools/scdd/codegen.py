@@ -196,14 +196,15 @@ def _to_world(desc: Description, i: int, n: int, name: str):
 
 
 def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN_CHAINS):
-    """C source of chain i's kernels and their operation counts. A chain in a class of at least
-    SHARE_MIN_CHAINS chains of the same structure gets thin public wrappers around the class's
-    static base-frame kernel (emitted with the class's first chain)."""
+    """C source of chain i's kernels, their prototypes and operation counts, and its dynamics
+    kernel as data for the batch blocks (scdd.soa; None for a chain of a shared class). A chain in
+    a class of at least SHARE_MIN_CHAINS chains of the same structure gets thin public wrappers
+    around the class's static base-frame kernel (emitted with the class's first chain)."""
     n = len(desc.chains[i].joints)
     nx = len(desc.closure.dims)
     cls = next(c for c in chain_classes(desc) if i in c)
     shared = len(cls) >= share_min
-    funcs, counts = [], {}
+    funcs, counts, dyn = [], {}, None
     pp = f"const {P}_params *p, const scdd_real q[{n}]"
     g0 = desc.chain_slices()[i].start
     for name, (sig_doc, tail, body_fn, uses) in _kernel_bodies(desc, i, n).items():
@@ -212,6 +213,10 @@ def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN
         if not shared:
             lines, cnt = _record(desc, i, n, body_fn, uses, shared=False)
             counts[name] = cnt
+            if name == "dynamics":
+                dyn = dict(fn=fname, off=g0, n=n, lines=lines, dsts=_dynamics_outputs(i, g0),
+                           args=[("q", n), ("qd", n), ("M", n * n), ("bias", n), ("tip", 3), ("J", nx * n),
+                                 ("jdqd", nx), ("pivot", 3)])
             funcs.append("\n".join([f"/* {name}:{sig_doc} */", f"void {fname}({pp}, {public_tail})", "{",
                                      "    (void)p;", *lines, "}"]))
             continue
@@ -239,7 +244,7 @@ def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN
                                  *(f"    {d_}" for d_ in decl), *before,
                                  f"    {kname}(p, {g0}, {i}{grav}, q, {args});", *after, "}"]))
     protos = [f.split("\n")[1] + ";" for f in funcs if f.split("\n")[1].startswith("void ")]
-    return "\n\n".join(funcs), protos, counts
+    return "\n\n".join(funcs), protos, counts, dyn
 
 
 # SCDD's per-chain quantities come in two forms: dense (M by the CRBA, its Cholesky factor, one
@@ -682,13 +687,18 @@ def _coupling_code(desc: Description) -> str:
     return "\n".join(out)
 
 
+def _dynamics_outputs(i: int, off: int) -> list:
+    """Where P__eval_tree puts the outputs of chain i's dynamics kernel (M, bias, tip, J, jdqd,
+    pivot; the chain's first tree index off)."""
+    return [f"d->M[{i}]", f"d->bias + {off}", f"d->tip[{i}]", f"d->J[{i}]", f"d->jdqd[{i}]", f"d->pivot[{i}]"]
+
+
 def _chain_calls(desc: Description, P: str, kind: str):
     out = []
     for i, c in enumerate(desc.chains):
         off = desc.chain_slices()[i].start
         if kind == "dynamics":
-            out.append(f"    {P}_chain{i}_dynamics(p, q + {off}, qd + {off}, d->M[{i}], d->bias + {off}, "
-                       f"d->tip[{i}], d->J[{i}], d->jdqd[{i}], d->pivot[{i}]);")
+            out.append(f"    {P}_chain{i}_dynamics(p, q + {off}, qd + {off}, {', '.join(_dynamics_outputs(i, off))});")
         elif kind == "kinematics":
             out.append(f"    {P}_chain{i}_kinematics(p, q + {off}, d->tip[{i}], d->J[{i}], d->pivot[{i}]);")
         elif kind == "rnea":
@@ -707,34 +717,29 @@ def _chain_calls(desc: Description, P: str, kind: str):
     return "\n".join(out)
 
 
-def _scdd_eval_code(desc: Description, P: str, forms) -> str:
-    """SCDD's per-chain stages, written out chain by chain in each chain's form: (scdd_eval(p, q,
-    qd, tau, d): the tree torques, the ripple, then per chain the dynamics kernel, its Cholesky
-    factor and the reduction, or the articulated kernel, the closure from the tips;
-    scdd_back_substitute(qdd, d))."""
+def _scdd_eval_code(desc: Description, P: str, forms) -> dict:
+    """SCDD's per-chain stages, written out chain by chain in each chain's form: the bodies of
+    scdd_eval(p, q, qd, tau, d) (the tree torques, the ripple, then per chain the dynamics kernel,
+    its Cholesky factor and the reduction, or the articulated kernel, the closure from the tips)
+    and scdd_back_substitute(qdd, d), one statement a line (scdd.c.j2 holds their frames). Every
+    chain dense: also FREE, the free accelerations' part of scdd_eval (the tree torques and the
+    reductions, for the batch blocks of scdd.soa), else FREE is None."""
     sl = desc.chain_slices()
-    ripple = desc.has_ripple
-    ev = [f"static int scdd_eval(const {P}_params *p, const scdd_real q[NQ], const scdd_real qd[NT], "
-          f"const scdd_real tau[NAE], {P}_data *d)", "{", "    int rc;", "    scdd_real tau_t[NT];",
-          f"    {P}__tau_tree(p, tau, tau_t);"]
-    if ripple:
-        ev.append(f"    {P}__ripple_add(p, q, tau_t);")
-    back = [f"static void scdd_back_substitute(scdd_real qdd[NT], {P}_data *d)", "{", f"    {P}__tip_forces(d);"]
+    tau = [f"    {P}__tau_tree(p, tau, tau_t);"] + ([f"    {P}__ripple_add(p, q, tau_t);"] if desc.has_ripple else [])
     if all(f == "dense" for f in forms):
         # every chain dense: the loops over the chains (one call site of each unrolled routine)
-        ev[2] = "    int i, rc;"
-        ev[4:4] = [_chain_calls(desc, P, "dynamics"), "    for (i = 0; i < NCH; ++i) {",
-                   "        rc = scdd_fx_chol(d->L[i], d->M[i], CHN(i));", "        if (rc != SCDD_OK) {",
-                   "            return rc;", "        }", "    }"]
-        ev += ["    for (i = 0; i < NCH; ++i) {",
-               "        scdd_fx_reduce(d->L[i], CHN(i), NX, d->J[i], tau_t + CH_OFF[i], d->bias + CH_OFF[i], d->jdqd[i],",
-               "                       d->Y[i], d->a_free + CH_OFF[i], d->tip_mob[i], d->tip_acc[i]);", "    }",
-               f"    {P}__closure_from_tips(qd, d);", "    return SCDD_OK;", "}"]
-        back[2:2] = ["    int i;"]
-        back += ["    for (i = 0; i < NCH; ++i) {",
-                 "        scdd_fx_back(d->L[i], CHN(i), NX, d->Y[i], d->a_free + CH_OFF[i], d->f_tip[i], qdd + CH_OFF[i]);",
-                 "    }", "}"]
-        return "\n".join(ev), "\n".join(back)
+        free = tau + ["    for (i = 0; i < NCH; ++i) {",
+                      "        scdd_fx_reduce(d->L[i], CHN(i), NX, d->J[i], tau_t + CH_OFF[i], d->bias + CH_OFF[i], d->jdqd[i],",
+                      "                       d->Y[i], d->a_free + CH_OFF[i], d->tip_mob[i], d->tip_acc[i]);", "    }"]
+        ev = ["    int i, rc;", "    scdd_real tau_t[NT];", _chain_calls(desc, P, "dynamics"),
+              "    for (i = 0; i < NCH; ++i) {", "        rc = scdd_fx_chol(d->L[i], d->M[i], CHN(i));",
+              "        if (rc != SCDD_OK) {", "            return rc;", "        }", "    }", *free,
+              f"    {P}__closure_from_tips(qd, d);", "    return SCDD_OK;"]
+        back = ["    int i;", f"    {P}__tip_forces(d);", "    for (i = 0; i < NCH; ++i) {",
+                "        scdd_fx_back(d->L[i], CHN(i), NX, d->Y[i], d->a_free + CH_OFF[i], d->f_tip[i], qdd + CH_OFF[i]);",
+                "    }"]
+        return {"SCDD_EVAL": "\n".join(ev), "SCDD_BACK": "\n".join(back), "FREE": "\n".join(free)}
+    ev, back = ["    int rc;", "    scdd_real tau_t[NT];", *tau], [f"    {P}__tip_forces(d);"]
     for i, form in enumerate(forms):
         off, n = sl[i].start, sl[i].stop - sl[i].start
         if form == "articulated":
@@ -755,9 +760,8 @@ def _scdd_eval_code(desc: Description, P: str, forms) -> str:
     if desc.platform is not None:
         nj = desc.n_j
         ev.append(f"    {P}_platform_dynamics(p, q + {nj}, qd + {nj}, d->Mx, d->bx, d->axd, d->att, d->Ax);")
-    ev += [f"    {P}__closure_from_tips(qd, d);", "    return SCDD_OK;", "}"]
-    back.append("}")
-    return "\n".join(ev), "\n".join(back)
+    ev += [f"    {P}__closure_from_tips(qd, d);", "    return SCDD_OK;"]
+    return {"SCDD_EVAL": "\n".join(ev), "SCDD_BACK": "\n".join(back), "FREE": None}
 
 
 def _defaults(desc: Description, P: str, methods=ALL_METHODS):
@@ -842,7 +846,7 @@ def _bodies(desc: Description, P: str, methods, forms, pf_src: str) -> dict:
             "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"), "CALL_KINEMATICS": _chain_calls(desc, P, "kinematics"),
             "CALL_RNEA": _chain_calls(desc, P, "rnea"), "CALL_ENERGY": _chain_calls(desc, P, "energy"),
             "DEFAULTS": _defaults(desc, P, methods),
-            **dict(zip(("SCDD_EVAL", "SCDD_BACK"), _scdd_eval_code(desc, P, forms))),
+            **_scdd_eval_code(desc, P, forms),
             "FIXED_LINALG": fixed_linalg.source(_linalg_sizes(desc, methods)) +
             _reduce_linalg(desc, methods, ax_patterns) + "\n" +
             fixed_linalg.finite_source([s[k] for k in ("NQ", "NT", "NAE")])}
@@ -863,15 +867,13 @@ def context(desc: Description, P: str, methods, forms=None, pf_src: str = "") ->
             "METHOD": f"SCDD_METHOD_{methods[0].upper()}", "METHOD_NAME": label[methods[0]]}
 
 
-def _robot_source(ctx: dict, kernels_text: str, batch_blocks: bool, soa_applies: bool, methods) -> str:
-    """P.c: one translation unit (every internal function static, only the API exported). Which
-    structure tables it carries is decided first, from the unit rendered without any."""
-    P = ctx["P"]
-    bare = templating.render("robot.c.j2", ctx, used_tables=set(), SOA_BLOCKS="")
-    blocks = ("" if "scdd" not in methods else
-              soa.source(bare, kernels_text, P, soa_applies) if batch_blocks else soa.stub(P))
-    used = used_tables(ctx["tables"], bare + blocks, P)
-    return templating.render("robot.c.j2", ctx, used_tables=used, SOA_BLOCKS=blocks)
+def _robot_source(ctx: dict, blocks: str) -> str:
+    """P.c: one translation unit (every internal function static, only the API exported), with the
+    batch blocks ``blocks``. Which structure tables it carries is decided first, from the unit
+    rendered without any (used_tables); nothing edits the rendered text."""
+    bare = templating.render("robot.c.j2", ctx, used_tables=set(), SOA_BLOCKS=blocks)
+    return templating.render("robot.c.j2", ctx, used_tables=used_tables(ctx["tables"], bare, ctx["P"]),
+                             SOA_BLOCKS=blocks)
 
 
 def _product_files(ctx: dict) -> dict:
@@ -886,10 +888,12 @@ def _product_files(ctx: dict) -> dict:
 
 def _kernels(desc: Description, P: str, methods, share_min: int, articulated_min):
     """Every kernel of the robot: (chain and platform sources, their prototypes, op counts, the
-    chains' forms, the articulated scratch size ab_k, the platform's source)."""
-    chain_src, chain_protos, counts = [], [], {}
+    chains' forms, the articulated scratch size ab_k, the platform's source, the chains' dynamics
+    kernels as data for scdd.soa)."""
+    chain_src, chain_protos, counts, dyn = [], [], {}, []
     for i in range(len(desc.chains)):
-        src, protos, cnt = _chain_kernels(desc, P, i, share_min)
+        src, protos, cnt, d = _chain_kernels(desc, P, i, share_min)
+        dyn.append(d)
         chain_src.append(src)
         chain_protos += protos
         counts[f"chain{i}"] = cnt
@@ -907,7 +911,7 @@ def _kernels(desc: Description, P: str, methods, share_min: int, articulated_min
     if pf_counts:
         counts["platform"] = pf_counts
     chain_protos += pf_protos
-    return chain_src + ([pf_src] if pf_src else []), chain_protos, counts, forms, ab_k, pf_src
+    return chain_src + ([pf_src] if pf_src else []), chain_protos, counts, forms, ab_k, pf_src, dyn
 
 
 def generate(desc: Description, outdir, prefix: str | None = None, standalone: bool = False,
@@ -942,13 +946,14 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     out = Path(outdir)
     if out.exists() or out.is_symlink():
         _check_folder_owner(out, desc.name, P)  # before the work; again just before writing
-    kernel_src, chain_protos, counts, forms, ab_k, pf_src = _kernels(desc, P, methods, share_min, articulated_min)
+    kernel_src, chain_protos, counts, forms, ab_k, pf_src, dyn = _kernels(desc, P, methods, share_min, articulated_min)
     ctx = {**context(desc, P, methods, forms, pf_src), **header_context(desc, P, U, chain_protos, methods, ab_k),
            "kernels": kernel_src}
     files = {f"{P}.h": templating.render("header.h.j2", ctx), f"{P}_kernels.h": templating.render("kernels.h.j2", ctx),
              f"{P}_kernels.c": templating.render("kernels.c.j2", ctx)}
-    files[f"{P}.c"] = _robot_source(ctx, files[f"{P}_kernels.c"], batch_blocks,
-                                    desc.platform is not None or "articulated" in forms, methods)
+    blocks = ("" if "scdd" not in methods else
+              soa.source(ctx, dyn, _linalg_sizes(desc, methods)) if batch_blocks else soa.stub(ctx))
+    files[f"{P}.c"] = _robot_source(ctx, blocks)
     if not standalone:
         files[f"{P}_cdef.h"] = templating.render("cdef.h.j2", ctx)
     sources = sorted(f for f in files if f.endswith(".c"))
