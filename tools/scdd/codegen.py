@@ -4,16 +4,21 @@ Files (``P`` = the robot's prefix):
   P.h          the API: sizes as macros, joint and input slots, params/options/data structs, prototypes
   P_kernels.h  the per-chain (and platform) kernels' prototypes
   P_kernels.c  per-chain kernels, straight-line code from the expression tape
-  P.c          one translation unit, sections from the templates: closure and Newton solve, SCDD
+  P.c          one translation unit (robot.c.j2 and its sections): closure and Newton solve, SCDD
                (exact per-chain form and the chapter's loop), L-D'A and KKT, inverse dynamics,
                Jacobian, integrators; every internal function static
   CMakeLists.txt, Makefile, example/P_example.c, test/P_consistency.c: the folder as a product
   P_cdef.h     the API without preprocessor lines (for cffi; not in a --standalone folder)
+
+Every file is rendered from a Jinja2 template in c_templates/ (scdd.templating), all of a folder
+from one context (``context`` and ``header_context``): the robot's names, sizes, switches and
+structure tables, and the generated bodies (the tape's straight-line code and the per-robot sums
+and calls, one statement a line). Which structure tables P.c carries is decided before it is
+rendered (``used_tables``); nothing edits a rendered file.
 """
 from __future__ import annotations
 
 import errno
-import os
 import hashlib
 import json
 import math
@@ -196,7 +201,8 @@ def _to_world(desc: Description, i: int, n: int, name: str):
 
 
 def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN_CHAINS):
-    """C source of chain i's kernels, their prototypes and operation counts, and its dynamics
+    """Chain i's kernels (functions for kernels.c.j2: doc, head, voids, body), their prototypes and
+    operation counts, and its dynamics
     kernel as data for the batch blocks (scdd.soa; None for a chain of a shared class). A chain in
     a class of at least SHARE_MIN_CHAINS chains of the same structure gets thin public wrappers
     around the class's static base-frame kernel (emitted with the class's first chain)."""
@@ -217,19 +223,19 @@ def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN
                 dyn = dict(fn=fname, off=g0, n=n, lines=lines, dsts=_dynamics_outputs(i, g0),
                            args=[("q", n), ("qd", n), ("M", n * n), ("bias", n), ("tip", 3), ("J", nx * n),
                                  ("jdqd", nx), ("pivot", 3)])
-            funcs.append("\n".join([f"/* {name}:{sig_doc} */", f"void {fname}({pp}, {public_tail})", "{",
-                                     "    (void)p;", *lines, "}"]))
+            funcs.append(dict(doc=f"{name}:{sig_doc}", head=f"void {fname}({pp}, {public_tail})", voids=["p"],
+                              body=lines))
             continue
         kname = f"{P}_class{cls[0]}_{name}"
         lines, cnt = _record(desc, cls[0], n, body_fn, uses, shared=True)
         if i == cls[0]:
             ktail = tail.replace("{J}", str(3 * n)).replace("{R}", "3")
             grav = ", const scdd_real gb[3]" if name in ("dynamics", "rnea", "energy") else ""
-            funcs.append("\n".join([
-                f"/* {name} of the chains {', '.join(map(str, cls))} (one structure), in the chain's base frame: "
-                f"joint parameters at offset o, chain entries at ic{', gravity gb in the base frame' if grav else ''} */",
-                f"static void {kname}(const {P}_params *p, int o, int ic{grav}, const scdd_real q[{n}], {ktail})",
-                "{", "    (void)p;", "    (void)o;", "    (void)ic;", *lines, "}"]))
+            funcs.append(dict(
+                doc=f"{name} of the chains {', '.join(map(str, cls))} (one structure), in the chain's base frame: "
+                    f"joint parameters at offset o, chain entries at ic{', gravity gb in the base frame' if grav else ''}",
+                head=f"static void {kname}(const {P}_params *p, int o, int ic{grav}, const scdd_real q[{n}], {ktail})",
+                voids=["p", "o", "ic"], body=lines))
         before, after, wcnt = _to_world(desc, i, n, name)
         counts[name] = {k: cnt.get(k, 0) + wcnt.get(k, 0) for k in sorted(set(cnt) | set(wcnt))}
         args = {"dynamics": "qd, M, bias, tb, Jb, jb, pb", "kinematics": "tb, Jb, pb", "rnea": "qd, qdd, tau",
@@ -239,12 +245,12 @@ def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN
         if name in ("dynamics", "rnea", "energy"):
             decl = ["scdd_real gb[3];", *decl]
         grav = ", gb" if name in ("dynamics", "rnea", "energy") else ""
-        funcs.append("\n".join([f"/* {name}:{sig_doc} (chain {i}: the shared kernel of its class, then its base "
-                                 f"placement) */", f"void {fname}({pp}, {public_tail})", "{",
-                                 *(f"    {d_}" for d_ in decl), *before,
-                                 f"    {kname}(p, {g0}, {i}{grav}, q, {args});", *after, "}"]))
-    protos = [f.split("\n")[1] + ";" for f in funcs if f.split("\n")[1].startswith("void ")]
-    return "\n\n".join(funcs), protos, counts, dyn
+        funcs.append(dict(doc=f"{name}:{sig_doc} (chain {i}: the shared kernel of its class, then its base placement)",
+                          head=f"void {fname}({pp}, {public_tail})", voids=[],
+                          body=[*(f"    {d_}" for d_ in decl), *before, f"    {kname}(p, {g0}, {i}{grav}, q, {args});",
+                                *after]))
+    protos = [f["head"] + ";" for f in funcs if f["head"].startswith("void ")]
+    return funcs, protos, counts, dyn
 
 
 # SCDD's per-chain quantities come in two forms: dense (M by the CRBA, its Cholesky factor, one
@@ -306,6 +312,33 @@ def chain_forms(desc: Description, methods=ALL_METHODS, articulated_min: int | N
     return _choose_forms(desc, desc.name, methods, articulated_min, dense)[0]
 
 
+def _articulated_back(n: int, nx: int, S6, U, iD, ph: dict):
+    """The back-substitution of an articulated chain on its own tape, every non-constant entry of
+    U_k, S_k and 1/D_k an input named by a placeholder (recorded in ``ph``); the entries its code
+    reads (after folding) are the ones ab carries. Returns (lines, counts, the placeholders used,
+    {placeholder: slot in ab})."""
+    bt = sym.Tape()
+
+    def inp(key, v):
+        if not isinstance(v, sym.Sym):
+            return v
+        ph[key] = v
+        return bt.input(f"ab[@{len(ph) - 1}@]")
+
+    Ub = [[inp(("U", k, r), U[k][r]) for r in range(6)] for k in range(n)]
+    Sb = [[inp(("S", k, r), S6[k][r]) for r in range(6)] for k in range(n)]
+    iDb = [inp(("D", k, 0), iD[k]) for k in range(n)]
+    f = [bt.input(f"f[{x}]") for x in range(nx)]
+    ut = [bt.input(f"u0[{k}]") - sum((bt.input(f"ux[{k * nx + x}]") * f[x] for x in range(nx)), 0.0)
+          for k in range(n)]
+    qdd = ChainModel.articulated_forward(Sb, Ub, iDb, ut)
+    blines, bcnt = sym.emit([(f"qdd[{k}]", qdd[k]) for k in range(n)], order="pressure_depth")
+    used = sorted({int(m) for ln in blines for m in re.findall(r"ab\[@(\d+)@\]", ln)})
+    slot = {u_: s_ for s_, u_ in enumerate(used)}
+    blines = [re.sub(r"ab\[@(\d+)@\]", lambda m: f"ab[{slot[int(m.group(1))]}]", ln) for ln in blines]
+    return blines, bcnt, used, slot
+
+
 def _articulated_kernels(desc: Description, P: str, i: int):
     """Chain i's SCDD quantities in the articulated-body form, two straight-line kernels in the
     world frame (never shared by a class of chains):
@@ -319,7 +352,8 @@ def _articulated_kernels(desc: Description, P: str, i: int):
     P_chain<i>_articulated_back(ab, u0, ux, f) -> qdd = M^-1 (tau - bias - J^T f), the sweep of
       u0 - ux f from the base to the tip.
 
-    Returns (source, prototypes, {"articulated": counts, "articulated_back": counts}, len(ab))."""
+    Returns (functions for kernels.c.j2, prototypes, {"articulated": counts, "articulated_back": counts},
+    len(ab))."""
     n = len(desc.chains[i].joints)
     dims = desc.closure.dims
     nx = len(dims)
@@ -341,29 +375,9 @@ def _articulated_kernels(desc: Description, P: str, i: int):
     units = [[1.0 if c == dims[x] else 0.0 for c in range(3)] for x in range(nx)]
     S6, U, iD, us = cm.articulated(fk, [[tau[k] - bias[k] for k in range(n)]],
                                    wrenches=[cross(fk["tip"], e) + e for e in units])
-    # the back-substitution on its own tape, every non-constant entry of U_k and S_k an input named
-    # by a placeholder; the entries its code reads (after folding) are the ones ab carries
-    bt = sym.Tape()
     ph = {}
-
-    def inp(key, v):
-        if not isinstance(v, sym.Sym):
-            return v
-        ph[key] = v
-        return bt.input(f"ab[@{len(ph) - 1}@]")
-
-    Ub = [[inp(("U", k, r), U[k][r]) for r in range(6)] for k in range(n)]
-    Sb = [[inp(("S", k, r), S6[k][r]) for r in range(6)] for k in range(n)]
-    iDb = [inp(("D", k, 0), iD[k]) for k in range(n)]
-    f = [bt.input(f"f[{x}]") for x in range(nx)]
-    ut = [bt.input(f"u0[{k}]") - sum((bt.input(f"ux[{k * nx + x}]") * f[x] for x in range(nx)), 0.0)
-          for k in range(n)]
-    qdd = ChainModel.articulated_forward(Sb, Ub, iDb, ut)
-    blines, bcnt = sym.emit([(f"qdd[{k}]", qdd[k]) for k in range(n)], order="pressure_depth")
+    blines, bcnt, used, slot = _articulated_back(n, nx, S6, U, iD, ph)
     keys = list(ph)
-    used = sorted({int(m) for ln in blines for m in re.findall(r"ab\[@(\d+)@\]", ln)})
-    slot = {u_: s_ for s_, u_ in enumerate(used)}
-    blines = [re.sub(r"ab\[@(\d+)@\]", lambda m: f"ab[{slot[int(m.group(1))]}]", ln) for ln in blines]
     K = len(used)
     out = [(f"bias[{k}]", bias[k]) for k in range(n)]
     out += [(f"tip[{c}]", fk["tip"][c]) for c in range(3)]
@@ -395,23 +409,23 @@ def _articulated_kernels(desc: Description, P: str, i: int):
             f"scdd_real ux[{n * nx}], scdd_real mob[{nx * nx}], scdd_real acc[{nx}])")
     bhead = (f"void {P}_chain{i}_articulated_back(const scdd_real ab[{K}], const scdd_real u0[{n}], "
              f"const scdd_real ux[{n * nx}], const scdd_real f[{nx}], scdd_real qdd[{n}])")
-    src = "\n".join([
-        f"/* articulated:(p,q[{n}],qd[{n}],tau[{n}])->(bias[{n}],tip[3],J[{nx * n}],jdqd[{nx}],pivot[3],ab[{K}],"
-        f"u0[{n}],ux[{n * nx}],mob[{nx * nx}],acc[{nx}]): SCDD's chain quantities in the articulated-body form, "
-        "M = F D F^T never formed: u0 = F^-1 (tau - bias), ux = F^-1 J^T, mob = J M^-1 J^T = ux^T D^-1 ux, "
-        "acc = ux^T D^-1 u0 + Jdot qd, ab = 1/D_k and the non-constant entries of U_k, S_k; "
-        "SCDD_ERR_NOT_POSITIVE_DEFINITE if a pivot D_k is not positive */",
-        head, "{", "    (void)p;", *lines, "    return SCDD_OK;", "}", "",
-        f"/* articulated_back:(ab[{K}],u0[{n}],ux[{n * nx}],f[{nx}])->(qdd[{n}]): qdd = M^-1 (tau - bias - J^T f), "
-        "the base-to-tip sweep of u0 - ux f */",
-        bhead, "{", *blines, "}"])
+    src = [dict(doc=f"articulated:(p,q[{n}],qd[{n}],tau[{n}])->(bias[{n}],tip[3],J[{nx * n}],jdqd[{nx}],pivot[3],"
+                    f"ab[{K}],u0[{n}],ux[{n * nx}],mob[{nx * nx}],acc[{nx}]): SCDD's chain quantities in the "
+                    "articulated-body form, M = F D F^T never formed: u0 = F^-1 (tau - bias), ux = F^-1 J^T, "
+                    "mob = J M^-1 J^T = ux^T D^-1 ux, acc = ux^T D^-1 u0 + Jdot qd, ab = 1/D_k and the non-constant "
+                    "entries of U_k, S_k; SCDD_ERR_NOT_POSITIVE_DEFINITE if a pivot D_k is not positive",
+                head=head, voids=["p"], body=[*lines, "    return SCDD_OK;"]),
+           dict(doc=f"articulated_back:(ab[{K}],u0[{n}],ux[{n * nx}],f[{nx}])->(qdd[{n}]): qdd = M^-1 (tau - bias - "
+                    "J^T f), the base-to-tip sweep of u0 - ux f",
+                head=bhead, voids=[], body=blines)]
     return src, [head + ";", bhead + ";"], {"articulated": cnt, "articulated_back": bcnt}, K
 
 
 def _platform_kernels(desc: Description, P: str):
-    """C source of the platform's kernels (no platform: nothing)."""
+    """The platform's kernels (functions for kernels.c.j2), prototypes and op counts (no platform:
+    nothing)."""
     if desc.platform is None:
-        return "", [], {}
+        return [], [], {}
     from .kinematics import PlatformModel
 
     pf = desc.platform
@@ -428,9 +442,9 @@ def _platform_kernels(desc: Description, P: str):
         counts[name] = cnt
         used = {str(v) for v in lines}
         head = f"void {P}_platform_{name}({params})"
-        body_lines = ["    (void)p;", "    (void)x;"] + (["    (void)nu;"] if "nu" in params else []) + lines
         del used
-        funcs.append("\n".join([f"/* platform_{name}:{doc} */", head, "{", *body_lines, "}"]))
+        funcs.append(dict(doc=f"platform_{name}:{doc}", head=head, voids=["p", "x"] + (["nu"] if "nu" in params else []),
+                          body=lines))
         protos.append(head + ";")
 
     def kin(pm, x, nu):
@@ -460,7 +474,7 @@ def _platform_kernels(desc: Description, P: str):
            f"{pp}, const scdd_real nu[{dx}], scdd_real Mx[{dx * dx}], scdd_real bx[{dx}], "
            f"scdd_real axd[{3 * nb}], scdd_real att[{3 * nb}], scdd_real Ax[{3 * dx * nb}]", dyn)
     kernel("energy", f"(p,x[{nq}],nu[{dx}])->(e[2])", f"{pp}, const scdd_real nu[{dx}], scdd_real e[2]", energy)
-    return "\n\n".join(funcs), protos, counts
+    return funcs, protos, counts
 
 
 # --------------------------------------------------------------------------------------------
@@ -782,15 +796,16 @@ def _linalg_sizes(desc: Description, methods=ALL_METHODS):
     return sizes
 
 
-def _ax_patterns(desc: Description, pf_src: str, P: str):
+def _ax_patterns(desc: Description, pf_funcs, P: str):
     """Per closure block b, the entries of its attachment map A_b (rows b * 3 .. b * 3 + NX - 1 of
-    Ax) that the platform's dynamics kernel sets to constants: {row * DX + col: value}."""
+    Ax) that the platform's dynamics kernel sets to constants: {row * DX + col: value}, read from
+    the kernel's statements (the tape's lines ``Ax[k] = SCDD_C(v);``)."""
     s = _sizes(desc)
-    m = re.search(rf"^void {P}_platform_dynamics\(.*?\n\}}\n", pf_src or "", flags=re.M | re.S)
-    if not m:
+    body = next((f["body"] for f in pf_funcs if f["head"].startswith(f"void {P}_platform_dynamics(")), None)
+    if body is None:
         return [{} for _ in range(s["NB"])]
-    const = {int(k): float(v) for k, v in re.findall(r"^\s*Ax\[(\d+)\] = SCDD_C\(([-+0-9.eE]+)\);$", m.group(0),
-                                                     flags=re.M)}
+    const = {int(m.group(1)): float(m.group(2)) for ln in body
+             if (m := re.fullmatch(r"\s*Ax\[(\d+)\] = SCDD_C\(([-+0-9.eE]+)\);", ln))}
     DX, NX = s["DX"], s["NX"]
     return [{x * DX + c: const[(b * 3 + x) * DX + c] + 0.0 for x in range(NX) for c in range(DX)
              if (b * 3 + x) * DX + c in const} for b in range(s["NB"])]
@@ -833,10 +848,10 @@ def template_flags(desc: Description, methods=ALL_METHODS) -> dict:
             **{f"method_{m}": m in methods for m in ALL_METHODS}}
 
 
-def _bodies(desc: Description, P: str, methods, forms, pf_src: str) -> dict:
+def _bodies(desc: Description, P: str, methods, forms, pf_funcs) -> dict:
     """The generated bodies the templates place: per-robot sums and calls (one statement a line) and
     the fixed-size linear algebra."""
-    ax_patterns = _ax_patterns(desc, pf_src, P)
+    ax_patterns = _ax_patterns(desc, pf_funcs, P)
     closure_body, tip_forces_body = _closure_code(desc, ax_patterns)
     s = _sizes(desc)
     return {"CLOSURE_FROM_TIPS": closure_body, "TIP_FORCES": tip_forces_body,
@@ -852,7 +867,7 @@ def _bodies(desc: Description, P: str, methods, forms, pf_src: str) -> dict:
             fixed_linalg.finite_source([s[k] for k in ("NQ", "NT", "NAE")])}
 
 
-def context(desc: Description, P: str, methods, forms=None, pf_src: str = "") -> dict:
+def context(desc: Description, P: str, methods, forms=None, pf_funcs=()) -> dict:
     """The one context every template of a robot's folder renders from: its names (P, U, robot,
     source), its switches (template_flags), its structure tables, the generated bodies and what the
     product files name (SOURCES, FIRST_IN, METHOD, METHOD_NAME)."""
@@ -861,7 +876,7 @@ def context(desc: Description, P: str, methods, forms=None, pf_src: str = "") ->
     forms = forms or ["dense"] * len(desc.chains)
     return {"P": P, "U": U, "robot": desc.name, "source": Path(desc.source).name,
             **template_flags(desc, methods), "tables": _tables(desc, U), "CH_N_ALL": _ch_n_all(desc),
-            **_bodies(desc, P, methods, forms, pf_src),
+            **_bodies(desc, P, methods, forms, pf_funcs),
             "SOURCES": " ".join(sorted([f"{P}.c", f"{P}_kernels.c"])),
             "FIRST_IN": desc.joints[desc.idx_ae[0]].name.upper(),
             "METHOD": f"SCDD_METHOD_{methods[0].upper()}", "METHOD_NAME": label[methods[0]]}
@@ -894,7 +909,7 @@ def _kernels(desc: Description, P: str, methods, share_min: int, articulated_min
     for i in range(len(desc.chains)):
         src, protos, cnt, d = _chain_kernels(desc, P, i, share_min)
         dyn.append(d)
-        chain_src.append(src)
+        chain_src += src
         chain_protos += protos
         counts[f"chain{i}"] = cnt
     forms, art = _choose_forms(desc, P, methods, articulated_min,
@@ -903,15 +918,15 @@ def _kernels(desc: Description, P: str, methods, share_min: int, articulated_min
     for i, form in enumerate(forms):
         if form == "articulated":
             src, protos, cnt, k = art[i]
-            chain_src.append(src)
+            chain_src += src
             chain_protos += protos
             counts[f"chain{i}"].update(cnt)
             ab_k = max(ab_k, k)
-    pf_src, pf_protos, pf_counts = _platform_kernels(desc, P)
+    pf_funcs, pf_protos, pf_counts = _platform_kernels(desc, P)
     if pf_counts:
         counts["platform"] = pf_counts
     chain_protos += pf_protos
-    return chain_src + ([pf_src] if pf_src else []), chain_protos, counts, forms, ab_k, pf_src, dyn
+    return chain_src + pf_funcs, chain_protos, counts, forms, ab_k, pf_funcs, dyn
 
 
 def generate(desc: Description, outdir, prefix: str | None = None, standalone: bool = False,
@@ -946,8 +961,8 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     out = Path(outdir)
     if out.exists() or out.is_symlink():
         _check_folder_owner(out, desc.name, P)  # before the work; again just before writing
-    kernel_src, chain_protos, counts, forms, ab_k, pf_src, dyn = _kernels(desc, P, methods, share_min, articulated_min)
-    ctx = {**context(desc, P, methods, forms, pf_src), **header_context(desc, P, U, chain_protos, methods, ab_k),
+    kernel_src, chain_protos, counts, forms, ab_k, pf_funcs, dyn = _kernels(desc, P, methods, share_min, articulated_min)
+    ctx = {**context(desc, P, methods, forms, pf_funcs), **header_context(desc, P, U, chain_protos, methods, ab_k),
            "kernels": kernel_src}
     files = {f"{P}.h": templating.render("header.h.j2", ctx), f"{P}_kernels.h": templating.render("kernels.h.j2", ctx),
              f"{P}_kernels.c": templating.render("kernels.c.j2", ctx)}

@@ -529,6 +529,59 @@ def _mnemonics(elf):
     return out
 
 
+def _run_traced(elf, timeout_s, log):
+    """Run the ELF with one instruction per translation block, every block logged into ``log``
+    (QEMU >= 8.1's option, then the older -singlestep); its output lines."""
+    for single in (["-accel", "tcg,one-insn-per-tb=on"], ["-singlestep"]):
+        try:
+            return run_elf(elf, timeout_s, extra=[*single, "-d", "exec,nochain", "-D", str(log)])
+        except TargetError as e:
+            if "one-insn-per-tb" not in str(e):
+                raise
+    return None
+
+
+def _attribute_trace(elf, log, per_pc=False):
+    """The instructions of the trace ``log`` between the two calls of tgt_ticks: (their number,
+    per function, per floating-point class (FP_CLASS), calls of libm's functions at their entry,
+    per address when ``per_pc``)."""
+    from bisect import bisect_right
+
+    funcs = _functions(elf)
+    starts = [f[0] for f in funcs]
+    mn = _mnemonics(elf)
+    entry = _symbol(elf, "tgt_ticks")
+    libm = {n: a for a, _, n in funcs if n in LIBM_CALLS}
+    pcs = re.compile(r"^Trace \d+: 0x[0-9a-f]+ \[[0-9a-f]+/([0-9a-f]+)/")
+    by_fn, fp, lcalls, by_pc = {}, {}, {}, {}
+    inside, n = 0, 0
+    with open(log) as f:
+        for ln in f:
+            m = pcs.match(ln)
+            if not m:
+                continue
+            pc = int(m.group(1), 16)
+            if pc == entry:
+                inside += 1
+                if inside == 2:
+                    break
+                continue
+            if inside != 1:
+                continue
+            n += 1
+            if per_pc:
+                by_pc[pc] = by_pc.get(pc, 0) + 1
+            i = bisect_right(starts, pc) - 1
+            name = funcs[i][2] if i >= 0 and pc < funcs[i][1] else "?"
+            by_fn[name] = by_fn.get(name, 0) + 1
+            op = mn.get(pc, "?").split(".")[0]
+            if op in FP_CLASS:
+                fp[FP_CLASS[op]] = fp.get(FP_CLASS[op], 0) + 1
+            if name in libm and pc == libm[name]:
+                lcalls[name] = lcalls.get(name, 0) + 1
+    return n, by_fn, fp, lcalls, by_pc
+
+
 def profile(desc, what="step", real="float", calls=3, states=None, h=None, work_dir=None, timeout_s=120.0,
             gen_dir=None, per_pc=False) -> dict:
     """Where the instructions of ``calls`` calls of ``what`` (forward by SCDD, or one RK4 step)
@@ -537,8 +590,6 @@ def profile(desc, what="step", real="float", calls=3, states=None, h=None, work_
     and classified by opcode (FP_CLASS: the floating-point work as executed), with the calls of
     libm's functions counted at their entry. Returns {'instructions_per_call', 'timer_per_call',
     'functions': {name: per call}, 'fp': {class: per call}, 'flops_per_call', 'libm_calls': {...}}."""
-    from bisect import bisect_right
-
     from . import codegen
 
     robot = host_robot(desc)
@@ -559,50 +610,12 @@ def profile(desc, what="step", real="float", calls=3, states=None, h=None, work_
         drv.write_text(profile_source(desc, states, h, what, calls))
         elf = build_elf(gen_dir, drv, work / f"profile_{real}", use_float=real == "float")
         log = work / "exec.log"
-        lines = None
-        for single in (["-accel", "tcg,one-insn-per-tb=on"], ["-singlestep"]):
-            try:
-                lines = run_elf(elf, timeout_s, extra=[*single, "-d", "exec,nochain", "-D", str(log)])
-                break
-            except TargetError as e:
-                if "one-insn-per-tb" not in str(e):
-                    raise
+        lines = _run_traced(elf, timeout_s, log)
         x = next(ln.split() for ln in lines if ln.startswith("X "))
         if int(x[3]):
             raise TargetError(f"{what} returned an error during the profile run")
         timer = (int(x[2]) - int(x[1])) * INSNS_PER_TICK
-        funcs = _functions(elf)
-        starts = [f[0] for f in funcs]
-        mn = _mnemonics(elf)
-        entry = _symbol(elf, "tgt_ticks")
-        libm = {n: a for a, _, n in funcs if n in LIBM_CALLS}
-        pcs = re.compile(r"^Trace \d+: 0x[0-9a-f]+ \[[0-9a-f]+/([0-9a-f]+)/")
-        by_fn, fp, lcalls, by_pc = {}, {}, {}, {}
-        inside, n = 0, 0
-        with open(log) as f:
-            for ln in f:
-                m = pcs.match(ln)
-                if not m:
-                    continue
-                pc = int(m.group(1), 16)
-                if pc == entry:
-                    inside += 1
-                    if inside == 2:
-                        break
-                    continue
-                if inside != 1:
-                    continue
-                n += 1
-                if per_pc:
-                    by_pc[pc] = by_pc.get(pc, 0) + 1
-                i = bisect_right(starts, pc) - 1
-                name = funcs[i][2] if i >= 0 and pc < funcs[i][1] else "?"
-                by_fn[name] = by_fn.get(name, 0) + 1
-                op = mn.get(pc, "?").split(".")[0]
-                if op in FP_CLASS:
-                    fp[FP_CLASS[op]] = fp.get(FP_CLASS[op], 0) + 1
-                if name in libm and pc == libm[name]:
-                    lcalls[name] = lcalls.get(name, 0) + 1
+        n, by_fn, fp, lcalls, by_pc = _attribute_trace(elf, log, per_pc)
         log.unlink()
         # tgt_ticks's own instructions of the first read are inside; they are a few dozen
         fn = {k: v / calls for k, v in sorted(by_fn.items(), key=lambda kv: -kv[1]) if k != "tgt_ticks"}
