@@ -732,27 +732,16 @@ def _chain_calls(desc: Description, P: str, kind: str):
 
 
 def _scdd_eval_code(desc: Description, P: str, forms) -> dict:
-    """SCDD's per-chain stages, written out chain by chain in each chain's form: the bodies of
-    scdd_eval(p, q, qd, tau, d) (the tree torques, the ripple, then per chain the dynamics kernel,
-    its Cholesky factor and the reduction, or the articulated kernel, the closure from the tips)
-    and scdd_back_substitute(qdd, d), one statement a line (scdd.c.j2 holds their frames). Every
-    chain dense: also FREE, the free accelerations' part of scdd_eval (the tree torques and the
-    reductions, for the batch blocks of scdd.soa), else FREE is None."""
+    """SCDD's per-chain stages when some chain takes the articulated form, written out chain by
+    chain in each chain's form: the bodies of scdd_eval(p, q, qd, tau, d) (the tree torques, the
+    ripple, then per chain the dynamics kernel, its Cholesky factor and the reduction, or the
+    articulated kernel, the closure from the tips) and scdd_back_substitute(qdd, d), one statement
+    a line (scdd.c.j2 holds their frames, and the loops over the chains when every chain is dense:
+    all_dense)."""
     sl = desc.chain_slices()
-    tau = [f"    {P}__tau_tree(p, tau, tau_t);"] + ([f"    {P}__ripple_add(p, q, tau_t);"] if desc.has_ripple else [])
     if all(f == "dense" for f in forms):
-        # every chain dense: the loops over the chains (one call site of each unrolled routine)
-        free = tau + ["    for (i = 0; i < NCH; ++i) {",
-                      "        scdd_fx_reduce(d->L[i], CHN(i), NX, d->J[i], tau_t + CH_OFF[i], d->bias + CH_OFF[i], d->jdqd[i],",
-                      "                       d->Y[i], d->a_free + CH_OFF[i], d->tip_mob[i], d->tip_acc[i]);", "    }"]
-        ev = ["    int i, rc;", "    scdd_real tau_t[NT];", _chain_calls(desc, P, "dynamics"),
-              "    for (i = 0; i < NCH; ++i) {", "        rc = scdd_fx_chol(d->L[i], d->M[i], CHN(i));",
-              "        if (rc != SCDD_OK) {", "            return rc;", "        }", "    }", *free,
-              f"    {P}__closure_from_tips(qd, d);", "    return SCDD_OK;"]
-        back = ["    int i;", f"    {P}__tip_forces(d);", "    for (i = 0; i < NCH; ++i) {",
-                "        scdd_fx_back(d->L[i], CHN(i), NX, d->Y[i], d->a_free + CH_OFF[i], d->f_tip[i], qdd + CH_OFF[i]);",
-                "    }"]
-        return {"SCDD_EVAL": "\n".join(ev), "SCDD_BACK": "\n".join(back), "FREE": "\n".join(free)}
+        return {"all_dense": True, "SCDD_EVAL": "", "SCDD_BACK": ""}
+    tau = [f"    {P}__tau_tree(p, tau, tau_t);"] + ([f"    {P}__ripple_add(p, q, tau_t);"] if desc.has_ripple else [])
     ev, back = ["    int rc;", "    scdd_real tau_t[NT];", *tau], [f"    {P}__tip_forces(d);"]
     for i, form in enumerate(forms):
         off, n = sl[i].start, sl[i].stop - sl[i].start
@@ -775,7 +764,7 @@ def _scdd_eval_code(desc: Description, P: str, forms) -> dict:
         nj = desc.n_j
         ev.append(f"    {P}_platform_dynamics(p, q + {nj}, qd + {nj}, d->Mx, d->bx, d->axd, d->att, d->Ax);")
     ev += [f"    {P}__closure_from_tips(qd, d);", "    return SCDD_OK;"]
-    return {"SCDD_EVAL": "\n".join(ev), "SCDD_BACK": "\n".join(back), "FREE": None}
+    return {"all_dense": False, "SCDD_EVAL": "\n".join(ev), "SCDD_BACK": "\n".join(back)}
 
 
 def _defaults(desc: Description, P: str, methods=ALL_METHODS):

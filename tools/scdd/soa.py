@@ -21,8 +21,8 @@ stub that handles no rows. Measured by `scdd bench --batch`.
 
 Built from the generator's data, not from the C it wrote: the chain kernels' statement lists (the
 tape's straight-line code, sym.emit), the Cholesky bodies of fixed_linalg, the bodies of the
-closure, the free accelerations and the back-substitution (codegen's context); the C around them
-is c_templates/soa.c.j2 (the coupling solve's lane copy: point_coupling.c.j2)."""
+closure (codegen's context); the C around them is c_templates/soa.c.j2, the parts it shares with
+forward_scdd (coupling solve, free accelerations, back-substitution) macros of scdd_parts.c.j2."""
 from __future__ import annotations
 
 import re
@@ -94,7 +94,7 @@ def _chol_lanes(sizes) -> list:
 def source(ctx: dict, chains, chol_sizes, B: int = BLOCK) -> str:
     """The static P__forward_soa of the generated P.c (after the SCDD section), or its stub.
 
-    ``ctx``: the robot's context (codegen.context; FREE None: not every chain dense);
+    ``ctx``: the robot's context (codegen.context; all_dense: every chain in the dense form);
     ``chains``: per chain its dynamics kernel (fn, off, n, args, lines, dsts: where
     P__eval_tree puts its outputs), or None when it is not a kernel of its own (a shared class);
     ``chol_sizes``: the sizes fixed_linalg unrolls.
@@ -108,7 +108,7 @@ def source(ctx: dict, chains, chol_sizes, B: int = BLOCK) -> str:
     result, goes again through forward (its own status, its zeroed result); a block with a bad
     input or an angle out of range goes row by row through forward."""
     chol = _chol_lanes(chol_sizes)
-    if ctx["platform"] or ctx["FREE"] is None or not chol or not chains or None in chains:
+    if ctx["platform"] or not ctx["all_dense"] or not chol or not chains or None in chains:
         return stub(ctx)
     try:
         kernels = {c["fn"]: block_kernel(c["fn"], c["args"], c["lines"]) for c in chains}
@@ -125,8 +125,7 @@ def source(ctx: dict, chains, chol_sizes, B: int = BLOCK) -> str:
         q_rows += [(c["off"] + j, f"c{i}_q[{j}][s]") for j in range(c["n"])]
     # the chains' coordinates are the whole state (no platform): checked by the compiler
     return templating.render("soa.c.j2", ctx, B=B, chains=rows, kernels=list(kernels.values()), chol=chol,
-                             ranges=ranges, qd_rows=sorted(qd_rows), q_rows=sorted(q_rows), with_q=ctx["ripple"],
-                             free=ctx["FREE"], back=ctx["SCDD_BACK"])
+                             ranges=ranges, qd_rows=sorted(qd_rows), q_rows=sorted(q_rows), with_q=ctx["ripple"])
 
 
 def stub(ctx: dict) -> str:
