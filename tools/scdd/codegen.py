@@ -481,26 +481,14 @@ def _platform_kernels(desc: Description, P: str):
 # header
 
 
-def _structs(desc: Description, P: str, U: str, numeric: bool, methods=ALL_METHODS, ab_k: int = 0):
-    """The params, options and data structs from the one table of scdd.schema; ``numeric``: sizes
-    as numbers (the cffi declarations) instead of the header's macros."""
+def _struct_rows(desc: Description, U: str, numeric: bool, methods=ALL_METHODS, ab_k: int = 0) -> dict:
+    """The rows of the params, options and data structs (structs.h.j2) from the one table of
+    scdd.schema; ``numeric``: sizes as numbers (the cffi declarations) instead of the header's macros."""
     sizes = _sizes(desc)
     u = None if numeric else U
-    params = schema.struct_text(
-        schema.PARAMS, f"{P}_params", sizes, u, desc, methods,
-        f"/* Physical parameters, runtime (defaults from the description: {P}_default_params).\n"
-        f" * Indices: joints in tree order ({U}_J_*), chains in file order. Zeros of joint_xyz, com, tip,\n"
-        " * platform_com, platform_attach and of the products of inertia in the description are\n"
-        " * structural: folded into the code, so changing them here has no effect. */")
-    options = schema.struct_text(schema.OPTIONS, f"{P}_options", sizes, u, desc, methods,
-                                 f"/* Runtime options (defaults: {P}_default_options). */")
-    data = schema.struct_text(
-        schema.data_fields(ab_k), f"{P}_data", sizes, u, desc, methods,
-        "/* Caller-owned data: scratch and side outputs of every entry point, grouped by stage, each\n"
-        " * field with what fills it [in brackets]. Zero it once before use. Tree vectors have NT\n"
-        " * entries (joints, then the platform twist); configurations NQ (joints, then the platform\n"
-        " * position and, for a free platform, its quaternion w x y z). */", staged=True)
-    return f"\n{params}\n\n{options}\n\n{data}\n"
+    return dict(params=schema.struct_rows(schema.PARAMS, sizes, u, desc, methods),
+                options=schema.struct_rows(schema.OPTIONS, sizes, u, desc, methods),
+                data=schema.struct_rows(schema.data_fields(ab_k), sizes, u, desc, methods, staged=True))
 
 
 SIZE_DOCS = {"NT": "tree velocity coordinates (joints, then the platform twist)",
@@ -531,8 +519,8 @@ def header_context(desc: Description, P: str, U: str, kernel_protos, methods=ALL
                      "HOME_Q": _init(desc.home, real), "TORQUE_DELAY": repr(float(desc.torque_delay)),
                      "ENCODER_OFFSET": _init(encoder_offsets(desc), real), "LENGTH_SCALE": repr(length_scale(desc))},
             "has_method": {m: int(m in methods) for m in ALL_METHODS},
-            "STRUCTS": _structs(desc, P, U, numeric=False, methods=methods, ab_k=ab_k),
-            "STRUCTS_CDEF": _structs(desc, P, U, numeric=True, methods=methods, ab_k=ab_k),
+            "struct_rows_macro": _struct_rows(desc, U, numeric=False, methods=methods, ab_k=ab_k),
+            "struct_rows_number": _struct_rows(desc, U, numeric=True, methods=methods, ab_k=ab_k),
             "kernel_protos": list(kernel_protos)}
 
 
@@ -769,7 +757,7 @@ def _scdd_eval_code(desc: Description, P: str, forms) -> dict:
 
 def _defaults(desc: Description, P: str, methods=ALL_METHODS):
     schema.check_all_real([f for f in schema.PARAMS if f.present(desc, methods)])
-    return schema.default_params_c(P, desc, _sizes(desc), methods)
+    return schema.default_params_lines(desc, _sizes(desc), methods)
 
 
 def _linalg_sizes(desc: Description, methods=ALL_METHODS):
@@ -849,7 +837,7 @@ def _bodies(desc: Description, P: str, methods, forms, pf_funcs) -> dict:
                                for k in range(s["NC"])),
             "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"), "CALL_KINEMATICS": _chain_calls(desc, P, "kinematics"),
             "CALL_RNEA": _chain_calls(desc, P, "rnea"), "CALL_ENERGY": _chain_calls(desc, P, "energy"),
-            "DEFAULTS": _defaults(desc, P, methods),
+            "default_params": _defaults(desc, P, methods),
             **_scdd_eval_code(desc, P, forms),
             "FIXED_LINALG": fixed_linalg.source(_linalg_sizes(desc, methods)) +
             _reduce_linalg(desc, methods, ax_patterns) + "\n" +

@@ -240,40 +240,30 @@ def data_fields(ab_k: int = 0) -> tuple:
     return DATA[:k] + (ab,) + DATA[k:]
 
 
-def struct_text(fields, name: str, sizes: dict, U: str | None, desc, methods, header: str = "",
-                staged: bool = False) -> str:
-    """The typedef of one struct from its fields present in this configuration; U None: numbers
-    instead of the size macros (the cffi declarations)."""
-    out = [header] if header else []
-    out.append("typedef struct {")
-    stage = None
+def struct_rows(fields, sizes: dict, U: str | None, desc, methods, staged: bool = False) -> list:
+    """The rows of one struct (structs.h.j2) from its fields present in this configuration: a stage
+    heading {stage}, or a field {decl, what, above}: its declaration, its comment beside it (padded
+    to 40 columns) or, when that line would pass 100 columns, wrapped above it (above: the lines).
+    U None: numbers instead of the size macros (the cffi declarations)."""
+    out, stage = [], None
     for f in fields:
         if not f.present(desc, methods):
             continue
         if staged and f.stage != stage:
-            out.append(f"    /* {f.stage} */")
+            out.append(dict(stage=f.stage))
             stage = f.stage
         decl = f"    {f.ctype} {f.name}{f.cdims(sizes, U)};"
         what = "; ".join(x for x in (f.doc, f.unit and f.unit) if x)
         if staged and f.filled_by:
             what = f"{what} [{f.filled_by}]" if what else f"[{f.filled_by}]"
-        line = f"{decl:<40s} /* {what} */"
-        if not what:
-            out.append(decl)
-        elif len(line) <= 100:
-            out.append(line)
-        else:
-            # a long comment goes above its field, wrapped
-            wrapped = textwrap.wrap(what, 92)
-            out.append("    /* " + "\n     * ".join(wrapped) + " */")
-            out.append(decl)
-    out.append(f"}} {name};")
-    return "\n".join(out)
+        above = len(f"{decl:<40s} /* {what} */") > 100
+        out.append(dict(stage=None, decl=decl, what=what, above=textwrap.wrap(what, 92) if what and above else None))
+    return out
 
 
-def default_params_c(P: str, desc, sizes: dict, methods) -> str:
-    """<P>_default_params from the PARAMS defaults: one assignment per entry."""
-    lines = [f"void {P}_default_params({P}_params *p)", "{"]
+def default_params_lines(desc, sizes: dict, methods) -> list:
+    """The body of <P>_default_params from the PARAMS defaults: one assignment per entry."""
+    lines = []
     for f in PARAMS:
         if not f.present(desc, methods):
             continue
@@ -281,9 +271,8 @@ def default_params_c(P: str, desc, sizes: dict, methods) -> str:
         dims = f.dims(sizes)
         v = v.reshape(dims) if dims else v.reshape(())
         for idx in np.ndindex(*dims) if dims else [()]:
-            lines.append(f"    p->{f.name}{''.join(f'[{i}]' for i in idx)} = SCDD_C({float(v[idx])!r});")
-    lines.append("}")
-    return "\n".join(lines)
+            lines.append(f"p->{f.name}{''.join(f'[{i}]' for i in idx)} = SCDD_C({float(v[idx])!r});")
+    return lines
 
 
 def check_all_real(fields) -> None:
@@ -309,4 +298,4 @@ def view(robot, struct, fields, name: str):
     return np.frombuffer(buf, dtype=dtype).reshape(dims)
 
 
-__all__ = ["Field", "PARAMS", "OPTIONS", "DATA", "struct_text", "default_params_c", "check_all_real", "view"]
+__all__ = ["Field", "PARAMS", "OPTIONS", "DATA", "struct_rows", "default_params_lines", "check_all_real", "view"]
