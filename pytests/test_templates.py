@@ -41,8 +41,9 @@ def test_render_names_a_missing_template():
 
 # ---- no C in Python strings ---------------------------------------------------------------
 # The rule: a string literal (an f-string's literal parts joined; docstrings excepted) whose text
-# has two or more lines and contains both ";" and "{" is C (a statement and a block) written in
-# Python. One-line expressions and statement lists built line by line (the tape's bodies) pass.
+# has two or more lines and holds a statement and a block (";" and "{"), or two statements (two
+# ";"), or a preprocessor line, is C written in Python. One statement (wrapped over lines or not),
+# one expression, and statement lists built line by line (the tape's bodies, one item a line) pass.
 # hil.py is excepted: its literal is the LCM message definition (lcm-gen's input language, not C)
 # of the simulated loop, another module's business.
 EXCEPT = {"hil.py"}
@@ -61,13 +62,16 @@ def _c_literals(source: str):
             text = n.value
         else:
             continue
-        if len(text.strip("\n").split("\n")) >= 2 and ";" in text and "{" in text:
+        lines = text.strip("\n").split("\n")
+        if len(lines) >= 2 and (";" in text and "{" in text or text.count(";") >= 2
+                                or any(ln.lstrip().startswith(("#include", "#define", "#if")) for ln in lines)):
             yield n.lineno, text.strip()[:60]
 
 
 def test_the_rule_finds_c_in_a_string():
-    sample = 'X = 1\nBODY = f"""static int f(void)\n{{\n    return {X};\n}}\n"""\nONE = "x[0] = 1; {"\n'
-    assert [ln for ln, _ in _c_literals(sample)] == [2]
+    sample = ('X = 1\nBODY = f"""static int f(void)\n{{\n    return {X};\n}}\n"""\nONE = "x[0] = 1; {"\n'
+              'TWO = "a = 1;\\n    b = 2;"\nINC = "#include \\"x.h\\"\\nint y"\nCALL = "f(a,\\n  b);"\n')
+    assert [ln for ln, _ in _c_literals(sample)] == [2, 8, 9]  # BODY, TWO, INC; not ONE, CALL
 
 
 def test_no_module_writes_c_in_a_string():

@@ -706,8 +706,7 @@ def _chain_calls(desc: Description, P: str, kind: str):
         elif kind == "rnea":
             out.append(f"    {P}_chain{i}_rnea(p, q + {off}, qd + {off}, qdd + {off}, tau_t + {off});")
         elif kind == "energy":
-            out.append(f"    {P}_chain{i}_energy(p, q + {off}, qd + {off}, ec);\n"
-                       f"    e[0] += ec[0];\n    e[1] += ec[1];")
+            out += [f"    {P}_chain{i}_energy(p, q + {off}, qd + {off}, ec);", "    e[0] += ec[0];", "    e[1] += ec[1];"]
     if desc.platform is not None:
         nj = desc.n_j
         if kind == "dynamics":
@@ -715,7 +714,7 @@ def _chain_calls(desc: Description, P: str, kind: str):
         elif kind == "kinematics":
             out.append(f"    {P}_platform_kinematics(p, q + {nj}, d->att, d->Ax);")
         elif kind == "energy":
-            out.append(f"    {P}_platform_energy(p, q + {nj}, qd + {nj}, ec);\n    e[0] += ec[0];\n    e[1] += ec[1];")
+            out += [f"    {P}_platform_energy(p, q + {nj}, qd + {nj}, ec);", "    e[0] += ec[0];", "    e[1] += ec[1];"]
     return "\n".join(out)
 
 

@@ -9,6 +9,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+from . import templating
 from .build import INCLUDE, LIB_SOURCES, STRICT_FLAGS
 
 CORTEX_M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
@@ -131,7 +132,7 @@ def data_size(gen_dir: Path, prefix: str, out: Path, use_float=False) -> int:
     """sizeof(<prefix>_data) on the Cortex-M4F: a probe object whose bss is one such struct."""
     out.mkdir(parents=True, exist_ok=True)
     probe = out / "data_probe.c"
-    probe.write_text(f'#include "{prefix}.h"\n{prefix}_data scdd_data_probe;\n')
+    probe.write_text(templating.render("data_probe.c.j2", dict(P=prefix)))
     obj = out / "data_probe.o"
     flags = [*CORTEX_M4F, "-O2", f"-I{INCLUDE}", f"-I{gen_dir}", *(["-DSCDD_USE_FLOAT"] if use_float else [])]
     subprocess.run(["arm-none-eabi-gcc", *flags, "-fno-common", "-c", str(probe), "-o", str(obj)], check=True,
