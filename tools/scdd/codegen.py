@@ -613,7 +613,8 @@ def _wrap_c(line: str, indent: int, width: int = 110) -> str:
 
 
 def _closure_code(desc: Description, ax_patterns=None):
-    """The bodies of P__closure_from_tips and P__tip_forces written out for this robot's closure
+    """The lines of P__closure_from_tips (its error and rate rows; closure.c.j2 holds the frame) and
+    the body of P__tip_forces written out for this robot's closure
     (which chain enters which block with which sign): the same sums as the generic loops over
     CL_SIGN, in the same order, without the loops and the zero entries."""
     s = _sizes(desc)
@@ -642,8 +643,7 @@ def _closure_code(desc: Description, ax_patterns=None):
             e, r = (v[3:] if v.startswith(" + ") else "-" + v[3:] for v in (e, r))
             err.append(_wrap_c(f"    d->closure_err[{b * NX + x}] = {e};", 8))
             rate.append(_wrap_c(f"        d->closure_rate[{b * NX + x}] = {r};", 12))
-    closure = "\n".join(err + ["    if (qd) {", *rate, "    } else {",
-                               *(f"        d->closure_rate[{k}] = SCDD_C(0.0);" for k in range(NB * NX)), "    }"])
+    closure = {"CLOSURE_ERR": "\n".join(err), "CLOSURE_RATE": "\n".join(rate), "closure_rows": NB * NX}
     forces = []
     for i in range(s["NCH"]):
         for x in range(NX):
@@ -718,40 +718,11 @@ def _chain_calls(desc: Description, P: str, kind: str):
     return "\n".join(out)
 
 
-def _scdd_eval_code(desc: Description, P: str, forms) -> dict:
-    """SCDD's per-chain stages when some chain takes the articulated form, written out chain by
-    chain in each chain's form: the bodies of scdd_eval(p, q, qd, tau, d) (the tree torques, the
-    ripple, then per chain the dynamics kernel, its Cholesky factor and the reduction, or the
-    articulated kernel, the closure from the tips) and scdd_back_substitute(qdd, d), one statement
-    a line (scdd.c.j2 holds their frames, and the loops over the chains when every chain is dense:
-    all_dense)."""
-    sl = desc.chain_slices()
-    if all(f == "dense" for f in forms):
-        return {"all_dense": True, "SCDD_EVAL": "", "SCDD_BACK": ""}
-    tau = [f"    {P}__tau_tree(p, tau, tau_t);"] + ([f"    {P}__ripple_add(p, q, tau_t);"] if desc.has_ripple else [])
-    ev, back = ["    int rc;", "    scdd_real tau_t[NT];", *tau], [f"    {P}__tip_forces(d);"]
-    for i, form in enumerate(forms):
-        off, n = sl[i].start, sl[i].stop - sl[i].start
-        if form == "articulated":
-            ev += [f"    rc = {P}_chain{i}_articulated(p, q + {off}, qd + {off}, tau_t + {off}, d->bias + {off}, "
-                   f"d->tip[{i}],", f"            d->J[{i}], d->jdqd[{i}], d->pivot[{i}], d->ab[{i}], "
-                   f"d->a_free + {off}, d->Y[{i}], d->tip_mob[{i}], d->tip_acc[{i}]);"]
-            back.append(f"    {P}_chain{i}_articulated_back(d->ab[{i}], d->a_free + {off}, d->Y[{i}], d->f_tip[{i}], "
-                        f"qdd + {off});")
-        else:
-            ev += [f"    {P}_chain{i}_dynamics(p, q + {off}, qd + {off}, d->M[{i}], d->bias + {off}, d->tip[{i}], "
-                   f"d->J[{i}], d->jdqd[{i}], d->pivot[{i}]);",
-                   f"    rc = scdd_fx_chol(d->L[{i}], d->M[{i}], {n});"]
-            back.append(f"    scdd_fx_back(d->L[{i}], {n}, NX, d->Y[{i}], d->a_free + {off}, d->f_tip[{i}], qdd + {off});")
-        ev += ["    if (rc != SCDD_OK) {", "        return rc;", "    }"]
-        if form != "articulated":
-            ev.append(f"    scdd_fx_reduce(d->L[{i}], {n}, NX, d->J[{i}], tau_t + {off}, d->bias + {off}, d->jdqd[{i}], "
-                      f"d->Y[{i}], d->a_free + {off},\n                   d->tip_mob[{i}], d->tip_acc[{i}]);")
-    if desc.platform is not None:
-        nj = desc.n_j
-        ev.append(f"    {P}_platform_dynamics(p, q + {nj}, qd + {nj}, d->Mx, d->bx, d->axd, d->att, d->Ax);")
-    ev += [f"    {P}__closure_from_tips(qd, d);", "    return SCDD_OK;"]
-    return {"all_dense": False, "SCDD_EVAL": "\n".join(ev), "SCDD_BACK": "\n".join(back)}
+def _scdd_chains(desc: Description, forms) -> dict:
+    """What scdd.c.j2 writes SCDD's per-chain stages from: every chain dense (all_dense: the loops
+    over the chains), else chain by chain in its form (scdd_chains: i, off, n, form)."""
+    chains = [dict(i=i, off=x.start, n=x.stop - x.start, form=f) for i, (x, f) in enumerate(zip(desc.chain_slices(), forms))]
+    return {"all_dense": all(f == "dense" for f in forms), "scdd_chains": chains, "n_j": desc.n_j}
 
 
 def _defaults(desc: Description, P: str, methods=ALL_METHODS):
@@ -830,14 +801,14 @@ def _bodies(desc: Description, P: str, methods, forms, pf_funcs) -> dict:
     ax_patterns = _ax_patterns(desc, pf_funcs, P)
     closure_body, tip_forces_body = _closure_code(desc, ax_patterns)
     s = _sizes(desc)
-    return {"CLOSURE_FROM_TIPS": closure_body, "TIP_FORCES": tip_forces_body,
+    return {**closure_body, "TIP_FORCES": tip_forces_body,
             "TAU_TREE": _tau_tree_code(desc), "COUPLING_SUM": _coupling_code(desc),
             "GAMMA": "\n".join(f"    gamma[{k}] = ka * d->closure_rate[{k}] - kb * d->closure_err[{k}];"
                                for k in range(s["NC"])),
             "CALL_DYNAMICS": _chain_calls(desc, P, "dynamics"), "CALL_KINEMATICS": _chain_calls(desc, P, "kinematics"),
             "CALL_RNEA": _chain_calls(desc, P, "rnea"), "CALL_ENERGY": _chain_calls(desc, P, "energy"),
             "default_params": _defaults(desc, P, methods),
-            **_scdd_eval_code(desc, P, forms),
+            **_scdd_chains(desc, forms),
             "FIXED_LINALG": fixed_linalg.source(_linalg_sizes(desc, methods)) +
             _reduce_linalg(desc, methods, ax_patterns) + "\n" +
             fixed_linalg.finite_source([s[k] for k in ("NQ", "NT", "NAE")])}
