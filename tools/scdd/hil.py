@@ -568,30 +568,37 @@ def step_seconds(robot, h, n=2000, repeats=3):
     return best
 
 
+# the host probe: an empty tick loop for PROBE_SECONDS, or PROBE_PERIODS periods where that is
+# longer (up to PROBE_SECONDS_MAX: 1 s at 10 kHz, so that a miss fraction near the budget is counted,
+# not guessed from a few events). It refuses a rate when the empty loop alone misses more than the
+# budget and more than PROBE_MIN_MISSES periods: a host that cannot hold the rate, not one hiccup of
+# a busy machine (at 1 kHz: 10 of 500); the run's own budget, checked at its end, judges the run
 PROBE_SECONDS = 0.5
-# the probe refuses a rate only when the empty loop alone misses PROBE_MARGIN times the budget (and
-# at least PROBE_MIN_MISSES periods): a host that cannot hold the rate at all, not one hiccup of a
-# busy machine in half a second (the run's own budget, checked at its end, judges the run)
-PROBE_MARGIN = 3.0
+PROBE_SECONDS_MAX = 1.0
+PROBE_PERIODS = 10_000
 PROBE_MIN_MISSES = 10
+
+
+def probe_seconds(rate) -> float:
+    return min(max(PROBE_SECONDS, PROBE_PERIODS / float(rate)), PROBE_SECONDS_MAX)
 
 
 def probe_host(plant, rate, rt_priority, cpu, miss_budget):
     """HilRefused when this host misses more periods than the budget allows even for an empty loop
     (the plant's --probe: the tick loop at the rate, priority and CPU of the run, without work or
-    messages, for PROBE_SECONDS; more than PROBE_MIN_MISSES misses and more than PROBE_MARGIN times
-    the budget's fraction). Returns the probe's figures."""
+    messages, for probe_seconds(rate); more than PROBE_MIN_MISSES misses and more than the budget's
+    fraction). Returns the probe's figures."""
     try:
         r = subprocess.run([str(plant), "--rate", repr(float(rate)), "--rt-priority", str(int(rt_priority)), "--cpu",
-                            str(cpu), "--probe", repr(PROBE_SECONDS)], capture_output=True, text=True, timeout=30)
+                            str(cpu), "--probe", repr(probe_seconds(rate))], capture_output=True, text=True, timeout=30)
         res = json.loads(r.stdout.strip().splitlines()[-1])
     except (OSError, subprocess.TimeoutExpired, ValueError, IndexError) as e:
         raise HilError(f"the plant's probe of the host did not run: {e}") from None
     n, missed = res["probe_periods"], res["probe_missed"]
-    if missed > max(PROBE_MIN_MISSES, PROBE_MARGIN * miss_budget * n):
+    if missed > max(PROBE_MIN_MISSES, miss_budget * n):
         raise HilRefused(
             f"{rate:g} Hz cannot hold on this host within the budget ({100 * miss_budget:.3g}% of the periods): an "
-            f"empty tick loop at the run's priority and CPU missed {missed} of {n} periods in {PROBE_SECONDS:g} s "
+            f"empty tick loop at the run's priority and CPU missed {missed} of {n} periods in {probe_seconds(rate):g} s "
             f"({100 * missed / n:.3g}%, the latest wake-up {res['probe_worst_us'] / 1e3:.3g} ms after its deadline): "
             f"the host's wake-up latency, before any work; lower --rate, unload the machine, or give --miss-budget")
     return res
