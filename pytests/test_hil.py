@@ -755,3 +755,62 @@ def test_the_host_probe_refuses_a_rate_by_counted_misses(tmp_path, rate, missed,
             hil.probe_host(fake, rate, 80, 0, 0.001)
     else:
         assert hil.probe_host(fake, rate, 80, 0, 0.001)["probe_missed"] == missed
+
+
+def test_a_pipe_a_device_or_a_huge_file_is_no_log(tmp_path, capsys):
+    """`scdd log2csv` and `scdd diagnose` on a FIFO named run.lcmlog waited forever; a file larger
+    than the memory (sparse, starting with the sync word) ended in a MemoryError traceback. Both are
+    refused at once (exit 2), naming the file (no loop is run)."""
+    import os
+
+    from scdd import cli, lcmlog
+    from scdd.measured import MeasuredDataError
+
+    fifo = tmp_path / "pipe" / "run.lcmlog"
+    fifo.parent.mkdir()
+    os.mkfifo(fifo)
+    huge = tmp_path / "huge" / "run.lcmlog"
+    huge.parent.mkdir()
+    with open(huge, "wb") as f:
+        f.write(lcmlog.SYNC_BYTES)
+        f.truncate(lcmlog.MAX_LOG_BYTES + 1)
+    for log, what in ((fifo, "not a regular file"), (huge, f"more than the {lcmlog.MAX_LOG_BYTES}")):
+        with pytest.raises(MeasuredDataError, match=what):
+            lcmlog.read(log)
+        assert cli.main(["log2csv", str(log), "-o", str(tmp_path / "x.csv"), "--robot", "five_bar"]) == 2
+        err = capsys.readouterr().err
+        assert what in err and "Traceback" not in err, err
+    with pytest.raises(MeasuredDataError, match="not a regular file"):
+        lcmlog.check_is_log(fifo)
+
+
+def test_a_stop_while_the_run_is_prepared_is_a_message(tmp_path, monkeypatch):
+    """SIGTERM or SIGINT before the loop starts (building, probing the host, preparing: seconds)
+    killed the launcher without its cleanup (the probe's SCHED_FIFO plant ran on as an orphan) or,
+    with SIGINT ignored (a background job of a script), was lost and the run went its whole
+    duration; a Ctrl-C gave a KeyboardInterrupt traceback. Now: a HilError naming the signal, the
+    handlers as they were before."""
+    import os
+    import signal
+
+    def stop_here(*a, **kw):
+        os.kill(os.getpid(), signal.SIGINT)
+        raise AssertionError("the signal did not stop the preparation")
+
+    monkeypatch.setattr(hil, "check_rate", stop_here)
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as in a background job
+    try:
+        with pytest.raises(hil.HilError, match=r"stopped \(signal SIGINT\) outside the loop"):
+            hil.run("five_bar", duration=1.0, out=tmp_path / "o", quiet=True, miss_budget=None)
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+def test_negative_seed_is_a_usage_error(capsys):
+    from scdd import cli
+
+    for cmd in (["hil", "five_bar"], ["synth", "five_bar", "--effect", "payload", "-o", "x.csv"]):
+        with pytest.raises(SystemExit) as e:
+            cli.main([*cmd, "--seed", "-1"])
+        assert e.value.code == 2 and "--seed" in capsys.readouterr().err

@@ -310,3 +310,21 @@ def test_huge_models_are_refused_while_parsing(tmp_path):
     with pytest.raises(importer.ImportModelError, match=f"more than {importer.MAX_MODEL_ELEMENTS} <link>") as e:
         importer.urdf_to_toml(flat, closure="point2d:l0,l1")
     assert f"flat.urdf:{importer.MAX_MODEL_ELEMENTS + 2}:" in str(e.value)
+
+
+def test_a_pipe_or_a_device_is_not_read_as_a_model(tmp_path):
+    """A FIFO named model.xml waited forever for a writer; a link to /dev/zero (or a huge file)
+    was read whole into memory before the size check (a MemoryError traceback). Both are refused
+    at once, naming the file; a file past the size limit is refused after reading the limit."""
+    import os
+
+    os.mkfifo(tmp_path / "pipe.xml")
+    (tmp_path / "zero.xml").symlink_to("/dev/zero")
+    for name in ("pipe.xml", "zero.xml"):
+        with pytest.raises(importer.ImportModelError, match="not a regular file"):
+            importer.mjcf_to_toml(tmp_path / name)
+    big = tmp_path / "big.xml"
+    with open(big, "wb") as f:
+        f.truncate(importer.MAX_XML_BYTES + 10)
+    with pytest.raises(importer.ImportModelError, match=f"more than {importer.MAX_XML_BYTES} bytes"):
+        importer.mjcf_to_toml(big)

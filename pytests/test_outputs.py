@@ -180,3 +180,27 @@ def test_float_json_into_a_new_folder_is_made(tmp_path, monkeypatch, capsys):
     out = tmp_path / "missing" / "dir" / "x.json"
     assert cli.main(["float", "--out", str(tmp_path / "md" / "f.md"), "--json", str(out)]) == 0
     assert out.read_text().replace(" ", "").replace("\n", "") == '{"x":1.0}'
+
+
+def test_a_description_file_name_cannot_add_build_rules(tmp_path, capsys):
+    """The description's file name goes into the banner comment of every generated file: a newline
+    in it ended the comment of the Makefile and CMakeLists.txt and made the rest a rule or a command
+    that `make -n` or `cmake` ran (`$(shell ...)`, `execute_process(...)`); "*/" would close a C
+    comment. The name is shown with such characters replaced."""
+    import shutil
+    import subprocess
+
+    from scdd.description import ROBOTS_DIR
+
+    for evil in ("ev\n$(shell touch PWNED)\n#.toml", "ev\nexecute_process(COMMAND touch PWNED)\n#.toml"):
+        src = tmp_path / evil
+        shutil.copy(ROBOTS_DIR / "five_bar.toml", src)
+        d = tmp_path / "g"
+        assert _gen(capsys, src, "-o", d, "--force")[0] == 0
+        for f in ("Makefile", "CMakeLists.txt", "five_bar.h", "five_bar.c"):
+            first = (d / f).read_text().splitlines()[0]
+            assert first.startswith(("# GENERATED", "/* GENERATED")) and "from ev?" in first, (f, first)
+        if shutil.which("make"):
+            subprocess.run(["make", "-n"], cwd=d, capture_output=True)
+            assert not (d / "PWNED").exists()
+    assert outputs.comment_safe("a*/b\\") == "a*?b?" and outputs.comment_safe("x\ty\r\n") == "x?y??"

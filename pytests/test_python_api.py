@@ -93,3 +93,13 @@ def test_p_assignment_and_scalars(robot):
         robot.p.tip_masss
     assert str(robot.ffi.typeof(robot.params)) == "struct five_bar_params *" or "five_bar_params" in str(
         robot.ffi.typeof(robot.params))
+
+
+def test_baumgarte_gains_are_checked(robot):
+    """set_baumgarte took NaN (forward then said "the dynamics overflowed", not the gain) and any
+    number of gains ("too many values to unpack")."""
+    for bad, what in (([np.nan, 1.0], "finite"), ([-1.0, 1.0], ">= 0"), ([1.0, 2.0, 3.0], "two numbers")):
+        with pytest.raises((ValueError, TypeError), match=what):
+            robot.set_baumgarte(bad)
+    robot.set_baumgarte((1.0, 2.0))
+    assert (robot.options.baumgarte_alpha, robot.options.baumgarte_beta) == (1.0, 2.0)

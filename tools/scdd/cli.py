@@ -415,7 +415,7 @@ def build_parser():
     h.add_argument("--param", action="append",
                    help="[EFFECT.]NAME=VALUE[,VALUE...] of an effect (else drawn with --seed); with several "
                    "--effect qualify it, e.g. payload.mass=0.5")
-    h.add_argument("--seed", type=int, default=0, help="seed of the effects' drawn parameters")
+    h.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the effects' drawn parameters")
     h.add_argument("--miss-budget", type=_fraction, default=None,
                    help="fraction of the periods the run may miss (default 0.001; not checked with a fault injection "
                    "or --rt-priority 0 unless given); beyond it, or when a state or command is lost, the run exits 3 "
@@ -479,7 +479,7 @@ def build_parser():
                     help="a hidden effect, repeat for several: none, " + ", ".join(_effects_all()[1:]))
     sy.add_argument("--param", action="append", help="[EFFECT.]NAME=VALUE[,VALUE...] of an effect (else drawn at "
                     "random), e.g. payload.mass=0.5 or encoder_offset.joint=th_a2")
-    sy.add_argument("--seed", type=int, default=0, help="seed of the drawn parameters and the sensor noise")
+    sy.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the drawn parameters and the sensor noise")
     sy.add_argument("--duration", type=_pos_float, default=8.0, help="s")
     sy.add_argument("--noise-scale", type=_nonneg_float, default=1.0, help="multiplies every sensor noise")
     sy.add_argument("--excitation-scale", type=_pos_float, default=1.0, help="multiplies the trajectory's amplitude")
@@ -487,7 +487,7 @@ def build_parser():
     sy.set_defaults(fn=_synth)
     fz = sub.add_parser("fuzz", help="sanitizer builds and fuzzing: descriptions, loop messages, dynamics entries")
     fz.add_argument("--long", action="store_true", help="the long run (about 30 min) instead of the test budget")
-    fz.add_argument("--seed", type=int, default=1, help="seed of the mutations (runs are reproducible)")
+    fz.add_argument("--seed", type=_nonneg_int, default=1, help="seed of the mutations (runs are reproducible)")
     fz.add_argument("--out", help="JSON report")
     fz.set_defaults(fn=_fuzz)
     lr = sub.add_parser("longrun", help="closure error and energy over many RK4 steps with Baumgarte")
@@ -581,6 +581,9 @@ def main(argv=None):
             raise
         print(f"scdd {a.cmd}: needs the Python package {e.name}: pip install 'scdd[{extra}]'", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: every output is written whole or not at all (scdd.outputs)
+        print(f"scdd {a.cmd}: interrupted", file=sys.stderr)
+        return 130
     except ValueError as e:  # malformed measured data, unknown effect or parameter
         from .measured import MeasuredDataError
         from .diagnose import DiagnoseError

@@ -821,7 +821,7 @@ def context(desc: Description, P: str, methods, forms=None, pf_funcs=()) -> dict
     U = P.upper()
     label = {**vocabulary.LABELS, "scdd_paper": "the chapter's SCDD loop"}
     forms = forms or ["dense"] * len(desc.chains)
-    return {"P": P, "U": U, "robot": desc.name, "source": Path(desc.source).name,
+    return {"P": P, "U": U, "robot": desc.name, "source": outputs.comment_safe(Path(desc.source).name),
             **template_flags(desc, methods), "tables": _tables(desc, U), "CH_N_ALL": _ch_n_all(desc),
             **_bodies(desc, P, methods, forms, pf_funcs),
             "SOURCES": " ".join(sorted([f"{P}.c", f"{P}_kernels.c"])),

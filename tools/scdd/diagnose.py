@@ -1432,7 +1432,7 @@ def extended_toml(desc, found) -> str:
             else:
                 ch["joint"][slot]["xyz"] = nv
     names = ", ".join(e for e, _ in found) or "none (the nominal model explains the data)"
-    head = f"# {desc.name} extended by scdd diagnose: {names}\n# from {desc.source}\n"
+    head = f"# {desc.name} extended by scdd diagnose: {names}\n# from {outputs.comment_safe(desc.source)}\n"
     return head + tomlkit.dumps(doc)
 def _fmt(v, u=None):
     if isinstance(v, list) and v and isinstance(v[0], float):

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import tomllib
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -44,6 +45,7 @@ from xml.parsers import expat
 import numpy as np
 
 from . import description as _d
+from . import outputs
 
 MAX_XML_BYTES = 16 << 20
 # counted while parsing, so that a huge model is refused in the parser (before its tree is built and
@@ -64,12 +66,18 @@ class ImportModelError(_d.DescriptionError):
 
 
 def _parse_xml(path: Path):
-    try:
-        data = path.read_bytes()
+    import stat
+
+    try:  # not waiting on a pipe, not reading a device (/dev/zero) or a huge file into memory
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+        with os.fdopen(fd, "rb") as f:
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+                raise ImportModelError(f"{path}: not a regular file (a pipe, a device or a folder)")
+            data = f.read(MAX_XML_BYTES + 1)
     except OSError as e:
         raise ImportModelError(f"{path}: cannot read: {e.strerror}") from None
     if len(data) > MAX_XML_BYTES:
-        raise ImportModelError(f"{path}: {len(data)} bytes: at most {MAX_XML_BYTES} are read")
+        raise ImportModelError(f"{path}: more than {MAX_XML_BYTES} bytes: at most {MAX_XML_BYTES} are read")
     tb = ET.TreeBuilder()
     p = expat.ParserCreate()
     lines = {}
@@ -962,7 +970,7 @@ def _s(x):
 def _finish(ctx, robot_name, origin, gravity, chains, closure, platform, home, gains, home_note, extra=()):
     from . import __version__
 
-    L = [f"# {robot_name.upper()}: imported from {origin} by scdd import (scdd {__version__}).",
+    L = [f"# {robot_name.upper()}: imported from {outputs.comment_safe(origin)} by scdd import (scdd {__version__}).",
          "# Chains from the base to the tip; roles from the model: " + ", ".join(
              f"{c['name']} [{', '.join(j['role'] for j in c['joints'])}]" for c in chains) + ".",
          f"# Closure: {closure['type']}" + (f" in the {closure['plane']} plane" if "plane" in closure else "") + ".",

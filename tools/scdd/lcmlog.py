@@ -19,6 +19,37 @@ SYNC_BYTES = struct.pack(">I", SYNC)
 HEADER = struct.Struct(">IqqII")
 MAX_CHANNEL = 256  # LCM's own limit on channel names
 MAX_SKIPPED_FRACTION = 0.001  # refuse a log that had to skip more than this share of its bytes
+# the longest run of scdd hil (about 2^20 ticks, a state and a command each, 300 to 600 bytes a tick
+# for the reference robots) logs well under 1 GB; a file beyond this is not a loop's log
+MAX_LOG_BYTES = 2 << 30
+
+
+def _regular(path, f):
+    """MeasuredDataError unless the open file ``f`` is a regular file of at most MAX_LOG_BYTES: a
+    pipe would wait for a writer forever, a device (/dev/zero) or a huge file would fill the memory."""
+    import os
+    import stat
+
+    st = os.fstat(f.fileno())
+    if not stat.S_ISREG(st.st_mode):
+        raise MeasuredDataError(f"{path}: not a regular file (a pipe, a device or a folder): not an LCM log")
+    if st.st_size > MAX_LOG_BYTES:
+        raise MeasuredDataError(f"{path}: {st.st_size} bytes, more than the {MAX_LOG_BYTES} read of an LCM log "
+                                f"(the longest scdd hil run logs well under 1 GB)")
+
+
+def _open(path):
+    """``path`` opened for reading without waiting on a pipe (O_NONBLOCK, checked by _regular)."""
+    import os
+
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    f = os.fdopen(fd, "rb")
+    try:
+        _regular(path, f)
+    except BaseException:
+        f.close()
+        raise
+    return f
 
 
 @dataclass
@@ -44,7 +75,7 @@ def check_is_log(path):
     does): a CSV or another file given where a log belongs is refused by name, before any decoding."""
     path = Path(path)
     try:
-        with open(path, "rb") as f:
+        with _open(path) as f:
             head = f.read(4)
     except OSError as e:
         raise MeasuredDataError(f"{path}: cannot read the log: {e.strerror}") from None
@@ -65,9 +96,12 @@ def read(path, max_skipped_fraction=MAX_SKIPPED_FRACTION):
     while writing) is dropped and counted, not an error."""
     path = Path(path)
     try:
-        buf = path.read_bytes()
+        with _open(path) as f:
+            buf = f.read()
     except OSError as e:
         raise MeasuredDataError(f"{path}: cannot read the log: {e.strerror}") from None
+    except MemoryError:
+        raise MeasuredDataError(f"{path}: not enough memory to read the log") from None
     n = len(buf)
     events, rep = [], Report()
     pos = 0

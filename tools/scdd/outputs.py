@@ -35,6 +35,15 @@ import stat
 from pathlib import Path
 
 
+def comment_safe(text) -> str:
+    """``text`` (a file name, a path) as it may stand in a comment line of a generated file (C
+    ``/* */``, ``#`` of a Makefile, CMakeLists.txt or TOML): printable ASCII only (a newline in a
+    file name would end the comment and put the rest into the build file as a rule or a command),
+    no ``*/`` that would close a C comment, no trailing backslash that would continue a ``#`` line."""
+    out = "".join(c if " " <= c <= "~" else "?" for c in str(text)).replace("*/", "*?")
+    return out[:-1] + "?" if out.endswith("\\") else out
+
+
 class OutputError(OSError):
     """An output that is not written: a link, an existing file without --force, another robot's folder."""
 

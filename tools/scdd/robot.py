@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 from cffi import FFI
@@ -262,7 +263,12 @@ class Robot:
             self._fn("default_options")(tmp, _real_scalar(gains[1], "Baumgarte step h"))
             a, b = tmp.baumgarte_alpha, tmp.baumgarte_beta
         else:
-            a, b = (_real_scalar(x, "Baumgarte gains (alpha, beta)") for x in gains)
+            g = [_real_scalar(x, "Baumgarte gains (alpha, beta)") for x in gains]
+            if len(g) != 2:
+                raise ValueError(f"Baumgarte gains must be two numbers (alpha, beta), got {len(g)}")
+            a, b = g
+        if not (math.isfinite(a) and math.isfinite(b) and a >= 0 and b >= 0):
+            raise ValueError(f"Baumgarte gains (alpha, beta) must be finite and >= 0, got ({a!r}, {b!r})")
         self.options.baumgarte_alpha = a
         self.options.baumgarte_beta = b
 
