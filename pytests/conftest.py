@@ -1,3 +1,6 @@
+import errno
+import os
+
 import numpy as np
 import pytest
 
@@ -44,3 +47,37 @@ def robot():
 @pytest.fixture
 def rigid():
     return get("five_bar", rigid=True)
+
+
+class HalfWrittenFile:
+    """A file whose disk fills in the middle of a write: half the data lands, then ENOSPC (the
+    full-disk tests wrap a real file object in it)."""
+
+    def __init__(self, f):
+        self.f = f
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.f.close()
+
+    def write(self, data):
+        self.f.write(data[:len(data) // 2])
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
+def write_state_log(path, m, st_cls, channel):
+    """Measured data ``m`` (scdd.measured) as a loop's LCM log of state messages of class
+    ``st_cls`` (lcm-gen's) on ``channel``."""
+    import lcm
+
+    log = lcm.EventLog(str(path), "w", overwrite=True)
+    for k in range(len(m)):
+        s = st_cls()
+        s.utime, s.seq = int(round(m.t[k] * 1e6)), k
+        s.q_a, s.tau_cmd = list(m.q[k]), list(m.tau[k])
+        s.tip = list(m.ee[k]) + [0.0]
+        s.arm_force = list(m.F[k])
+        log.write_event(s.utime, channel, s.encode())
+    log.close()

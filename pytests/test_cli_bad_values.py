@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import pytest
+from conftest import HalfWrittenFile
 
 import scdd
 from scdd import description as D
@@ -274,21 +275,7 @@ def test_a_full_disk_names_the_output_and_keeps_the_earlier_file(files, tmp_path
     target.write_text("earlier\n")
     real_open = open
 
-    class HalfWritten:  # a disk that fills in the middle of the write
-        def __init__(self, f):
-            self.f = f
-
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            self.f.close()
-
-        def write(self, b):
-            self.f.write(b[:len(b) // 2])
-            raise OSError(errno.ENOSPC, "No space left on device")
-
-    monkeypatch.setattr(outputs, "open", lambda p, mode, **kw: HalfWritten(real_open(p, mode, **kw)), raising=False)
+    monkeypatch.setattr(outputs, "open", lambda p, mode, **kw: HalfWrittenFile(real_open(p, mode, **kw)), raising=False)
     with pytest.raises(OSError) as e:
         measured.write_csv(target, m)
     assert e.value.errno == errno.ENOSPC and e.value.filename == str(target)

@@ -302,7 +302,7 @@ def test_without_the_tip_channel_the_dynamics_is_diagnosed_and_says_so():
 def test_lcm_log_gives_the_same_diagnosis(tmp_path):
     """A loop log (the state messages of `scdd hil`) holding a synthesized dataset: diagnose reads
     it through the log converter and reaches the CSV's result."""
-    import lcm
+    from conftest import write_state_log
 
     from scdd import hil
 
@@ -310,15 +310,7 @@ def test_lcm_log_gives_the_same_diagnosis(tmp_path):
     _, _, _, pydir = hil.build("five_bar")
     sys.path.insert(0, str(pydir))
     st_cls = getattr(__import__("scdd_msgs.five_bar_state", fromlist=["x"]), "five_bar_state")
-    log = lcm.EventLog(str(tmp_path / "run.lcmlog"), "w", overwrite=True)
-    for k in range(len(m)):
-        s = st_cls()
-        s.utime, s.seq = int(round(m.t[k] * 1e6)), k
-        s.q_a, s.tau_cmd = list(m.q[k]), list(m.tau[k])
-        s.tip = list(m.ee[k]) + [0.0]
-        s.arm_force = list(m.F[k])
-        log.write_event(s.utime, hil.CHANNEL_STATE, s.encode())
-    log.close()
+    write_state_log(tmp_path / "run.lcmlog", m, st_cls, hil.CHANNEL_STATE)
     r_log = diagnose.diagnose("five_bar", tmp_path / "run.lcmlog", quiet=True, plots=False)
     measured.write_csv(tmp_path / "d.csv", m)
     r_csv = diagnose.diagnose("five_bar", tmp_path / "d.csv", quiet=True, plots=False)

@@ -196,22 +196,13 @@ def test_diagnose_of_a_planted_log_folder_imports_nothing(tmp_path):
     import subprocess
     import sys
 
-    import lcm
-
+    from conftest import write_state_log
     from scdd import description as D
     from scdd import measured, synth
 
     m, _ = synth.synth("five_bar", "actuator_gain", {"gain": 0.8}, seed=4, duration=3.0)
     st_cls, _ = _lcm_gen_classes(D.load("five_bar"), tmp_path / "ref")
-    log = lcm.EventLog(str(tmp_path / "made.lcmlog"), "w", overwrite=True)
-    for k in range(len(m)):
-        s = st_cls()
-        s.utime, s.seq = int(round(m.t[k] * 1e6)), k
-        s.q_a, s.tau_cmd = list(m.q[k]), list(m.tau[k])
-        s.tip = list(m.ee[k]) + [0.0]
-        s.arm_force = list(m.F[k])
-        log.write_event(s.utime, hil.CHANNEL_STATE, s.encode())
-    log.close()
+    write_state_log(tmp_path / "made.lcmlog", m, st_cls, hil.CHANNEL_STATE)
     folder, marker = _plant_a_log_folder(tmp_path, tmp_path / "made.lcmlog", {"robot": "five_bar"}, relative=True)
     measured.write_csv(tmp_path / "d.csv", m)
     got = {}

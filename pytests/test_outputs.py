@@ -1,10 +1,10 @@
 """Generated folders and output files (scdd.outputs): no write through a symbolic link, an existing
 output replaced only with --force, one robot per generated folder, a full disk leaves no truncated
 file and names the path; every output path of the command line checked before the work."""
-import errno
 import os
 
 import pytest
+from conftest import HalfWrittenFile
 
 from scdd import cli, outputs
 
@@ -93,24 +93,10 @@ def test_a_full_disk_leaves_no_truncated_file_and_names_the_path(tmp_path, capsy
     real_fdopen = os.fdopen
     calls = [0]
 
-    class Full:
-        def __init__(self, f):
-            self.f = f
-
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            self.f.close()
-
-        def write(self, data):
-            self.f.write(data[:len(data) // 2])
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-
     def fdopen(fd, *a, **k):
         calls[0] += 1
         f = real_fdopen(fd, *a, **k)
-        return Full(f) if calls[0] == 5 else f
+        return HalfWrittenFile(f) if calls[0] == 5 else f
 
     d = tmp_path / "fw"
     old = tmp_path / "old"
