@@ -729,13 +729,15 @@ def test_a_run_over_its_budget_exits_nonzero_with_the_figures(tmp_path):
     assert f"{b['missed']} of {b['periods']} periods missed" in r.stderr
 
 
-@pytest.mark.parametrize("rate,missed,refused", [(10000.0, 14, True), (10000.0, 9, False), (1000.0, 10, False),
-                                                 (1000.0, 11, True)])
+@pytest.mark.parametrize("rate,missed,refused", [(10000.0, hil.PROBE_MIN_MISSES + 1, True),
+                                                 (10000.0, hil.PROBE_MIN_MISSES, False),
+                                                 (1000.0, hil.PROBE_MIN_MISSES, False),
+                                                 (1000.0, hil.PROBE_MIN_MISSES + 1, True)])
 def test_the_host_probe_refuses_a_rate_by_counted_misses(tmp_path, rate, missed, refused):
     """The probe (an empty tick loop of the plant) refuses a rate only when it misses more than the
-    budget of its periods and more than PROBE_MIN_MISSES: at 10 kHz it counts 10000 periods, so
-    0.14% (what this kind of host shows under load) is refused at a 0.1% budget; at 1 kHz one
-    hiccup of a busy machine (10 of 1000) is not. A stand-in plant reports the counts."""
+    budget of its periods and more than PROBE_MIN_MISSES (at 10 kHz it counts 10000 periods, at
+    1 kHz 1000): a few late wake-ups of a virtual machine are no refusal, a host that misses more
+    than that is. A stand-in plant reports the counts."""
     n = int(round(rate * hil.probe_seconds(rate)))
     fake = tmp_path / "plant"
     fake.write_text("#!/bin/sh\n"

@@ -586,12 +586,13 @@ def step_seconds(robot, h, n=2000, repeats=3):
 # the host probe: an empty tick loop for PROBE_SECONDS, or PROBE_PERIODS periods where that is
 # longer (up to PROBE_SECONDS_MAX: 1 s at 10 kHz, so that a miss fraction near the budget is counted,
 # not guessed from a few events). It refuses a rate when the empty loop alone misses more than the
-# budget and more than PROBE_MIN_MISSES periods: a host that cannot hold the rate, not one hiccup of
-# a busy machine (at 1 kHz: 10 of 500); the run's own budget, checked at its end, judges the run
+# budget and more than PROBE_MIN_MISSES periods: a host that cannot hold the rate, not the hiccups
+# of a virtual machine (measured here with the machine otherwise quiet: 11 of 1000 periods at 1 kHz
+# woke up late, the latest by 2.5 ms); the run's own budget, checked at its end, judges the run
 PROBE_SECONDS = 0.5
 PROBE_SECONDS_MAX = 1.0
 PROBE_PERIODS = 10_000
-PROBE_MIN_MISSES = 10
+PROBE_MIN_MISSES = 50
 
 
 def probe_seconds(rate) -> float:
