@@ -807,3 +807,32 @@ def test_negative_seed_is_a_usage_error(capsys):
         with pytest.raises(SystemExit) as e:
             cli.main([*cmd, "--seed", "-1"])
         assert e.value.code == 2 and "--seed" in capsys.readouterr().err
+
+
+def test_the_inner_launcher_reads_no_file_of_the_output_folder(tmp_path, monkeypatch):
+    """The namespace's launcher gets the run's configuration (the programs it starts, the message
+    modules it imports for injections) from `scdd hil` on its standard input, not by a path into
+    the output folder: hil_config.json there is a record of the run, and a file replaced in that
+    folder while the run starts names no program and no module."""
+    import subprocess
+
+    seen = {}
+
+    class Stand(subprocess.Popen):
+        def __init__(self, args, **kw):
+            seen["args"], seen["stdin"] = list(args), kw.get("stdin")
+            super().__init__(["true"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
+
+        def communicate(self, input=None, timeout=None):
+            seen["input"] = input
+            return super().communicate(timeout=timeout)
+
+    monkeypatch.setattr(hil.subprocess, "Popen", Stand)
+    cfg = {"out": str(tmp_path), "pydir": "/elsewhere", "robot": "five_bar"}
+    hil._run_inner(cfg, dict(**__import__("os").environ), timeout=30)
+    assert seen["args"][-2:] == ["--inner", "-"] and seen["stdin"] == subprocess.PIPE
+    assert not any(str(tmp_path) in a for a in seen["args"])
+    assert json.loads(seen["input"]) == cfg
+    with pytest.raises(hil.HilError, match="standard input only"):
+        hil._inner(str(tmp_path / "hil_config.json"))

@@ -502,7 +502,7 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
     env = dict(os.environ, PYTHONPATH=str(PYTHONPATH_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     if sanitize:  # a report ends the process with exit 23 and goes to its .stderr file (LCM's leaks are not ours)
         env.update(ASAN_OPTIONS="detect_leaks=0:exitcode=23", UBSAN_OPTIONS="halt_on_error=1:exitcode=23:print_stacktrace=1")
-    rc, so, se, interrupted = _run_inner(out, env, duration + 60, lock_fd)
+    rc, so, se, interrupted = _run_inner(cfg, env, duration + 60, lock_fd)
     if interrupted:
         # every child stopped; what ran is measured and kept
         try:
@@ -660,13 +660,16 @@ def _child_setup(sig=signal.SIGKILL):
     return setup
 
 
-def _run_inner(out, env, timeout, lock_fd=None):
+def _run_inner(cfg, env, timeout, lock_fd=None):
     """The namespace's launcher in a process group of its own, so that every exit path (a timeout,
     SIGINT or SIGTERM to this process, an exception) stops logger, plant and controller too: SIGTERM
     to the inner launcher, which stops its children in order and reaps them (they write their
     statistics), SIGKILL to what is left of the group after STOP_GRACE s. A SIGKILL of this process
     takes the inner launcher with it (parent-death signal), and it takes its children. SIGINT gets a
     handler of its own here, also where it was ignored (a background job of a script).
+    ``cfg``: the run's configuration, handed to the inner launcher on its standard input (the
+    hil_config.json in the output folder is a record of the run, never read back: the programs it
+    starts and the message modules it imports come from this process, not from a file).
     ``lock_fd``: the output folder's lock, passed on so that it is held until the inner launcher ends.
     Returns (exit code, stdout, stderr, None or what stopped it)."""
     def on_stop(signum, frame):
@@ -677,11 +680,11 @@ def _run_inner(out, env, timeout, lock_fd=None):
     reason = None
     proc = None
     try:
-        proc = subprocess.Popen(["unshare", "--net", "--", sys.executable, "-m", "scdd.hil", "--inner",
-                                 str(out / "hil_config.json")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        proc = subprocess.Popen(["unshare", "--net", "--", sys.executable, "-m", "scdd.hil", "--inner", "-"],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True, env=env, start_new_session=True, preexec_fn=_child_setup(),
                                 pass_fds=() if lock_fd is None else (lock_fd,))
-        so, se = proc.communicate(timeout=timeout)
+        so, se = proc.communicate(input=json.dumps(cfg), timeout=timeout)
         return proc.returncode, so, se, None
     except subprocess.TimeoutExpired:
         reason = f"timeout after {timeout:g} s"
@@ -778,9 +781,12 @@ def _rt_notes(out):
 LCM_URL = "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=8388608"
 
 
-def _inner(cfg_path):
-    """Inside the new network namespace: lo up, multicast to lo, start, wait, stop by pid."""
-    cfg = json.loads(Path(cfg_path).read_text())
+def _inner(source):
+    """Inside the new network namespace: lo up, multicast to lo, start, wait, stop by pid. The
+    configuration comes from the launcher on standard input (``source`` "-"), never from a file."""
+    if source != "-":
+        raise HilError("the inner launcher takes its configuration on standard input only (--inner -)")
+    cfg = json.loads(sys.stdin.read())
     out = Path(cfg["out"])
     os.environ["LCM_DEFAULT_URL"] = LCM_URL  # (the kernel caps it at net.core.rmem_max)
     subprocess.run(["ip", "link", "set", "lo", "up"], check=True)
@@ -1148,5 +1154,6 @@ def _aligned(states, loop):
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "--inner":
         sys.exit(_inner(sys.argv[2]))
-    print("usage: python -m scdd.hil --inner CONFIG (the launcher is `scdd hil`)", file=sys.stderr)
+    print("usage: python -m scdd.hil --inner - (the configuration on stdin; the launcher is `scdd hil`)",
+          file=sys.stderr)
     sys.exit(2)
