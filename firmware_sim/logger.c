@@ -27,6 +27,8 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "hil_rt.h"
+
 #define LOG_GROUP "239.255.76.67" /* LCM's default group and port, as hil_udpm.h */
 #define LOG_PORT 7667
 #define LOG_MAGIC 0x4c433032u
@@ -146,7 +148,7 @@ int main(int argc, char **argv)
 {
     const char *path = NULL, *stats = NULL;
     int i, prio = 0, cpu = -1, sock, fd, one = 1, size = 8 * 1024 * 1024;
-    char note[320], sched[160] = "SCHED_OTHER", pin[64] = "no CPU pinning", mem[64] = "memory locked";
+    char note[512];
     struct sockaddr_in addr;
     struct ip_mreq mreq;
     int64_t next;
@@ -166,23 +168,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "logger: -f FILE is required, --rt-priority in 0..99\n");
         return 2;
     }
-    if (mlockall(MCL_CURRENT | MCL_FUTURE) != 0) snprintf(mem, sizeof mem, "memory not locked (%s)", strerror(errno));
-    if (cpu >= 0) {
-        cpu_set_t set;
-        CPU_ZERO(&set);
-        CPU_SET(cpu, &set);
-        if (sched_setaffinity(0, sizeof set, &set) == 0) snprintf(pin, sizeof pin, "CPU %d", cpu);
-        else snprintf(pin, sizeof pin, "CPU %d refused (%s)", cpu, strerror(errno));
-    }
-    if (prio > 0) {
-        struct sched_param sp;
-        memset(&sp, 0, sizeof sp);
-        sp.sched_priority = prio;
-        if (sched_setscheduler(0, SCHED_FIFO, &sp) == 0) snprintf(sched, sizeof sched, "SCHED_FIFO %d", prio);
-        else snprintf(sched, sizeof sched, "SCHED_FIFO %d refused (%s: needs root, CAP_SYS_NICE or an rtprio limit): "
-                      "SCHED_OTHER", prio, strerror(errno));
-    }
-    snprintf(note, sizeof note, "%s, %s, %s", sched, pin, mem);
+    rt_setup(prio, cpu, note, sizeof note);
     printf("logger: %s\n", note);
     fflush(stdout);
     sock = socket(AF_INET, SOCK_DGRAM, 0);

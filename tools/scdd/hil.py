@@ -151,7 +151,7 @@ def _key(*parts) -> str:
     h = hashlib.sha256()
     for p in parts:
         h.update(p if isinstance(p, bytes) else str(p).encode())
-    for f in [FW / "plant.c", FW / "controller.c", FW / "logger.c", FW / "hil_common.h", FW / "hil_udpm.h",
+    for f in [FW / "plant.c", FW / "controller.c", FW / "logger.c", FW / "hil_common.h", FW / "hil_rt.h", FW / "hil_udpm.h",
               FW / "command_check.h", Path(__file__)]:
         h.update(f.read_bytes())
     h.update(codegen.generator_fingerprint().encode())
