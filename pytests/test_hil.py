@@ -655,7 +655,10 @@ def test_loop_with_an_effect_is_diagnosed(tmp_path, effect, params, check):
     assert truth["effects"] == [{"effect": effect, "parameters": check}]
     assert json.loads((out / "hil_config.json").read_text())["effects"] == truth["effects"]
     m = json.loads((out / "metrics.json").read_text())
-    assert m["ticks"] > 0.9 * 8 * RATE and m["watchdog_trips"] == 0
+    # the log covers the 8 s (periods counted from the clock) with no safe-mode stretch; how many of
+    # the periods a shared host misses is the budget tests' matter, not the diagnosis's (a CI host
+    # missed 24% of them and the diagnosis still has to name the effect)
+    assert m["budget"]["periods"] >= 0.99 * 8 * RATE and m["watchdog_trips"] == 0
     r = diagnose.diagnose("five_bar", out / "run.lcmlog", quiet=True, plots=False)
     found = {e["effect"]: e["parameters"] for e in r["effects"]}
     print(effect, r["verdict"], found.get(effect))
@@ -711,15 +714,17 @@ def test_a_rate_that_cannot_hold_is_refused_before_the_run(tmp_path):
 
 def test_a_run_over_its_budget_exits_nonzero_with_the_figures(tmp_path):
     """The plant held up for 50 ms (SIGSTOP, then SIGCONT) misses about 50 of 1500 periods at 1 kHz
-    (3.3 %), beyond a 2 % budget (so large that the host probe before the run, 2 % of 500 empty
-    periods, passes on a loaded machine): the run exits 3, the message and metrics.json give the
-    figures."""
+    (3.3 %), beyond a 2 % budget: the run exits 3, the message and metrics.json give the figures.
+    With --rt-priority 0 there is no host probe before the run (a noisy host's probe would refuse
+    the rate with exit 2 before the stall is reached, as it did on a CI host at 5.2 %); a host's
+    own misses only add to the stall's."""
     import subprocess
     import sys
 
     out = tmp_path / "run"
     r = subprocess.run([sys.executable, "-m", "scdd", "hil", "five_bar", "--duration", "1.5", "--out", str(out),
-                        "--watchdog-ms", "300", "--stall-plant-at", "0.7", "--miss-budget", "0.02"],
+                        "--watchdog-ms", "300", "--stall-plant-at", "0.7", "--miss-budget", "0.02",
+                        "--rt-priority", "0"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 3 and "over its budget" in r.stderr and "Traceback" not in r.stderr, r.stdout + r.stderr
     m = json.loads((out / "metrics.json").read_text())
