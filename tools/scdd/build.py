@@ -80,11 +80,62 @@ def build(desc: Description, root: Path | None = None, real: str = "double",
            *(["-DSCDD_USE_FLOAT", "-Wdouble-promotion"] if real == "float" else []),
            *(f"-D{m}" for m in defines), f"-I{INCLUDE}", f"-I{tmp / 'gen'}", *srcs,
            "-o", str(tmp / so.name), "-lm"]
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    if r.returncode != 0:
-        raise BuildError(f"compiling the generated code of {desc.source} failed:\n{r.stderr[-4000:]}")
+    shared = root / "by-code" / f"{desc.name}-{_code_key(desc.name, tmp / 'gen', cmd)}.so" if real == "double" else None
+    if not (shared and _link(shared, tmp / so.name)):
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            raise BuildError(f"compiling the generated code of {desc.source} failed:\n{r.stderr[-4000:]}")
+        if shared:
+            shared.parent.mkdir(parents=True, exist_ok=True)
+            _link(tmp / so.name, shared)
     try:
         tmp.rename(out)
     except OSError:  # built concurrently by another process: use theirs
         shutil.rmtree(tmp, ignore_errors=True)
     return so, gen
+
+
+# Descriptions that differ only in parameter values (a fitted payload, a drawn friction, a stiffness
+# factor) generate the same C but for the body of <robot>_default_params: the parameters are read
+# from the params struct at run time (schema.PARAMS), only their structural zeros fold into the
+# code. Such builds share one compiled library, keyed by the generated files with that body left
+# out and the compile command; the Python side sets every parameter from its own description
+# (Robot.reset). Double builds only: a float build's defaults are float literals, which a double
+# value rounded to float may not equal in the last bit.
+def _code_key(name: str, gen: Path, cmd) -> str:
+    h = hashlib.sha256()
+    for f in sorted(p for p in gen.rglob("*") if p.is_file()):
+        text = f.read_bytes()
+        if f.parent == gen and f.name == f"{name}.c":
+            text = _DEFAULTS_BODY(name).sub(b"\\1\\2", text, count=1)
+        h.update(f.relative_to(gen).as_posix().encode() + b"\0" + text + b"\0")
+    for a in cmd:
+        # the temporary folder's name is no part of what is compiled
+        h.update(a.replace(str(gen.parent), "@").encode() + b"\0")
+    for f in LIB_SOURCES + sorted(INCLUDE.rglob("*.h")):
+        h.update(f.read_bytes())
+    return h.hexdigest()[:24]
+
+
+def _DEFAULTS_BODY(name: str):
+    import re
+
+    n = re.escape(name.encode())
+    return re.compile(rb"(\nvoid " + n + rb"_default_params\(" + n
+                      + rb"_params \*p\)\n\{\n).*?(\n\}\n)", re.S)
+
+
+def _link(src: Path, dst: Path) -> bool:
+    """dst as a hard link of src (a copy where links are refused); False when src is missing or
+    dst exists (built concurrently: theirs is the same)."""
+    if not src.is_file():
+        return False
+    try:
+        os.link(src, dst)
+    except FileExistsError:
+        return False
+    except OSError:
+        tmp = dst.with_name(dst.name + f".tmp{os.getpid()}")
+        shutil.copy2(src, tmp)
+        os.replace(tmp, dst)
+    return True

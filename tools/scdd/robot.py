@@ -164,7 +164,7 @@ class Robot:
         self.options = self.ffi.new(f"{P}_options *")
         self.data = self.ffi.new(f"{P}_data *")
         self._fn = lambda name: getattr(self.lib, f"{P}_{name}")
-        self._fn("default_params")(self.params)
+        self._default_params()
         self._fn("default_options")(self.options, 0.0)
         self.n_q = desc.n_q  # configuration: joints, platform position (and quaternion w x y z)
         self.n_v = desc.n_v  # velocity and acceleration: joints, platform twist
@@ -272,10 +272,25 @@ class Robot:
         self.options.baumgarte_alpha = a
         self.options.baumgarte_beta = b
 
+    def _default_params(self):
+        """The description's parameters into the params struct: the build's <robot>_default_params,
+        then (double builds) every value from the description itself, since a double build's library
+        may be shared with descriptions that differ only in parameter values (build._code_key)."""
+        self._fn("default_params")(self.params)
+        if self.real == "double":
+            for f in _schema.PARAMS:
+                if not f.present(self.desc, self.methods):
+                    continue
+                v = np.asarray(f.default(self.desc), dtype=float)
+                if f.factors(self._sizes):
+                    _schema.view(self, self.params, _schema.PARAMS, f.name)[...] = v.reshape(f.factors(self._sizes))
+                else:
+                    setattr(self.params, f.name, float(v))
+
     def reset(self):
         """Default parameters and options (Baumgarte off), warnings and the loop's guess cleared;
         returns the robot. Views from ``param`` and ``p`` stay valid (the same struct)."""
-        self._fn("default_params")(self.params)
+        self._default_params()
         self._fn("default_options")(self.options, 0.0)
         self.data.warnings = 0
         if "scdd_paper" in self.methods:
