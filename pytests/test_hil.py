@@ -841,3 +841,201 @@ def test_the_inner_launcher_reads_no_file_of_the_output_folder(tmp_path, monkeyp
     assert json.loads(seen["input"]) == cfg
     with pytest.raises(hil.HilError, match="standard input only"):
         hil._inner(str(tmp_path / "hil_config.json"))
+
+
+def _renamed(tmp_path, robot, name):
+    """A reference robot's description under another name: a valid description of one's own."""
+    from scdd.resources import ROBOTS
+
+    text = (ROBOTS / f"{robot}.toml").read_text()
+    assert text.count(f'name = "{robot}"') == 1
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text.replace(f'name = "{robot}"', f'name = "{name}"'))
+    return path
+
+
+def test_a_description_of_ones_own_runs_and_its_log_is_read(tmp_path):
+    """`scdd hil my_robot.toml` (the FIVE-BAR under another name, no reference move) ended in
+    KeyError: 'my_robot'. Now it runs synth's multisine excitation (its default here), keeps the
+    description as R/my_robot.toml, and log2csv (robot looked up from hil_config.json: NAME.toml in
+    the log's folder) and diagnose of the log work; the diagnosis of the log is that of its CSV.
+    Tracking below 1e-4 m: the tip moves over about 9 cm, and a table whose rows or tip column were
+    not the rigid model's along the excitation would be off by millimetres to centimetres."""
+    import subprocess
+    import sys
+
+    path = _renamed(tmp_path, "five_bar", "my_robot")
+    r = subprocess.run([sys.executable, "-m", "scdd", "hil", path.name, "--out", "R", "--duration", "2.5",
+                        "--watchdog-ms", "300", "--miss-budget", "1", "--rt-priority", "0"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stdout + r.stderr
+    R = tmp_path / "R"
+    assert (R / "my_robot.toml").read_text() == path.read_text()
+    assert json.loads((R / "hil_config.json").read_text())["robot"] == "my_robot"
+    m = json.loads((R / "metrics.json").read_text())
+    assert m["trajectory"] == "multisine" and json.loads((R / "truth.json").read_text())["trajectory"] == "multisine"
+    assert m["tracking_error_rms"] < 1e-4 and m["watchdog_trips"] == 0, m
+    table = np.fromfile(R / "trajectory.bin", dtype="<f8").reshape(-1, 4 + 4 + 2 + 3)
+    assert np.ptp(table[:, -3], axis=0) > 0.01  # it moved: 1 cm at least
+    r = subprocess.run([sys.executable, "-m", "scdd", "log2csv", "R/run.lcmlog", "-o", "run.csv"], cwd=tmp_path,
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    with open(tmp_path / "run.csv") as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == ["t", "tau_1", "tau_2", "q_1", "q_2", "x", "y", "F_1", "F_2"] and len(rows) > 0.9 * m["ticks"]
+    got = {}
+    for what, data in (("log", "R/run.lcmlog"), ("csv", "run.csv")):
+        r = subprocess.run([sys.executable, "-m", "scdd", "diagnose", "R/my_robot.toml", data, "--out", f"d_{what}",
+                            "--no-plots"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        assert "Traceback" not in r.stderr and (tmp_path / f"d_{what}" / "diagnosis.json").is_file(), r.stderr
+        got[what] = json.loads((tmp_path / f"d_{what}" / "diagnosis.json").read_text())
+    assert got["log"]["effect"] == got["csv"]["effect"] and got["log"]["parameters"] == got["csv"]["parameters"]
+
+
+def test_the_triglide_under_another_name_runs(tmp_path):
+    """A platform robot with linear drives under a name of its own: the multisine of its drives
+    (0.04 m) assembles, the loop's controller takes the linear drives' gains, the log's CSV has its
+    three inputs and the platform centre in x, y, z."""
+    path = _renamed(tmp_path, "triglide", "my_triglide")
+    m = hil.run(str(path), duration=1.5, out=tmp_path / "T", rate=RATE, watchdog_ms=300.0, quiet=True,
+                miss_budget=None, rt_priority=0)
+    assert m["trajectory"] == "multisine" and m["watchdog_trips"] == 0
+    # the platform moves by about 4 cm; a controller with the rotary drives' gains (150 N/m) would let
+    # the platform sag by centimetres under its weight
+    assert m["tracking_error_rms"] < 1e-4, m["tracking_error_rms"]
+    assert hil.log2csv(tmp_path / "T" / "run.lcmlog", tmp_path / "t.csv") > 0.9 * m["ticks"]
+    header = (tmp_path / "t.csv").read_text().splitlines()[0].split(",")
+    assert header == ["t", "tau_1", "tau_2", "tau_3", "q_1", "q_2", "q_3", "x", "y", "z", "F_1", "F_2", "F_3"]
+
+
+def test_a_trajectory_the_robot_has_none_of_is_a_usage_error(tmp_path, capsys):
+    """--trajectory reference or sines of a robot without a reference move: exit 2 before anything
+    is built, the message names the robot and the trajectory to use; nothing is written."""
+    from scdd import cli
+
+    path = _renamed(tmp_path, "five_bar", "my_robot")
+    for kind in ("reference", "sines"):
+        rc = cli.main(["hil", str(path), "--trajectory", kind, "--out", str(tmp_path / kind)])
+        err = capsys.readouterr().err
+        assert rc == 2 and "my_robot has no reference move" in err and "multisine" in err, err
+        assert not (tmp_path / kind).exists()
+
+
+def test_plant_only_outside_a_loopback_only_namespace_is_refused(tmp_path, monkeypatch, capsys):
+    """--controller external stays in the caller's network namespace; one with any link but lo is
+    refused (exit 2, the message says how to start it), before anything is built or written."""
+    from scdd import cli
+
+    monkeypatch.setattr(hil, "_namespace_links", lambda: ["lo", "eth0"])
+    rc = cli.main(["hil", "five_bar", "--controller", "external", "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "links other than lo (lo, eth0)" in err and "unshare --net" in err, err
+    assert not (tmp_path / "x").exists()
+
+
+def test_lcmmsg_encodes_what_lcm_gen_encodes(tmp_path):
+    """scdd.lcmmsg's encode (for a controller of one's own) gives the bytes of lcm-gen's own classes
+    for the same members, on every robot; decode inverts it; a missing, unknown or mis-sized member
+    is a ValueError naming it."""
+    from scdd import description as D
+    from scdd import lcmmsg
+
+    rng = np.random.default_rng(5)
+    for name in ("five_bar", "triglide", "hexa"):
+        desc = D.load(name)
+        for cls, codec in zip(_lcm_gen_classes(desc, tmp_path / name), lcmmsg.codecs(desc)):
+            for _ in range(5):
+                ref = cls()
+                vals = {}
+                for member, typ, dims in zip(cls.__slots__, cls.__typenames__, cls.__dimensions__):
+                    if typ == "double":
+                        v = rng.standard_normal(dims[0]).tolist() if dims else float(rng.standard_normal())
+                    else:
+                        v = int(rng.integers(-2**31, 2**31))
+                    setattr(ref, member, v)
+                    vals[member] = v
+                data = codec.encode(**vals)
+                assert data == ref.encode()
+                back = codec.decode(data)
+                assert {k: getattr(back, k) for k in vals} == vals
+                assert codec.encode(ref) == data
+    st, cm = lcmmsg.codecs(D.load("five_bar"))
+    for kw, what in (({"utime": 1, "seq": 0}, "tau not given"), ({"utime": 1, "seq": 0, "tau": [1.0]}, "wants 2"),
+                     ({"utime": 1, "seq": 0, "tau": [1.0, 2.0], "colour": 3}, "no member colour"),
+                     ({"utime": 1.5, "seq": 0, "tau": [1.0, 2.0]}, "utime: wants an integer")):
+        with pytest.raises(ValueError, match=what):
+            cm.encode(**kw)
+    with pytest.raises(ValueError, match="bytes, not the"):
+        cm.decode(cm.encode(utime=1, seq=0, tau=[0.0, 0.0])[:-1])
+
+
+EXTERNAL_CONTROLLER = r'''
+"""A controller of one's own, as a user would write it: PD of the FIVE-BAR's drives to 50 mrad
+from where the plant starts, over LCM with scdd.lcmmsg; it starts `scdd hil --controller external`
+beside it (the same network namespace) and answers every state until the run ends."""
+import json, subprocess, sys
+import lcm
+from scdd import description, lcmmsg
+
+out, duration = sys.argv[1], sys.argv[2]
+state, command = lcmmsg.codecs(description.load("five_bar"))
+lc = lcm.LCM(lcmmsg.LCM_URL)
+sent, target = [], []
+KP, KD = 150.0, 3.0
+
+def on_state(channel, data):
+    s = state.decode(data)
+    if not target:
+        target.extend([q + 0.05 for q in s.q_a])
+    tau = [KP * (t - q) - KD * v for t, q, v in zip(target, s.q_a, s.qd_a)]
+    lc.publish(lcmmsg.CHANNEL_COMMAND, command.encode(utime=s.utime, seq=len(sent), tau=tau))
+    sent.append(dict(utime=s.utime, seq=len(sent), tau=tau))
+
+lc.subscribe(lcmmsg.CHANNEL_STATE, on_state)
+p = subprocess.Popen([sys.executable, "-m", "scdd", "hil", "five_bar", "--controller", "external", "--out", out,
+                      "--duration", duration, "--watchdog-ms", "300", "--miss-budget", "1", "--rt-priority", "0"])
+while p.poll() is None:
+    lc.handle_timeout(20)
+json.dump(dict(target=target, sent=sent), open(out + "/sent.json", "w"))
+sys.exit(p.returncode)
+'''
+
+
+def test_plant_only_driven_by_an_external_controller(tmp_path):
+    """--controller external: no controller process; a PD written here in Python (lcm + scdd.lcmmsg,
+    in this test's own network namespace) drives the plant for 1.5 s. The plant took its commands:
+    every state after the first command carries, as the command in effect, exactly the one the
+    controller sent with that sequence number, and no watchdog trip; the log holds the commands as
+    sent, bit for bit; and the drives reached the PD's target, 50 mrad from the start (zero torque
+    would leave the FIVE-BAR, no gravity in its plane, at rest 50 mrad away): within 1 mrad, since
+    PD 150 N m/rad, 3 N m s/rad on the arms settles within a few tenths of a second."""
+    import subprocess
+    import sys
+
+    from scdd import description as D
+
+    script = tmp_path / "controller.py"
+    script.write_text(EXTERNAL_CONTROLLER)
+    out = tmp_path / "R"
+    out.mkdir()
+    sh = f"ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec {sys.executable} {script} {out} 1.5"
+    r = subprocess.run(["unshare", "--net", "--", "sh", "-c", sh], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stdout + r.stderr
+    assert "plant-only" in r.stdout
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["controller"] == "external" and m["namespace_links"] == ["lo"] and m["watchdog_trips"] == 0, m
+    assert not (out / "controller_stats.json").exists()
+    got = json.loads((out / "sent.json").read_text())
+    sent, target = got["sent"], got["target"]
+    assert len(sent) > 0.9 * m["ticks"] and m["accepted_commands"] > 0.9 * len(sent), (len(sent), m)
+    states, commands, bad = hil.decode_log(out / "run.lcmlog", D.load("five_bar"))
+    assert bad == 0 and len(commands) > 0.99 * len(sent)
+    for c in commands:
+        assert sent[c.seq] == dict(utime=c.utime, seq=c.seq, tau=c.tau)
+    driven = [s for s in states if s.cmd_seq >= 0]
+    assert len(driven) > 0.9 * len(states)
+    for s in driven:
+        assert s.status & 1 == 0 and s.tau_cmd == sent[s.cmd_seq]["tau"]
+    start = np.array(states[0].q_a)
+    assert np.allclose(np.array(target) - start, 0.05, atol=1e-6)  # the plant starts at rest
+    assert np.max(np.abs(np.array(states[-1].q_a) - target)) < 1e-3, (states[-1].q_a, target)

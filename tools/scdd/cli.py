@@ -132,11 +132,13 @@ def _hil(a):
         params = hil.parse_params(a.param, effects, _description.load(a.robot))
         hil.run(a.robot, duration=a.duration, out=a.out, rate=a.rate, trajectory=a.trajectory,
                 watchdog_ms=a.watchdog_ms, inject=inject, rt_priority=a.rt_priority, cpu=a.cpu, force=a.force,
-                effects=effects, params=params, seed=a.seed, miss_budget="auto" if a.miss_budget is None else a.miss_budget)
+                effects=effects, params=params, seed=a.seed, miss_budget="auto" if a.miss_budget is None else a.miss_budget,
+                controller=a.controller)
     except hil.HilError as e:
         print(f"scdd hil: {e}", file=sys.stderr)
-        # 2: refused before it ran (the rate cannot hold); 3: ran, over its budget; 1: failed or stopped
-        return 2 if isinstance(e, hil.HilRefused) else 3 if isinstance(e, hil.HilBudgetError) else 1
+        # 2: refused before it ran (the rate cannot hold, an argument it cannot run with); 3: ran, over its
+        # budget; 1: failed or stopped
+        return 2 if isinstance(e, (hil.HilRefused, hil.HilUsageError)) else 3 if isinstance(e, hil.HilBudgetError) else 1
     return 0
 
 
@@ -395,8 +397,14 @@ def build_parser():
     h.add_argument("--duration", type=_pos_float, default=5.0, help="s")
     h.add_argument("--out", default="out/hil", help="folder for run.lcmlog, metrics.json and the plot")
     h.add_argument("--rate", type=_pos_float, default=1000.0, help="plant and controller rate, Hz (up to 10000)")
-    h.add_argument("--trajectory", default="reference", choices=["reference", "sines"],
-                   help="the reference move of scdd reproduce, or sines about its middle (excitation)")
+    h.add_argument("--trajectory", default=None, choices=["reference", "sines", "multisine"],
+                   help="the reference move of scdd reproduce, sines about its middle (excitation), or synth's multisine "
+                   "excitation about the home pose (any robot, drawn with --seed); default: the reference move where the "
+                   "robot has one (the reference robots), else multisine")
+    h.add_argument("--controller", default="scdd", choices=["scdd", "external"],
+                   help="scdd: the loop's PD + feedforward process; external: plant-only, no controller is started and "
+                   "one's own drives the plant over LCM (docs/loop.md), in this process's network namespace, which must "
+                   "hold nothing but lo")
     h.add_argument("--watchdog-ms", type=_pos_float, default=20.0, help="command age that trips safe mode")
     h.add_argument("--kill-controller-at", type=_nonneg_float, default=None, help="fault injection, s")
     h.add_argument("--stall-plant-at", type=_nonneg_float, default=None,

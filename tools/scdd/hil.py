@@ -33,6 +33,7 @@ import numpy as np
 from . import codegen
 from . import description as _description
 from . import effects as _effects
+from . import lcmmsg as _lcmmsg
 from . import outputs as _outputs
 from .build import INCLUDE, LIB_SOURCES
 from .resources import FIRMWARE_SIM, PYTHONPATH_ROOT, cache_dir
@@ -40,14 +41,30 @@ from .robot import Robot
 from .trajectory import chain_ik, elastic_state_from_rigid, line, static_equilibrium
 
 FW = FIRMWARE_SIM
-CHANNEL_STATE = "SCDD_STATE"
-CHANNEL_COMMAND = "SCDD_COMMAND"
+CHANNEL_STATE = _lcmmsg.CHANNEL_STATE  # "SCDD_STATE" (docs/loop.md: the channels and the tick protocol)
+CHANNEL_COMMAND = _lcmmsg.CHANNEL_COMMAND  # "SCDD_COMMAND"
+CONTROLLERS = ("scdd", "external")  # the loop's own PD + feedforward, or none started (a user's own)
+TRAJECTORIES = ("reference", "sines", "multisine")
 # PD gains on the actuated joints (rad or m): stiff enough to track, soft against the arm modes
 GAINS = {"five_bar": (150.0, 3.0), "triglide": (20000.0, 400.0), "hexa": (120.0, 2.0)}
 
 
+def gains_for(desc):
+    """(kp, kd) of the loop's controller: a reference robot's own, else by its drives: linear
+    drives the TRIGLIDE's, rotary ones the FIVE-BAR's (the controller takes one pair for all)."""
+    if desc.name in GAINS:
+        return GAINS[desc.name]
+    prismatic = any(desc.joints[g].type == "prismatic" for g in desc.idx_a)
+    return GAINS["triglide"] if prismatic else GAINS["five_bar"]
+
+
 class HilError(RuntimeError):
     """The loop could not be built or run (missing LCM, no network namespace, a process failed)."""
+
+
+class HilUsageError(HilError):
+    """An argument the loop cannot run with (a trajectory the robot has none of, a plant-only run
+    outside a loopback-only network namespace): refused before anything runs (command line: exit 2)."""
 
 
 class HilRefused(HilError):
@@ -222,12 +239,75 @@ def substeps_for(robot: Robot, rate: float, wh: float = 0.25) -> int:
     return max(1, math.ceil(w / (wh * rate)))
 
 
-def trajectory_table(robot_name, duration, rate, kind="reference"):
-    """Desired rigid states at the controller rate: rows [q (NQ), qd (NT), qdd_ae (NAE), x (3)]."""
+def default_trajectory(desc) -> str:
+    """The trajectory of a run that names none: the robot's reference move (scdd reproduce) where
+    it has one, else the multisine excitation (a description of one's own)."""
     from .reproduce import MOVES
 
-    rigid = Robot(_description.load(robot_name).rigid())
-    mv = MOVES[rigid.desc.name.replace("_rigid", "")]
+    return "reference" if desc.name in MOVES else "multisine"
+
+
+# the multisine excitation of a robot without a reference move: synth's amplitudes about the home
+# pose (scdd.synth.multisine), halved up to this many times until the rigid model assembles along it
+MULTISINE_HALVINGS = 4
+
+
+def _multisine_rows(rigid, duration, rate, seed):
+    """(t, q, qd, qdd_ae) of scdd.synth's excitation of the actuated joints about the home pose:
+    random multi-sines (0.3 to 3.5 Hz) faded in over 1 s, so that the move starts at rest; the
+    amplitude (synth's: 0.3 rad, 0.04 m) halved until the rigid model's closure assembles at every
+    sample. HilUsageError when even 1/16 of it leaves the robot's assembly."""
+    from . import synth
+    from .robot import ScddError
+
+    desc = rigid.desc
+    joints = desc.joints
+    prism = np.array([joints[g].type == "prismatic" for g in desc.idx_a])
+    home_a = np.array([desc.home[g] for g in desc.idx_a])
+    amp = np.where(prism, 0.04, synth.AMPLITUDE.get(desc.name.removesuffix("_rigid"), 0.3))
+    for _ in range(MULTISINE_HALVINGS + 1):
+        t, Qa, Qad, Qadd = synth.multisine(np.random.default_rng(seed), len(desc.idx_a), duration, rate, amp)
+        Qa = Qa + home_a
+        rows, guess = [], np.array(rigid.home)
+        try:
+            for k in range(t.size):
+                q, qd = rigid.assemble(Qa[k], Qad[k], guess=guess)
+                guess = q
+                rows.append((q, qd, Qadd[k]))
+            return rows, amp
+        except ScddError:
+            amp = amp / 2
+    raise HilUsageError(f"{desc.name}: the multisine excitation leaves the robot's assembly even at "
+                        f"{_description.plain(float(amp.max() * 2))} (rad or m) about the home pose: check [home]")
+
+
+def trajectory_table(robot_name, duration, rate, kind="reference", seed=0):
+    """Desired rigid states at the controller rate: rows [q (NQ), qd (NT), qdd_ae (NAE), x (3)].
+    ``robot_name``: a name, a path or a Description. ``kind``: "reference" (the move of scdd
+    reproduce), "sines" (about its middle) or "multisine" (scdd.synth's excitation about the home
+    pose, drawn with ``seed``: any robot); the first two only for a robot with a reference move."""
+    from .reproduce import MOVES
+
+    desc = robot_name if isinstance(robot_name, _description.Description) else _description.load(robot_name)
+    rigid = Robot(desc.rigid())
+    if kind not in TRAJECTORIES:
+        raise HilUsageError(f"trajectory must be one of {', '.join(TRAJECTORIES)}, got {kind!r}")
+    if kind == "multisine":
+        rows, _ = _multisine_rows(rigid, duration, rate, seed)
+        out = []
+        for q, qd, qdd in rows:
+            x3 = np.zeros(3)
+            if rigid.desc.platform is not None:
+                x3[:] = q[rigid.n_j:rigid.n_j + 3]
+            else:
+                x3[:] = np.asarray(rigid.chain(0, "kinematics", q[rigid.slices[0]])["tip"])[:3]
+            out.append(np.concatenate([q, qd, qdd, x3]))
+        return np.array(out), rigid
+    if desc.name not in MOVES:
+        raise HilUsageError(f"trajectory {kind!r}: {desc.name} has no reference move (the reference robots "
+                            f"{', '.join(MOVES)} have one): use the multisine excitation (--trajectory multisine, "
+                            f"the default for it)")
+    mv = MOVES[desc.name]
     n = int(round(duration * rate)) + 1
     t = np.arange(n) / rate
     pA, pE = np.asarray(mv["pA"], float), np.asarray(mv["pE"], float)
@@ -247,8 +327,6 @@ def trajectory_table(robot_name, duration, rate, kind="reference"):
         X = (pA + pE) / 2 + amp * r * sn
         Xd = amp * (rd * sn + r * w * cs)
         Xdd = amp * (rdd * sn + 2 * rd * w * cs - r * w ** 2 * sn)
-    else:
-        raise ValueError(f"trajectory must be 'reference' or 'sines', got {kind!r}")
     q = rigid.home.copy()
     if rigid.desc.platform is not None:
         q[rigid.n_j:rigid.n_j + 3] = X[0]
@@ -348,10 +426,18 @@ def draw_effects(desc, effects, params=None, seed=0):
     return out
 
 
-def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, trajectory="reference",
+def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, trajectory=None,
         watchdog_ms=20.0, inject=(), quiet=False, q0=None, sanitize=False, rt_priority=RT_PRIORITY, cpu=None,
-        force=False, effects=(), params=None, seed=0, miss_budget="auto"):
-    """Run the loop; returns the metrics dict (also written to out/metrics.json). ``q0``: the
+        force=False, effects=(), params=None, seed=0, miss_budget="auto", controller="scdd"):
+    """Run the loop; returns the metrics dict (also written to out/metrics.json). ``robot_name``: a
+    reference robot or a path to any valid description (its file is kept as out/NAME.toml, which
+    log2csv and diagnose of the log read). ``trajectory``: "reference", "sines" (robots with a
+    reference move) or "multisine" (scdd.synth's excitation, any robot, drawn with ``seed``);
+    default: the reference move where the robot has one, else the multisine.
+    ``controller``: "scdd" (the loop's PD + feedforward process) or "external" (plant-only: no
+    controller is started, a controller of one's own drives the plant over LCM, see docs/loop.md;
+    the run then stays in this process's network namespace, which must hold nothing but loopback:
+    HilUsageError otherwise). ``q0``: the
     plant's start configuration instead of the move's static equilibrium (fault injection).
     ``effects``: effect names of scdd.effects.ALL injected into the plant (the controller stays
     nominal), their parameters from ``params`` ({effect: {name: value}}) or drawn with ``seed``;
@@ -364,6 +450,10 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     state or command was lost; metrics["budget"]); None: not checked; "auto": MISS_BUDGET, or None
     with fault injections (``inject``) or without real-time scheduling (rt_priority 0).
     A rate whose dynamics cannot fit the period (see WORK_FRACTION) is a HilRefused before the run."""
+    if controller not in CONTROLLERS:
+        raise HilUsageError(f"controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
+    if controller == "external" and any(k in ("kill_controller", "restart_controller") for k, _ in inject):
+        raise HilUsageError("--kill-controller-at: with --controller external no controller is started")
     if miss_budget == "auto":
         miss_budget = MISS_BUDGET if not inject and rt_priority else None
     if miss_budget is not None and not (0 <= miss_budget <= 1):
@@ -385,6 +475,13 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     if duration * rate > (1 << 20) - 1000:
         raise HilError("duration x rate is limited to about 1e6 ticks (the plant's static statistics)")
     desc = _description.load(robot_name)
+    trajectory = default_trajectory(desc) if trajectory is None else trajectory
+    if trajectory not in TRAJECTORIES:
+        raise HilUsageError(f"trajectory must be one of {', '.join(TRAJECTORIES)}, got {trajectory!r}")
+    if trajectory != "multisine" and default_trajectory(desc) == "multisine":
+        trajectory_table(desc, 0.01, 2 * rate, trajectory)  # the message: no reference move
+    if controller == "external":
+        _check_loopback_only()
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise HilError(f"--out {out} is a file, not a folder")
@@ -400,7 +497,7 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     old = {sig: signal.signal(sig, on_stop) for sig in (signal.SIGTERM, signal.SIGINT)} if _in_main_thread() else {}
     try:
         return _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watchdog_ms, inject, quiet, q0,
-                           sanitize, rt_priority, cpu, force, effects, params, seed, miss_budget)
+                           sanitize, rt_priority, cpu, force, effects, params, seed, miss_budget, controller)
     except _Stop as e:
         raise HilError(f"stopped ({e}) outside the loop, while preparing or reporting the run: nothing it started "
                        f"runs on") from None
@@ -432,8 +529,42 @@ def _lock_out(out):
     return fd
 
 
+def _namespace_links():
+    """The names of this process's network namespace's links (``ip -o link``)."""
+    r = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise HilError(f"ip -o link failed: {r.stderr.strip()}")
+    return [ln.split(":")[1].strip().split("@")[0] for ln in r.stdout.splitlines() if ln.count(":") >= 2]
+
+
+def _check_loopback_only():
+    """HilUsageError unless this network namespace has no link but lo: a plant-only run stays in
+    the caller's namespace (its controller must reach the plant), and nothing may leave it."""
+    links = _namespace_links()
+    if links != ["lo"]:
+        raise HilUsageError(
+            f"--controller external runs the plant in this process's network namespace (so that your controller "
+            f"reaches it), and this one has links other than lo ({', '.join(links)}): start both in a namespace of "
+            f"their own, e.g. unshare --net -- sh -c 'ip link set lo up; ip route add 224.0.0.0/4 dev lo; "
+            f"YOUR_CONTROLLER & scdd hil ROBOT --controller external' (docs/loop.md)")
+
+
+def _keep_description(desc, out):
+    """The description as run, as out/NAME.toml: log2csv and diagnose of the log look a robot up by
+    the name in hil_config.json, as a reference robot or NAME.toml in the log's folder. A reference
+    robot's own file is not copied; a description of another robot under a reference robot's name
+    is (diagnose names it then: see config_robot)."""
+    src = _description.resolve(desc.source)
+    ref = _description.ROBOTS_DIR / f"{desc.name}.toml"
+    if ref.is_file() and src.resolve() == ref.resolve():
+        return None
+    _outputs.write_files(out, {f"{desc.name}.toml": src.read_bytes().decode("utf-8")}, force=True,
+                         what=f"the description of {desc.name}")
+    return out / f"{desc.name}.toml"
+
+
 def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watchdog_ms, inject, quiet, q0,
-                sanitize, rt_priority, cpu, force, effects, params, seed, miss_budget):
+                sanitize, rt_priority, cpu, force, effects, params, seed, miss_budget, controller="scdd"):
     if (out / "run.lcmlog").exists() and not force:
         raise HilError(f"{out} holds the log of an earlier run (run.lcmlog): give another --out, or --force to "
                        f"replace it")
@@ -448,7 +579,7 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
     probe = probe_host(plant, rate, rt_priority, cpu, miss_budget) if miss_budget is not None and rt_priority else None
     # two rows per tick: at the state's time (PD) and half a tick later (feedforward, see controller.c)
     # the controller's static table holds up to 59000 ticks; a longer run holds the move's end
-    table, rigid = trajectory_table(robot_name, min(duration + 0.5, 59000 / rate), 2 * rate, trajectory)
+    table, rigid = trajectory_table(desc, min(duration + 0.5, 59000 / rate), 2 * rate, trajectory, seed)
     table.astype("<f8").tofile(out / "trajectory.bin")
     tau0 = rigid.inverse(table[0, :rigid.n_q], table[0, rigid.n_q:rigid.n_q + rigid.n_v], table[0, rigid.n_q + rigid.n_v:rigid.n_q + rigid.n_v + rigid.n_ae])
     if q0 is None:
@@ -458,7 +589,7 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
             tau0 = elastic.inverse(qs, np.zeros(elastic.n_v), np.zeros(elastic.n_ae))[pos_a]
         q0 = static_equilibrium(elastic, qs, tau0)
     np.asarray(q0, dtype="<f8").tofile(out / "q0.bin")
-    kp, kd = GAINS.get(desc.name, (100.0, 2.0))
+    kp, kd = gains_for(desc)
     # torque limit of the plant: ten times the largest feedforward of the move (at least 50 N m or N)
     nq, nv, na = rigid.n_q, rigid.n_v, rigid.n_ae
     ff = [rigid.inverse(r[:nq], r[nq:nq + nv], r[nq + nv:nq + nv + na]) for r in table[::20]]
@@ -477,7 +608,7 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
                                                 repr(float(v["frequency"])), repr(float(v["phase"]))])]
     truth = dict(robot=desc.name, effects=[dict(effect=e, parameters=p) for e, p in drawn],
                  effect="+".join(e for e, _ in drawn) or "none", seed=seed, duration=duration, rate=rate,
-                 trajectory=trajectory, plant_options=plant_opts,
+                 trajectory=trajectory, controller=controller, plant_options=plant_opts,
                  note="encoder readings = joint - offset; the command acts torque_delay late; outside-the-model "
                       "effects are plant options")
     cfg = dict(duration=duration, out=str(out.resolve()),
@@ -488,12 +619,15 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
                       "--q0", str((out / "q0.bin").resolve()), "--stats", str((out / "plant_stats.json").resolve()),
                       "--rt-priority", str(int(rt_priority)), "--cpu", str(cpu),
                       "--max-seconds", repr(float(duration) + 30.0), *plant_opts],
-               controller=[str(ctrl), "--table", str((out / "trajectory.bin").resolve()), "--dt", str(1.0 / rate),
+               controller=None if controller == "external" else [str(ctrl), "--table", str((out / "trajectory.bin").resolve()), "--dt", str(1.0 / rate),
                            "--kp", str(kp), "--kd", str(kd), "--stats", str((out / "controller_stats.json").resolve()),
                            "--rt-priority", str(max(0, int(rt_priority) - 10) if rt_priority else 0), "--cpu",
                            str(controller_cpu(cpu))],
                pydir=str(pydir), robot=desc.name, inject=list(inject), channel_command=CHANNEL_COMMAND,
-               effects=truth["effects"], seed=seed)
+               effects=truth["effects"], seed=seed, trajectory=trajectory, controller_mode=controller,
+               tau_limit=tau_limit, watchdog_ms=watchdog_ms, channels=dict(state=CHANNEL_STATE, command=CHANNEL_COMMAND),
+               lcm_url=LCM_URL)
+    _keep_description(desc, out)
     (out / "hil_config.json").write_text(json.dumps(cfg, indent=1))
     (out / "truth.json").write_text(json.dumps(truth, indent=1))
     for f in ("run.lcmlog", "plant_stats.json", "controller_stats.json", "namespace_links.txt",
@@ -502,7 +636,10 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
     env = dict(os.environ, PYTHONPATH=str(PYTHONPATH_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     if sanitize:  # a report ends the process with exit 23 and goes to its .stderr file (LCM's leaks are not ours)
         env.update(ASAN_OPTIONS="detect_leaks=0:exitcode=23", UBSAN_OPTIONS="halt_on_error=1:exitcode=23:print_stacktrace=1")
-    rc, so, se, interrupted = _run_inner(cfg, env, duration + 60, lock_fd)
+    if controller == "external" and not quiet:
+        print(f"scdd hil {desc.name}: plant-only: the plant publishes {CHANNEL_STATE} and takes {CHANNEL_COMMAND} on "
+              f"{LCM_URL} in this network namespace for {duration:g} s (docs/loop.md)", flush=True)
+    rc, so, se, interrupted = _run_inner(cfg, env, duration + 60, lock_fd, netns=controller != "external")
     if interrupted:
         # every child stopped; what ran is measured and kept
         try:
@@ -515,13 +652,17 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
     if rc != 0:
         raise HilError(f"the loop failed (exit {rc}):\n{so[-2000:]}\n{se[-2000:]}")
     metrics = _metrics(out, desc, rate, sub, pydir)
+    metrics["controller"] = controller
+    metrics["trajectory"] = trajectory
     metrics["tau_limit"] = tau_limit
     metrics["effects"] = truth["effects"]
     metrics["rt"] = _rt_notes(out)
+    if controller == "external":
+        metrics["rt"]["controller"] = "external (not started by scdd hil)"
     metrics["budget"] = budget = _budget(metrics, miss_budget)
     budget["host_probe"] = probe
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
-    _plots(out, desc, pydir, table, rate)
+    _plots(out, desc, pydir, table if controller != "external" else None, rate)
     if not quiet:
         print(f"scdd hil {desc.name}: {duration:g} s at {rate:g} Hz ({sub} RK4 substeps per tick), log {out / 'run.lcmlog'}")
         print("  real-time: " + "; ".join(f"{k} {v}" for k, v in metrics["rt"].items()))
@@ -556,7 +697,7 @@ def _budget(m, miss_budget):
     if skipped > miss_budget * max(1, m["ticks"]):
         over.append(f"{skipped} of {m['ticks']} states skipped by the controller (answered late; budget "
                     f"{100 * miss_budget:.3g}%)")
-    if m["lost_states"] is None:
+    if m["lost_states"] is None and m.get("controller") != "external":
         over.append("the controller's statistics are missing")
     lost_any = {k: v for k, v in lost.items() if v}
     if lost_any:
@@ -660,7 +801,7 @@ def _child_setup(sig=signal.SIGKILL):
     return setup
 
 
-def _run_inner(cfg, env, timeout, lock_fd=None):
+def _run_inner(cfg, env, timeout, lock_fd=None, netns=True):
     """The namespace's launcher in a process group of its own, so that every exit path (a timeout,
     SIGINT or SIGTERM to this process, an exception) stops logger, plant and controller too: SIGTERM
     to the inner launcher, which stops its children in order and reaps them (they write their
@@ -671,6 +812,8 @@ def _run_inner(cfg, env, timeout, lock_fd=None):
     hil_config.json in the output folder is a record of the run, never read back: the programs it
     starts and the message modules it imports come from this process, not from a file).
     ``lock_fd``: the output folder's lock, passed on so that it is held until the inner launcher ends.
+    ``netns``: in a new network namespace (unshare --net); False: in this one (plant-only runs, whose
+    caller checked that it holds nothing but loopback).
     Returns (exit code, stdout, stderr, None or what stopped it)."""
     def on_stop(signum, frame):
         raise _Stop(f"signal {signal.Signals(signum).name}")
@@ -680,7 +823,8 @@ def _run_inner(cfg, env, timeout, lock_fd=None):
     reason = None
     proc = None
     try:
-        proc = subprocess.Popen(["unshare", "--net", "--", sys.executable, "-m", "scdd.hil", "--inner", "-"],
+        proc = subprocess.Popen([*(["unshare", "--net", "--"] if netns else []), sys.executable, "-m", "scdd.hil",
+                                 "--inner", "-"],
                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True, env=env, start_new_session=True, preexec_fn=_child_setup(),
                                 pass_fds=() if lock_fd is None else (lock_fd,))
@@ -778,7 +922,7 @@ def _rt_notes(out):
 
 # LCM's default multicast group and port (ttl 0: never routed), with a larger receive buffer so
 # that a receiver stalled by the machine (tens of ms are seen here) does not drop the burst
-LCM_URL = "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=8388608"
+LCM_URL = _lcmmsg.LCM_URL
 
 
 def _inner(source):
@@ -790,7 +934,8 @@ def _inner(source):
     out = Path(cfg["out"])
     os.environ["LCM_DEFAULT_URL"] = LCM_URL  # (the kernel caps it at net.core.rmem_max)
     subprocess.run(["ip", "link", "set", "lo", "up"], check=True)
-    subprocess.run(["ip", "route", "add", "224.0.0.0/4", "dev", "lo"], check=True)
+    # replace: a plant-only run's namespace may have the route already (its controller needs it too)
+    subprocess.run(["ip", "route", "replace", "224.0.0.0/4", "dev", "lo"], check=True)
     links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True, check=True).stdout
     (out / "namespace_links.txt").write_text(links)
     procs, logs = {}, {}
@@ -814,8 +959,9 @@ def _inner(source):
         time.sleep(0.3)
         # the controller first, so that it answers the plant's first state (a platform robot in safe
         # mode, zero torque, falls under gravity)
-        procs["controller"] = start(cfg["controller"], "controller")
-        time.sleep(0.3)
+        if cfg["controller"] is not None:  # None: plant-only, a controller of one's own
+            procs["controller"] = start(cfg["controller"], "controller")
+            time.sleep(0.3)
         procs["plant"] = start(cfg["plant"], "plant")
         _inner_events(cfg, out, procs, logs, start)
     except _Stop:
@@ -1011,12 +1157,15 @@ def _plots(out, desc, pydir, table, rate):
         return
     t = np.array([s.utime for s in states]) * 1e-6
     tip = np.array([s.tip for s in states])
-    k = np.clip(2 * np.round(t * rate).astype(int), 0, len(table) - 1)
-    des = table[k, -3:]
-    err = np.linalg.norm(tip - des, axis=1)
     fig, axs = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-    axs[0].plot(t, err * 1e6)
-    axs[0].set_ylabel("tracking error [um]")
+    if table is None:  # plant-only: no desired motion known here
+        axs[0].plot(t, tip * 1e3)
+        axs[0].set_ylabel("end effector [mm]")
+    else:
+        k = np.clip(2 * np.round(t * rate).astype(int), 0, len(table) - 1)
+        err = np.linalg.norm(tip - table[k, -3:], axis=1)
+        axs[0].plot(t, err * 1e6)
+        axs[0].set_ylabel("tracking error [um]")
     axs[1].plot(t, [s.compute_us for s in states], ".", ms=1)
     axs[1].set_ylabel("compute per tick [us]")
     axs[2].plot(t, [s.status for s in states])
