@@ -910,7 +910,8 @@ def test_the_triglide_under_another_name_runs(tmp_path):
 
 def test_a_trajectory_the_robot_has_none_of_is_a_usage_error(tmp_path, capsys):
     """--trajectory reference or sines of a robot without a reference move: exit 2 before anything
-    is built, the message names the robot and the trajectory to use; nothing is written."""
+    is built, the message names the robot and the trajectory to use; nothing is written. The same
+    for killing the controller of a plant-only run (there is none)."""
     from scdd import cli
 
     path = _renamed(tmp_path, "five_bar", "my_robot")
@@ -919,6 +920,10 @@ def test_a_trajectory_the_robot_has_none_of_is_a_usage_error(tmp_path, capsys):
         err = capsys.readouterr().err
         assert rc == 2 and "my_robot has no reference move" in err and "multisine" in err, err
         assert not (tmp_path / kind).exists()
+    rc = cli.main(["hil", "five_bar", "--controller", "external", "--kill-controller-at", "1", "--out",
+                   str(tmp_path / "k")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no controller is started" in err and not (tmp_path / "k").exists(), err
 
 
 def test_plant_only_outside_a_loopback_only_namespace_is_refused(tmp_path, monkeypatch, capsys):
