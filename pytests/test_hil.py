@@ -1044,3 +1044,25 @@ def test_plant_only_driven_by_an_external_controller(tmp_path):
     start = np.array(states[0].q_a)
     assert np.allclose(np.array(target) - start, 0.05, atol=1e-6)  # the plant starts at rest
     assert np.max(np.abs(np.array(states[-1].q_a) - target)) < 1e-3, (states[-1].q_a, target)
+
+
+def test_a_changed_reference_robot_in_a_log_folder_is_not_read_as_the_reference(tmp_path):
+    """`scdd hil changed/five_bar.toml` (a reference robot's name, other values) keeps the file as
+    OUT/five_bar.toml; a log folder whose robot is a reference robot's name, with a NAME.toml there
+    that differs from it, is not read as the reference robot (the log is of the other one): a
+    HilError naming the file and --robot. The reference robot's own text there is no such case."""
+    from scdd import description as D
+    from scdd.resources import ROBOTS
+
+    text = (ROBOTS / "five_bar.toml").read_text()
+    (tmp_path / "hil_config.json").write_text('{"robot": "five_bar"}')
+    (tmp_path / "five_bar.toml").write_text(text)
+    assert hil.config_robot(tmp_path / "run.lcmlog").source == str(ROBOTS / "five_bar.toml")
+    (tmp_path / "five_bar.toml").write_text(text.replace("stiffness = 5.464e6", "stiffness = 6e6"))
+    with pytest.raises(hil.HilError, match=r"differs from the reference robot 'five_bar'.*--robot"):
+        hil.config_robot(tmp_path / "run.lcmlog")
+    out = tmp_path / "out"
+    out.mkdir()
+    hil._keep_description(D.load(tmp_path / "five_bar.toml"), out)
+    assert (out / "five_bar.toml").read_text() == (tmp_path / "five_bar.toml").read_text()
+    assert hil._keep_description(D.load("five_bar"), out / "none") is None

@@ -1237,9 +1237,21 @@ def config_robot(log):
             desc = _description.load(cand)
             if desc.name != name:
                 raise HilError(f"{cand}: describes the robot {desc.name!r}, not the {name!r} of {cfgp}: {fix}")
+            if inside and cand != here and not _same_robot(desc, _description.load(here)):
+                # scdd hil keeps a description it ran as NAME.toml: one under a reference robot's name
+                # that is not the reference robot must not be read as it
+                raise HilError(f"{here}: describes a robot {name!r} that differs from the reference robot {name!r} "
+                               f"(the log is of the one in its folder): name it with --robot {here}")
             return desc
     raise HilError(f"{cfgp}: \"robot\" {name!r} is neither a reference robot ({', '.join(refs)}) nor a description "
                    f"{name}.toml in {log.parent}: {fix}")
+
+
+def _same_robot(a, b) -> bool:
+    """Two descriptions of the same robot, wherever their files are."""
+    import dataclasses
+
+    return dataclasses.replace(a, source="") == dataclasses.replace(b, source="")
 
 
 def log_columns(log, desc):
