@@ -10,7 +10,7 @@ run: setup
 	.venv/bin/scdd hil five_bar --duration 3 --out out/hil --force
 
 test: setup
-	.venv/bin/python -m pytest -q pytests
+	.venv/bin/python -m pytest -q -n 2 --dist loadfile pytests
 
 # separate long commands (not part of the test command)
 bench: setup

@@ -81,3 +81,13 @@ def write_state_log(path, m, st_cls, channel):
         s.arm_force = list(m.F[k])
         log.write_event(s.utime, channel, s.encode())
     log.close()
+
+
+# the longest file first: make test runs two workers, a file per worker at a time (-n 2 --dist
+# loadfile), so the diagnosis battery (its datasets on two processes of its own) starts at once
+# and the other worker goes through every other file meanwhile
+LONGEST_FIRST = ("test_diagnose.py",)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    items.sort(key=lambda item: item.path.name not in LONGEST_FIRST)  # stable: the rest keep their order
