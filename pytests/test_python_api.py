@@ -103,3 +103,21 @@ def test_baumgarte_gains_are_checked(robot):
             robot.set_baumgarte(bad)
     robot.set_baumgarte((1.0, 2.0))
     assert (robot.options.baumgarte_alpha, robot.options.baumgarte_beta) == (1.0, 2.0)
+
+
+@pytest.mark.parametrize("call,says", [
+    (lambda r, q, qd: r.forward(q, qd, [0.0, 0.0], method="scdd_paper", sweeps=float("nan")),
+     "sweeps (extra sweeps of the chapter loop) must be an integer in 0..10000, got nan"),
+    (lambda r, q, qd: r.chain(0, "bogus", q[:3]), "kernel must be one of dynamics, kinematics"),
+    (lambda r, q, qd: r.simulate(q, qd, [0.0, 0.0], 1e-4, 10**12), "n_steps and stride are C ints"),
+    (lambda r, q, qd: r.simulate(q, qd, [0.0, 0.0], 1e-4, 10, stride=10**12), "n_steps and stride are C ints"),
+    # 2e9 rows of 12 doubles (192 GB) are more than the test machines have
+    (lambda r, q, qd: r.simulate(q, qd, [0.0, 0.0], 1e-4, 2 * 10**9), "raise stride or split the run"),
+], ids=["sweeps-nan", "kernel", "n_steps-beyond-int", "stride-beyond-int", "output-beyond-memory"])
+def test_odd_counts_and_names_get_a_message(robot, call, says):
+    """Found by an adversarial pass: a NaN sweep count gave numpy's bare "cannot convert float NaN
+    to integer", an unknown kernel an AttributeError from cffi, counts beyond a C int an
+    OverflowError and an output beyond memory numpy's MemoryError."""
+    q, qd = robot.assemble(np.array(robot.home)[robot.idx_ae])
+    with pytest.raises(ValueError, match=re.escape(says)):
+        call(robot, q, qd)

@@ -38,6 +38,11 @@ def _real_scalar(x, what):
     return float(a)
 
 
+
+# the C entry points take their counts as int
+_C_INT_MAX = 2**31 - 1
+
+
 class ScddError(RuntimeError):
     """An error code returned by the generated C, with its message."""
 
@@ -382,7 +387,7 @@ class Robot:
         """The chapter loop's extra sweeps (options) and previous accelerations (data), checked."""
         if sweeps is not None:
             sweeps = _real_scalar(sweeps, "sweeps (extra sweeps of the chapter loop)")
-            if int(sweeps) != sweeps or not 0 <= sweeps <= 10_000:
+            if not (math.isfinite(sweeps) and int(sweeps) == sweeps and 0 <= sweeps <= 10_000):
                 raise ValueError(f"sweeps (extra sweeps of the chapter loop) must be an integer in 0..10000, got {sweeps!r}")
             self.options.paper_sweeps = int(sweeps)
         if guess is not None:
@@ -552,6 +557,9 @@ class Robot:
         if int(n_steps) != n_steps or n_steps < 0 or int(stride) != stride or stride < 1:
             raise ValueError(f"n_steps must be an integer >= 0 and stride >= 1, got {n_steps!r} and {stride!r}")
         n_steps, stride = int(n_steps), int(stride)
+        if n_steps > _C_INT_MAX or stride > _C_INT_MAX:
+            raise ValueError(f"n_steps and stride are C ints: at most {_C_INT_MAX} each, got {n_steps} and {stride} "
+                             "(split the run into several calls from the last state)")
         if not (np.isfinite(h) and h > 0) or (self.real == "float" and not h >= np.finfo(np.float32).tiny):
             raise ValueError(f"h must be a positive step (s) that the {self.real} build represents, got {h!r}")
         m = self._method(method)
@@ -572,8 +580,14 @@ class Robot:
         rows = n_steps // stride + 1
         # strict from Python, as forward: every parameter finite, also those the structure leaves unused
         self._check(self._fn("check_params")(self.params), "simulate: parameters")
-        oq = np.zeros((rows, self.n_q), dtype=self._dt)
-        oqd = np.zeros((rows, self.n_v), dtype=self._dt)
+        try:
+            oq = np.zeros((rows, self.n_q), dtype=self._dt)
+            oqd = np.zeros((rows, self.n_v), dtype=self._dt)
+        except MemoryError:
+            gb = rows * (self.n_q + self.n_v) * np.dtype(self._dt).itemsize / 1e9
+            raise ValueError(f"simulate: {rows} output rows (n_steps // stride + 1) of n_q + n_v = "
+                             f"{self.n_q + self.n_v} values need {gb:.3g} GB, more than this machine gives: "
+                             "raise stride or split the run") from None
         done = self.ffi.new("int *")
         fb = lambda a: self.ffi.from_buffer(self._ct, a)  # noqa: E731
         rc = self._fn("simulate")(self.params, self.options, m, it, float(h), int(n_steps), int(stride),
@@ -609,6 +623,9 @@ class Robot:
         "coriolis": C (n_i, n_i); "energy": (2,) kinetic, potential."""
         if not (isinstance(i, (int, np.integer)) and 0 <= i < len(self.desc.chains)):
             raise ValueError(f"chain index must be in 0..{len(self.desc.chains) - 1}, got {_description.plain(i)!r}")
+        kernels = ("dynamics", "kinematics", "rnea", "coriolis", "energy")
+        if kernel not in kernels:
+            raise ValueError(f"kernel must be one of {', '.join(kernels)}, got {_description.plain(kernel)!r}")
         n = len(self.desc.chains[i].joints)
         f = self._fn(f"chain{i}_{kernel}")
         qb = self._buf(q, n, "q")[1]
@@ -634,7 +651,6 @@ class Robot:
             e = np.zeros(2, dtype=self._dt)
             f(self.params, qb, self._buf(qd, n)[1], fb(e))
             return e
-        raise ValueError(f"unknown kernel {kernel!r}")
 
 
     def platform(self, kernel, x, nu=None):
