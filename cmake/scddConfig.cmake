@@ -1,6 +1,6 @@
 # scdd's CMake package: the core libraries and scdd_add_robot.
 #   find_package(scdd REQUIRED)            (CMAKE_PREFIX_PATH = the install prefix)
-#   scdd_add_robot(my_robot robots/my_robot.toml [FLOAT] [PREFIX name] [METHODS scdd lda ...])
+#   scdd_add_robot(my_robot robots/my_robot.toml [FLOAT] [PREFIX name] [METHODS scdd lda ...] [N_EK n])
 #   target_link_libraries(firmware PRIVATE my_robot)
 # Targets: scdd::double, scdd::float (the core in each precision), scdd::scdd (= scdd::double).
 include("${CMAKE_CURRENT_LIST_DIR}/scddTargets.cmake")
@@ -34,16 +34,24 @@ function(_scdd_check_python python target)
   set(_SCDD_PYTHON_OK_${key} 1 CACHE INTERNAL "")
 endfunction()
 
-# scdd_add_robot(<target> <description.toml> [FLOAT] [PREFIX name] [METHODS m ...]): generates the
+# scdd_add_robot(<target> <description.toml> [FLOAT] [PREFIX name] [METHODS m ...] [N_EK n]): generates the
 # robot's C at build time (again when the description changes) into the build tree and adds the
 # static library <target>, linked to the core in the chosen precision. PREFIX: the symbol prefix
 # (default: <target>); METHODS: the direct-dynamics methods to carry (scdd, paper, lda, kkt;
-# default all), as scdd gen --methods.
+# default all), as scdd gen --methods; N_EK: elastic coordinates per chain (default 1), as scdd gen --n-ek.
 function(scdd_add_robot target description)
-  cmake_parse_arguments(ARG "FLOAT" "PREFIX" "METHODS" ${ARGN})
+  cmake_parse_arguments(ARG "FLOAT" "PREFIX;N_EK" "METHODS" ${ARGN})
   if(ARG_UNPARSED_ARGUMENTS)
     message(FATAL_ERROR "scdd_add_robot(${target}): unknown arguments ${ARG_UNPARSED_ARGUMENTS} "
-                        "(allowed: FLOAT, PREFIX name, METHODS m ...)")
+                        "(allowed: FLOAT, PREFIX name, METHODS m ..., N_EK n)")
+  endif()
+  set(n_ek_arg)
+  if(DEFINED ARG_N_EK OR "N_EK" IN_LIST ARG_KEYWORDS_MISSING_VALUES)
+    if(NOT ARG_N_EK MATCHES "^[1-9][0-9]?$" OR ARG_N_EK GREATER 64)
+      message(FATAL_ERROR "scdd_add_robot(${target}): N_EK '${ARG_N_EK}': the elastic coordinates per chain, "
+                          "an integer from 1 to 64")
+    endif()
+    set(n_ek_arg --n-ek ${ARG_N_EK})
   endif()
   set(methods_arg)
   if(ARG_METHODS)
@@ -69,7 +77,7 @@ function(scdd_add_robot target description)
   add_custom_command(
     OUTPUT ${srcs} "${out}/${prefix}.h" "${out}/${prefix}_kernels.h"
     COMMAND ${CMAKE_COMMAND} -E env "PYTHONPATH=${SCDD_DATA_DIR}/tools"
-            "${python}" -m scdd gen "${desc}" -o "${out}" --prefix ${prefix} ${methods_arg} --force
+            "${python}" -m scdd gen "${desc}" -o "${out}" --prefix ${prefix} ${methods_arg} ${n_ek_arg} --force
     DEPENDS "${desc}"
     COMMENT "scdd gen ${description} (${target})")
   add_library(${target} STATIC ${srcs})

@@ -190,3 +190,44 @@ def test_a_description_file_name_cannot_add_build_rules(tmp_path, capsys):
             subprocess.run(["make", "-n"], cwd=d, capture_output=True)
             assert not (d / "PWNED").exists()
     assert outputs.comment_safe("a*/b\\") == "a*?b?" and outputs.comment_safe("x\ty\r\n") == "x?y??"
+
+
+def test_gen_n_ek_and_rigid_say_what_they_name(tmp_path, capsys):
+    """scdd gen --n-ek N generates the model with N elastic coordinates per chain (as validate and
+    export; it did not exist), and --n-ek and --rigid say the name the model's symbols get (the
+    prefix changed without a word)."""
+    from scdd import description as D
+
+    rc = cli.main(["gen", "five_bar", "-o", str(tmp_path / "n2"), "--n-ek", "2"])
+    out = capsys.readouterr().out
+    want = D.load("five_bar").with_elastic_dof(2)
+    assert rc == 0 and want.name == "five_bar_n2"
+    h = (tmp_path / "n2" / "five_bar_n2.h").read_text()
+    # the header's sizes are those of the description with two elastic coordinates per chain
+    assert f"#define FIVE_BAR_N2_NT {want.n_v} " in h and want.n_v > D.load("five_bar").n_v, want.n_v
+    assert "symbols five_bar_n2_*, macros FIVE_BAR_N2_*" in out, out
+    rc = cli.main(["gen", "five_bar", "-o", str(tmp_path / "rg"), "--rigid"])
+    out = capsys.readouterr().out
+    assert rc == 0 and (tmp_path / "rg" / "five_bar_rigid.h").is_file()
+    assert "--rigid: the rigid model five_bar_rigid: symbols five_bar_rigid_*" in out, out
+    # the two together contradict each other: refused, nothing written
+    rc = cli.main(["gen", "five_bar", "-o", str(tmp_path / "both"), "--rigid", "--n-ek", "2"])
+    assert rc == 2 and "--rigid" in capsys.readouterr().err and not (tmp_path / "both").exists()
+
+
+def test_gen_takes_the_reference_robot_over_a_folder_of_its_name(tmp_path, capsys, monkeypatch):
+    """`scdd gen hexa` in a folder that holds a `hexa/` folder (e.g. an earlier `-o hexa`) is the
+    reference HEXA (it was "no such robot description file"); a file of that name is still the file."""
+    from scdd import description as D
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "hexa").mkdir()
+    assert cli.main(["gen", "hexa", "-o", "hexa"]) == 0, capsys.readouterr().err
+    assert (tmp_path / "hexa" / "hexa.h").is_file()
+    # a file named like a reference robot: the file (here a FIVE-BAR under the name hexa)
+    other = tmp_path / "other"
+    other.mkdir()
+    monkeypatch.chdir(other)
+    (other / "hexa").write_bytes((D.ROBOTS_DIR / "five_bar.toml").read_bytes())
+    assert cli.main(["gen", "hexa", "-o", "g"]) == 0
+    assert (other / "g" / "five_bar.h").is_file() and not (other / "g" / "hexa.h").exists()

@@ -69,15 +69,30 @@ def folders(tmp_path_factory):
     return root
 
 
-@pytest.mark.parametrize("flt", [False, True], ids=["double", "float"])
-def test_folder_builds_with_its_makefile(folders, tmp_path, flt):
+def _mul_instructions(obj):
+    """Counts of the x86 scalar multiplies in an object: mulss (float), mulsd (double), with or
+    without the AVX v prefix."""
+    text = _run(["objdump", "-d", str(obj)])
+    return {m: len(re.findall(rf"\bv?{m}\b", text)) for m in ("mulss", "mulsd")}
+
+
+def test_folder_builds_with_its_makefile(folders, tmp_path):
+    """make check, then make FLOAT=1 check in the same folder: each precision builds its own
+    objects (the float build reused the double objects: 304 mulsd, 0 mulss in five_bar.o, and
+    said nothing about the precision), and both programs say which precision they ran."""
     d = tmp_path / "five_bar"
     shutil.copytree(folders / "five_bar", d)
-    out = _run(["make", "-C", str(d), "check", *(["FLOAT=1"] if flt else []),
-                f"CFLAGS={CFLAGS}"])
-    # the example ends with the NaN input refused, the consistency test with its own count
-    assert "NaN input -> status -2" in out
-    assert "20 passed, 0 failed" in out
+    for flt, prec in ((False, "double"), (True, "float")):
+        out = _run(["make", "-C", str(d), "check", *(["FLOAT=1"] if flt else []), f"CFLAGS={CFLAGS}"])
+        # the example ends with the NaN input refused, the consistency test with its own count
+        assert "NaN input -> status -2" in out
+        assert f"20 passed, 0 failed ({prec} precision)" in out
+        assert f"make check: {prec} precision" in out
+        # the robot's own object, compiled in this precision: the x86 multiply of that width only
+        n = _mul_instructions(d / f"build-{prec}" / "five_bar.o")
+        wide, narrow = ("mulsd", "mulss") if prec == "double" else ("mulss", "mulsd")
+        assert n[wide] > 0 and n[narrow] == 0, (prec, n)
+    assert (d / "build-double" / "libfive_bar.a").is_file() and (d / "build-float" / "libfive_bar.a").is_file()
 
 
 @pytest.mark.parametrize("flt", [False, True], ids=["double", "float"])
@@ -141,7 +156,7 @@ def test_installed_package_from_another_project(installed, tmp_path):
     """find_package(scdd) and scdd_add_robot in a separate project generate, build and run a robot."""
     proj = tmp_path / "proj"
     r = _project(proj, installed,
-                 f"scdd_add_robot(five_bar {D.ROBOTS_DIR / 'five_bar.toml'} METHODS scdd kkt)\n"
+                 f"scdd_add_robot(five_bar {D.ROBOTS_DIR / 'five_bar.toml'} METHODS scdd kkt N_EK 2)\n"
                  f"scdd_add_robot(triglide {D.ROBOTS_DIR / 'triglide.toml'} METHODS scdd lda)\n"
                  "add_executable(user main.c)\ntarget_link_libraries(user PRIVATE five_bar triglide)\n",
                  [("main.c", MAIN)])
@@ -151,6 +166,12 @@ def test_installed_package_from_another_project(installed, tmp_path):
     # METHODS reached the generator: the five_bar carries no L-D'A
     h = (proj / "b" / "scdd_gen" / "five_bar" / "five_bar.h").read_text()
     assert "#define FIVE_BAR_HAS_LDA 0" in h and "#define FIVE_BAR_HAS_KKT 1" in h
+    # N_EK reached it: two elastic coordinates per chain (SCDD and KKT agreed on them in main.c)
+    n_v = D.load("five_bar").with_elastic_dof(2).n_v
+    assert f"#define FIVE_BAR_NT {n_v} " in h and n_v > D.load("five_bar").n_v
+    # a count that is not one: refused at configure time, naming the argument
+    r = _project(tmp_path / "bad", installed, f"scdd_add_robot(fb {D.ROBOTS_DIR / 'five_bar.toml'} N_EK 0)\n")
+    assert r.returncode != 0 and "N_EK '0'" in r.stderr and "1 to 64" in r.stderr, r.stderr
 
 
 # one robot's part of a firmware, in its own translation unit (a robot's header gives scdd_real the

@@ -12,10 +12,27 @@ from . import description as _description
 from . import outputs
 
 
+def _robot_name_or_file(robot):
+    """The argument of `scdd gen`: a reference robot's name wins over an existing path of that
+    name unless the path is a file (`scdd gen hexa` in a folder holding a `hexa/` folder is the
+    reference HEXA; `./hexa` or `hexa.toml` name a file)."""
+    p = Path(robot)
+    if not p.is_file() and p.suffix != ".toml" and len(p.parts) == 1 \
+            and (_description.ROBOTS_DIR / f"{robot}.toml").is_file():
+        return _description.ROBOTS_DIR / f"{robot}.toml"
+    return robot
+
+
 def _gen(a):
-    desc = _description.load(a.robot)
+    if a.rigid and a.n_ek != 1:
+        print(f"scdd gen: --rigid locks the elastic joints, --n-ek {a.n_ek} adds some: give one of them",
+              file=sys.stderr)
+        return 2
+    desc = _description.load(_robot_name_or_file(a.robot))
     if a.rigid:
         desc = desc.rigid()
+    if a.n_ek != 1:
+        desc = desc.with_elastic_dof(a.n_ek)
     try:
         methods = None if a.methods is None else [m.strip() for m in a.methods.split(",") if m.strip()]
         codegen.check_methods(methods)
@@ -34,6 +51,11 @@ def _gen(a):
     if a.standalone:
         print(f"standalone: the core in {a.out}/scdd/ (the same files in every robot's folder: build it once); "
               f"build with: make -C {a.out} check, or cmake -S {a.out} -B {a.out}/build")
+    if a.rigid or a.n_ek != 1:
+        how = "--rigid: the rigid model" if a.rigid else f"--n-ek {a.n_ek}: the model with {a.n_ek} elastic " \
+            "coordinates per chain,"
+        print(f"{how} {desc.name}: symbols {m['prefix']}_*, macros {m['prefix'].upper()}_*"
+              + ("" if a.prefix else " (--prefix names them otherwise)"))
     print("sizes: " + ", ".join(f"{k}={v}" for k, v in m["sizes"].items()))
 
 
@@ -355,10 +377,15 @@ def build_parser():
                     "one-line message (for a bug report)")
     sub = ap.add_subparsers(dest="cmd", required=True)
     g = sub.add_parser("gen", help="generate the C code of a robot")
-    g.add_argument("robot", help="a name in robots/ or a path to a .toml description")
+    g.add_argument("robot", help="a name in robots/ or a path to a .toml description (a reference robot's name "
+                   "is the reference robot even where a folder of that name exists; a file of that name is the file)")
     g.add_argument("-o", "--out", required=True, help="output folder")
-    g.add_argument("--prefix", help="symbol prefix (default: the robot's name)")
-    g.add_argument("--rigid", action="store_true", help="lock the elastic joints (rigid model)")
+    g.add_argument("--prefix", help="symbol prefix (default: the robot's name; with --rigid NAME_rigid)")
+    g.add_argument("--rigid", action="store_true", help="lock the elastic joints (rigid model, named NAME_rigid: "
+                   "symbols NAME_rigid_*, unless --prefix)")
+    g.add_argument("--n-ek", type=_pos_int, default=1, help="elastic coordinates per chain (descriptions with "
+                   "bending tables), as validate and export; the model is named NAME_nN (symbols NAME_nN_*, "
+                   "unless --prefix)")
     g.add_argument("--methods", help="direct-dynamics methods to generate, comma-separated from scdd, paper, lda, "
                    "kkt (default all); the data struct holds only their scratch (e.g. --methods scdd for a firmware)")
     g.add_argument("--standalone", action="store_true",

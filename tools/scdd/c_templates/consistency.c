@@ -87,6 +87,7 @@ int main(void)
         printf("FAIL: only %d states assembled\n", runs);
         ++fails;
     }
-    printf("%d passed, %d failed\n", runs - (fails > runs ? runs : fails), fails);
+    printf("%d passed, %d failed (%s precision)\n", runs - (fails > runs ? runs : fails), fails,
+           sizeof(scdd_real) == sizeof(float) ? "float" : "double");
     return fails != 0;
 }
