@@ -10,7 +10,10 @@ static const char *const scdd_messages[SCDD_ERROR_COUNT] = {
     "singular configuration: a closure or coupling matrix is singular",
     "the closure cannot be satisfied: Newton did not converge (configuration outside the workspace?)",
     "bad argument: unknown method or integrator, step size <= 0, or a bad count",
-    "non-finite result: the dynamics overflowed to NaN or infinity"
+    "non-finite result: the dynamics overflowed to NaN or infinity",
+    "step above the robot's largest stable step (<ROBOT>_H_MAX_*): take more substeps",
+    "the step left the model: closure error or spring deflection beyond the description's bounds "
+    "(the step is too large for the springs: <ROBOT>_H_MAX_*)"
 };
 
 const char *scdd_error_message(int code)

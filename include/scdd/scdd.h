@@ -106,9 +106,12 @@ typedef enum {
     SCDD_ERR_SINGULAR = -4,          /* singular configuration: a closure or coupling matrix */
     SCDD_ERR_CLOSURE = -5,           /* the closure cannot be satisfied: Newton did not converge */
     SCDD_ERR_BAD_ARGUMENT = -6,      /* unknown method, step size <= 0, bad size or count */
-    SCDD_ERR_NONFINITE_RESULT = -7   /* the result overflowed to NaN or infinity */
+    SCDD_ERR_NONFINITE_RESULT = -7,  /* the result overflowed to NaN or infinity */
+    SCDD_ERR_STEP_UNSTABLE = -8,     /* step above the robot's largest stable step (<ROBOT>_H_MAX_*) */
+    SCDD_ERR_OUTSIDE_MODEL = -9      /* a step's result left the model: closure error or spring
+                                      * deflection beyond the bounds of the description */
 } scdd_status;
-#define SCDD_ERROR_COUNT 8
+#define SCDD_ERROR_COUNT 10
 
 /* warning bits recorded in a robot's data struct by the hot loop (never fatal) */
 #define SCDD_WARN_PASSIVE_SINGULAR 1u /* passive-joint closure Jacobian singular (rigid mode lost) */

@@ -44,8 +44,13 @@ def _gen(a):
         if problem:
             print(f"scdd gen: --prefix {problem}", file=sys.stderr)
             return 2
+    limits = None
+    if not a.no_step_limits:
+        from . import stepping
+
+        limits = stepping.step_limits(desc)
     m = codegen.generate(desc, a.out, prefix=a.prefix, standalone=a.standalone, methods=methods,
-                         batch_blocks=a.batch_blocks, force=a.force)
+                         batch_blocks=a.batch_blocks, force=a.force, step_limits=limits)
     print(f"scdd gen: {desc.source} -> {a.out} ({', '.join(m['sources'])} and {m['prefix']}.h; "
           f"CMakeLists.txt, Makefile, example/{m['prefix']}_example.c, test/{m['prefix']}_consistency.c)")
     if a.standalone:
@@ -56,6 +61,10 @@ def _gen(a):
             "coordinates per chain,"
         print(f"{how} {desc.name}: symbols {m['prefix']}_*, macros {m['prefix'].upper()}_*"
               + ("" if a.prefix else " (--prefix names them otherwise)"))
+    if limits is not None:
+        U = m["prefix"].upper()
+        print(f"largest stable step: {U}_H_MAX_RK4 = {limits['rk4']:.3g} s, {U}_H_MAX_SEMI_IMPLICIT_EULER = "
+              f"{limits['semi_implicit_euler']:.3g} s (omega_max {limits['omega_max']:.4g} rad/s)")
     print("sizes: " + ", ".join(f"{k}={v}" for k, v in m["sizes"].items()))
 
 
@@ -394,6 +403,9 @@ def build_parser():
     g.add_argument("--batch-blocks", action="store_true",
                    help="forward_batch runs SCDD on blocks of 4 states that a vectorizing compiler (x86, -O3 "
                    "-march=native -fno-math-errno) spreads across them; more code, for hosts (default: state by state)")
+    g.add_argument("--no-step-limits", action="store_true", help="leave the largest-stable-step macros "
+                   "(<ROBOT>_H_MAX_*) at 0, not computed: no host build of the robot (their computation compiles "
+                   "and runs it with the host's cc); <robot>_advance then checks no step size")
     g.add_argument("--force", action="store_true", help="replace the files of an earlier run in --out (a folder "
                    "of another robot or prefix is refused even so)")
     g.set_defaults(fn=_gen)

@@ -829,6 +829,29 @@ def context(desc: Description, P: str, methods, forms=None, pf_funcs=()) -> dict
             "METHOD": f"SCDD_METHOD_{methods[0].upper()}", "METHOD_NAME": label[methods[0]]}
 
 
+# the lumped-spring model's range: a spring deflection beyond it (or a closure error beyond
+# VALID_CLOSURE of the length scale) is a result outside the model (SCDD_ERR_OUTSIDE_MODEL of a step)
+VALID_DEFLECTION_LENGTH = 0.1  # a linear spring: 10 % of the robot's length scale
+VALID_DEFLECTION_ANGLE = 0.1   # a rotary spring: 0.1 rad (sin q = q within 0.2 %)
+VALID_CLOSURE = 1e-3           # closure error: 0.1 % of the length scale (Baumgarte keeps it ~1e-15 m)
+
+
+def _step_context(desc: Description, limits: dict | None) -> dict:
+    """What the header's stepping macros and sim.c.j2's validity check read."""
+    from . import stepping
+
+    L = length_scale(desc)
+    bound = [0.0 if desc.joints[g].role != "elastic" else
+             VALID_DEFLECTION_LENGTH * L if desc.joints[g].type == "prismatic" else VALID_DEFLECTION_ANGLE
+             for g in desc.idx_ae]
+    lim = limits or {}
+    return {"computed": limits is not None, "omega_max": repr(float(lim.get("omega_max", 0.0))),
+            "h_max": {k: repr(float(lim.get(k, 0.0))) for k in stepping.STABILITY_BOUND},
+            "bound": {k: repr(v) for k, v in stepping.STABILITY_BOUND.items()},
+            "margin": repr(stepping.MARGIN), "poses": stepping.POSES,
+            "valid_closure": repr(VALID_CLOSURE * L), "deflection": _init(bound, lambda v: f"SCDD_C({v!r})")}
+
+
 def _robot_source(ctx: dict, blocks: str) -> str:
     """P.c: one translation unit (every internal function static, only the API exported), with the
     batch blocks ``blocks``. Which structure tables it carries is decided first, from the unit
@@ -878,7 +901,7 @@ def _kernels(desc: Description, P: str, methods, share_min: int, articulated_min
 
 def generate(desc: Description, outdir, prefix: str | None = None, standalone: bool = False,
              methods=None, share_min: int = SHARE_MIN_CHAINS, batch_blocks: bool = False,
-             articulated_min: int | None = None, force: bool = True) -> dict:
+             articulated_min: int | None = None, force: bool = True, step_limits: dict | None = None) -> dict:
     """Write the robot's C folder: sources, header, build files, example and consistency test;
     with ``standalone`` also the core in scdd/ (the same files in every robot's folder, built once).
     ``methods``: the direct-dynamics methods to carry (default all of ALL_METHODS); the data struct
@@ -895,6 +918,9 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     write through a symbolic link, each file whole or not at all; a folder that holds another
     robot's (another prefix's) output is refused, force or not: its shared build files and
     manifest would drop that robot from the build.
+    ``step_limits``: scdd.stepping.step_limits of the robot, for the header's largest-stable-step
+    macros (<U>_H_MAX_*, used by <P>_advance); None (scdd.load's builds): the macros are 0, not
+    computed, and advance checks no step size.
     Returns the manifest (files, sizes, methods, chain forms, operation counts)."""
     methods = check_methods(methods)
     if prefix is not None:
@@ -910,7 +936,7 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
         _check_folder_owner(out, desc.name, P)  # before the work; again just before writing
     kernel_src, chain_protos, counts, forms, ab_k, pf_funcs, dyn = _kernels(desc, P, methods, share_min, articulated_min)
     ctx = {**context(desc, P, methods, forms, pf_funcs), **header_context(desc, P, U, chain_protos, methods, ab_k),
-           "kernels": kernel_src}
+           "kernels": kernel_src, "step": _step_context(desc, step_limits)}
     files = {f"{P}.h": templating.render("header.h.j2", ctx), f"{P}_kernels.h": templating.render("kernels.h.j2", ctx),
              f"{P}_kernels.c": templating.render("kernels.c.j2", ctx)}
     blocks = ("" if "scdd" not in methods else

@@ -55,6 +55,7 @@ class ScddError(RuntimeError):
 ERR_NULL, ERR_NONFINITE_INPUT, ERR_NOT_PD, ERR_SINGULAR, ERR_CLOSURE, ERR_BAD_ARGUMENT, ERR_NONFINITE_RESULT = (
     STATUS[k] for k in ("null", "nonfinite_input", "not_positive_definite", "singular", "closure", "bad_argument",
                         "nonfinite_result"))
+ERR_STEP_UNSTABLE, ERR_OUTSIDE_MODEL = STATUS["step_unstable"], STATUS["outside_model"]
 
 
 class JointInfo(dict):
