@@ -60,3 +60,18 @@ def test_robot_sizes_are_the_vocabulary(robot):
     assert {s.name: getattr(robot, s.name) for s in vocabulary.SIZES} == vocabulary.sizes(desc)
     assert (robot.n_q, robot.n_v, robot.n_j, robot.n_ae, robot.n_a) == (desc.n_q, desc.n_v, desc.n_j, 4, 2)
     assert not hasattr(robot, "n_t")  # the old name meant joints in one place and velocities in another
+
+
+def test_every_status_has_its_message(robot):
+    """The status enum of scdd.h, SCDD_ERROR_COUNT, the core's message table and scdd.cenums agree:
+    codes 0, -1, ..., -(count - 1), each with its own message (a code added to the enum without a
+    message, e.g. SCDD_ERR_STEP_UNSTABLE, would read past the table or say "unknown")."""
+    from scdd.cenums import STATUS
+
+    count = int(re.search(r"#define SCDD_ERROR_COUNT (\d+)", HEADER).group(1))
+    assert sorted(STATUS.values()) == list(range(-(count - 1), 1))
+    assert {"step_unstable", "outside_model"} <= set(STATUS)
+    messages = [robot.ffi.string(robot._error_message(c)).decode() for c in range(0, -count, -1)]
+    assert len(set(messages)) == count and "unknown scdd error code" not in messages
+    assert robot.ffi.string(robot._error_message(-count)).decode() == "unknown scdd error code"
+    assert "substeps" in messages[-STATUS["step_unstable"]] and "left the model" in messages[-STATUS["outside_model"]]
