@@ -182,7 +182,7 @@ def test_a_description_file_name_cannot_add_build_rules(tmp_path, capsys):
         src = tmp_path / evil
         shutil.copy(ROBOTS_DIR / "five_bar.toml", src)
         d = tmp_path / "g"
-        assert _gen(capsys, src, "-o", d, "--force")[0] == 0
+        assert _gen(capsys, src, "-o", d, "--force", "--no-step-limits")[0] == 0  # no host build needed here
         for f in ("Makefile", "CMakeLists.txt", "five_bar.h", "five_bar.c"):
             first = (d / f).read_text().splitlines()[0]
             assert first.startswith(("# GENERATED", "/* GENERATED")) and "from ev?" in first, (f, first)
@@ -222,12 +222,12 @@ def test_gen_takes_the_reference_robot_over_a_folder_of_its_name(tmp_path, capsy
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "hexa").mkdir()
-    assert cli.main(["gen", "hexa", "-o", "hexa"]) == 0, capsys.readouterr().err
+    assert cli.main(["gen", "hexa", "-o", "hexa", "--no-step-limits"]) == 0, capsys.readouterr().err
     assert (tmp_path / "hexa" / "hexa.h").is_file()
     # a file named like a reference robot: the file (here a FIVE-BAR under the name hexa)
     other = tmp_path / "other"
     other.mkdir()
     monkeypatch.chdir(other)
     (other / "hexa").write_bytes((D.ROBOTS_DIR / "five_bar.toml").read_bytes())
-    assert cli.main(["gen", "hexa", "-o", "g"]) == 0
+    assert cli.main(["gen", "hexa", "-o", "g", "--no-step-limits"]) == 0
     assert (other / "g" / "five_bar.h").is_file() and not (other / "g" / "hexa.h").exists()
