@@ -324,65 +324,7 @@ def mjcf_to_toml(path, name=None, plane=None) -> str:
     for c in root:
         if c.tag in ("contact", "sensor") and len(c):
             ctx.notes.append(f"<{c.tag}> ({len(c)} entries): not part of a description")
-    compiler = {"angle": "degree", "eulerseq": "xyz"}
-    gravity = [0.0, 0.0, -9.81]
-    padding = None
-    bending = {}
-    for el in top:
-        if el.tag == "compiler":
-            a = ctx.attrs(el, ("angle", "eulerseq", "inertiafromgeom", "coordinate", "balanceinertia", "boundmass",
-                               "boundinertia", "settotalmass"), _COMPILER_IGNORED,
-                          must={"inertiafromgeom": ("false", "the inertia comes from <inertial> only"),
-                                "coordinate": ("local", "placements are relative to the parent body"),
-                                "balanceinertia": ("false", "inertias are taken as written"),
-                                "boundmass": ("0", "masses are taken as written"),
-                                "boundinertia": ("0", "inertias are taken as written"),
-                                "settotalmass": ("-1", "masses are taken as written")})
-            if a.get("inertiafromgeom", "auto") not in ("auto", "false"):
-                ctx.fail(el, "inertiafromgeom: geom-derived inertia is not supported; allowed: false, auto")
-            compiler["angle"] = a.get("angle", "degree")
-            if compiler["angle"] not in ("degree", "radian"):
-                ctx.fail(el, f"angle={compiler['angle']!r}; allowed: degree, radian")
-            compiler["eulerseq"] = a.get("eulerseq", "xyz")
-            if len(compiler["eulerseq"]) != 3 or any(c not in "xyzXYZ" for c in compiler["eulerseq"]):
-                ctx.fail(el, f"eulerseq={compiler['eulerseq']!r}; allowed: three of x, y, z, X, Y, Z")
-            ctx.children(el, ())
-        elif el.tag == "option":
-            a = ctx.attrs(el, ("gravity", "density", "viscosity", "wind"), _OPTION_IGNORED,
-                          must={"density": ("0", "no fluid forces in a description"),
-                                "viscosity": ("0", "no fluid forces in a description"),
-                                "wind": ("0 0 0", "no fluid forces in a description")})
-            gravity = list(ctx.floats(el, a, "gravity", 3, gravity))
-            for f in ctx.children(el, ("flag",)):
-                fa = ctx.attrs(f, ("gravity",), ("contact", "constraint", "equality", "frictionloss", "limit",
-                                                 "clampctrl", "warmstart", "filterparent", "actuation", "refsafe",
-                                                 "sensor", "midphase", "eulerdamp", "energy", "fwdinv", "invdiscrete",
-                                                 "multiccd", "island", "nativeccd", "passive", "spring", "damper",
-                                                 "override", "autoreset", "sleep"))
-                if fa.get("gravity", "enable") == "disable":
-                    gravity = [0.0, 0.0, 0.0]
-        elif el.tag == "default":
-            ctx.attrs(el, ())
-            for c in el:
-                if c.tag == "default":
-                    ctx.fail(c, "nested default classes are not supported; allowed: one top-level <default> "
-                             "holding <joint>, <site>, <motor>, <general>, <geom>")
-                if c.tag not in ("joint", "site", "motor", "general", "geom", "inertial", "equality", "connect"):
-                    ctx.fail(c, "not supported in <default>; allowed: joint, site, motor, general, geom")
-                ctx.defaults[c.tag] = dict(c.attrib)
-        elif el.tag == "custom":
-            for t in ctx.children(el, ("text",), ("numeric", "tuple")):
-                a = ctx.attrs(t, ("name", "data"))
-                nm, data = a.get("name", ""), a.get("data", "")
-                if nm == "scdd_inertial_padding":
-                    kv = _kv(ctx, t, data, ("mass", "inertia"))
-                    padding = (kv["mass"][0], kv["inertia"][0])
-                elif nm.startswith("scdd_bending:"):
-                    kv = _kv(ctx, t, data, ("length", "axis", "bend_axis", "tip_stiffness", "damping_per_stiffness"))
-                    bending[nm.split(":", 1)[1]] = {"length": kv["length"][0], "axis": _clean(kv["axis"]),
-                                                    "bend_axis": _clean(kv["bend_axis"]),
-                                                    "tip_stiffness": kv["tip_stiffness"][0],
-                                                    "damping_per_stiffness": kv["damping_per_stiffness"][0]}
+    compiler, gravity, padding, bending = _mj_settings(ctx, top)
     wb = [e for e in top if e.tag == "worldbody"]
     if len(wb) != 1:
         ctx.fail(root, f"needs exactly one <worldbody>, found {len(wb)}")
@@ -391,47 +333,159 @@ def mjcf_to_toml(path, name=None, plane=None) -> str:
     if len(st.chains) < 2:
         ctx.fail(wb[0], f"found {len(st.chains)} chain(s) (bodies with hinge or slide joints under the world); "
                  "a parallel robot needs at least two")
+    gear = _mj_actuators(ctx, top, st)
+    _mj_roles(ctx, st, gear, bending)
+    cons, pairs = _mj_connects(ctx, root, top, st)
+    closure, tips = _closure(ctx, st, cons, pairs, plane)
+    chains_out = _mj_chains_out(st, tips)
+    home = st.home([e for e in top if e.tag == "keyframe"])
+    gains = []
+    for ch in st.chains:
+        for j in ch.joints:
+            if j["role"] == "active":
+                gains.append(gear[j["name"]][0])
+    robot_name = name or root.get("model") or path.stem
+    return _finish(ctx, robot_name, f"MuJoCo XML {path.name}", gravity, chains_out, closure, st.platform, home,
+                   gains, st.home_note)
 
-    # actuators
+
+def _mj_settings(ctx, top):
+    """(compiler, gravity, padding, bending) from <compiler>, <option>, <default> and <custom>, in
+    the file's order (<default> fills ctx.defaults)."""
+    compiler = {"angle": "degree", "eulerseq": "xyz"}
+    gravity = [0.0, 0.0, -9.81]
+    padding = None
+    bending = {}
+    for el in top:
+        if el.tag == "compiler":
+            _mj_compiler(ctx, el, compiler)
+        elif el.tag == "option":
+            gravity = _mj_option(ctx, el, gravity)
+        elif el.tag == "default":
+            _mj_default(ctx, el)
+        elif el.tag == "custom":
+            padding = _mj_custom(ctx, el, padding, bending)
+    return compiler, gravity, padding, bending
+
+
+def _mj_compiler(ctx, el, compiler):
+    """<compiler>: its angle unit and Euler sequence into ``compiler``; the rest must be as written."""
+    a = ctx.attrs(el, ("angle", "eulerseq", "inertiafromgeom", "coordinate", "balanceinertia", "boundmass",
+                       "boundinertia", "settotalmass"), _COMPILER_IGNORED,
+                  must={"inertiafromgeom": ("false", "the inertia comes from <inertial> only"),
+                        "coordinate": ("local", "placements are relative to the parent body"),
+                        "balanceinertia": ("false", "inertias are taken as written"),
+                        "boundmass": ("0", "masses are taken as written"),
+                        "boundinertia": ("0", "inertias are taken as written"),
+                        "settotalmass": ("-1", "masses are taken as written")})
+    if a.get("inertiafromgeom", "auto") not in ("auto", "false"):
+        ctx.fail(el, "inertiafromgeom: geom-derived inertia is not supported; allowed: false, auto")
+    compiler["angle"] = a.get("angle", "degree")
+    if compiler["angle"] not in ("degree", "radian"):
+        ctx.fail(el, f"angle={compiler['angle']!r}; allowed: degree, radian")
+    compiler["eulerseq"] = a.get("eulerseq", "xyz")
+    if len(compiler["eulerseq"]) != 3 or any(c not in "xyzXYZ" for c in compiler["eulerseq"]):
+        ctx.fail(el, f"eulerseq={compiler['eulerseq']!r}; allowed: three of x, y, z, X, Y, Z")
+    ctx.children(el, ())
+
+
+def _mj_option(ctx, el, gravity):
+    """<option>: the gravity (``gravity`` until it gives one; zeros when its flag disables gravity)."""
+    a = ctx.attrs(el, ("gravity", "density", "viscosity", "wind"), _OPTION_IGNORED,
+                  must={"density": ("0", "no fluid forces in a description"),
+                        "viscosity": ("0", "no fluid forces in a description"),
+                        "wind": ("0 0 0", "no fluid forces in a description")})
+    gravity = list(ctx.floats(el, a, "gravity", 3, gravity))
+    for f in ctx.children(el, ("flag",)):
+        fa = ctx.attrs(f, ("gravity",), ("contact", "constraint", "equality", "frictionloss", "limit",
+                                         "clampctrl", "warmstart", "filterparent", "actuation", "refsafe",
+                                         "sensor", "midphase", "eulerdamp", "energy", "fwdinv", "invdiscrete",
+                                         "multiccd", "island", "nativeccd", "passive", "spring", "damper",
+                                         "override", "autoreset", "sleep"))
+        if fa.get("gravity", "enable") == "disable":
+            gravity = [0.0, 0.0, 0.0]
+    return gravity
+
+
+def _mj_default(ctx, el):
+    """<default>: one level of default attributes per element kind, into ctx.defaults."""
+    ctx.attrs(el, ())
+    for c in el:
+        if c.tag == "default":
+            ctx.fail(c, "nested default classes are not supported; allowed: one top-level <default> "
+                     "holding <joint>, <site>, <motor>, <general>, <geom>")
+        if c.tag not in ("joint", "site", "motor", "general", "geom", "inertial", "equality", "connect"):
+            ctx.fail(c, "not supported in <default>; allowed: joint, site, motor, general, geom")
+        ctx.defaults[c.tag] = dict(c.attrib)
+
+
+def _mj_custom(ctx, el, padding, bending):
+    """<custom>: the texts scdd's export writes; returns the inertial padding (``padding`` when it
+    has none) and fills ``bending`` (joint name -> its bending table)."""
+    for t in ctx.children(el, ("text",), ("numeric", "tuple")):
+        a = ctx.attrs(t, ("name", "data"))
+        nm, data = a.get("name", ""), a.get("data", "")
+        if nm == "scdd_inertial_padding":
+            kv = _kv(ctx, t, data, ("mass", "inertia"))
+            padding = (kv["mass"][0], kv["inertia"][0])
+        elif nm.startswith("scdd_bending:"):
+            kv = _kv(ctx, t, data, ("length", "axis", "bend_axis", "tip_stiffness", "damping_per_stiffness"))
+            bending[nm.split(":", 1)[1]] = {"length": kv["length"][0], "axis": _clean(kv["axis"]),
+                                            "bend_axis": _clean(kv["bend_axis"]),
+                                            "tip_stiffness": kv["tip_stiffness"][0],
+                                            "damping_per_stiffness": kv["damping_per_stiffness"][0]}
+    return padding
+
+
+def _mj_actuators(ctx, top, st):
+    """joint name -> (gain, actuator name) from the <actuator> sections."""
     gear = {}
     for act in [e for e in top if e.tag == "actuator"]:
         ctx.attrs(act, ())
         for m in act:
-            if m.tag not in ("motor", "general"):
-                ctx.fail(m, f"actuator <{m.tag}> is not supported; allowed: motor, general (fixed gain, no bias, no "
-                         "dynamics): a description's active joint takes a force or torque")
-            a = ctx.attrs(m, ("name", "joint", "gear", "gaintype", "gainprm", "biastype", "biasprm", "dyntype",
-                              "dynprm"), ("ctrlrange", "ctrllimited", "forcerange", "forcelimited", "group", "user",
-                                          "actlimited", "actrange", "actdim", "actearly"),
-                          must={"gaintype": ("fixed", "the input is a force or torque"),
-                                "biastype": ("none", "the input is a force or torque"),
-                                "dyntype": ("none", "the input acts without actuator dynamics")})
-            if "joint" not in a:
-                ctx.fail(m, "needs joint=: only joint transmissions are supported (no tendon, site or body)")
-            g = ctx.floats(m, a, "gear", None, [1.0])
-            if np.any(g[1:] != 0):
-                ctx.fail(m, f"gear={a['gear']!r}: only the first component acts on a joint; allowed: one number")
-            gain = g[0]
-            if m.tag == "general":
-                gp = ctx.floats(m, a, "gainprm", None, [1.0])
-                if np.any(gp[1:] != 0):
-                    ctx.fail(m, f"gainprm={a['gainprm']!r}: allowed: a constant gain (one number)")
-                gain *= gp[0]
-                if "biasprm" in a and np.any(ctx.floats(m, a, "biasprm") != 0):
-                    ctx.fail(m, "biasprm: allowed: zeros (no bias force)")
-            jn = a["joint"]
-            if jn not in st.joint_by_name:
-                ctx.fail(m, f"joint={jn!r}: no hinge or slide joint of a chain has that name")
-            if jn in gear:
-                ctx.fail(m, f"joint {jn!r} has a second actuator; allowed: one per joint")
-            if not gain > 0:
-                ctx.fail(m, f"the gain (gear x gainprm) must be > 0, got {gain}")
-            gear[jn] = (gain, m.get("name"))
-            for k in ("ctrlrange", "forcerange"):
-                if k in a:
-                    ctx.notes.append(f"{k} of actuator {m.get('name') or jn!r} (the dynamics take any input)")
+            _mj_actuator(ctx, m, st, gear)
+    return gear
 
-    # roles
+
+def _mj_actuator(ctx, m, st, gear):
+    """One <motor> or <general>: its joint's gain into ``gear``."""
+    if m.tag not in ("motor", "general"):
+        ctx.fail(m, f"actuator <{m.tag}> is not supported; allowed: motor, general (fixed gain, no bias, no "
+                 "dynamics): a description's active joint takes a force or torque")
+    a = ctx.attrs(m, ("name", "joint", "gear", "gaintype", "gainprm", "biastype", "biasprm", "dyntype",
+                      "dynprm"), ("ctrlrange", "ctrllimited", "forcerange", "forcelimited", "group", "user",
+                                  "actlimited", "actrange", "actdim", "actearly"),
+                  must={"gaintype": ("fixed", "the input is a force or torque"),
+                        "biastype": ("none", "the input is a force or torque"),
+                        "dyntype": ("none", "the input acts without actuator dynamics")})
+    if "joint" not in a:
+        ctx.fail(m, "needs joint=: only joint transmissions are supported (no tendon, site or body)")
+    g = ctx.floats(m, a, "gear", None, [1.0])
+    if np.any(g[1:] != 0):
+        ctx.fail(m, f"gear={a['gear']!r}: only the first component acts on a joint; allowed: one number")
+    gain = g[0]
+    if m.tag == "general":
+        gp = ctx.floats(m, a, "gainprm", None, [1.0])
+        if np.any(gp[1:] != 0):
+            ctx.fail(m, f"gainprm={a['gainprm']!r}: allowed: a constant gain (one number)")
+        gain *= gp[0]
+        if "biasprm" in a and np.any(ctx.floats(m, a, "biasprm") != 0):
+            ctx.fail(m, "biasprm: allowed: zeros (no bias force)")
+    jn = a["joint"]
+    if jn not in st.joint_by_name:
+        ctx.fail(m, f"joint={jn!r}: no hinge or slide joint of a chain has that name")
+    if jn in gear:
+        ctx.fail(m, f"joint {jn!r} has a second actuator; allowed: one per joint")
+    if not gain > 0:
+        ctx.fail(m, f"the gain (gear x gainprm) must be > 0, got {gain}")
+    gear[jn] = (gain, m.get("name"))
+    for k in ("ctrlrange", "forcerange"):
+        if k in a:
+            ctx.notes.append(f"{k} of actuator {m.get('name') or jn!r} (the dynamics take any input)")
+
+
+def _mj_roles(ctx, st, gear, bending):
+    """Every joint's role: elastic (stiffness > 0), active (an actuator drives it) or passive."""
     for ch in st.chains:
         for j in ch.joints:
             el = j["el"]
@@ -450,7 +504,9 @@ def mjcf_to_toml(path, name=None, plane=None) -> str:
             if j["name"] in gear:
                 j["comment"] += f", driven by <{st.act_tag(gear, j['name'])}"
 
-    # closure
+
+def _mj_connects(ctx, root, top, st):
+    """(the <connect> elements, the pair of chain ends each one joins)."""
     eqs = [e for e in top if e.tag == "equality"]
     cons = []
     for eq in eqs:
@@ -480,9 +536,12 @@ def mjcf_to_toml(path, name=None, plane=None) -> str:
             world = st.world_of(c, b1).point(anchor)
             e2 = st.body_end(c, b2, st.world_of(c, b2).inv().point(world))
             pairs.append((e1, e2))
-    closure, tips = _closure(ctx, st, cons, pairs, plane)
+    return cons, pairs
 
-    # tip masses, links
+
+def _mj_chains_out(st, tips):
+    """The chains as _finish takes them: a point mass at the tip becomes the tip mass, each link's
+    parts merged."""
     chains_out = []
     for ch in st.chains:
         tip = tips[ch.index]
@@ -500,16 +559,7 @@ def mjcf_to_toml(path, name=None, plane=None) -> str:
             j["link"] = _merge(lk.parts)
         chains_out.append({"name": ch.name, "base": ch.base, "tip": _clean(tip), "tip_mass": tip_mass,
                            "joints": ch.joints, "comment": ch.comment})
-    # home
-    home = st.home([e for e in top if e.tag == "keyframe"])
-    gains = []
-    for ch in st.chains:
-        for j in ch.joints:
-            if j["role"] == "active":
-                gains.append(gear[j["name"]][0])
-    robot_name = name or root.get("model") or path.stem
-    return _finish(ctx, robot_name, f"MuJoCo XML {path.name}", gravity, chains_out, closure, st.platform, home,
-                   gains, st.home_note)
+    return chains_out
 
 
 def _kv(ctx, el, text, keys):
@@ -679,52 +729,7 @@ class _MjState:
             js = [j for j in body if j.tag in ("joint", "freejoint")]
             prev = None
             for j in js:
-                if j.tag == "freejoint":
-                    ctx.fail(j, "a free joint inside a chain; allowed: hinge, slide (a free joint makes the platform, "
-                             "a body of its own under the world)")
-                ja = ctx.attrs(j, _JOINT_USED, _JOINT_IGNORED,
-                               must={"springref": ("0", "a description's spring is relaxed at q = 0"),
-                                     "ref": ("0", "a description's joint coordinate is 0 in the placement as written")})
-                jt = ja.get("type", "hinge")
-                if jt not in ("hinge", "slide"):
-                    ctx.fail(j, f"type={jt!r} is not supported in a chain; allowed: hinge (revolute), slide "
-                             "(prismatic); a ball joint is three hinges in a row")
-                jp = ctx.floats(j, ja, "pos", 3, [0, 0, 0])
-                axis = ctx.floats(j, ja, "axis", 3, [0, 0, 1])
-                if np.linalg.norm(axis) < 1e-12:
-                    ctx.fail(j, "axis must not be zero")
-                # the joint frame: the body frame moved to the joint's pos (a second joint in the same body:
-                # relative to the first one's frame, as MuJoCo composes them)
-                place = A * _Frame(None, jp) if prev is None else _Frame(None, jp - prev)
-                if not ch.joints:
-                    ch.base = place
-                    place = _Frame()
-                prev = jp
-                A = _Frame(None, -jp)  # the body frame in the new link frame
-                nm = ja.get("name") or f"chain{ch.index}_j{len(ch.joints)}"
-                if nm in self.joint_by_name:
-                    ctx.fail(j, f"duplicate joint name {nm!r}")
-                if "range" in ja and ja.get("limited", "auto") != "false":
-                    ctx.notes.append(f"range of joint {nm!r} (no joint limits in a description)")
-                jd = {"el": j, "name": nm, "type": "revolute" if jt == "hinge" else "prismatic",
-                      "xyz": _clean(place.p), "rpy": _rpy(place.R), "axis": _clean(axis / np.linalg.norm(axis)),
-                      "rotor_inertia": ctx.number(j, ja, "armature", 0.0),
-                      "stiffness": ctx.number(j, ja, "stiffness", 0.0),
-                      "damping": ctx.number(j, ja, "damping", 0.0),
-                      "coulomb": ctx.number(j, ja, "frictionloss", 0.0),
-                      "world_axis": (W.R @ axis) / np.linalg.norm(axis),
-                      "comment": f'<joint name="{ja.get("name", "")}"> in <body name="{body.get("name", "")}"> '
-                                 f"(line {ctx.lines.get(j, '?')})"}
-                for k in ("rotor_inertia", "stiffness", "damping", "coulomb"):
-                    if jd[k] < 0:
-                        ctx.fail(j, f"{ {'rotor_inertia': 'armature', 'coulomb': 'frictionloss'}.get(k, k)} "
-                                 f"must be >= 0, got {jd[k]}")
-                if jd["coulomb"] > 0:
-                    ctx.notes.append(f"frictionloss of joint {nm!r} became coulomb (scdd's smooth Coulomb model)")
-                self.joint_by_name[nm] = (ch.index, len(ch.joints))
-                self.qpos.append(("chain", ch.index, len(ch.joints)))
-                ch.joints.append(jd)
-                ch.links.append(_Link())
+                A, prev = self._chain_joint(ch, j, body, A, W, prev)
             if not ch.joints:
                 ctx.fail(body, "internal: chain without joint")
             k = len(ch.joints) - 1
@@ -732,25 +737,84 @@ class _MjState:
             self.body(body, owner, A, W)
             m, com, I, point = self.inertial(body)
             ch.links[k].parts.append((m, A.point(com), A.R @ I @ A.R.T, point))
-            nxt = None
-            for c in ctx.children(body, ("body", "site"), ("geom", "light", "camera", "inertial", "joint",
-                                                          "freejoint")):
-                if c.tag == "site":
-                    sa = ctx.attrs(c, ("name", "pos"), _SITE_IGNORED)
-                    if "name" in sa:
-                        self.site(c, sa["name"], owner + (A.point(ctx.floats(c, sa, "pos", 3, [0, 0, 0])),))
-                elif _has_joint(c):
-                    if nxt is not None:
-                        ctx.fail(c, f"the chain branches at body {body.get('name')!r}: a second child with joints; "
-                                 "a chain is a path from the base to the tip (the platform is a body under the world)")
-                    nxt = c
-                else:
-                    ca = ctx.attrs(c, ("name", "pos", "gravcomp") + _ORIENT, ("user",),
-                                   must={"gravcomp": ("0", "gravity acts on every body in a description")})
-                    Pc = self.place(c, ca)
-                    self.body(c, owner, A * Pc, W * Pc)
-                    self.weld(c, owner, A * Pc, W * Pc, ch.links[k])
-            body = nxt
+            body = self._chain_children(ch, body, owner, A, W)
+
+    def _chain_joint(self, ch, j, body, A, W, prev):
+        """One hinge or slide joint of a chain's body: appended to the chain with a new link; returns
+        (the body frame in the new link frame, the joint's pos)."""
+        ctx = self.ctx
+        if j.tag == "freejoint":
+            ctx.fail(j, "a free joint inside a chain; allowed: hinge, slide (a free joint makes the platform, "
+                     "a body of its own under the world)")
+        ja = ctx.attrs(j, _JOINT_USED, _JOINT_IGNORED,
+                       must={"springref": ("0", "a description's spring is relaxed at q = 0"),
+                             "ref": ("0", "a description's joint coordinate is 0 in the placement as written")})
+        jt = ja.get("type", "hinge")
+        if jt not in ("hinge", "slide"):
+            ctx.fail(j, f"type={jt!r} is not supported in a chain; allowed: hinge (revolute), slide "
+                     "(prismatic); a ball joint is three hinges in a row")
+        jp = ctx.floats(j, ja, "pos", 3, [0, 0, 0])
+        axis = ctx.floats(j, ja, "axis", 3, [0, 0, 1])
+        if np.linalg.norm(axis) < 1e-12:
+            ctx.fail(j, "axis must not be zero")
+        # the joint frame: the body frame moved to the joint's pos (a second joint in the same body:
+        # relative to the first one's frame, as MuJoCo composes them)
+        place = A * _Frame(None, jp) if prev is None else _Frame(None, jp - prev)
+        if not ch.joints:
+            ch.base = place
+            place = _Frame()
+        prev = jp
+        A = _Frame(None, -jp)  # the body frame in the new link frame
+        nm = ja.get("name") or f"chain{ch.index}_j{len(ch.joints)}"
+        if nm in self.joint_by_name:
+            ctx.fail(j, f"duplicate joint name {nm!r}")
+        if "range" in ja and ja.get("limited", "auto") != "false":
+            ctx.notes.append(f"range of joint {nm!r} (no joint limits in a description)")
+        jd = {"el": j, "name": nm, "type": "revolute" if jt == "hinge" else "prismatic",
+              "xyz": _clean(place.p), "rpy": _rpy(place.R), "axis": _clean(axis / np.linalg.norm(axis)),
+              "rotor_inertia": ctx.number(j, ja, "armature", 0.0),
+              "stiffness": ctx.number(j, ja, "stiffness", 0.0),
+              "damping": ctx.number(j, ja, "damping", 0.0),
+              "coulomb": ctx.number(j, ja, "frictionloss", 0.0),
+              "world_axis": (W.R @ axis) / np.linalg.norm(axis),
+              "comment": f'<joint name="{ja.get("name", "")}"> in <body name="{body.get("name", "")}"> '
+                         f"(line {ctx.lines.get(j, '?')})"}
+        for k in ("rotor_inertia", "stiffness", "damping", "coulomb"):
+            if jd[k] < 0:
+                ctx.fail(j, f"{ {'rotor_inertia': 'armature', 'coulomb': 'frictionloss'}.get(k, k)} "
+                         f"must be >= 0, got {jd[k]}")
+        if jd["coulomb"] > 0:
+            ctx.notes.append(f"frictionloss of joint {nm!r} became coulomb (scdd's smooth Coulomb model)")
+        self.joint_by_name[nm] = (ch.index, len(ch.joints))
+        self.qpos.append(("chain", ch.index, len(ch.joints)))
+        ch.joints.append(jd)
+        ch.links.append(_Link())
+        return A, prev
+
+    def _chain_children(self, ch, body, owner, A, W):
+        """A chain body's sites and jointless children (welded to its link); returns the one child
+        with joints (the chain's next body) or None at the tip."""
+        ctx = self.ctx
+        k = owner[2]
+        nxt = None
+        for c in ctx.children(body, ("body", "site"), ("geom", "light", "camera", "inertial", "joint",
+                                                      "freejoint")):
+            if c.tag == "site":
+                sa = ctx.attrs(c, ("name", "pos"), _SITE_IGNORED)
+                if "name" in sa:
+                    self.site(c, sa["name"], owner + (A.point(ctx.floats(c, sa, "pos", 3, [0, 0, 0])),))
+            elif _has_joint(c):
+                if nxt is not None:
+                    ctx.fail(c, f"the chain branches at body {body.get('name')!r}: a second child with joints; "
+                             "a chain is a path from the base to the tip (the platform is a body under the world)")
+                nxt = c
+            else:
+                ca = ctx.attrs(c, ("name", "pos", "gravcomp") + _ORIENT, ("user",),
+                               must={"gravcomp": ("0", "gravity acts on every body in a description")})
+                Pc = self.place(c, ca)
+                self.body(c, owner, A * Pc, W * Pc)
+                self.weld(c, owner, A * Pc, W * Pc, ch.links[k])
+        return nxt
 
     def platform_body(self, c, B):
         ctx = self.ctx
@@ -894,52 +958,9 @@ def _closure(ctx, st, cons, pairs, plane):
                          "chain must end in a connect")
 
     if st.platform is not None:
-        order, attach = [], []
-        for c, (e1, e2) in zip(cons, pairs):
-            if e1[0] == "platform":
-                e1, e2 = e2, e1
-            if e2[0] != "platform":
-                ctx.fail(c, "with a platform every connect joins a chain's tip to the platform")
-            ci = set_tip(e1, c)
-            if ci in order:
-                ctx.fail(c, f"chain {ci} is connected to the platform twice")
-            order.append(ci)
-            attach.append(_clean(e2[1]))
-        every_chain_closed()
-        closure = {"type": "platform", "chains": order, "attach": attach}
+        closure = _platform_closure(ctx, cons, pairs, set_tip, every_chain_closed)
     else:
-        ends = []
-        for c, (e1, e2) in zip(cons, pairs):
-            ends.append((set_tip(e1, c), set_tip(e2, c), c))
-        every_chain_closed()
-        common = set(ends[0][:2])
-        for e in ends[1:]:
-            common &= set(e[:2])
-        if not common:
-            ctx.fail(ends[-1][2], "a point closure connects one reference chain's tip to each other chain's tip; no "
-                     "chain is in every connect")
-        ref = ends[0][0] if ends[0][0] in common else min(common)
-        order = [ref] + [e[1] if e[0] == ref else e[0] for e in ends]
-        if len(set(order)) != len(order):
-            ctx.fail(ends[-1][2], "a chain is connected to the reference chain twice")
-        nap = {sum(1 for j in ch.joints if j["role"] != "elastic") for ch in chains}
-        if nap == {2}:
-            ctype = "point2d"
-        elif nap == {3}:
-            ctype = "point3d"
-        else:
-            ctx.fail(cons[0], f"chains with {sorted(nap)} active + passive joints: a point closure needs 2 in every "
-                     "chain (point2d) or 3 (point3d)")
-        closure = {"type": ctype, "chains": order}
-        if ctype == "point2d":
-            if plane is None:
-                axes = [j["world_axis"] for ch in chains for j in ch.joints if j["type"] == "revolute"]
-                normals = {int(np.argmax(np.abs(a))) for a in axes if np.max(np.abs(a)) > 1 - 1e-12}
-                if len(normals) != 1 or len(axes) == 0 or any(np.max(np.abs(a)) < 1 - 1e-12 for a in axes):
-                    ctx.fail(cons[0], "point2d closure: the plane cannot be told from the revolute axes (not all "
-                             "along one of x, y, z); give it (--plane xy, yz or xz)")
-                plane = {2: "xy", 0: "yz", 1: "xz"}[normals.pop()]
-            closure["plane"] = plane
+        closure = _point_closure(ctx, chains, cons, pairs, plane, set_tip, every_chain_closed)
     for ch in chains:
         kind, nm = tipsrc[ch.index]
         ch.name = nm[:-4] if kind == "site" and nm.endswith("_tip") else (
@@ -948,6 +969,64 @@ def _closure(ctx, st, cons, pairs, plane):
     names = [ch.name for ch in chains]
     closure["chains"] = [names[i] for i in closure["chains"]]
     return closure, tips
+
+
+def _platform_closure(ctx, cons, pairs, set_tip, every_chain_closed):
+    """The platform closure (chain indices in ``chains``): every connect joins a chain's tip to the platform."""
+    order, attach = [], []
+    for c, (e1, e2) in zip(cons, pairs):
+        if e1[0] == "platform":
+            e1, e2 = e2, e1
+        if e2[0] != "platform":
+            ctx.fail(c, "with a platform every connect joins a chain's tip to the platform")
+        ci = set_tip(e1, c)
+        if ci in order:
+            ctx.fail(c, f"chain {ci} is connected to the platform twice")
+        order.append(ci)
+        attach.append(_clean(e2[1]))
+    every_chain_closed()
+    return {"type": "platform", "chains": order, "attach": attach}
+
+
+def _point_closure(ctx, chains, cons, pairs, plane, set_tip, every_chain_closed):
+    """The point closure (chain indices in ``chains``, the reference chain first): one chain in every
+    connect; point2d or point3d by the chains' active + passive joints."""
+    ends = []
+    for c, (e1, e2) in zip(cons, pairs):
+        ends.append((set_tip(e1, c), set_tip(e2, c), c))
+    every_chain_closed()
+    common = set(ends[0][:2])
+    for e in ends[1:]:
+        common &= set(e[:2])
+    if not common:
+        ctx.fail(ends[-1][2], "a point closure connects one reference chain's tip to each other chain's tip; no "
+                 "chain is in every connect")
+    ref = ends[0][0] if ends[0][0] in common else min(common)
+    order = [ref] + [e[1] if e[0] == ref else e[0] for e in ends]
+    if len(set(order)) != len(order):
+        ctx.fail(ends[-1][2], "a chain is connected to the reference chain twice")
+    nap = {sum(1 for j in ch.joints if j["role"] != "elastic") for ch in chains}
+    if nap == {2}:
+        ctype = "point2d"
+    elif nap == {3}:
+        ctype = "point3d"
+    else:
+        ctx.fail(cons[0], f"chains with {sorted(nap)} active + passive joints: a point closure needs 2 in every "
+                 "chain (point2d) or 3 (point3d)")
+    closure = {"type": ctype, "chains": order}
+    if ctype == "point2d":
+        closure["plane"] = _closure_plane(ctx, chains, cons) if plane is None else plane
+    return closure
+
+
+def _closure_plane(ctx, chains, cons):
+    """A point2d closure's plane, normal to the revolute axes (all along one of x, y, z)."""
+    axes = [j["world_axis"] for ch in chains for j in ch.joints if j["type"] == "revolute"]
+    normals = {int(np.argmax(np.abs(a))) for a in axes if np.max(np.abs(a)) > 1 - 1e-12}
+    if len(normals) != 1 or len(axes) == 0 or any(np.max(np.abs(a)) < 1 - 1e-12 for a in axes):
+        ctx.fail(cons[0], "point2d closure: the plane cannot be told from the revolute axes (not all "
+                 "along one of x, y, z); give it (--plane xy, yz or xz)")
+    return {2: "xy", 0: "yz", 1: "xz"}[normals.pop()]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1129,6 +1208,45 @@ def urdf_to_toml(path, closure=None, active=None, elastic=None, rotor_inertia=No
         raise ImportModelError(f"{path}: --closure {closure!r}: type {ctype!r}; allowed: point2d, point3d (a platform "
                                "closure: import from MuJoCo XML, or write [platform] by hand)")
     tips = [t.strip() for t in tips.split(",") if t.strip()]
+    links = _urdf_links(ctx, root)
+    joints, parent_of = _urdf_joints(ctx, root, links)
+    roots = [n for n in links if n not in parent_of]
+    if len(roots) != 1:
+        raise ImportModelError(f"{path}: the links must form one tree; roots: {', '.join(roots) or 'none (a loop)'}")
+    moving = [n for n, el in joints.items() if el.get("type") != "fixed"]
+    act, src_active = _urdf_active(path, root, joints, moving, active)
+    el_map = _pairs(path, "elastic", elastic, moving, "STIFFNESS[:DAMPING]")
+    ri_map = _pairs(path, "rotor-inertia", rotor_inertia, moving, "VALUE")
+    for n, v in el_map.items():
+        if len(v) > 2 or not v[0] > 0:
+            raise ImportModelError(f"{path}: --elastic: {n}: expected STIFFNESS[:DAMPING] with STIFFNESS > 0")
+        if n in act:
+            raise ImportModelError(f"{path}: --elastic: {n} is also active ({src_active}); a joint is one or the other")
+    if len(tips) < 2:
+        raise ImportModelError(f"{path}: --closure {closure!r}: name at least two tip links")
+    used, on_path = set(), set()
+    roles = (el_map, ri_map, act)
+    chains = [_urdf_chain(ctx, ci, tip, links, parent_of, used, on_path, roles) for ci, tip in enumerate(tips)]
+    _urdf_all_on_chains(ctx, links, parent_of, on_path, joints, moving, used, roles)
+    cl = {"type": ctype, "chains": tips}
+    if ctype == "point2d":
+        cl["plane"] = _urdf_plane(path, chains) if plane is None else plane
+    q, note = _urdf_home(path, home, sum(len(c["joints"]) for c in chains))
+    g = [0.0, 0.0, -9.81]
+    if gravity is not None:
+        try:
+            g = [float(x) for x in gravity.split(",")]
+        except ValueError:
+            g = []
+        if len(g) != 3:
+            raise ImportModelError(f"{path}: --gravity {gravity!r}: expected X,Y,Z")
+    extra = [f"Active joints from {src_active}; springs and rotor inertias from the command line (URDF has none)."]
+    return _finish(ctx, name or root.get("name") or path.stem, f"URDF {path.name}", g, chains, cl, None, q,
+                   [1.0] * sum(1 for c in chains for j in c["joints"] if j["role"] == "active"), note, extra)
+
+
+def _urdf_links(ctx, root):
+    """link name -> its element."""
     links = {}
     for el in root:
         if el.tag == "link":
@@ -1136,6 +1254,11 @@ def urdf_to_toml(path, closure=None, active=None, elastic=None, rotor_inertia=No
             if el.get("name") in links:
                 ctx.fail(el, "duplicate link name")
             links[el.get("name")] = el
+    return links
+
+
+def _urdf_joints(ctx, root, links):
+    """(joint name -> its element, child link name -> its parent joint's element)."""
     joints, parent_of = {}, {}
     for el in root:
         if el.tag != "joint":
@@ -1159,10 +1282,11 @@ def urdf_to_toml(path, closure=None, active=None, elastic=None, rotor_inertia=No
             ctx.fail(el, f"link {pc['child']!r} has two parent joints: URDF is a tree")
         parent_of[pc["child"]] = el
         joints[a.get("name")] = el
-    roots = [n for n in links if n not in parent_of]
-    if len(roots) != 1:
-        raise ImportModelError(f"{path}: the links must form one tree; roots: {', '.join(roots) or 'none (a loop)'}")
-    moving = [n for n, el in joints.items() if el.get("type") != "fixed"]
+    return joints, parent_of
+
+
+def _urdf_active(path, root, joints, moving, active):
+    """(the active joints, where they came from): --active, else the <transmission>s' joints."""
     if active is None:
         act = []
         for t in root:
@@ -1170,103 +1294,110 @@ def urdf_to_toml(path, closure=None, active=None, elastic=None, rotor_inertia=No
                 for j in t:
                     if j.tag == "joint" and j.get("name") in joints:
                         act.append(j.get("name"))
-        src_active = "the <transmission>s"
-    else:
-        act = [s.strip() for s in active.split(",") if s.strip()]
-        for n in act:
-            if n not in moving:
-                raise ImportModelError(f"{path}: --active: no moving joint named {n!r}; joints: {', '.join(moving)}")
-        src_active = "--active"
-    el_map = _pairs(path, "elastic", elastic, moving, "STIFFNESS[:DAMPING]")
-    ri_map = _pairs(path, "rotor-inertia", rotor_inertia, moving, "VALUE")
-    for n, v in el_map.items():
-        if len(v) > 2 or not v[0] > 0:
-            raise ImportModelError(f"{path}: --elastic: {n}: expected STIFFNESS[:DAMPING] with STIFFNESS > 0")
-        if n in act:
-            raise ImportModelError(f"{path}: --elastic: {n} is also active ({src_active}); a joint is one or the other")
-    if len(tips) < 2:
-        raise ImportModelError(f"{path}: --closure {closure!r}: name at least two tip links")
-    used, on_path = set(), set()
-    chains = []
-    for ci, tip in enumerate(tips):
-        if tip not in links:
-            raise ImportModelError(f"{path}: --closure: no link named {tip!r}; links: {', '.join(links)}")
-        path_j = []
-        ln = tip
-        while ln in parent_of:
-            path_j.append(parent_of[ln])
-            ln = [c for c in path_j[-1] if c.tag == "parent"][0].get("link")
-        path_j.reverse()
-        on_path.update([tip] + [[c for c in el if c.tag == "parent"][0].get("link") for el in path_j])
-        ch = _Chain(ci)
-        ch.name, ch.comment = tip, f"tip: the origin of link {tip!r}"
-        pend = _Frame()
-        W = _Frame()
-        for jel in path_j:
-            jn = jel.get("name")
-            child = [c for c in jel if c.tag == "child"][0].get("link")
-            P = _urdf_origin(ctx, jel)
-            W = W * P
-            if jel.get("type") == "fixed":
-                pend = pend * P
-                if ch.joints:
-                    m, com, I = _urdf_inertial(ctx, links[child])
-                    ch.links[-1].parts.append((m, pend.point(com), pend.R @ I @ pend.R.T, not np.any(I)))
-                continue
-            if jn in used:
-                ctx.fail(jel, "is on two chains' paths: the chains must share only fixed links at the base")
-            used.add(jn)
-            ax_el = [c for c in jel if c.tag == "axis"]
-            axis = ctx.floats(ax_el[0], ctx.attrs(ax_el[0], ("xyz",)), "xyz", 3, [1, 0, 0]) if ax_el else \
-                np.array([1.0, 0.0, 0.0])
-            if np.linalg.norm(axis) < 1e-12:
-                ctx.fail(jel, "axis must not be zero")
-            if any(c.tag in ("limit", "safety_controller") for c in jel):
-                ctx.notes.append(f"limits of joint {jn!r} (no joint limits in a description)")
-            dyn = [c for c in jel if c.tag == "dynamics"]
-            da = ctx.attrs(dyn[0], ("damping", "friction")) if dyn else {}
-            damp = ctx.number(dyn[0], da, "damping", 0.0) if dyn else 0.0
-            fric = ctx.number(dyn[0], da, "friction", 0.0) if dyn else 0.0
-            place = pend * P
-            if not ch.joints:
-                ch.base, place = place, _Frame()
-            pend = _Frame()
-            role = "elastic" if jn in el_map else ("active" if jn in act else "passive")
-            jd = {"el": jel, "name": jn, "type": "prismatic" if jel.get("type") == "prismatic" else "revolute",
-                  "xyz": _clean(place.p), "rpy": _rpy(place.R), "axis": _clean(axis / np.linalg.norm(axis)),
-                  "rotor_inertia": ri_map.get(jn, [0.0])[0], "role": role, "coulomb": fric, "bending": None,
-                  "world_axis": W.R @ axis / np.linalg.norm(axis),
-                  "comment": f'<joint name="{jn}"> (line {ctx.lines.get(jel, "?")}), child link {child!r}'}
-            if role == "elastic":
-                if fric > 0:
-                    ctx.fail(dyn[0], f"joint {jn!r} is elastic (--elastic) and has friction: a description's "
-                             "elastic joint (a spring) has no friction, its losses are its damping")
-                jd["stiffness"] = el_map[jn][0]
-                jd["damping"] = el_map[jn][1] if len(el_map[jn]) > 1 else damp
-                jd["comment"] += ", spring from --elastic"
-            else:
-                jd["viscous"] = damp
-            ch.joints.append(jd)
-            lk = _Link()
-            m, com, I = _urdf_inertial(ctx, links[child])
-            lk.parts.append((m, com, I, not np.any(I)))
-            ch.links.append(lk)
+        return act, "the <transmission>s"
+    act = [s.strip() for s in active.split(",") if s.strip()]
+    for n in act:
+        if n not in moving:
+            raise ImportModelError(f"{path}: --active: no moving joint named {n!r}; joints: {', '.join(moving)}")
+    return act, "--active"
+
+
+def _urdf_chain(ctx, ci, tip, links, parent_of, used, on_path, roles):
+    """The chain from the root to link ``tip`` as _finish takes it (its moving joints into ``used``,
+    its links into ``on_path``); ``roles``: (elastic map, rotor-inertia map, active joints)."""
+    path = ctx.path
+    if tip not in links:
+        raise ImportModelError(f"{path}: --closure: no link named {tip!r}; links: {', '.join(links)}")
+    path_j = []
+    ln = tip
+    while ln in parent_of:
+        path_j.append(parent_of[ln])
+        ln = [c for c in path_j[-1] if c.tag == "parent"][0].get("link")
+    path_j.reverse()
+    on_path.update([tip] + [[c for c in el if c.tag == "parent"][0].get("link") for el in path_j])
+    ch = _Chain(ci)
+    ch.name, ch.comment = tip, f"tip: the origin of link {tip!r}"
+    pend = _Frame()
+    W = _Frame()
+    for jel in path_j:
+        jn = jel.get("name")
+        child = [c for c in jel if c.tag == "child"][0].get("link")
+        P = _urdf_origin(ctx, jel)
+        W = W * P
+        if jel.get("type") == "fixed":
+            pend = pend * P
+            if ch.joints:
+                m, com, I = _urdf_inertial(ctx, links[child])
+                ch.links[-1].parts.append((m, pend.point(com), pend.R @ I @ pend.R.T, not np.any(I)))
+            continue
+        if jn in used:
+            ctx.fail(jel, "is on two chains' paths: the chains must share only fixed links at the base")
+        used.add(jn)
+        place = pend * P
         if not ch.joints:
-            raise ImportModelError(f"{path}: --closure: link {tip!r} is reached through fixed joints only")
-        tip_p = pend.p
-        tip_mass = 0.0
-        keep = []
-        for part in ch.links[-1].parts:
-            if part[3] and part[0] > 0 and np.allclose(part[1], tip_p, rtol=0, atol=1e-15) and tip_mass == 0.0 \
-                    and part is not ch.links[-1].parts[0]:
-                tip_mass = part[0]
-            else:
-                keep.append(part)
-        ch.links[-1].parts = keep
-        for j, lk in zip(ch.joints, ch.links):
-            j["link"] = _merge(lk.parts)
-        chains.append({"name": tip, "base": ch.base, "tip": _clean(tip_p), "tip_mass": tip_mass,
-                       "joints": ch.joints, "comment": ch.comment})
+            ch.base, place = place, _Frame()
+        pend = _Frame()
+        ch.joints.append(_urdf_joint(ctx, jel, child, place, W, roles))
+        lk = _Link()
+        m, com, I = _urdf_inertial(ctx, links[child])
+        lk.parts.append((m, com, I, not np.any(I)))
+        ch.links.append(lk)
+    if not ch.joints:
+        raise ImportModelError(f"{path}: --closure: link {tip!r} is reached through fixed joints only")
+    tip_p = pend.p
+    tip_mass = 0.0
+    keep = []
+    for part in ch.links[-1].parts:
+        if part[3] and part[0] > 0 and np.allclose(part[1], tip_p, rtol=0, atol=1e-15) and tip_mass == 0.0 \
+                and part is not ch.links[-1].parts[0]:
+            tip_mass = part[0]
+        else:
+            keep.append(part)
+    ch.links[-1].parts = keep
+    for j, lk in zip(ch.joints, ch.links):
+        j["link"] = _merge(lk.parts)
+    return {"name": tip, "base": ch.base, "tip": _clean(tip_p), "tip_mass": tip_mass,
+            "joints": ch.joints, "comment": ch.comment}
+
+
+def _urdf_joint(ctx, jel, child, place, W, roles):
+    """A moving joint of a chain (``place``: its frame in the previous link's, W: in the world), with
+    its role, spring and rotor inertia from ``roles`` (elastic map, rotor-inertia map, active joints)."""
+    el_map, ri_map, act = roles
+    jn = jel.get("name")
+    ax_el = [c for c in jel if c.tag == "axis"]
+    axis = ctx.floats(ax_el[0], ctx.attrs(ax_el[0], ("xyz",)), "xyz", 3, [1, 0, 0]) if ax_el else \
+        np.array([1.0, 0.0, 0.0])
+    if np.linalg.norm(axis) < 1e-12:
+        ctx.fail(jel, "axis must not be zero")
+    if any(c.tag in ("limit", "safety_controller") for c in jel):
+        ctx.notes.append(f"limits of joint {jn!r} (no joint limits in a description)")
+    dyn = [c for c in jel if c.tag == "dynamics"]
+    da = ctx.attrs(dyn[0], ("damping", "friction")) if dyn else {}
+    damp = ctx.number(dyn[0], da, "damping", 0.0) if dyn else 0.0
+    fric = ctx.number(dyn[0], da, "friction", 0.0) if dyn else 0.0
+    role = "elastic" if jn in el_map else ("active" if jn in act else "passive")
+    jd = {"el": jel, "name": jn, "type": "prismatic" if jel.get("type") == "prismatic" else "revolute",
+          "xyz": _clean(place.p), "rpy": _rpy(place.R), "axis": _clean(axis / np.linalg.norm(axis)),
+          "rotor_inertia": ri_map.get(jn, [0.0])[0], "role": role, "coulomb": fric, "bending": None,
+          "world_axis": W.R @ axis / np.linalg.norm(axis),
+          "comment": f'<joint name="{jn}"> (line {ctx.lines.get(jel, "?")}), child link {child!r}'}
+    if role == "elastic":
+        if fric > 0:
+            ctx.fail(dyn[0], f"joint {jn!r} is elastic (--elastic) and has friction: a description's "
+                     "elastic joint (a spring) has no friction, its losses are its damping")
+        jd["stiffness"] = el_map[jn][0]
+        jd["damping"] = el_map[jn][1] if len(el_map[jn]) > 1 else damp
+        jd["comment"] += ", spring from --elastic"
+    else:
+        jd["viscous"] = damp
+    return jd
+
+
+def _urdf_all_on_chains(ctx, links, parent_of, on_path, joints, moving, used, roles):
+    """No link with mass welded beside a chain, no moving joint and no joint named on the command
+    line outside the chains."""
+    el_map, ri_map, act = roles
     for ln in links:
         up = ln
         while up in parent_of and up not in on_path and parent_of[up].get("type") == "fixed":
@@ -1281,41 +1412,31 @@ def urdf_to_toml(path, closure=None, active=None, elastic=None, rotor_inertia=No
             ctx.fail(joints[n], "is on no chain (the paths from the root to the --closure tip links)")
     for n in act + list(el_map) + list(ri_map):
         if n not in used:
-            raise ImportModelError(f"{path}: joint {n!r} is on no chain")
-    cl = {"type": ctype, "chains": tips}
-    if ctype == "point2d":
-        if plane is None:
-            axes = [j["world_axis"] for c in chains for j in c["joints"] if j["type"] == "revolute"]
-            normals = {int(np.argmax(np.abs(a))) for a in axes}
-            if not axes or len(normals) != 1 or any(np.max(np.abs(a)) < 1 - 1e-12 for a in axes):
-                raise ImportModelError(f"{path}: point2d closure: the plane cannot be told from the revolute axes "
-                                       "(not all along one of x, y, z); give --plane xy, yz or xz")
-            plane = {2: "xy", 0: "yz", 1: "xz"}[normals.pop()]
-        cl["plane"] = plane
-    n_j = sum(len(c["joints"]) for c in chains)
+            raise ImportModelError(f"{ctx.path}: joint {n!r} is on no chain")
+
+
+def _urdf_plane(path, chains):
+    """A point2d closure's plane, normal to the revolute axes (all along one of x, y, z)."""
+    axes = [j["world_axis"] for c in chains for j in c["joints"] if j["type"] == "revolute"]
+    normals = {int(np.argmax(np.abs(a))) for a in axes}
+    if not axes or len(normals) != 1 or any(np.max(np.abs(a)) < 1 - 1e-12 for a in axes):
+        raise ImportModelError(f"{path}: point2d closure: the plane cannot be told from the revolute axes "
+                               "(not all along one of x, y, z); give --plane xy, yz or xz")
+    return {2: "xy", 0: "yz", 1: "xz"}[normals.pop()]
+
+
+def _urdf_home(path, home, n_j):
+    """(the home pose, where it came from): --home, else zeros."""
     if home is None:
-        q = [0.0] * n_j
-        note = "not in URDF: zeros (give --home); edit before use"
-    else:
-        try:
-            q = [float(x) for x in home.split(",")]
-        except ValueError:
-            raise ImportModelError(f"{path}: --home {home!r}: not a comma-separated list of numbers") from None
-        if len(q) != n_j:
-            raise ImportModelError(f"{path}: --home: {len(q)} numbers for {n_j} joints (chain by chain, in chain "
-                                   "order)")
-        note = "from --home"
-    g = [0.0, 0.0, -9.81]
-    if gravity is not None:
-        try:
-            g = [float(x) for x in gravity.split(",")]
-        except ValueError:
-            g = []
-        if len(g) != 3:
-            raise ImportModelError(f"{path}: --gravity {gravity!r}: expected X,Y,Z")
-    extra = [f"Active joints from {src_active}; springs and rotor inertias from the command line (URDF has none)."]
-    return _finish(ctx, name or root.get("name") or path.stem, f"URDF {path.name}", g, chains, cl, None, q,
-                   [1.0] * sum(1 for c in chains for j in c["joints"] if j["role"] == "active"), note, extra)
+        return [0.0] * n_j, "not in URDF: zeros (give --home); edit before use"
+    try:
+        q = [float(x) for x in home.split(",")]
+    except ValueError:
+        raise ImportModelError(f"{path}: --home {home!r}: not a comma-separated list of numbers") from None
+    if len(q) != n_j:
+        raise ImportModelError(f"{path}: --home: {len(q)} numbers for {n_j} joints (chain by chain, in chain "
+                               "order)")
+    return q, "from --home"
 
 
 def _up(parent_of, ln):
