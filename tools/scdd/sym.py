@@ -235,17 +235,32 @@ def emit(outputs, indent="    ", prefix="t", order="tape"):
         if isinstance(v, Sym):
             tape = v.tape
             break
-    lines, stores = [], []
+    lines = []
     counts = {"+": 0, "-": 0, "*": 0, "/": 0, "sqrt": 0, "sin": 0, "cos": 0}
     if tape is None:
         for lv, v in outputs:
             lines.append(f"{indent}{lv} = {_ctext_const(v)};")
         return lines, counts
-
-    def arg(a):
-        return f"{prefix}{a}" if isinstance(a, int) else _ctext_const(a[1])
-
+    need = _needed(tape, outputs)
     # sin and cos of one argument: one SCDD_SINCOS where the first of the two is needed
+    trig = {}
+    for n in need:
+        op, args = tape.nodes[n]
+        if op in ("sin", "cos"):
+            trig.setdefault(args[0], {})[op] = n
+    done = set()
+    write, deps = _writers(tape, trig, lines, counts, done, indent, prefix)
+    if order == "tape":
+        for n in sorted(need):
+            if n not in done:
+                write(n)
+    elif order in ("pressure", "pressure_depth"):
+        return _emit_pressure(tape, outputs, need, trig, lines, write, deps, done, indent, prefix, order), counts
+    return _emit_walk(outputs, lines, write, deps, done, indent, prefix, order), counts
+
+
+def _needed(tape, outputs):
+    """The tape's nodes that ``outputs`` need (a walk back from them)."""
     need = set()
     stack = [v.id for _, v in outputs if isinstance(v, Sym)]
     while stack:
@@ -256,12 +271,15 @@ def emit(outputs, indent="    ", prefix="t", order="tape"):
         op, args = tape.nodes[n]
         if op != "in":
             stack.extend(a for a in args if isinstance(a, int))
-    trig = {}
-    for n in need:
-        op, args = tape.nodes[n]
-        if op in ("sin", "cos"):
-            trig.setdefault(args[0], {})[op] = n
-    done = set()
+    return need
+
+
+def _writers(tape, trig, lines, counts, done, indent, prefix):
+    """(write, deps) of emit: ``write(n)`` appends node n's statement to ``lines`` (a sin/cos pair
+    of one argument as one SCDD_SINCOS), counts its operations and marks it done; ``deps(n)``: the
+    nodes n's statement reads."""
+    def arg(a):
+        return f"{prefix}{a}" if isinstance(a, int) else _ctext_const(a[1])
 
     def write(n):
         op, args = tape.nodes[n]
@@ -298,38 +316,44 @@ def emit(outputs, indent="    ", prefix="t", order="tape"):
             d = [args[0]]
         return d
 
-    if order == "tape":
-        for n in sorted(need):
-            if n not in done:
-                write(n)
-    elif order in ("pressure", "pressure_depth"):
-        partner = {}
-        for pair in trig.values():
-            if len(pair) == 2:
-                partner[pair["sin"]], partner[pair["cos"]] = pair["cos"], pair["sin"]
-        # an output may alias an input (an array both read and written): its stores wait for the end
-        read = {str(tape.nodes[n][1]).split("[")[0].strip() for n in need if tape.nodes[n][0] == "in"}
-        store_of, late = {}, []
-        for lv, v in outputs:
-            if isinstance(v, Sym):
-                if lv.split("[")[0].strip() in read:
-                    late.append(f"{indent}{lv} = {prefix}{v.id};")
-                else:
-                    store_of.setdefault(v.id, []).append(lv)
+    return write, deps
 
-        def on_written(m):
-            for lv in store_of.get(m, ()):
-                lines.append(f"{indent}{lv} = {prefix}{m};")
 
-        _pressure_order(tape, need, deps, write, done, partner, on_written, depth=order == "pressure_depth")
-        for lv, v in outputs:  # an input stored as it is (no consumer scheduled it)
-            if isinstance(v, Sym) and v.id not in done:
-                write(v.id)
-                on_written(v.id)
-        for lv, v in outputs:
-            if not isinstance(v, Sym):
-                late.append(f"{indent}{lv} = {_ctext_const(v)};")
-        return lines + late, counts
+def _emit_pressure(tape, outputs, need, trig, lines, write, deps, done, indent, prefix, order):
+    """emit's "pressure" and "pressure_depth" orders: the statements and stores of ``outputs``."""
+    partner = {}
+    for pair in trig.values():
+        if len(pair) == 2:
+            partner[pair["sin"]], partner[pair["cos"]] = pair["cos"], pair["sin"]
+    # an output may alias an input (an array both read and written): its stores wait for the end
+    read = {str(tape.nodes[n][1]).split("[")[0].strip() for n in need if tape.nodes[n][0] == "in"}
+    store_of, late = {}, []
+    for lv, v in outputs:
+        if isinstance(v, Sym):
+            if lv.split("[")[0].strip() in read:
+                late.append(f"{indent}{lv} = {prefix}{v.id};")
+            else:
+                store_of.setdefault(v.id, []).append(lv)
+
+    def on_written(m):
+        for lv in store_of.get(m, ()):
+            lines.append(f"{indent}{lv} = {prefix}{m};")
+
+    _pressure_order(tape, need, deps, write, done, partner, on_written, depth=order == "pressure_depth")
+    for lv, v in outputs:  # an input stored as it is (no consumer scheduled it)
+        if isinstance(v, Sym) and v.id not in done:
+            write(v.id)
+            on_written(v.id)
+    for lv, v in outputs:
+        if not isinstance(v, Sym):
+            late.append(f"{indent}{lv} = {_ctext_const(v)};")
+    return lines + late
+
+
+def _emit_walk(outputs, lines, write, deps, done, indent, prefix, order):
+    """emit's stores of ``outputs``, each output's values written first in a depth-first walk (for
+    "tape" they are all written already); "dfs": each store right after its value, else at the end."""
+    stores = []
     for lv, v in outputs:
         if isinstance(v, Sym):
             # post-order walk without recursion (chains of a long kernel are deep)
@@ -351,7 +375,7 @@ def emit(outputs, indent="    ", prefix="t", order="tape"):
         stores.append(f"{indent}{lv} = {rhs};")
         if order == "dfs":
             lines.append(stores.pop())
-    return lines + stores, counts
+    return lines + stores
 
 
 
