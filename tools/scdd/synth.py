@@ -96,14 +96,7 @@ def synth(robot_name, effect="none", params=None, seed=0, duration=8.0, rate=100
     amplitude, ``noise_scale`` every sensor noise."""
     desc = _description.load(robot_name)
     rng = np.random.default_rng(seed)
-    effects = []
-    for e, given in _effect_list(effect, params):
-        if e not in EFFECTS_ALL:
-            raise _effects.EffectError(f"unknown effect {e!r}; allowed: {', '.join(EFFECTS_ALL)}")
-        if e != "none":
-            if any(e == x for x, _ in effects):
-                raise _effects.EffectError(f"effect {e!r} given twice")
-            effects.append((e, _effects.draw(desc, e, rng, given)))
+    effects = _hidden_effects(desc, effect, params, rng)
     if not (excitation_scale > 0 and math.isfinite(excitation_scale)):
         raise _effects.EffectError(f"--excitation-scale: must be a positive number, "
                                    f"got {_description.plain(excitation_scale)!r}")
@@ -113,10 +106,8 @@ def synth(robot_name, effect="none", params=None, seed=0, duration=8.0, rate=100
         apply(plant, e, p)
     plant.set_baumgarte(("default", 1.0 / (rate * SUBSTEPS)))
     rigid = Robot(desc.rigid())
-    joints = desc.joints
     n_a = len(desc.idx_a)
-    prism = np.array([joints[g].type == "prismatic" for g in desc.idx_a])
-    quantum = np.where(prism, PRISMATIC_QUANTUM, 2 * np.pi / 2**ENCODER_BITS)
+    prism = np.array([desc.joints[g].type == "prismatic" for g in desc.idx_a])
     amp = np.where(prism, 0.04, AMPLITUDE.get(desc.name, 0.3)) * excitation_scale
     t, Qa, Qad, Qadd = multisine(rng, n_a, duration, rate, amp)
     home_a = np.array([desc.home[g] for g in desc.idx_a])
@@ -128,22 +119,57 @@ def synth(robot_name, effect="none", params=None, seed=0, duration=8.0, rate=100
         q, qd = rigid.assemble(Qa[k], Qad[k], guess=guess)
         guess = q
         ff[k] = rigid.inverse(q, qd, Qadd[k])
-    # plant start: at rest at the first desired position, the springs in their static equilibrium
-    # (the plant's own holding inputs, so that a hidden effect does not start with a jump)
-    y0 = np.zeros(plant.n_ae)
     pos_a = [list(plant.idx_ae).index(g) for g in desc.idx_a]
-    y0[pos_a] = Qa[0]
+    q0 = _plant_start(plant, Qa[0], pos_a)
+    gains = gains or GAINS.get(desc.name, GAINS["five_bar"])
+    pd = (np.where(prism, PRISMATIC_GAINS[0], gains[0]), np.where(prism, PRISMATIC_GAINS[1], gains[1]))
+    out_tau, out_q, out_ee, out_F = _closed_loop(plant, desc, dict(effects), t, Qa, Qad, ff, pd, pos_a, q0, rate,
+                                                 noise_scale, rng)
+    names = "+".join(e for e, _ in effects) or "none"
+    m = Measured(f"scdd synth {robot_name} --effect {names} --seed {seed}", t, out_tau, out_q, out_ee,
+                 out_F if desc.idx_e else None)
+    truth = dict(robot=desc.name, effect=effects[0][0] if len(effects) == 1 else (names if effects else "none"),
+                 effects=[dict(effect=e, parameters=p) for e, p in effects],
+                 parameters=effects[0][1] if len(effects) == 1 else {}, seed=seed, duration=duration, rate=rate,
+                 noise_scale=noise_scale, excitation_scale=excitation_scale)
+    return m, truth
+
+
+def _hidden_effects(desc, effect, params, rng):
+    """[(effect, its parameters), ...]: each named effect once, its parameters given or drawn."""
+    effects = []
+    for e, given in _effect_list(effect, params):
+        if e not in EFFECTS_ALL:
+            raise _effects.EffectError(f"unknown effect {e!r}; allowed: {', '.join(EFFECTS_ALL)}")
+        if e != "none":
+            if any(e == x for x, _ in effects):
+                raise _effects.EffectError(f"effect {e!r} given twice")
+            effects.append((e, _effects.draw(desc, e, rng, given)))
+    return effects
+
+
+def _plant_start(plant, qa0, pos_a):
+    """The plant's start: at rest at the first desired position ``qa0``, the springs in their static
+    equilibrium (the plant's own holding inputs, so that a hidden effect does not start with a jump)."""
+    y0 = np.zeros(plant.n_ae)
+    y0[pos_a] = qa0
     q0, qd0 = plant.assemble(y0)
     tau_full = np.zeros(plant.n_ae)
     tau_full[pos_a] = plant.inverse(q0, np.zeros(plant.n_v), np.zeros(plant.n_ae))[pos_a]
-    q0 = trajectory.static_equilibrium(plant, q0, tau_full)
-    qd0 = np.zeros(plant.n_v)
-    gains = gains or GAINS.get(desc.name, GAINS["five_bar"])
-    kp = np.where(prism, PRISMATIC_GAINS[0], gains[0])
-    kd = np.where(prism, PRISMATIC_GAINS[1], gains[1])
+    return trajectory.static_equilibrium(plant, q0, tau_full)
+
+
+def _closed_loop(plant, desc, by, t, Qa, Qad, ff, pd, pos_a, q0, rate, noise_scale, rng):
+    """The PD + feedforward loop at the sample rate on the plant with the hidden effects ``by``
+    (name -> parameters), ``pd`` the gains (kp, kd) per actuated joint: (commands, encoder
+    readings, tip, arm forces) per sample, as a logger records them."""
+    joints = desc.joints
+    n_a = len(desc.idx_a)
+    kp, kd = pd
+    prism = np.array([joints[g].type == "prismatic" for g in desc.idx_a])
+    quantum = np.where(prism, PRISMATIC_QUANTUM, 2 * np.pi / 2**ENCODER_BITS)
     T = 1.0 / rate
     h = T / SUBSTEPS
-    by = dict(effects)
     delay = by.get("torque_delay", {}).get("delay", 0.0)
     enc_off = np.zeros(n_a)
     if "encoder_offset" in by:
@@ -159,7 +185,7 @@ def synth(robot_name, effect="none", params=None, seed=0, duration=8.0, rate=100
     N = t.size
     out_tau, out_q = np.zeros((N, n_a)), np.zeros((N, n_a))
     out_ee, out_F = np.zeros((N, ndim)), np.zeros((N, len(desc.idx_e)))
-    q, qd = q0, qd0
+    q, qd = q0, np.zeros(plant.n_v)
     v_est = np.zeros(n_a)
     q_prev = None
     alpha = math.exp(-2 * math.pi * 100.0 * T)  # velocity estimate: first-order low pass at 100 Hz
@@ -187,11 +213,4 @@ def synth(robot_name, effect="none", params=None, seed=0, duration=8.0, rate=100
                                                               + vib["phase"])
         _, Q, QD = plant.simulate(q, qd, table, h, SUBSTEPS, stride=SUBSTEPS)
         q, qd = Q[-1], QD[-1]
-    names = "+".join(e for e, _ in effects) or "none"
-    m = Measured(f"scdd synth {robot_name} --effect {names} --seed {seed}", t, out_tau, out_q, out_ee,
-                 out_F if desc.idx_e else None)
-    truth = dict(robot=desc.name, effect=effects[0][0] if len(effects) == 1 else (names if effects else "none"),
-                 effects=[dict(effect=e, parameters=p) for e, p in effects],
-                 parameters=effects[0][1] if len(effects) == 1 else {}, seed=seed, duration=duration, rate=rate,
-                 noise_scale=noise_scale, excitation_scale=excitation_scale)
-    return m, truth
+    return out_tau, out_q, out_ee, out_F
