@@ -92,38 +92,65 @@ def length_links(desc):
 def draw(desc, effect, rng, given=None):
     """The effect's parameters: drawn in realistic ranges unless given (name -> value)."""
     given = dict(given or {})
-    idx_a, idx_p = desc.idx_a, desc.idx_p
-    n_a, n_p = len(idx_a), len(idx_p)
-    scale_a = np.array([1.0 if _revolute(desc, g) else 100.0 for g in idx_a])  # N m -> N for linear drives
+    d = _Draws(given, rng)
+    if effect == "none":
+        p = {}
+    elif effect in DYNAMIC:
+        p = _draw_dynamic(desc, effect, d)
+    elif effect in KINEMATIC + OUTSIDE:
+        p = _draw_other(desc, effect, d)
+    else:
+        raise EffectError(f"unknown effect {effect!r}; allowed: {', '.join(ALL)}")
+    if given:
+        raise EffectError(f"effect {effect!r} has no parameter(s) {', '.join(given)}")
+    check(desc, effect, p)
+    return p
 
-    def pick(name, lo, hi, n=None):
+
+class _Draws:
+    """A parameter given (taken out of ``given``) or drawn from ``rng``, in one of four ways."""
+
+    def __init__(self, given, rng):
+        self.given, self.rng = given, rng
+
+    def pick(self, name, lo, hi, n=None):
+        given, rng = self.given, self.rng
         if name in given:
             v = given.pop(name)
             return v if n is None else ([float(v)] * n if np.isscalar(v) else [float(x) for x in v])
         return float(rng.uniform(lo, hi)) if n is None else [float(x) for x in rng.uniform(lo, hi, n)]
 
-    def two_sided(name, lo, hi):  # a factor away from 1 on either side
-        if name in given:
-            return float(given.pop(name))
-        f = rng.uniform(lo, hi)
-        return float(f if rng.random() < 0.5 else 1.0 / f)
+    def two_sided(self, name, lo, hi):  # a factor away from 1 on either side
+        if name in self.given:
+            return float(self.given.pop(name))
+        f = self.rng.uniform(lo, hi)
+        return float(f if self.rng.random() < 0.5 else 1.0 / f)
 
-    def choose(name, options):
-        if name in given:
-            v = given.pop(name)
+    def choose(self, name, options):
+        if name in self.given:
+            v = self.given.pop(name)
             if v not in options:
                 raise EffectError(f"--param {name}: must be one of {', '.join(map(str, options))}, got {_plain(v)!r}")
             return v
-        return options[int(rng.integers(len(options)))]
+        return options[int(self.rng.integers(len(options)))]
 
-    def signed(name, lo, hi):
-        if name in given:
-            return float(given.pop(name))
-        return float(rng.uniform(lo, hi) * (1 if rng.random() < 0.5 else -1))
+    def signed(self, name, lo, hi):
+        if name in self.given:
+            return float(self.given.pop(name))
+        return float(self.rng.uniform(lo, hi) * (1 if self.rng.random() < 0.5 else -1))
 
-    if effect == "none":
-        p = {}
-    elif effect in ("friction_active", "friction_passive"):
+
+def _scale_a(desc):
+    """Per actuated joint: 1 (revolute, N m) or 100 (linear drive, N), the scale of a drawn input."""
+    return np.array([1.0 if _revolute(desc, g) else 100.0 for g in desc.idx_a])  # N m -> N for linear drives
+
+
+def _draw_dynamic(desc, effect, d):
+    """draw's parameters of a dynamic effect (DYNAMIC)."""
+    given, pick, two_sided = d.given, d.pick, d.two_sided
+    idx_a, n_a, n_p = desc.idx_a, len(desc.idx_a), len(desc.idx_p)
+    scale_a = _scale_a(desc)
+    if effect in ("friction_active", "friction_passive"):
         act = effect == "friction_active"
         n = n_a if act else n_p
         sc = scale_a if act else np.ones(n)
@@ -132,67 +159,67 @@ def draw(desc, effect, rng, given=None):
         v = np.asarray(pick("viscous", 0.05 if act else 0.03, 0.3 if act else 0.15, n)) * (1.0 if had["viscous"] else sc)
         a = np.asarray(pick("asymmetry", -0.3, 0.3, n))
         a = a if had["asymmetry"] else a * c  # drawn as a fraction of the Coulomb level
-        p = dict(coulomb=[float(x) for x in c], viscous=[float(x) for x in v], asymmetry=[float(x) for x in a])
-    elif effect == "payload":
-        p = dict(mass=pick("mass", 0.2, 1.0))
-    elif effect == "stiffness":
-        p = dict(factor=two_sided("factor", 1.4, 2.0))
-    elif effect == "actuator_gain":
-        p = dict(gain=two_sided("gain", 1.12, 1.35))
-    elif effect == "torque_delay":
-        p = dict(delay=pick("delay", 0.002, 0.010))
-    elif effect == "gravity_tilt":
-        p = dict(angle=pick("angle", math.radians(1.0), math.radians(5.0)),
-                 azimuth=pick("azimuth", 0.0, 2 * math.pi))
-    elif effect == "torque_ripple":
-        # one motor type: the same number of periods per revolution on every motor (linear drives:
-        # a pole pitch of 20 to 40 mm, periods = 2 pi / pitch per metre), amplitude and phase per motor
-        rev = _revolute(desc, idx_a[0])
-        had = {k: k in given for k in ("periods", "amplitude")}
-        per = pick("periods", 8, 25) if rev else pick("periods", 2 * math.pi / 0.04, 2 * math.pi / 0.02)
-        if rev and not had["periods"]:
-            per = float(int(per))
-        amp = np.asarray(pick("amplitude", 0.02, 0.06, n_a)) * (1.0 if had["amplitude"] else scale_a)
-        p = dict(amplitude=[float(x) for x in amp], periods=[float(x) for x in np.broadcast_to(per, n_a)],
-                 phase=pick("phase", 0.0, 2 * math.pi, n_a))
-    elif effect == "encoder_offset":
+        return dict(coulomb=[float(x) for x in c], viscous=[float(x) for x in v], asymmetry=[float(x) for x in a])
+    if effect == "payload":
+        return dict(mass=pick("mass", 0.2, 1.0))
+    if effect == "stiffness":
+        return dict(factor=two_sided("factor", 1.4, 2.0))
+    if effect == "actuator_gain":
+        return dict(gain=two_sided("gain", 1.12, 1.35))
+    if effect == "torque_delay":
+        return dict(delay=pick("delay", 0.002, 0.010))
+    if effect == "gravity_tilt":
+        return dict(angle=pick("angle", math.radians(1.0), math.radians(5.0)),
+                    azimuth=pick("azimuth", 0.0, 2 * math.pi))
+    assert effect == "torque_ripple", effect
+    # one motor type: the same number of periods per revolution on every motor (linear drives:
+    # a pole pitch of 20 to 40 mm, periods = 2 pi / pitch per metre), amplitude and phase per motor
+    rev = _revolute(desc, idx_a[0])
+    had = {k: k in given for k in ("periods", "amplitude")}
+    per = pick("periods", 8, 25) if rev else pick("periods", 2 * math.pi / 0.04, 2 * math.pi / 0.02)
+    if rev and not had["periods"]:
+        per = float(int(per))
+    amp = np.asarray(pick("amplitude", 0.02, 0.06, n_a)) * (1.0 if had["amplitude"] else scale_a)
+    return dict(amplitude=[float(x) for x in amp], periods=[float(x) for x in np.broadcast_to(per, n_a)],
+                phase=pick("phase", 0.0, 2 * math.pi, n_a))
+
+
+def _draw_other(desc, effect, d):
+    """draw's parameters of a kinematic effect (KINEMATIC) or one outside the menu (OUTSIDE)."""
+    given, rng, pick, choose, signed = d.given, d.rng, d.pick, d.choose, d.signed
+    idx_a = desc.idx_a
+    if effect == "encoder_offset":
         names = [desc.joints[g].name for g in idx_a]
         joint = choose("joint", names)
         g = idx_a[names.index(joint)]
-        p = dict(joint=joint, offset=signed("offset", 0.002, 0.008) if _revolute(desc, g) else
-                 signed("offset", 2e-4, 1e-3))
-    elif effect == "base_position":
+        return dict(joint=joint, offset=signed("offset", 0.002, 0.008) if _revolute(desc, g) else
+                    signed("offset", 2e-4, 1e-3))
+    if effect == "base_position":
         names = [c.name for c in desc.chains]
         chain = choose("chain", names)
         planar = desc.platform is None and desc.closure.type == "point2d"
         if "offset" in given:
             off = [float(x) for x in np.broadcast_to(given.pop("offset"), 3)]
         else:
-            d = rng.standard_normal(3)
+            v = rng.standard_normal(3)
             if planar:
-                d[[k for k in range(3) if k not in desc.closure.dims]] = 0.0
-            d /= np.linalg.norm(d)
-            off = [float(x) for x in d * rng.uniform(1e-3, 5e-3)]
-        p = dict(chain=chain, offset=off)
-    elif effect == "link_length":
+                v[[k for k in range(3) if k not in desc.closure.dims]] = 0.0
+            v /= np.linalg.norm(v)
+            off = [float(x) for x in v * rng.uniform(1e-3, 5e-3)]
+        return dict(chain=chain, offset=off)
+    if effect == "link_length":
         joint = choose("joint", length_links(desc))
         _, _, v = link_vector(desc, joint)
         f = signed("factor", 0.005, 0.02) if "factor" not in given else float(given.pop("factor")) - 1.0
-        p = dict(joint=joint, factor=1.0 + f, delta=float(f * np.linalg.norm(v)))
-    elif effect == "torque_limit":
-        p = dict(fraction=pick("fraction", 0.8, 0.9))
-    elif effect == "vibration":
-        names = [desc.joints[g].name for g in idx_a]
-        joint = choose("joint", names)
-        g = idx_a[names.index(joint)]
-        p = dict(joint=joint, amplitude=pick("amplitude", 0.02, 0.04) * (1.0 if _revolute(desc, g) else 100.0),
-                 frequency=pick("frequency", 15.0, 30.0), phase=pick("phase", 0.0, 2 * math.pi))
-    else:
-        raise EffectError(f"unknown effect {effect!r}; allowed: {', '.join(ALL)}")
-    if given:
-        raise EffectError(f"effect {effect!r} has no parameter(s) {', '.join(given)}")
-    check(desc, effect, p)
-    return p
+        return dict(joint=joint, factor=1.0 + f, delta=float(f * np.linalg.norm(v)))
+    if effect == "torque_limit":
+        return dict(fraction=pick("fraction", 0.8, 0.9))
+    assert effect == "vibration", effect
+    names = [desc.joints[g].name for g in idx_a]
+    joint = choose("joint", names)
+    g = idx_a[names.index(joint)]
+    return dict(joint=joint, amplitude=pick("amplitude", 0.02, 0.04) * (1.0 if _revolute(desc, g) else 100.0),
+                frequency=pick("frequency", 15.0, 30.0), phase=pick("phase", 0.0, 2 * math.pi))
 
 
 def check(desc, effect, p):
