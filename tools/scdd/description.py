@@ -598,7 +598,25 @@ def parse(data: dict, source: str = "<string>") -> Description:
         ctx.fail("robot.name", problem)
     gravity = ctx.vector(robot, "gravity", "robot", 3, (0, 0, -9.81))
     summary = robot.get("summary", "")
-    chains_d = data["chain"]
+    chains, seen = _parse_chains(ctx, data["chain"])
+    closure = _parse_closure(ctx, data["closure"], chains, seen)
+    platform = None
+    if closure.type == "platform":
+        if "platform" not in data:
+            ctx.fail("platform", "missing: a closure of type 'platform' needs a [platform] table")
+        platform = _platform(ctx, data["platform"], "platform", len(closure.chains))
+    elif "platform" in data:
+        ctx.fail("platform", f"a [platform] table needs closure.type = 'platform', got {closure.type!r}")
+    desc = Description(name, source, gravity, chains, closure, (), summary, platform)
+    _check_structure(ctx, desc)
+    desc = _parse_actuation(ctx, data, desc)
+    desc = replace(desc, home=_parse_home(ctx, data, desc))
+    _check_closure_at_home(ctx, desc)
+    return desc
+
+
+def _parse_chains(ctx, chains_d):
+    """([[chain]]: the chains, chain name -> index); names unique, joint names unique upper-cased."""
     if not isinstance(chains_d, list) or len(chains_d) < 2:
         ctx.fail("chain", "must be an array of at least two chains ([[chain]]): a parallel robot closes loops")
     if len(chains_d) > MAX_CHAINS:
@@ -625,8 +643,12 @@ def parse(data: dict, source: str = "<string>") -> Description:
                 ctx.fail(f"chain[{k}].joint[{m}].name", f"duplicate joint name {j.name!r} (names are compared "
                          f"upper-cased: they become the macros <ROBOT>_J_{j.name.upper()})")
             jseen[j.name.upper()] = (k, m)
+    return chains, seen
 
-    cl = ctx.table(data["closure"], "closure", {"type", "chains", "plane"}, ("type", "chains"))
+
+def _parse_closure(ctx, data_closure, chains, seen):
+    """[closure]: its type, plane and the chains it joins (every chain, each once)."""
+    cl = ctx.table(data_closure, "closure", {"type", "chains", "plane"}, ("type", "chains"))
     ctype = ctx.string(cl, "type", "closure", CLOSURE_TYPES)
     plane = ctx.string(cl, "plane", "closure", tuple(PLANES), "xy")
     names = cl["chains"]
@@ -642,18 +664,16 @@ def parse(data: dict, source: str = "<string>") -> Description:
     if sorted(idx) != list(range(len(chains))):
         missing = [c.name for k, c in enumerate(chains) if k not in idx]
         ctx.fail("closure.chains", f"every chain must end in the closure; missing: {', '.join(missing)}")
-    closure = Closure(ctype, tuple(idx), plane)
-    platform = None
-    if ctype == "platform":
-        if "platform" not in data:
-            ctx.fail("platform", "missing: a closure of type 'platform' needs a [platform] table")
-        platform = _platform(ctx, data["platform"], "platform", len(idx))
-    elif "platform" in data:
-        ctx.fail("platform", f"a [platform] table needs closure.type = 'platform', got {ctype!r}")
-    desc = Description(name, source, gravity, chains, closure, (), summary, platform)
+    return Closure(ctype, tuple(idx), plane)
+
+
+def _check_structure(ctx, desc):
+    """The closure's equations match the passive joints (and platform coordinates), the statics
+    matrix is square, every chain has as many active + passive joints as the closure needs."""
+    chains, ctype = desc.chains, desc.closure.type
     n_d = len(desc.idx_d)
     if n_d != desc.n_c:
-        what = f"{len(desc.idx_p)} passive joints" + (f" + {desc.dx} platform coordinates" if platform else "")
+        what = f"{len(desc.idx_p)} passive joints" + (f" + {desc.dx} platform coordinates" if desc.platform else "")
         ctx.fail("closure", f"the closure has {desc.n_c} constraint equations but the chains have {what}; "
                  "they must be equal so that these follow from the actuated and elastic coordinates")
     if len(chains) != desc.n_ee:
@@ -664,6 +684,10 @@ def parse(data: dict, source: str = "<string>") -> Description:
         if nap != desc.n_x:
             ctx.fail(f"chain[{k}].joint", f"chain {c.name!r} has {nap} active + passive joints; a {ctype} "
                      f"closure needs {desc.n_x} so that its tip Jacobian of them is square (39)")
+
+
+def _parse_actuation(ctx, data, desc):
+    """``desc`` with [actuation] (gain per actuated joint, delay) and [calibration]."""
     act = data.get("actuation", {})
     ctx.table(act, "actuation", {"gain", "delay"})
     n_a = len(desc.idx_a)
@@ -675,8 +699,13 @@ def parse(data: dict, source: str = "<string>") -> Description:
         if not v > 0:
             ctx.fail(f"actuation.gain[{k}]", f"must be > 0 (applied = gain x commanded), got {v}")
     delay = ctx.number(act, "delay", "actuation", 0.0, minimum=0.0)
-    desc = replace(desc, actuator_gain=tuple(gain), torque_delay=float(delay),
+    return replace(desc, actuator_gain=tuple(gain), torque_delay=float(delay),
                    encoder_offset=_calibration(ctx, data, desc))
+
+
+def _parse_home(ctx, data, desc):
+    """[home] q: the home pose (default zeros, a free platform's quaternion the identity)."""
+    platform = desc.platform
     home = data.get("home", {})
     ctx.table(home, "home", {"q"})
     default = [0.0] * desc.n_q
@@ -687,9 +716,7 @@ def parse(data: dict, source: str = "<string>") -> Description:
         quat = q[desc.n_j + 3:]
         if abs(math.sqrt(sum(x * x for x in quat)) - 1.0) > 1e-9:
             ctx.fail("home.q", f"the platform quaternion (w, x, y, z: the last 4 entries) must be unit, got {quat}")
-    desc = replace(desc, home=q)
-    _check_closure_at_home(ctx, desc)
-    return desc
+    return q
 
 
 def _check_closure_at_home(ctx, desc):
