@@ -67,8 +67,6 @@ def move_inputs(elastic: Robot, h: float, t_end: float | None = None):
 
 
 def run(robot_name="five_bar", out="out/five_bar", h=H, quiet=False):
-    from .robot import ScddError
-
     desc = _description.load(robot_name)
     if desc.name not in MOVES:
         raise SystemExit(f"scdd reproduce: no reference move for robot {desc.name!r} "
@@ -85,6 +83,31 @@ def run(robot_name="five_bar", out="out/five_bar", h=H, quiet=False):
     n_steps, tau, q0, qd0 = move_inputs(elastic, h)
     t_ff = time.perf_counter() - t0
     stride = int(round(SAMPLE / h))
+    results = _simulate_runs(elastic, q0, qd0, tau, h, n_steps, stride, say)
+    # outputs: F_i is the force c e_i of each chain's axial spring
+    rows, summary, axial = _outputs(elastic, results, tau[::stride], mv)
+    meta = dict(robot=desc.name, p_A=mv["pA"], p_E=mv["pE"], T_move_s=mv["T"], t_end_s=mv["t_end"],
+                step_s=h, integrator="rk4", sample_s=SAMPLE,
+                feedforward=f"rigid model, inverse dynamics (17), every {FF_EVERY} steps, linear in between",
+                feedforward_wall_s=t_ff, methods=summary)
+    n_a, ndim = len(elastic.idx_a), len(mv["pA"])
+    with open(out / "reference_move.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "method", *"xyz"[:ndim], *(f"tau_{k + 1}" for k in range(n_a)),
+                    *(f"F_{k + 1}" for k in range(len(axial))), "closure_error"])
+        w.writerows(rows)
+    (out / "summary.json").write_text(json.dumps(meta, indent=1))
+    say("the plots")
+    _plots(out, results, mv)
+    if not quiet:
+        _print_summary(desc, mv, h, summary, out)
+    return meta
+
+
+def _simulate_runs(elastic, q0, qd0, tau, h, n_steps, stride, say):
+    """label -> (t, q, qd, wall time, failure or None) of every run of RUNS from (q0, qd0) under ``tau``."""
+    from .robot import ScddError
+
     results = {}
     for label, method, bg in RUNS:
         say(f"simulating {label} ({n_steps} steps of {h:g} s)")
@@ -107,9 +130,14 @@ def run(robot_name="five_bar", out="out/five_bar", h=H, quiet=False):
         wall = time.perf_counter() - t1
         results[label] = dict(t=ts, q=Q, qd=QD, wall=wall, failed=failed)
     elastic.set_baumgarte(None)
-    # outputs: F_i is the force c e_i of each chain's axial spring
+    return results
+
+
+def _outputs(elastic, results, tau_s, mv):
+    """(CSV rows, summary per run, the axial springs' joints): each run's tips, spring forces and
+    closure error (added to its entry of ``results``), and its differences to L-D'A."""
+    desc = elastic.desc
     rows, summary = [], {}
-    tau_s = tau[::stride]
     axial = [k for k in elastic.idx_e if elastic.desc.joints[k].type == "prismatic"]
     stiff = np.array([elastic.params.stiffness[k] for k in axial])
     ndim = len(mv["pA"])
@@ -137,32 +165,22 @@ def run(robot_name="five_bar", out="out/five_bar", h=H, quiet=False):
         m = len(r["tips"])
         summary[label]["max_tip_difference_to_lda_m"] = float(np.abs(r["tips"] - ref["tips"][:m]).max())
         summary[label]["max_F_difference_to_lda_N"] = float(np.abs(r["F"] - ref["F"][:m]).max())
-    meta = dict(robot=desc.name, p_A=mv["pA"], p_E=mv["pE"], T_move_s=mv["T"], t_end_s=mv["t_end"],
-                step_s=h, integrator="rk4", sample_s=SAMPLE,
-                feedforward=f"rigid model, inverse dynamics (17), every {FF_EVERY} steps, linear in between",
-                feedforward_wall_s=t_ff, methods=summary)
-    n_a = len(elastic.idx_a)
-    with open(out / "reference_move.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["t", "method", *"xyz"[:ndim], *(f"tau_{k + 1}" for k in range(n_a)),
-                    *(f"F_{k + 1}" for k in range(len(axial))), "closure_error"])
-        w.writerows(rows)
-    (out / "summary.json").write_text(json.dumps(meta, indent=1))
-    say("the plots")
-    _plots(out, results, mv)
-    if not quiet:
-        print(f"scdd reproduce {desc.name}: straight line {mv['pA']} -> {mv['pE']} in {mv['T']} s, "
-              f"rigid feedforward, elastic model to {mv['t_end']} s, RK4 h = {h:g} s")
-        print(f"{'method':16s} {'line dev [m]':>13s} {'peak F1 [N]':>12s} {'peak F2 [N]':>12s} "
-              f"{'max closure [m]':>16s} {'tip vs lda [m]':>15s} {'wall [s]':>9s}")
-        for label, s in summary.items():
-            print(f"{label:16s} {s['max_line_deviation_m']:13.3e} {s['peak_abs_F_N'][0]:12.2f} "
-                  f"{s['peak_abs_F_N'][1]:12.2f} {s['max_closure_error_m']:16.3e} "
-                  f"{s['max_tip_difference_to_lda_m']:15.3e} {s['sim_wall_s']:9.3f}")
-            if s["failed"]:
-                print(f"{'':16s} stopped at t = {s['simulated_to_s']:.4f} s: {s['failed']}")
-        print(f"wrote {out / 'reference_move.csv'}, {out / 'summary.json'} and fig2-4 PNGs in {out}")
-    return meta
+    return rows, summary, axial
+
+
+def _print_summary(desc, mv, h, summary, out):
+    """The table of the runs on stdout."""
+    print(f"scdd reproduce {desc.name}: straight line {mv['pA']} -> {mv['pE']} in {mv['T']} s, "
+          f"rigid feedforward, elastic model to {mv['t_end']} s, RK4 h = {h:g} s")
+    print(f"{'method':16s} {'line dev [m]':>13s} {'peak F1 [N]':>12s} {'peak F2 [N]':>12s} "
+          f"{'max closure [m]':>16s} {'tip vs lda [m]':>15s} {'wall [s]':>9s}")
+    for label, s in summary.items():
+        print(f"{label:16s} {s['max_line_deviation_m']:13.3e} {s['peak_abs_F_N'][0]:12.2f} "
+              f"{s['peak_abs_F_N'][1]:12.2f} {s['max_closure_error_m']:16.3e} "
+              f"{s['max_tip_difference_to_lda_m']:15.3e} {s['sim_wall_s']:9.3f}")
+        if s["failed"]:
+            print(f"{'':16s} stopped at t = {s['simulated_to_s']:.4f} s: {s['failed']}")
+    print(f"wrote {out / 'reference_move.csv'}, {out / 'summary.json'} and fig2-4 PNGs in {out}")
 
 
 def _plots(out: Path, results, mv):
