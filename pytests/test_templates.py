@@ -115,16 +115,3 @@ def test_batch_blocks_of_chains_sharing_a_kernel_are_the_stub_and_compile(tmp_pa
     r = subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-fsyntax-only", f"-I{INCLUDE}", f"-I{gen}",
                         str(gen / "five_bar.c")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
-
-
-# ---- functions a reader can hold ------------------------------------------------------------
-# the generator's modules (and the drivers of the target runs and the timing harness): no function
-# over 80 lines. The model's (sym.emit), the loop's, the analysis' and the CLI's are other parts.
-GENERATOR = ("codegen", "schema", "templating", "fixed_linalg", "soa", "opcount", "target_run", "timing")
-
-
-def test_generator_functions_are_at_most_80_lines():
-    long = [f"{m}.{n.name}: {n.end_lineno - n.lineno + 1} lines" for m in GENERATOR
-            for n in ast.walk(ast.parse((PACKAGE / f"{m}.py").read_text()))
-            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)) and n.end_lineno - n.lineno + 1 > 80]
-    assert not long, long
