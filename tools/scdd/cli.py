@@ -376,15 +376,8 @@ def _fraction(text):
     return v
 
 
-def build_parser():
-    """The command line: (parser, subparsers)."""
-    from . import __version__
-
-    ap = argparse.ArgumentParser(prog="scdd", description="real-time dynamics of elastic parallel robots")
-    ap.add_argument("--version", action="version", version=f"scdd {__version__}")
-    ap.add_argument("--debug", action="store_true", help="on an error show the Python traceback instead of the "
-                    "one-line message (for a bug report)")
-    sub = ap.add_subparsers(dest="cmd", required=True)
+def _add_gen(sub):
+    """Subcommands: the code generator."""
     g = sub.add_parser("gen", help="generate the C code of a robot")
     g.add_argument("robot", help="a name in robots/ or a path to a .toml description (a reference robot's name "
                    "is the reference robot even where a folder of that name exists; a file of that name is the file)")
@@ -409,6 +402,10 @@ def build_parser():
     g.add_argument("--force", action="store_true", help="replace the files of an earlier run in --out (a folder "
                    "of another robot or prefix is refused even so)")
     g.set_defaults(fn=_gen)
+
+
+def _add_runs(sub):
+    """Subcommands: the chapter's verification, quick timing, the Cortex-M4F figures and the chapter's tables."""
     r = sub.add_parser("reproduce", help="the chapter's verification move (Figs. 2-4)")
     r.add_argument("robot", nargs="?", default="five_bar", help="a name in robots/ or a path to a .toml description")
     r.add_argument("--out", default="out/five_bar", help="folder for the CSV, summary.json and plots")
@@ -431,6 +428,10 @@ def build_parser():
     x.add_argument("--out", default="docs/complexity.md", help="markdown file (and .json beside it)")
     x.add_argument("--no-time", action="store_true", help="operation counts only, no timing runs")
     x.set_defaults(fn=_complexity)
+
+
+def _add_loop(sub):
+    """Subcommands: the real-time loop and its logs."""
     h = sub.add_parser("hil", help="the simulated real-time loop: plant and controller over LCM")
     h.add_argument("robot", nargs="?", default="five_bar", help="a name in robots/ or a path to a .toml description")
     h.add_argument("--duration", type=_pos_float, default=5.0, help="s")
@@ -479,6 +480,10 @@ def build_parser():
     lg.add_argument("-o", "--out", required=True, help="the CSV file to write")
     lg.add_argument("--robot", default=None, help="default: from hil_config.json beside the log")
     lg.set_defaults(fn=_log2csv)
+
+
+def _add_model_files(sub):
+    """Subcommands: descriptions to and from MuJoCo XML and URDF."""
     ex = sub.add_parser("export", help="the robot for a peer: MuJoCo XML")
     ex.add_argument("robot", help="a name in robots/ or a path to a .toml description")
     ex.add_argument("--mjcf", required=True, help="output file")
@@ -502,6 +507,10 @@ def build_parser():
                     "--home=-0.1,... when it starts with a minus)")
     im.add_argument("--gravity", help="URDF: X,Y,Z in m/s^2 (default 0,0,-9.81)")
     im.set_defaults(fn=_import)
+
+
+def _add_bench_and_data(sub):
+    """Subcommands: the benchmarks; measured data: the diagnosis and synthetic data."""
     b = sub.add_parser("bench", help="ns, heap calls and instructions per call: the generated methods against "
                        "Pinocchio and MuJoCo, and Cortex-M4F figures (writes docs/benchmarks.md and .json)")
     b.add_argument("--out", default="docs/benchmarks.md", help="markdown file")
@@ -532,6 +541,10 @@ def build_parser():
     sy.add_argument("--excitation-scale", type=_pos_float, default=1.0, help="multiplies the trajectory's amplitude")
     sy.add_argument("-o", "--out", required=True, help="CSV file (the truth goes to FILE.truth.json)")
     sy.set_defaults(fn=_synth)
+
+
+def _add_checks(sub):
+    """Subcommands: the long and numerical checks."""
     fz = sub.add_parser("fuzz", help="sanitizer builds and fuzzing: descriptions, loop messages, dynamics entries")
     fz.add_argument("--long", action="store_true", help="the long run (about 30 min) instead of the test budget")
     fz.add_argument("--seed", type=_nonneg_int, default=1, help="seed of the mutations (runs are reproducible)")
@@ -564,6 +577,23 @@ def build_parser():
     v.add_argument("--no-peers", action="store_true", help="leave out Pinocchio and MuJoCo")
     v.add_argument("--json", help="also write the checks as JSON to this file")
     v.set_defaults(fn=_validate)
+
+
+def build_parser():
+    """The command line: (parser, subparsers)."""
+    from . import __version__
+
+    ap = argparse.ArgumentParser(prog="scdd", description="real-time dynamics of elastic parallel robots")
+    ap.add_argument("--version", action="version", version=f"scdd {__version__}")
+    ap.add_argument("--debug", action="store_true", help="on an error show the Python traceback instead of the "
+                    "one-line message (for a bug report)")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    _add_gen(sub)
+    _add_runs(sub)
+    _add_loop(sub)
+    _add_model_files(sub)
+    _add_bench_and_data(sub)
+    _add_checks(sub)
     return ap, sub
 
 
