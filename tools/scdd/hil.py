@@ -581,52 +581,23 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
     # the controller's static table holds up to 59000 ticks; a longer run holds the move's end
     table, rigid = trajectory_table(desc, min(duration + 0.5, 59000 / rate), 2 * rate, trajectory, seed)
     table.astype("<f8").tofile(out / "trajectory.bin")
-    tau0 = rigid.inverse(table[0, :rigid.n_q], table[0, rigid.n_q:rigid.n_q + rigid.n_v], table[0, rigid.n_q + rigid.n_v:rigid.n_q + rigid.n_v + rigid.n_ae])
     if q0 is None:
-        qs = elastic_state_from_rigid(elastic, table[0, :rigid.n_q])
-        if menu:  # the plant's own holding inputs (its payload, gravity...), so that it starts at rest (as synth)
-            pos_a = [list(elastic.idx_ae).index(g) for g in desc.idx_a]
-            tau0 = elastic.inverse(qs, np.zeros(elastic.n_v), np.zeros(elastic.n_ae))[pos_a]
-        q0 = static_equilibrium(elastic, qs, tau0)
+        q0 = _start_state(desc, elastic, rigid, table, bool(menu))
     np.asarray(q0, dtype="<f8").tofile(out / "q0.bin")
-    kp, kd = gains_for(desc)
     # torque limit of the plant: ten times the largest feedforward of the move (at least 50 N m or N)
     nq, nv, na = rigid.n_q, rigid.n_v, rigid.n_ae
     ff = [rigid.inverse(r[:nq], r[nq:nq + nv], r[nq + nv:nq + nv + na]) for r in table[::20]]
     tau_limit = max(50.0, 10.0 * float(np.abs(ff).max()))
-    # the effects outside the model, as plant options (the menu's are in its generated code)
-    plant_opts = []
-    names_a = [desc.joints[g].name for g in desc.idx_a]
-    if "torque_limit" in outside:  # a fraction of the move's peak feedforward per motor (as scdd synth)
-        ff_all = np.abs([rigid.inverse(r[:nq], r[nq:nq + nv], r[nq + nv:nq + nv + na]) for r in table[::2]])
-        clip = outside["torque_limit"]["fraction"] * ff_all.max(axis=0)
-        outside["torque_limit"]["limits"] = [float(x) for x in clip]
-        plant_opts += ["--torque-clip", ",".join(repr(float(max(x, 1e-9))) for x in clip)]
-    if "vibration" in outside:
-        v = outside["vibration"]
-        plant_opts += ["--vibration", ",".join([str(names_a.index(v["joint"])), repr(float(v["amplitude"])),
-                                                repr(float(v["frequency"])), repr(float(v["phase"]))])]
+    plant_opts = _plant_options(desc, rigid, table, outside)
     truth = dict(robot=desc.name, effects=[dict(effect=e, parameters=p) for e, p in drawn],
                  effect="+".join(e for e, _ in drawn) or "none", seed=seed, duration=duration, rate=rate,
                  trajectory=trajectory, controller=controller, plant_options=plant_opts,
                  note="encoder readings = joint - offset; the command acts torque_delay late; outside-the-model "
                       "effects are plant options")
-    cfg = dict(duration=duration, out=str(out.resolve()),
-               logger=[str(folder / "logger"), "--stats", str((out / "logger_stats.json").resolve()),
-                       "--rt-priority", str(max(0, int(rt_priority) - 20) if rt_priority else 0)],
-               plant=[str(plant), "--rate", str(rate), "--substeps", str(sub), "--watchdog-ms", str(watchdog_ms),
-                      "--tau-limit", repr(tau_limit),
-                      "--q0", str((out / "q0.bin").resolve()), "--stats", str((out / "plant_stats.json").resolve()),
-                      "--rt-priority", str(int(rt_priority)), "--cpu", str(cpu),
-                      "--max-seconds", repr(float(duration) + 30.0), *plant_opts],
-               controller=None if controller == "external" else [str(ctrl), "--table", str((out / "trajectory.bin").resolve()), "--dt", str(1.0 / rate),
-                           "--kp", str(kp), "--kd", str(kd), "--stats", str((out / "controller_stats.json").resolve()),
-                           "--rt-priority", str(max(0, int(rt_priority) - 10) if rt_priority else 0), "--cpu",
-                           str(controller_cpu(cpu))],
-               pydir=str(pydir), robot=desc.name, inject=list(inject), channel_command=CHANNEL_COMMAND,
-               effects=truth["effects"], seed=seed, trajectory=trajectory, controller_mode=controller,
-               tau_limit=tau_limit, watchdog_ms=watchdog_ms, channels=dict(state=CHANNEL_STATE, command=CHANNEL_COMMAND),
-               lcm_url=LCM_URL)
+    cfg = _loop_config(out, folder, plant, ctrl, pydir, desc, truth, duration=duration, rate=rate, sub=sub,
+                       watchdog_ms=watchdog_ms, tau_limit=tau_limit, rt_priority=rt_priority, cpu=cpu,
+                       plant_opts=plant_opts, gains=gains_for(desc), inject=inject, seed=seed, trajectory=trajectory,
+                       controller=controller)
     _keep_description(desc, out)
     (out / "hil_config.json").write_text(json.dumps(cfg, indent=1))
     (out / "truth.json").write_text(json.dumps(truth, indent=1))
@@ -652,11 +623,8 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
     if rc != 0:
         raise HilError(f"the loop failed (exit {rc}):\n{so[-2000:]}\n{se[-2000:]}")
     metrics = _metrics(out, desc, rate, sub, pydir)
-    metrics["controller"] = controller
-    metrics["trajectory"] = trajectory
-    metrics["tau_limit"] = tau_limit
-    metrics["effects"] = truth["effects"]
-    metrics["rt"] = _rt_notes(out)
+    metrics.update(controller=controller, trajectory=trajectory, tau_limit=tau_limit, effects=truth["effects"],
+                   rt=_rt_notes(out))
     if controller == "external":
         metrics["rt"]["controller"] = "external (not started by scdd hil)"
     metrics["budget"] = budget = _budget(metrics, miss_budget)
@@ -664,16 +632,75 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     _plots(out, desc, pydir, table if controller != "external" else None, rate)
     if not quiet:
-        print(f"scdd hil {desc.name}: {duration:g} s at {rate:g} Hz ({sub} RK4 substeps per tick), log {out / 'run.lcmlog'}")
-        print("  real-time: " + "; ".join(f"{k} {v}" for k, v in metrics["rt"].items()))
-        for k in ("ticks", "deadline_misses", "period_jitter_us", "compute_us", "lost_states", "skipped_states",
-                  "lost_commands", "rejected_commands", "watchdog_trips", "tracking_error_rms"):
-            print(f"  {k:20s} {metrics[k]}")
-        print(f"  {'budget':20s} {budget['verdict']}")
+        _print_metrics(metrics, desc, duration, rate, sub, out)
     if budget["verdict"].startswith("over"):
         raise HilBudgetError(f"{desc.name} at {rate:g} Hz: the run is over its budget: {budget['verdict']} "
                              f"({out / 'metrics.json'})")
     return metrics
+
+
+def _loop_config(out, folder, plant, ctrl, pydir, desc, truth, *, duration, rate, sub, watchdog_ms, tau_limit,
+                  rt_priority, cpu, plant_opts, gains, inject, seed, trajectory, controller):
+    """The inner launcher's configuration (hil_config.json): each process's command line (the
+    logger 20 and the controller 10 priorities below the plant), the channels and what the log's
+    readers need (the robot's name, the effects, the mode)."""
+    kp, kd = gains
+    return dict(duration=duration, out=str(out.resolve()),
+                logger=[str(folder / "logger"), "--stats", str((out / "logger_stats.json").resolve()),
+                        "--rt-priority", str(max(0, int(rt_priority) - 20) if rt_priority else 0)],
+                plant=[str(plant), "--rate", str(rate), "--substeps", str(sub), "--watchdog-ms", str(watchdog_ms),
+                       "--tau-limit", repr(tau_limit),
+                       "--q0", str((out / "q0.bin").resolve()), "--stats", str((out / "plant_stats.json").resolve()),
+                       "--rt-priority", str(int(rt_priority)), "--cpu", str(cpu),
+                       "--max-seconds", repr(float(duration) + 30.0), *plant_opts],
+                controller=None if controller == "external" else [str(ctrl), "--table", str((out / "trajectory.bin").resolve()), "--dt", str(1.0 / rate),
+                            "--kp", str(kp), "--kd", str(kd), "--stats", str((out / "controller_stats.json").resolve()),
+                            "--rt-priority", str(max(0, int(rt_priority) - 10) if rt_priority else 0), "--cpu",
+                            str(controller_cpu(cpu))],
+                pydir=str(pydir), robot=desc.name, inject=list(inject), channel_command=CHANNEL_COMMAND,
+                effects=truth["effects"], seed=seed, trajectory=trajectory, controller_mode=controller,
+                tau_limit=tau_limit, watchdog_ms=watchdog_ms, channels=dict(state=CHANNEL_STATE, command=CHANNEL_COMMAND),
+                lcm_url=LCM_URL)
+
+def _start_state(desc, elastic, rigid, table, baked):
+    """The plant's start: the elastic state at the move's first pose, at rest under its holding
+    inputs (the rigid model's, or with effects baked in the plant's own: its payload, gravity...,
+    as synth)."""
+    nq, nv = rigid.n_q, rigid.n_v
+    tau0 = rigid.inverse(table[0, :nq], table[0, nq:nq + nv], table[0, nq + nv:nq + nv + rigid.n_ae])
+    qs = elastic_state_from_rigid(elastic, table[0, :nq])
+    if baked:
+        pos_a = [list(elastic.idx_ae).index(g) for g in desc.idx_a]
+        tau0 = elastic.inverse(qs, np.zeros(elastic.n_v), np.zeros(elastic.n_ae))[pos_a]
+    return static_equilibrium(elastic, qs, tau0)
+
+
+def _plant_options(desc, rigid, table, outside):
+    """The effects outside the model as plant options (the menu's are in its generated code):
+    a torque limit at a fraction of the move's peak feedforward per motor (as scdd synth; its
+    limits go into ``outside``), a vibration on one motor."""
+    nq, nv, na = rigid.n_q, rigid.n_v, rigid.n_ae
+    plant_opts = []
+    names_a = [desc.joints[g].name for g in desc.idx_a]
+    if "torque_limit" in outside:
+        ff_all = np.abs([rigid.inverse(r[:nq], r[nq:nq + nv], r[nq + nv:nq + nv + na]) for r in table[::2]])
+        clip = outside["torque_limit"]["fraction"] * ff_all.max(axis=0)
+        outside["torque_limit"]["limits"] = [float(x) for x in clip]
+        plant_opts += ["--torque-clip", ",".join(repr(float(max(x, 1e-9))) for x in clip)]
+    if "vibration" in outside:
+        v = outside["vibration"]
+        plant_opts += ["--vibration", ",".join([str(names_a.index(v["joint"])), repr(float(v["amplitude"])),
+                                                repr(float(v["frequency"])), repr(float(v["phase"]))])]
+    return plant_opts
+
+
+def _print_metrics(metrics, desc, duration, rate, sub, out):
+    print(f"scdd hil {desc.name}: {duration:g} s at {rate:g} Hz ({sub} RK4 substeps per tick), log {out / 'run.lcmlog'}")
+    print("  real-time: " + "; ".join(f"{k} {v}" for k, v in metrics["rt"].items()))
+    for k in ("ticks", "deadline_misses", "period_jitter_us", "compute_us", "lost_states", "skipped_states",
+              "lost_commands", "rejected_commands", "watchdog_trips", "tracking_error_rms"):
+        print(f"  {k:20s} {metrics[k]}")
+    print(f"  {'budget':20s} {metrics['budget']['verdict']}")
 
 
 def _budget(m, miss_budget):
