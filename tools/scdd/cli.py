@@ -272,7 +272,11 @@ def _validate(a):
 def _diagnose(a):
     from . import diagnose
 
-    diagnose.diagnose(a.robot, a.data, out=a.out, plots=not a.no_plots)
+    r = diagnose.diagnose(a.robot, a.data, out=a.out, plots=not a.no_plots)
+    if r["effect"] in diagnose.STOPPED:  # nothing named, no extended.toml: a documented exit code
+        print(f"scdd diagnose: {r['message']}", file=sys.stderr)
+        return diagnose.EXIT_CODES[r["effect"]]
+    return 0
 
 
 def _effects_all():

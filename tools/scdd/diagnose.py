@@ -108,6 +108,37 @@ def _fft_smooth(X, w, sel, hw):
     return out.reshape((sel.size,) + X.shape[1:])
 
 
+RANK_RCOND = 1e-10  # singular values below this share of the largest span nothing (rank-safe solves)
+
+
+def _span(X):
+    """An orthonormal basis of the column space of X (m, p): its left singular vectors whose
+    singular values are above RANK_RCOND of the largest (a zero or repeated column, a motor that
+    does not move, a constant channel: the basis is smaller, never a singular solve)."""
+    if X.shape[1] == 0:
+        return np.zeros((X.shape[0], 0))
+    nrm = np.linalg.norm(X, axis=0)
+    keep = nrm > 1e-300
+    if not keep.any():
+        return np.zeros((X.shape[0], 0))
+    U, s, _ = np.linalg.svd(X[:, keep] / nrm[keep], full_matrices=False)
+    return U[:, s > RANK_RCOND * s[0]]
+
+
+def _reductions(G, b):
+    """b_k^T G_k^+ b_k for stacks of small symmetric Gram matrices G (k, c, c) and vectors b (k, c):
+    the chi^2 reduction of each grid value's columns, by the pseudo-inverse with a relative cutoff
+    (RANK_RCOND of the largest eigenvalue over the whole stack: a grid value whose columns are
+    collinear, or vanish, reduces by what they span, never by a division by zero)."""
+    lam, V = np.linalg.eigh(G)
+    top = float(np.max(lam)) if lam.size else 0.0
+    if not top > 0:
+        return np.zeros(G.shape[0])
+    proj = np.einsum("kcd,kc->kd", V, b)  # components of b along the eigenvectors
+    ok = lam > RANK_RCOND * top
+    return np.sum(np.where(ok, proj ** 2 / np.where(ok, lam, 1.0), 0.0), axis=1)
+
+
 # ---- sensors --------------------------------------------------------------------------------------
 
 def channel_noise(x, rate):
@@ -335,8 +366,7 @@ class Ripple:
 
         def red(N):
             C = cols(N)[rows] / w
-            b = C.T @ r
-            return float(b @ np.linalg.solve(C.T @ C, b))
+            return float(_reductions((C.T @ C)[None], (C.T @ r)[None])[0])
 
         lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
         g = (math.sqrt(5) - 1) / 2
@@ -480,7 +510,7 @@ class Engine:
                     X = (np.concatenate([b.X for b in bl], -1)[rows] / w[:, None]).reshape(-1, sum(b.p for b in bl))
                     nrm = np.linalg.norm(X, axis=0)
                     X = X[:, nrm > 1e-12 * (nrm.max() + 1e-300)]  # a column that is zero here spans nothing
-                    Q, _ = np.linalg.qr(X / np.linalg.norm(X, axis=0))
+                    Q = _span(X)  # and one that repeats others adds nothing (rank-safe)
                 else:
                     Q = np.zeros(((rows.size * self.n_ae), 0))
                 qr_cache[key] = Q
@@ -535,9 +565,7 @@ class Engine:
                     r = r0.copy()
                     if others:
                         X = (np.concatenate([b.X for b in others], -1)[rows] / w[:, None])
-                        Xf = X.reshape(-1, X.shape[-1])
-                        D = np.linalg.norm(Xf, axis=0) + 1e-300
-                        Q, _ = np.linalg.qr(Xf / D)
+                        Q = _span(X.reshape(-1, X.shape[-1]))  # rank-safe: dependent columns span nothing
                         r = r - Q @ (Q.T @ r)
                         Qa = Q.reshape(X.shape[0], X.shape[1], -1)[:, pa, :]  # row pa of the basis
                         proj = np.einsum("nj,nkc->jkc", Qa, Ca)  # Q^T C
@@ -550,7 +578,7 @@ class Engine:
                     Cf = Cp.reshape(-1, *Ca.shape[1:])
                     b = np.einsum("mkc,m->kc", Cf, r)
                     G = np.einsum("mkc,mkd->kcd", Cf, Cf)
-                    red = np.einsum("kc,kc->k", b, np.linalg.solve(G + 1e-300 * np.eye(2), b[..., None])[..., 0])
+                    red = _reductions(G, b)
                     idx[a] = int(np.argmax(red))
                     if not self.ripple.integer[a]:  # a linear motor's pitch is any number: refine
                         idx[a] = self.ripple.refine(a, idx[a], r.reshape(-1, self.n_ae)[:, pa], rows, w[pa])
@@ -848,11 +876,188 @@ def _select(cands, fit_fn, score_fn, judge_fn, cv_fn, progress, label, refine=No
     return chosen, fit_fn(chosen, cov=True, final=True), table
 
 
+# ---- consistency and excitation: before any cause -------------------------------------------------
+
+# a channel whose peak-to-peak is at most this share of its magnitude (at least 1 unit) is constant:
+# a dead sensor, an unconnected or a filled-in column
+CONSTANT_REL = 1e-12
+# the torque must cause the motion: the nominal model's inputs for the measured motion and the
+# measured ones correlate by at least CAUSE_MIN at a lag within CAUSE_LAG_S (the delays of the menu
+# are below DELAY_MAX); every effect of the menu keeps it near 1 (the worst of the battery's
+# datasets, a strong Coulomb friction of a passive joint or a clipping amplifier, stays above 0.8:
+# pytests/test_diagnose_garbage.py::test_the_battery_is_consistent), while torque from another
+# time, reversed or random stays near 0
+CAUSE_MIN = 0.5
+CAUSE_LAG_S = DELAY_MAX
+# a motor whose applied inputs vary by less than this many noise levels of its row is not judged
+# (its torque does not carry the motion: an excitation matter, see VIF_MAX)
+CAUSE_SIGNAL = 3.0
+# excitation, from the regressor's conditioning: within each linear effect of the menu (friction of
+# the active and of the passive joints, payload, stiffness, gravity tilt, the gain), every
+# parameter's column (in noise units on the fitting samples, scaled to unit norm) must stand apart
+# from the others of its effect: its variance inflation factor [(A^T A)^-1]_jj, 1 for orthogonal
+# columns and infinite for a combination of the others, at most VIF_MAX (the part of the column
+# the others do not explain is at least 1 / sqrt(VIF_MAX) = 10% of it). Over the battery's datasets
+# it stays below 15; a move in one direction makes a Coulomb friction and its asymmetry the same
+# column (thousands)
+VIF_MAX = 100.0
+
+
+class _Verdict(Exception):
+    """The diagnosis stops before naming causes: ``verdict`` (inconsistent, insufficient_excitation)
+    and the message for the user; ``checks``: what was measured."""
+
+    def __init__(self, verdict, message, checks):
+        super().__init__(message)
+        self.verdict, self.message, self.checks = verdict, message, checks
+
+
+def _check_channels(m, desc):
+    """Columns that are not the robot's, and constant channels: (problems, notes)."""
+    problems, notes = [], []
+    if m.foreign:
+        dims = "xyz"[:_measured.end_effector_dims(desc)]
+        problems.append(f"columns {', '.join(m.foreign)} are not {desc.name}'s (it has {len(desc.idx_a)} actuated joints "
+                        f"and {len(desc.chains)} chains: tau_1..tau_{len(desc.idx_a)}, q_1..q_{len(desc.idx_a)}, "
+                        f"F_1..F_{len(desc.chains)}, tip {', '.join(dims)}): data of another robot?")
+    if m.other:
+        notes.append(f"columns {', '.join(m.other)} are not measured data of {desc.name} and were not used")
+    const = []
+    for pre, X in (("tau", m.tau), ("q", m.q), ("F", m.F)):
+        for k, c in enumerate(X.T if X is not None else ()):
+            if float(np.ptp(c)) <= CONSTANT_REL * max(1.0, float(np.max(np.abs(c)))):
+                const.append(f"{pre}_{k + 1} = {float(c[0]):.6g}")
+    for k, c in enumerate(m.ee.T if m.ee is not None else ()):
+        if float(np.ptp(c)) <= CONSTANT_REL * max(1.0, float(np.max(np.abs(c)))):
+            const.append(f"{'xyz'[k]} = {float(c[0]):.6g}")
+    if const:
+        problems.append(f"constant channels ({', '.join(const)} in every row): a dead sensor or a filled-in column "
+                        "(a moving robot's commands, encoders, gauges and tip all vary)")
+    return problems, notes
+
+
+def _lagged_corr(x, y, lags):
+    """corr(x[k], y[k - l]) for each lag l (samples, over the overlap)."""
+    out = []
+    n = x.size
+    for l in lags:
+        a, b = (x[l:], y[:n - l]) if l >= 0 else (x[:n + l], y[-l:])
+        sa, sb = np.std(a), np.std(b)
+        out.append(float(np.mean((a - a.mean()) * (b - b.mean())) / (sa * sb)) if sa > 0 and sb > 0 else 0.0)
+    return np.array(out)
+
+
+def _check_cause(prep, base, sigma):
+    """Does the applied torque cause the measured motion? Per motor, the correlation of the nominal
+    model's inputs for the measured motion with the applied ones near lag zero (see CAUSE_MIN);
+    (problems, table)."""
+    desc = prep.robot.desc
+    dt = float(prep.t[1] - prep.t[0])
+    near = int(math.ceil(CAUSE_LAG_S / dt))
+    far = prep.n // 2
+    cmd = prep.tau_applied()
+    problems, table = [], []
+    for a, pa in enumerate(prep.pos_a):
+        x, y = base[:, pa], cmd[:, a]
+        name = f"tau_{a + 1}"
+        if float(np.std(y)) < CAUSE_SIGNAL * float(sigma[pa]):
+            table.append(dict(column=name, judged=False))
+            continue
+        r_near = _lagged_corr(x, y, range(-near, near + 1))
+        lags = np.arange(-far, far + 1, max(1, far // 200))
+        r_far = _lagged_corr(x, y, lags)
+        r_rev = float(np.max(_lagged_corr(x, y[::-1], range(-near, near + 1))))
+        k = int(np.argmax(r_far))
+        row = dict(column=name, judged=True, correlation=float(np.max(r_near)), best_lag_s=float(lags[k] * dt),
+                   best_correlation=float(r_far[k]), reversed_correlation=r_rev)
+        table.append(row)
+        if row["correlation"] < CAUSE_MIN:
+            why = (f"its best correlation is {row['best_correlation']:.2f} at a lag of {row['best_lag_s']:.3f} s: "
+                   "shifted in time?" if row["best_correlation"] >= CAUSE_MIN and abs(row["best_lag_s"]) > CAUSE_LAG_S
+                   else f"reversed in time it correlates ({r_rev:.2f}): the rows run backwards?" if r_rev >= CAUSE_MIN
+                   else "anti-correlated: a sign error?" if float(np.min(r_near)) <= -CAUSE_MIN
+                   else "at no lag: random, or another recording's torque?")
+            problems.append(f"{name} does not cause the motion: the inputs {desc.name}'s model needs for the measured "
+                            f"motion correlate with it by {row['correlation']:.2f} within +-{CAUSE_LAG_S * 1e3:.0f} ms "
+                            f"(at least {CAUSE_MIN} expected); {why}")
+    return problems, table
+
+
+def _check_excitation(eng, rows, desc):
+    """Which parameters of the menu this motion does not excite (see VIF_MAX): (problems, table)."""
+    blocks = [b for b in eng.blocks.values()] + [eng.gain_block(0.0)]
+    problems, table = [], {}
+    for b in blocks:
+        A = (b.X[rows] / eng.sigma[:, None]).reshape(-1, b.p)
+        vif = _vif(A)
+        table[b.effect] = dict(zip(b.names, [float(v) for v in vif]))
+        bad = [n for n, v in zip(b.names, vif) if not v <= VIF_MAX]
+        if bad:
+            problems.append(f"{b.effect}: {', '.join(bad)} (variance inflation {_fmt_vif(max(vif))} > {VIF_MAX:g})")
+    return problems, table
+
+
+def _vif(A):
+    """Variance inflation factors of the columns of A: [(An^T An)^-1]_jj with An the columns scaled
+    to unit norm, by eigenvalues with the relative cutoff RANK_RCOND; infinite for a zero column or
+    one with a share of a direction the columns do not span."""
+    nrm = np.linalg.norm(A, axis=0)
+    An = A / np.where(nrm > 0, nrm, 1.0)
+    lam, V = np.linalg.eigh(An.T @ An)
+    ok = lam > RANK_RCOND * max(float(lam[-1]), 1e-300)
+    dead = np.sum(V[:, ~ok] ** 2, axis=1) > 1e-12
+    vif = np.sum(V[:, ok] ** 2 / lam[ok], axis=1)
+    return np.where(dead | (nrm == 0), math.inf, vif)
+
+
+def _fmt_vif(v):
+    return "infinite" if not math.isfinite(v) else f"{v:.3g}"
+
+
 # ---- the diagnosis ----------------------------------------------------------------------------------
 
+STOPPED = ("inconsistent", "insufficient_excitation")  # verdicts that name nothing and write no extended.toml
+EXIT_CODES = {"inconsistent": 3, "insufficient_excitation": 4}  # of `scdd diagnose` (0: a diagnosis; 2: bad input)
+
+
 def diagnose(robot_name, data, out=None, quiet=False, plots=True):
-    """Run the diagnosis; returns the diagnosis dict (also written to out/diagnosis.json)."""
+    """Run the diagnosis; returns the diagnosis dict (also written to out/diagnosis.json). Data that
+    contradict the robot (verdict ``inconsistent``) or a motion that does not excite the menu
+    (``insufficient_excitation``) name nothing and write no extended.toml; ``message`` says why."""
     t0 = time.perf_counter()
+    ctx = {}
+    try:
+        return _diagnose(robot_name, data, out, quiet, plots, t0, ctx)
+    except _Verdict as v:
+        return _stopped(v, ctx, out, quiet, t0)
+
+
+def _stopped(v, ctx, out, quiet, t0):
+    desc, m = ctx["desc"], ctx["m"]
+    data = dict(source=m.source, samples=len(m), rate_hz=m.rate)
+    data.update(ctx.get("data", {}))
+    result = dict(effect=v.verdict, verdict=[v.verdict], message=v.message, effects=[], parameters={}, uncertainty={},
+                  confidence=None, evidence=v.message, unexplained=[], candidates=[], kinematic=None,
+                  notes=ctx.get("notes", []), checks=v.checks, metric=METRIC, error_before=None, error_after=None,
+                  gain=0.0, gain_rms=0.0, data=data, seconds=time.perf_counter() - t0)
+    text = (f"scdd diagnose {desc.name}: {m.source}\n  {len(m)} samples at {m.rate:.0f} Hz\n"
+            f"  verdict: {v.verdict}   (nothing named, no extended.toml)\n  {v.message}\n"
+            + "".join(f"  note: {n}\n" for n in result["notes"]))
+    if out:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        stale = out / "extended.toml"  # an earlier run's model is not this data's
+        if stale.is_file() and not stale.is_symlink() and stale.read_text(errors="replace").startswith("# "):
+            if "extended by scdd diagnose" in stale.read_text(errors="replace").splitlines()[0]:
+                stale.unlink()
+        outputs.write_text(out / "diagnosis.json", json.dumps(result, indent=1))
+        outputs.write_text(out / "report.txt", text)
+    if not quiet:
+        print(text, end="")
+    return result
+
+
+def _diagnose(robot_name, data, out, quiet, plots, t0, ctx):
     say = lambda msg: _progress(quiet, f"{msg} ({time.perf_counter() - t0:.1f} s)")  # noqa: E731
     desc = _description.load(robot_name)
     if len(desc.idx_e) not in (0, len(desc.chains)) or any(
@@ -860,8 +1065,15 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
         raise DiagnoseError(f"{desc.source}: diagnose needs at most one elastic coordinate per chain, the one "
                             "its arm-force gauge measures (load the description as written, n_ek = 1)")
     m = data if isinstance(data, _measured.Measured) else _measured.read(data, desc)
-    sens = sensor_noise(m)
     notes = []
+    ctx.update(desc=desc, m=m, notes=notes)
+    # ---- consistency of the data with the robot, before any cause
+    problems, more = _check_channels(m, desc)
+    notes += more
+    if problems:
+        raise _Verdict("inconsistent", f"data inconsistent with {desc.name}: " + "; ".join(problems),
+                       dict(channels=problems))
+    sens = sensor_noise(m)
     robot = Robot(desc)
     # ---- kinematic channel
     kin_effects, kin_out = [], None
@@ -956,10 +1168,27 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
     n_fit = int(FIT_FRACTION * prep.n)
     fit, test = np.arange(n_fit), np.arange(n_fit, prep.n)
     fit, test = fit[keep[fit]], test[keep[test]]
+    ctx["data"] = dict(used=prep.n, fit=int(fit.size), held_out=int(test.size), left_out=_left_out(prep, keep))
     if fit.size < 0.25 * n_fit or test.size < 0.15 * (prep.n - n_fit):
-        raise DiagnoseError(f"{m.source}: the joints stand still in most of the data (their velocity is within the "
-                            "encoders' noise of zero): a diagnosis needs motion")
+        raise _Verdict("insufficient_excitation", f"insufficient excitation: the joints stand still in "
+                       f"{1 - keep.mean():.0%} of the data (their velocity is within three noise levels of the encoders "
+                       "of zero, where a friction's sign is not resolved): no effect can be identified from it; record "
+                       f"a motion that keeps every joint moving, reversing at several speeds (`scdd hil {desc.name} "
+                       "--trajectory sines`, or a multi-sine like `scdd synth`'s)", dict(at_rest=float(1 - keep.mean())))
     eng = Engine(prep, base, blocks, ripple, sigma, tau_n)
+    # ---- does the torque cause the motion, and does the motion excite the menu?
+    cause_problems, cause_table = _check_cause(prep, base, sigma)
+    exc_problems, exc_table = _check_excitation(eng, fit, desc)
+    checks = dict(cause=cause_table, excitation=exc_table, vif_max=VIF_MAX, cause_min=CAUSE_MIN)
+    if cause_problems:
+        raise _Verdict("inconsistent", f"data inconsistent with {desc.name}: " + "; ".join(cause_problems), checks)
+    if exc_problems:
+        raise _Verdict("insufficient_excitation", "insufficient excitation: these parameters cannot be identified "
+                       "from this motion, their regressors are (nearly) combinations of others of their effect: "
+                       + "; ".join(exc_problems) + ". Record a motion that moves every joint both ways at several "
+                       f"speeds and accelerations over the workspace (`scdd hil {desc.name} --trajectory sines`, or a "
+                       "multi-sine like `scdd synth`'s); a single move one way makes a Coulomb friction and its "
+                       "asymmetry the same column", checks)
     n_eff = fit.size * robot.n_ae / tau_n
     cands = [e for e in _effects.DYNAMIC if e in blocks or e in ("actuator_gain", "torque_delay", "torque_ripple")]
 
@@ -1029,14 +1258,10 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
     found.sort(key=lambda e: -e["share"])
     ext_text = extended_toml(desc, [(e["effect"], e["parameters"]) for e in found])
     out = Path(out) if out else None
-    if out:
-        out.mkdir(parents=True, exist_ok=True)
-        outputs.write_text(out / "extended.toml", ext_text)
-        ext_desc = _description.load(str(out / "extended.toml"))
-    else:
-        import tomllib
+    import tomllib
 
-        ext_desc = _description.parse(tomllib.loads(ext_text), desc.source)
+    # written below, once the held-out data confirm it (the file is this text: loading either is the same)
+    ext_desc = _description.parse(tomllib.loads(ext_text), desc.source)
     ext = Robot(ext_desc) if found else robot_k
     ext.params.friction_eps = eps_eff  # evaluated on measured velocities like the fits (the file keeps its own)
     # the states are the corrected ones already (geometry and calibration as in ext_desc)
@@ -1048,8 +1273,11 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
     # stiffer spring or a heavier tool carries the gauge and encoder noise with more weight)
     sigma_x = sigma if ext is robot_k else np.sqrt(np.mean((prep.smooth(raw_xn) - needed_x)[keep] ** 2, axis=0)) + 1e-300
     dyn_unexp = _unexplained_dyn(prep, res_after, prep.residual(base), sigma_x, tau_n, fit, desc)
+    f_motion = _motion_band(m)
+    spectral = dict(band_hz=[f_motion, 0.5 * m.rate], samples=int(raw_x.shape[0]), searched=dyn_unexp is None,
+                    rule=SPECTRAL_RULE)
     if dyn_unexp is None:  # narrow-band misfit above the motion band, which the main filter hides
-        dyn_unexp = _unexplained_spectral(prep, raw_x, raw_xn, ext_desc.torque_delay, desc)
+        dyn_unexp = _unexplained_spectral(prep, raw_x, raw_xn, ext_desc.torque_delay, desc, f_motion)
     # before: the nominal model on the data as measured (command units, like after)
     if struct or offsets.any():
         robot.params.friction_eps = eps_eff
@@ -1062,6 +1290,20 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
         return float(np.sqrt(np.mean((res[test] / sigma) ** 2)))
 
     before, after = metric(res_before), metric(res_after)
+    # every named effect is withheld when the extended model does not beat nominal on the held-out part
+    worse = []
+    if dyn_effects and not after < before:
+        worse.append(f"dynamic channel {after:.3g} after, {before:.3g} before")
+    if kin_effects and not kin_out["error_after"] < kin_out["error_before"]:
+        worse.append(f"tip channel {kin_out['error_after']:.3g} after, {kin_out['error_before']:.3g} before")
+    if worse:
+        raise _Verdict("inconsistent", f"data inconsistent with {desc.name}: the extended model "
+                       f"({', '.join(e['effect'] for e in found)}) does not beat the nominal one on the held-out data "
+                       f"(RMS in noise levels: {'; '.join(worse)}): what fits the first {FIT_FRACTION:.0%} does not "
+                       "hold on the rest", dict(held_out=worse, withheld=[e["effect"] for e in found]))
+    if out:
+        out.mkdir(parents=True, exist_ok=True)
+        outputs.write_text(out / "extended.toml", ext_text)
     unexplained = [u for u in (dyn_unexp, kin_out["unexplained"] if kin_out else None) if u]
     verdict = [e["effect"] for e in found] + (["unexplained"] if unexplained else [])
     effect = found[0]["effect"] if found else ("unexplained" if unexplained else "none")
@@ -1077,7 +1319,9 @@ def diagnose(robot_name, data, out=None, quiet=False, plots=True):
                   metric=METRIC, error_before=before, error_after=after, gain=gain,
                   gain_rms=1.0 - after / before if found else 0.0,
                   data=dict(source=m.source, samples=len(m), rate_hz=m.rate, used=prep.n, fit=int(fit.size),
-                            held_out=int(test.size), window_samples=prep.window, correlation_time=tau_n),
+                            held_out=int(test.size), window_samples=prep.window, correlation_time=tau_n,
+                            left_out=_left_out(prep, keep), spectral=spectral),
+                  checks=checks,
                   noise_level=dict(zip([desc.joints[g].name for g in robot.idx_ae], map(float, sigma))),
                   sensor_noise=dict(encoders=[float(x) for x in sens["q"]],
                                     gauges=[float(x) for x in sens["F"]] if sens["F"] is not None else None,
@@ -1267,10 +1511,42 @@ def _unexplained_dyn(prep, res, res_nominal, sigma, tau, fit, desc):
                 threshold=float(math.sqrt(thr)), peak_hz=peak, band_hz=band, **best)
 
 
-def _unexplained_spectral(prep, raw, raw_noisy, delay, desc):
+def _motion_band(m):
+    """The motion band's upper end: where 99.9% of the actuated positions' power lies, times three
+    (harmonics)."""
+    Pq = sum(np.abs(np.fft.rfft((c - c.mean()) * np.hanning(len(c)))) ** 2 for c in m.q.T)
+    fq = np.fft.rfftfreq(len(m), 1.0 / m.rate)
+    cum = np.cumsum(Pq) / max(float(np.sum(Pq)), 1e-300)
+    return 3.0 * float(fq[min(int(np.searchsorted(cum, 0.999)), fq.size - 1)])
+
+
+def _left_out(prep, keep):
+    """How many samples the fits and metrics do not use, and why."""
+    m = prep.m
+    hf = (len(m) - prep._Y.shape[0]) // 2
+    hw = prep._w.size // 2
+    edges = 2 * (hf + hw)
+    stride = max(1, int(round(STRIDE_S * m.rate)))
+    at_rest = int(np.sum(~keep))
+    return dict(filter_edges=edges, between_used=len(m) - edges - prep.n, at_rest=at_rest,
+                reason=f"{hf + hw} samples at each end are the filters' margins ({WINDOW_FINE} s and {WINDOW_S} s "
+                       f"windows); of the smoothed series every {stride}th sample is used ({STRIDE_S * 1e3:g} ms: it is "
+                       f"smooth over the {WINDOW_S} s window; the spectral search takes every sample); {at_rest} used "
+                       "samples lie where a drive is at rest or creeping (its velocity within three noise levels of "
+                       "zero: the Coulomb friction's sign is not resolved) and are left out of the fits and metrics")
+
+
+SPECTRAL_RULE = ("a line of the extended model's residual at every sample, from three times the motion band up to the "
+                 f"Nyquist frequency, with {SPECTRAL_RATIO:g} times the power of the noise there (the second noise draw "
+                 f"through the same model, averaged over {SPECTRAL_BINS} bins); above {SPECTRAL_FMAX:g} of the sample "
+                 "rate, where the light state filter attenuates the motion and the controller's reaction to the "
+                 "encoder noise fills the command's high band, also that many times the median of the residual's own "
+                 f"power over the {SPECTRAL_BINS} bins around it")
+
+
+def _unexplained_spectral(prep, raw, raw_noisy, delay, desc, f_motion):
     """A spectral line of the extended model's residual at the full rate (fine states, the command
-    held for one sample) above the motion band: each bin's power against the noise's power there
-    (the second noise draw through the same model, averaged over SPECTRAL_BINS bins)."""
+    held for one sample) above the motion band up to the Nyquist frequency (SPECTRAL_RULE)."""
     m, T = prep.m, prep.T
     n = raw.shape[0]
     hf = (len(m) - n) // 2
@@ -1281,17 +1557,20 @@ def _unexplained_spectral(prep, raw, raw_noisy, delay, desc):
         res[:, pa] -= np.interp(src, x, m.tau[:, a])
     noise = raw_noisy - raw
     f = np.fft.rfftfreq(n, T)
-    # the motion band: where 99.9% of the actuated positions' power lies, times three (harmonics)
-    Pq = sum(np.abs(np.fft.rfft((c - c.mean()) * np.hanning(len(c)))) ** 2 for c in m.q.T)
-    fq = np.fft.rfftfreq(len(m), T)
-    f_motion = 3.0 * float(fq[np.searchsorted(np.cumsum(Pq) / np.sum(Pq), 0.999)])
-    band = (f > f_motion) & (f < SPECTRAL_FMAX * m.rate)
+    high = f >= SPECTRAL_FMAX * m.rate
+    # up to the Nyquist frequency, its own bin left out (a real signal's power there is folded)
+    band = (f > f_motion) & (f < f[-1] - 0.5 / (n * T))
     win = np.hanning(n)
     best = None
+    half = SPECTRAL_BINS // 2
     for row in range(res.shape[1]):
         P = np.abs(np.fft.rfft(res[:, row] * win)) ** 2
         Pn = np.convolve(np.abs(np.fft.rfft(noise[:, row] * win)) ** 2, np.ones(SPECTRAL_BINS) / SPECTRAL_BINS, "same")
-        R = np.where(band, P / (Pn + 1e-300), 0.0)
+        # the residual's own background: the median power of the bins around (a line is a few bins)
+        Pp = np.pad(P, half, mode="edge")
+        Pm = np.median(np.lib.stride_tricks.sliding_window_view(Pp, SPECTRAL_BINS), axis=1)
+        ref = np.where(high, np.maximum(Pn, Pm), Pn)
+        R = np.where(band, P / (ref + 1e-300), 0.0)
         k = int(np.argmax(R))
         if R[k] > SPECTRAL_RATIO and (best is None or R[k] > best[0]):
             best = (R[k], row, float(f[k]))
@@ -1446,6 +1725,10 @@ def summary(r, desc) -> str:
     lines = [f"scdd diagnose {desc.name}: {r['data']['source']}",
              f"  {r['data']['samples']} samples at {r['data']['rate_hz']:.0f} Hz; {r['data']['used']} used "
              f"({r['data']['fit']} fitting, {r['data']['held_out']} held out)",
+             f"  left out: {r['data']['left_out']['reason']}",
+             f"  spectral search for oscillations: {r['data']['spectral']['band_hz'][0]:.1f} to "
+             f"{r['data']['spectral']['band_hz'][1]:.1f} Hz (the Nyquist frequency) over {r['data']['spectral']['samples']} "
+             f"samples" + ("" if r['data']['spectral']['searched'] else " (not needed: the misfit is unexplained already)"),
              f"  verdict: {' + '.join(r['verdict']) or 'none'}   (effect {r['effect']}, confidence {r['confidence']:.2f})"]
     for e in r["effects"]:
         lines.append(f"  {e['effect']} ({e['channel']} channel, share {e['share']:.1%} of the nominal misfit)")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +36,10 @@ class Measured:
     q: np.ndarray  # (N, n_a) measured actuated positions
     ee: np.ndarray | None  # (N, 2 or 3) measured tip / platform centre
     F: np.ndarray | None  # (N, n_chains) gauge forces
+    # columns of the data that are not this robot's: those named like measured data (tau_k, q_k,
+    # F_k, x, y, z) that another robot would have (``foreign``), and any other (``other``)
+    foreign: tuple = ()
+    other: tuple = ()
 
     @property
     def rate(self):
@@ -111,7 +116,10 @@ def from_columns(cols: dict, desc, source="<data>") -> Measured:
     q = np.column_stack([np.asarray(cols[f"q_{k + 1}"], float) for k in range(n_a)])
     ee = np.column_stack([np.asarray(cols[c], float) for c in dims]) if all(has_ee) else None
     F = np.column_stack([np.asarray(cols[f"F_{k + 1}"], float) for k in range(n_f)]) if all(has_f) else None
-    return Measured(source, t, tau, q, ee, F)
+    known = set(need) | {f"F_{k + 1}" for k in range(n_f)} | set(dims)
+    foreign = tuple(c for c in cols if c not in known and re.fullmatch(r"(tau|q|F)_[0-9]+|[xyz]", c))
+    other = tuple(c for c in cols if c not in known and c not in foreign)
+    return Measured(source, t, tau, q, ee, F, foreign, other)
 
 
 def read_csv(path, desc) -> Measured:
