@@ -58,12 +58,12 @@ def test_garbage_names_nothing(nominal, tmp_path, name, broken, word):
 
 def test_the_unbroken_dataset_passes_the_checks(nominal, tmp_path):
     """The control: the dataset the garbage is made of is consistent, names nothing, and its torque
-    causes its motion at lag zero (the correlation the cause check judges is near 1)."""
+    causes its motion at lag zero (the share the cause check judges is near 1)."""
     r = diagnose.diagnose(ROBOT, nominal, out=tmp_path, quiet=True, plots=False)
     assert r["verdict"] == [] and r["effect"] == "none", r["evidence"]
     judged = [c for c in r["checks"]["cause"] if c["judged"]]
-    assert len(judged) == 2 and min(c["correlation"] for c in judged) > 0.9, judged
-    vif = [v for blk in r["checks"]["excitation"].values() for v in blk.values()]
+    assert len(judged) == 2 and min(c["explained"] for c in judged) > 0.9, judged
+    vif = [v for e in diagnose.VIF_JUDGED for v in r["checks"]["excitation"][e].values()]
     assert max(vif) < diagnose.VIF_MAX, r["checks"]["excitation"]
 
 

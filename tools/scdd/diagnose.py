@@ -881,26 +881,30 @@ def _select(cands, fit_fn, score_fn, judge_fn, cv_fn, progress, label, refine=No
 # a channel whose peak-to-peak is at most this share of its magnitude (at least 1 unit) is constant:
 # a dead sensor, an unconnected or a filled-in column
 CONSTANT_REL = 1e-12
-# the torque must cause the motion: the nominal model's inputs for the measured motion and the
-# measured ones correlate by at least CAUSE_MIN at a lag within CAUSE_LAG_S (the delays of the menu
-# are below DELAY_MAX); every effect of the menu keeps it near 1 (the worst of the battery's
-# datasets, a strong Coulomb friction of a passive joint or a clipping amplifier, stays above 0.8:
-# pytests/test_diagnose_garbage.py::test_the_battery_is_consistent), while torque from another
-# time, reversed or random stays near 0
-CAUSE_MIN = 0.5
+# the torque must cause the motion: the nominal model's inputs for the measured motion, with the
+# friction columns of the menu, explain at least CAUSE_MIN of each motor's applied inputs' variance
+# at a lag within CAUSE_LAG_S (the delays of the menu are below DELAY_MAX), and there better than at
+# any other lag or reversed in time (another lag or the reversed series must not leave less than
+# half of what is left unexplained near zero). On the battery's data it explains 99.8% or more (the
+# HEXA's passive friction included); torque from another time, reversed or random is explained best
+# elsewhere, or only by chance (columns / independent samples)
+CAUSE_MIN = 0.25
 CAUSE_LAG_S = DELAY_MAX
 # a motor whose applied inputs vary by less than this many noise levels of its row is not judged
 # (its torque does not carry the motion: an excitation matter, see VIF_MAX)
 CAUSE_SIGNAL = 3.0
-# excitation, from the regressor's conditioning: within each linear effect of the menu (friction of
-# the active and of the passive joints, payload, stiffness, gravity tilt, the gain), every
-# parameter's column (in noise units on the fitting samples, scaled to unit norm) must stand apart
-# from the others of its effect: its variance inflation factor [(A^T A)^-1]_jj, 1 for orthogonal
-# columns and infinite for a combination of the others, at most VIF_MAX (the part of the column
-# the others do not explain is at least 1 / sqrt(VIF_MAX) = 10% of it). Over the battery's datasets
-# it stays below 15; a move in one direction makes a Coulomb friction and its asymmetry the same
-# column (thousands)
+# excitation, from the regressor's conditioning: within each linear effect of the menu whose
+# motion the data command (friction of the actuated joints, payload, stiffness, gravity tilt, the
+# gain), every parameter's column (in noise units on the fitting samples, scaled to unit norm) must
+# stand apart from the others of its effect: its variance inflation factor [(A^T A)^-1]_jj, 1 for
+# orthogonal columns and infinite for a combination of the others, at most VIF_MAX (the part of the
+# column the others do not explain is at least 1 / sqrt(VIF_MAX) = 10% of it). On the battery's
+# multi-sines it stays below 6 (FIVE-BAR, TRIGLIDE, HEXA); the loop's reference move, one way, makes
+# each drive's Coulomb friction and its asymmetry the same column (6.8e3). The passive joints'
+# friction is reported, not judged: their motion is what the closure makes of the drives', and on a
+# platform robot some passive axes barely turn on any motion (323 on TRIGLIDE multi-sine data)
 VIF_MAX = 100.0
+VIF_JUDGED = ("friction_active", "payload", "stiffness", "gravity_tilt", "actuator_gain")
 
 
 class _Verdict(Exception):
@@ -947,39 +951,51 @@ def _lagged_corr(x, y, lags):
     return np.array(out)
 
 
-def _check_cause(prep, base, sigma):
-    """Does the applied torque cause the measured motion? Per motor, the correlation of the nominal
-    model's inputs for the measured motion with the applied ones near lag zero (see CAUSE_MIN);
+def _check_cause(prep, base, sigma, blocks):
+    """Does the applied torque cause the measured motion? Per motor, the share of the applied
+    inputs' variance explained by the nominal model's inputs for the measured motion together with
+    the friction columns of its row (a friction of the menu can be most of a drive's torque: on the
+    HEXA a passive joints' friction leaves a correlation of 0.17 with the nominal inputs alone), at
+    every lag of the applied inputs (circular) and for them reversed in time (see CAUSE_MIN);
     (problems, table)."""
     desc = prep.robot.desc
     dt = float(prep.t[1] - prep.t[0])
     near = int(math.ceil(CAUSE_LAG_S / dt))
-    far = prep.n // 2
+    n = prep.n
     cmd = prep.tau_applied()
+    lags = np.unique(np.concatenate([np.arange(-near, near + 1), np.arange(-n // 2, n // 2 + 1, max(1, n // 400))]))
+    is_near = np.abs(lags) <= near
     problems, table = [], []
     for a, pa in enumerate(prep.pos_a):
-        x, y = base[:, pa], cmd[:, a]
+        y = cmd[:, a] - cmd[:, a].mean()
         name = f"tau_{a + 1}"
         if float(np.std(y)) < CAUSE_SIGNAL * float(sigma[pa]):
             table.append(dict(column=name, judged=False))
             continue
-        r_near = _lagged_corr(x, y, range(-near, near + 1))
-        lags = np.arange(-far, far + 1, max(1, far // 200))
-        r_far = _lagged_corr(x, y, lags)
-        r_rev = float(np.max(_lagged_corr(x, y[::-1], range(-near, near + 1))))
-        k = int(np.argmax(r_far))
-        row = dict(column=name, judged=True, correlation=float(np.max(r_near)), best_lag_s=float(lags[k] * dt),
-                   best_correlation=float(r_far[k]), reversed_correlation=r_rev)
+        fr = [blocks[e].X[:, pa, :] for e in ("friction_active", "friction_passive") if e in blocks]
+        Q = _span(np.column_stack([np.ones(n), base[:, pa]] + fr))
+
+        def explained(v):
+            Y = np.stack([np.roll(v, int(k)) for k in lags], 1)  # Y[:, i][k] = v[k - lag]
+            return np.sum((Q.T @ Y) ** 2, 0) / np.maximum(np.sum(Y ** 2, 0), 1e-300)
+
+        r2, r2_rev = explained(y), explained(y[::-1])
+        k_far = int(np.argmax(np.where(is_near, -np.inf, r2)))
+        row = dict(column=name, judged=True, explained=float(np.max(r2[is_near])),
+                   best_other_lag_s=float(lags[k_far] * dt), explained_other_lag=float(r2[k_far]),
+                   explained_reversed=float(np.max(r2_rev[is_near])))
         table.append(row)
-        if row["correlation"] < CAUSE_MIN:
-            why = (f"its best correlation is {row['best_correlation']:.2f} at a lag of {row['best_lag_s']:.3f} s: "
-                   "shifted in time?" if row["best_correlation"] >= CAUSE_MIN and abs(row["best_lag_s"]) > CAUSE_LAG_S
-                   else f"reversed in time it correlates ({r_rev:.2f}): the rows run backwards?" if r_rev >= CAUSE_MIN
-                   else "anti-correlated: a sign error?" if float(np.min(r_near)) <= -CAUSE_MIN
-                   else "at no lag: random, or another recording's torque?")
+        left = 1.0 - row["explained"]
+        if row["explained"] < CAUSE_MIN or 1.0 - row["explained_other_lag"] < 0.5 * left \
+                or 1.0 - row["explained_reversed"] < 0.5 * left:
+            why = (f"at a lag of {row['best_other_lag_s']:.3f} s it explains {row['explained_other_lag']:.0%}: shifted "
+                   "in time?" if row["explained_other_lag"] >= max(row["explained_reversed"], CAUSE_MIN)
+                   else f"reversed in time it explains {row['explained_reversed']:.0%}: the rows run backwards?"
+                   if row["explained_reversed"] >= CAUSE_MIN else "at no lag: random, or another recording's torque?")
             problems.append(f"{name} does not cause the motion: the inputs {desc.name}'s model needs for the measured "
-                            f"motion correlate with it by {row['correlation']:.2f} within +-{CAUSE_LAG_S * 1e3:.0f} ms "
-                            f"(at least {CAUSE_MIN} expected); {why}")
+                            f"motion (with friction) explain {row['explained']:.0%} of its variance at lags within "
+                            f"+-{CAUSE_LAG_S * 1e3:.0f} ms (at least {CAUSE_MIN:.0%}, and more than at any other lag or "
+                            f"reversed); {why}")
     return problems, table
 
 
@@ -992,7 +1008,7 @@ def _check_excitation(eng, rows, desc):
         vif = _vif(A)
         table[b.effect] = dict(zip(b.names, [float(v) for v in vif]))
         bad = [n for n, v in zip(b.names, vif) if not v <= VIF_MAX]
-        if bad:
+        if bad and b.effect in VIF_JUDGED:
             problems.append(f"{b.effect}: {', '.join(bad)} (variance inflation {_fmt_vif(max(vif))} > {VIF_MAX:g})")
     return problems, table
 
@@ -1177,7 +1193,7 @@ def _diagnose(robot_name, data, out, quiet, plots, t0, ctx):
                        "--trajectory sines`, or a multi-sine like `scdd synth`'s)", dict(at_rest=float(1 - keep.mean())))
     eng = Engine(prep, base, blocks, ripple, sigma, tau_n)
     # ---- does the torque cause the motion, and does the motion excite the menu?
-    cause_problems, cause_table = _check_cause(prep, base, sigma)
+    cause_problems, cause_table = _check_cause(prep, base, sigma, blocks)
     exc_problems, exc_table = _check_excitation(eng, fit, desc)
     checks = dict(cause=cause_table, excitation=exc_table, vif_max=VIF_MAX, cause_min=CAUSE_MIN)
     if cause_problems:
