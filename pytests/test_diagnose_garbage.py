@@ -56,6 +56,17 @@ def test_garbage_names_nothing(nominal, tmp_path, name, broken, word):
     assert json.loads((tmp_path / "diagnosis.json").read_text())["verdict"] == ["inconsistent"]
 
 
+def test_a_model_that_fails_on_the_held_out_data_is_withheld(nominal, tmp_path, monkeypatch):
+    """The last line of defence, with the cause check switched off: torques reversed in time get
+    effects fitted on the first 70% that do worse than nominal on the rest; every one is withheld
+    (verdict `inconsistent`, both errors in the message, no extended.toml)."""
+    monkeypatch.setattr(diagnose, "_check_cause", lambda *a: ([], []))
+    r = diagnose.diagnose(ROBOT, GARBAGE[0][1](nominal), out=tmp_path, quiet=True, plots=False)
+    assert r["verdict"] == ["inconsistent"] and r["effects"] == [], r["verdict"]
+    assert "does not beat the nominal one on the held-out data" in r["message"] and r["checks"]["withheld"], r
+    assert not (tmp_path / "extended.toml").exists()
+
+
 def test_the_unbroken_dataset_passes_the_checks(nominal, tmp_path):
     """The control: the dataset the garbage is made of is consistent, names nothing, and its torque
     causes its motion at lag zero (the share the cause check judges is near 1)."""

@@ -940,17 +940,6 @@ def _check_channels(m, desc):
     return problems, notes
 
 
-def _lagged_corr(x, y, lags):
-    """corr(x[k], y[k - l]) for each lag l (samples, over the overlap)."""
-    out = []
-    n = x.size
-    for l in lags:
-        a, b = (x[l:], y[:n - l]) if l >= 0 else (x[:n + l], y[-l:])
-        sa, sb = np.std(a), np.std(b)
-        out.append(float(np.mean((a - a.mean()) * (b - b.mean())) / (sa * sb)) if sa > 0 and sb > 0 else 0.0)
-    return np.array(out)
-
-
 def _check_cause(prep, base, sigma, blocks):
     """Does the applied torque cause the measured motion? Per motor, the share of the applied
     inputs' variance explained by the nominal model's inputs for the measured motion together with
@@ -999,7 +988,7 @@ def _check_cause(prep, base, sigma, blocks):
     return problems, table
 
 
-def _check_excitation(eng, rows, desc):
+def _check_excitation(eng, rows):
     """Which parameters of the menu this motion does not excite (see VIF_MAX): (problems, table)."""
     blocks = [b for b in eng.blocks.values()] + [eng.gain_block(0.0)]
     problems, table = [], {}
@@ -1194,7 +1183,7 @@ def _diagnose(robot_name, data, out, quiet, plots, t0, ctx):
     eng = Engine(prep, base, blocks, ripple, sigma, tau_n)
     # ---- does the torque cause the motion, and does the motion excite the menu?
     cause_problems, cause_table = _check_cause(prep, base, sigma, blocks)
-    exc_problems, exc_table = _check_excitation(eng, fit, desc)
+    exc_problems, exc_table = _check_excitation(eng, fit)
     checks = dict(cause=cause_table, excitation=exc_table, vif_max=VIF_MAX, cause_min=CAUSE_MIN)
     if cause_problems:
         raise _Verdict("inconsistent", f"data inconsistent with {desc.name}: " + "; ".join(cause_problems), checks)
