@@ -885,9 +885,11 @@ CONSTANT_REL = 1e-12
 # friction columns of the menu, explain at least CAUSE_MIN of each motor's applied inputs' variance
 # at a lag within CAUSE_LAG_S (the delays of the menu are below DELAY_MAX), and there better than at
 # any other lag or reversed in time (another lag or the reversed series must not leave less than
-# half of what is left unexplained near zero). On the battery's data it explains 99.8% or more (the
-# HEXA's passive friction included); torque from another time, reversed or random is explained best
-# elsewhere, or only by chance (columns / independent samples)
+# half of what is left unexplained near zero). On the battery's datasets (pytests/test_diagnose.py) it
+# explains at least 84% (a TRIGLIDE torque ripple, which the friction columns do not carry; the
+# HEXA's passive friction, 0.17 in correlation with the nominal inputs alone, 99.8%), and any other
+# lag or the reversed series leaves at least 1.6 times what stays unexplained near zero; torque
+# from another time, reversed or random is explained best elsewhere, or only by chance
 CAUSE_MIN = 0.25
 CAUSE_LAG_S = DELAY_MAX
 # a motor whose applied inputs vary by less than this many noise levels of its row is not judged
@@ -899,10 +901,10 @@ CAUSE_SIGNAL = 3.0
 # stand apart from the others of its effect: its variance inflation factor [(A^T A)^-1]_jj, 1 for
 # orthogonal columns and infinite for a combination of the others, at most VIF_MAX (the part of the
 # column the others do not explain is at least 1 / sqrt(VIF_MAX) = 10% of it). On the battery's
-# multi-sines it stays below 6 (FIVE-BAR, TRIGLIDE, HEXA); the loop's reference move, one way, makes
+# multi-sines it stays at most 6.1 (FIVE-BAR, TRIGLIDE, HEXA); the loop's reference move, one way, makes
 # each drive's Coulomb friction and its asymmetry the same column (6.8e3). The passive joints'
 # friction is reported, not judged: their motion is what the closure makes of the drives', and on a
-# platform robot some passive axes barely turn on any motion (323 on TRIGLIDE multi-sine data)
+# platform robot some passive axes barely turn on any motion (up to 525 on the battery's data)
 VIF_MAX = 100.0
 VIF_JUDGED = ("friction_active", "payload", "stiffness", "gravity_tilt", "actuator_gain")
 
