@@ -74,3 +74,27 @@ def test_a_structural_change_is_compiled_anew(tmp_path, monkeypatch):
     b = Robot(_five_bar([("com = [0.15, 0.0, 0.0]", "com = [0.15, 0.01, 0.0]")]))
     assert len(sorted((tmp_path / "by-code").glob("five_bar-*.so"))) == 2
     assert not np.array_equal(_outputs(a)[1], _outputs(b)[1])
+
+
+def test_assemble_path_is_a_loop_of_assemble_calls():
+    """Robot.assemble_path (the diagnosis assembles every sample of a record with it) against a loop
+    of assemble calls, each from the previous result: bit for bit; a row that does not close is named."""
+    import pytest
+
+    from scdd.robot import ScddError
+
+    r = Robot(_five_bar())
+    rng = np.random.default_rng(3)
+    home = np.array(r.home)[r.idx_ae]
+    Y = home + 0.02 * np.cumsum(rng.standard_normal((50, r.n_ae)), axis=0) / 7
+    V = rng.standard_normal((50, r.n_ae))
+    Q, QD = r.assemble_path(Y, V)
+    guess = np.array(r.home)
+    for k in range(len(Y)):
+        q, qd = r.assemble(Y[k], V[k], guess=guess)
+        assert np.array_equal(q, Q[k]) and np.array_equal(qd, QD[k]), k
+        guess = q
+    Y[30] = np.nan
+    with pytest.raises(ScddError) as e:
+        r.assemble_path(Y, V)
+    assert e.value.row == 30

@@ -56,7 +56,7 @@ from . import effects as _effects
 from . import geometry as _geometry
 from . import outputs
 from . import measured as _measured
-from .robot import Robot
+from .robot import Robot, ScddError
 
 WINDOW_S = 0.1  # s, the main Savitzky-Golay window (order 4) for the commands and the inverse model
 ORDER = 4
@@ -193,15 +193,11 @@ class Prepared:
         self._Y, self._V, self._A = Y, V, A
         self._Q = np.zeros((n, robot.n_q))
         self._QD = np.zeros((n, robot.n_v))
-        guess = np.array(robot.home)
-        for k in range(n):
-            try:
-                q, qd = robot.assemble(Y[k], V[k], guess=guess)
-            except Exception as e:  # noqa: BLE001 - reported with the sample
-                raise DiagnoseError(f"{m.source}: at t = {m.t[idx_f[k]]:.4f} s the measured positions do not close "
-                                    f"the loops of {desc.name!r} ({e}); is this the right robot?") from None
-            self._Q[k], self._QD[k] = q, qd
-            guess = q
+        try:
+            self._Q[:], self._QD[:] = robot.assemble_path(Y, V)  # each sample's solve from the previous one's
+        except ScddError as e:  # reported with the sample
+            raise DiagnoseError(f"{m.source}: at t = {m.t[idx_f[e.row]]:.4f} s the measured positions do not close "
+                                f"the loops of {desc.name!r} ({e}); is this the right robot?") from None
         # used samples: the smoothed series (valid on idx_f[hw:-hw]) every stride
         self._sel = np.arange(hw, n - hw, stride)  # into the fine arrays
         self._w = _measured.savgol_coeffs(w, ORDER, 0, T)
@@ -707,20 +703,15 @@ class Kinematic:
         # joint states at the tip samples: encoders and gauge elongations, passive by the closure
         ae = list(robot.idx_ae)
         k_nom = np.array([desc.joints[g].stiffness for g in desc.idx_e])
-        Q = np.zeros((idx.size, robot.n_q))
-        guess = np.array(robot.home)
-        for j, k in enumerate(idx):
-            y = np.zeros(robot.n_ae)
-            y[[ae.index(g) for g in desc.idx_a]] = m.q[k]
-            if desc.idx_e:
-                y[[ae.index(g) for g in desc.idx_e]] = m.F[k] / k_nom
-            try:
-                q, _ = robot.assemble(y, guess=guess)
-            except Exception as e:  # noqa: BLE001
-                raise DiagnoseError(f"{m.source}: at t = {m.t[k]:.4f} s the measured positions do not close the "
-                                    f"loops of {desc.name!r} ({e}); is this the right robot?") from None
-            Q[j] = q
-            guess = q
+        Y = np.zeros((idx.size, robot.n_ae))
+        Y[:, [ae.index(g) for g in desc.idx_a]] = m.q[idx]
+        if desc.idx_e:
+            Y[:, [ae.index(g) for g in desc.idx_e]] = m.F[idx] / k_nom
+        try:
+            Q = robot.assemble_path(Y)[0]  # each sample's solve from the previous one's
+        except ScddError as e:
+            raise DiagnoseError(f"{m.source}: at t = {m.t[idx[e.row]]:.4f} s the measured positions do not close the "
+                                f"loops of {desc.name!r} ({e}); is this the right robot?") from None
         self.Q0 = Q
         self.meas = m.ee[idx]
         S = self.geo.sensitivity(Q)

@@ -39,6 +39,23 @@ def _real_scalar(x, what):
 
 
 
+# parsed C declarations by their text: builds with the same header (descriptions that differ only
+# in parameter values, the same robot loaded again) share one FFI, whose parse (pycparser) costs a
+# quarter of a second; each Robot still opens its own library with it
+_FFIS: dict = {}
+
+
+def _ffi_for(cdef: str) -> FFI:
+    ffi = _FFIS.get(cdef)
+    if ffi is None:
+        if len(_FFIS) >= 32:
+            _FFIS.pop(next(iter(_FFIS)))
+        ffi = FFI()
+        ffi.cdef(cdef)
+        _FFIS[cdef] = ffi
+    return ffi
+
+
 # the C entry points take their counts as int
 _C_INT_MAX = 2**31 - 1
 
@@ -155,12 +172,11 @@ class Robot:
         # arrays cross into C, and results come back, in the build's scalar type
         self._ct = f"{real}[]"
         self._dt = np.float32 if real == "float" else np.float64
-        self.ffi = FFI()
         cdef = (gen / f"{desc.name}_cdef.h").read_text()
         if real == "float":
             cdef = cdef.replace("typedef double scdd_real;", "typedef float scdd_real;", 1)
             cdef = cdef.replace("scdd_error_message_f64(", "scdd_error_message_f32(", 1)
-        self.ffi.cdef(cdef)
+        self.ffi = _ffi_for(cdef)
         self.lib = self.ffi.dlopen(str(so))
         # the core's symbols carry the precision (scdd.h: SCDD_CORE_NAME)
         self._error_message = getattr(self.lib, "scdd_error_message_" + ("f32" if real == "float" else "f64"))
@@ -510,6 +526,34 @@ class Robot:
                                   self.ffi.from_buffer(self._ct, qd), self.data)
         self._check(rc, "assemble")
         return q, qd
+
+    def assemble_path(self, Y, V=None, guess=None):
+        """``assemble`` along a path: rows ``Y`` (N, n_ae) of independent coordinates and ``V`` (N, n_ae)
+        of their velocities (default 0), each row's Newton solve from the previous row's result (the
+        first from ``guess``, default the home pose), bit for bit a loop of ``assemble`` calls with
+        ``guess`` the previous ``q``, without its per-call checks. Returns (Q (N, n_q), QD (N, n_v));
+        ScddError for the first row that does not close, with ``.row``."""
+        Y = np.ascontiguousarray(_real(Y, "Y (independent coordinates, one row per sample)"), dtype=self._dt)
+        if Y.ndim != 2 or Y.shape[1] != self.n_ae:
+            raise ValueError(f"Y must be rows of n_ae = {self.n_ae} independent coordinates, got shape {Y.shape}")
+        V = np.zeros_like(Y) if V is None else np.ascontiguousarray(_real(V, "V (their velocities)"), dtype=self._dt)
+        if V.shape != Y.shape:
+            raise ValueError(f"V must be shaped as Y {Y.shape}, got {V.shape}")
+        n = Y.shape[0]
+        Q, QD = np.zeros((n, self.n_q), dtype=self._dt), np.zeros((n, self.n_v), dtype=self._dt)
+        q = self._buf(self.home if guess is None else guess, self.n_q, "guess (tree configuration)")[0].copy()
+        qd = np.zeros(self.n_v, dtype=self._dt)
+        fb = lambda a: self.ffi.from_buffer(self._ct, a)  # noqa: E731
+        fn, qb, qdb = self._fn("assemble"), fb(q), fb(qd)
+        for k in range(n):
+            qd[:] = 0.0
+            rc = fn(self.params, self.options, fb(Y[k]), fb(V[k]), qb, qdb, self.data)
+            if rc != 0:
+                e = ScddError(rc, self.ffi.string(self._error_message(rc)).decode(), f"assemble_path, row {k}")
+                e.row = k
+                raise e
+            Q[k], QD[k] = q, qd
+        return Q, QD
 
     def jacobian(self, q):
         """(G, GpT) at ``q`` (n_q,): xdot = G qd_ae, G (n_ee, n_ae), and the force map of (31),
