@@ -66,8 +66,8 @@ static int all_zero(const double *x, int n)
     return 1;
 }
 
-#define NCODES 8
-static long seen[7][NCODES]; /* per entry: codes 0 .. -7 */
+#define NCODES SCDD_ERROR_COUNT
+static long seen[7][NCODES]; /* per entry: codes 0 .. -(SCDD_ERROR_COUNT - 1) of scdd_status */
 static const char *entries[7] = {"forward", "inverse", "assemble", "jacobian", "closure", "energy", "step"};
 
 static void fail(long it, const char *what, int rc)
@@ -78,7 +78,7 @@ static void fail(long it, const char *what, int rc)
 
 static void count(int e, int rc, long it)
 {
-    if (rc > 0 || rc < -7) fail(it, "return code outside scdd_status", rc);
+    if (rc > 0 || rc <= -NCODES) fail(it, "return code outside scdd_status", rc);
     ++seen[e][-rc];
 }
 
