@@ -37,6 +37,12 @@ def build_root() -> Path:
 REALS = ("double", "float")
 
 
+def _hash_core(h) -> None:
+    """The core's sources and public headers into the hash ``h`` (every build links them)."""
+    for f in LIB_SOURCES + sorted(INCLUDE.rglob("*.h")):
+        h.update(f.read_bytes())
+
+
 def _key(desc: Description, real: str = "double", defines=(), methods=None,
          share_min: int = codegen.SHARE_MIN_CHAINS, articulated_min: int | None = None) -> str:
     h = hashlib.sha256()
@@ -48,8 +54,7 @@ def _key(desc: Description, real: str = "double", defines=(), methods=None,
     if articulated_min is not None:
         h.update(f"articulated_min={int(articulated_min)}".encode())
     h.update(codegen.generator_fingerprint().encode())
-    for f in LIB_SOURCES + sorted(INCLUDE.rglob("*.h")):
-        h.update(f.read_bytes())
+    _hash_core(h)
     return h.hexdigest()[:16]
 
 
@@ -112,8 +117,7 @@ def _code_key(name: str, gen: Path, cmd) -> str:
     for a in cmd:
         # the temporary folder's name is no part of what is compiled
         h.update(a.replace(str(gen.parent), "@").encode() + b"\0")
-    for f in LIB_SOURCES + sorted(INCLUDE.rglob("*.h")):
-        h.update(f.read_bytes())
+    _hash_core(h)
     return h.hexdigest()[:24]
 
 
