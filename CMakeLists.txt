@@ -45,15 +45,16 @@ add_library(scdd ALIAS ${SCDD_CORE})
 add_library(scdd::scdd ALIAS ${SCDD_CORE})
 
 # generated robots: build/gen/<robot>/, nothing generated in the source tree
-file(GLOB SCDD_GENERATOR_SOURCES ${SCDD_PKG}/*.py ${SCDD_PKG}/c_templates/*.j2 ${SCDD_PKG}/c_templates/*.c)
+file(GLOB_RECURSE SCDD_GENERATOR_SOURCES ${SCDD_PKG}/*.py ${SCDD_PKG}/generator/templates/*.j2
+     ${SCDD_PKG}/generator/templates/*.c)
 foreach(robot IN LISTS SCDD_ROBOTS)
   set(gen ${CMAKE_CURRENT_BINARY_DIR}/gen/${robot})
   set(srcs ${gen}/${robot}.c ${gen}/${robot}_kernels.c)
   add_custom_command(
     OUTPUT ${srcs} ${gen}/${robot}.h
     COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/tools
-            ${Python3_EXECUTABLE} -m scdd gen ${SCDD_PKG}/robots/${robot}.toml -o ${gen} --force
-    DEPENDS ${SCDD_PKG}/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
+            ${Python3_EXECUTABLE} -m scdd gen ${SCDD_PKG}/model/robots/${robot}.toml -o ${gen} --force
+    DEPENDS ${SCDD_PKG}/model/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
     COMMENT "scdd gen ${robot}")
   add_library(scdd_${robot} STATIC ${srcs})
   add_library(scdd::${robot} ALIAS scdd_${robot})
@@ -70,7 +71,7 @@ if(SCDD_BUILD_TESTS)
   add_test(NAME linalg COMMAND test_linalg)
   foreach(robot IN LISTS SCDD_ROBOTS)
     string(TOUPPER ${robot} upper)
-    add_executable(test_consistency_${robot} ${SCDD_PKG}/c_templates/consistency.c)
+    add_executable(test_consistency_${robot} ${SCDD_PKG}/generator/templates/consistency.c)
     target_link_libraries(test_consistency_${robot} PRIVATE scdd_${robot})
     target_compile_options(test_consistency_${robot} PRIVATE ${SCDD_TEST_WARNINGS})
     target_compile_definitions(test_consistency_${robot} PRIVATE ROBOT_HEADER="${robot}.h"
@@ -93,8 +94,8 @@ if(SCDD_WITH_LCM)
     add_custom_command(
       OUTPUT ${rsrcs} ${rgen}/${robot}_rigid.h
       COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/tools
-              ${Python3_EXECUTABLE} -m scdd gen ${SCDD_PKG}/robots/${robot}.toml --rigid -o ${rgen} --force
-      DEPENDS ${SCDD_PKG}/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
+              ${Python3_EXECUTABLE} -m scdd gen ${SCDD_PKG}/model/robots/${robot}.toml --rigid -o ${rgen} --force
+      DEPENDS ${SCDD_PKG}/model/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
       COMMENT "scdd gen --rigid ${robot}")
     add_library(scdd_${robot}_rigid STATIC ${rsrcs})
     target_include_directories(scdd_${robot}_rigid PUBLIC ${rgen})
@@ -104,9 +105,9 @@ if(SCDD_WITH_LCM)
     add_custom_command(
       OUTPUT ${msgs} ${hil}/${robot}_hil.h
       COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/tools
-              ${Python3_EXECUTABLE} -m scdd hilgen ${SCDD_PKG}/robots/${robot}.toml -o ${hil} --force
+              ${Python3_EXECUTABLE} -m scdd hilgen ${SCDD_PKG}/model/robots/${robot}.toml -o ${hil} --force
       COMMAND lcm-gen -c --c-cpath ${hil} --c-hpath ${hil} ${hil}/${robot}.lcm
-      DEPENDS ${SCDD_PKG}/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
+      DEPENDS ${SCDD_PKG}/model/robots/${robot}.toml ${SCDD_GENERATOR_SOURCES}
       COMMENT "lcm types of ${robot}")
     foreach(prog plant controller)
       add_executable(${prog}_${robot} ${SCDD_SRC}/firmware_sim/${prog}.c ${msgs})

@@ -11,7 +11,7 @@
  * never blocks on its socket, wakes for none.
  *
  * No allocation: one static send buffer per process. Group and port are LCM's defaults, the URL of
- * scdd.hil.LCM_URL (ttl 0). */
+ * scdd.loop.hil.LCM_URL (ttl 0). */
 #ifndef SCDD_HIL_UDPM_H
 #define SCDD_HIL_UDPM_H
 

@@ -159,11 +159,13 @@ static void applied_input(double t, long tick, double rate, double delay, scdd_r
     }
 }
 
-/* --probe S: the tick loop without work or messages for S seconds, at the same rate, priority and
- * CPU: how many periods this host misses for an empty loop (a wake-up later than a period), and
+/* --probe S [--probe-work-us W]: the tick loop for S seconds at the same rate, priority and CPU,
+ * with W us of busy work after each wake-up (the run's measured work per tick) and no messages:
+ * how many periods this host misses (a wake-up later than a period, as the run counts them), and
  * the worst lateness. The launcher refuses a rate that the host cannot hold even so. */
-static int probe(double rate, double seconds)
+static int probe(double rate, double seconds, double work_us)
 {
+    const int64_t work = (int64_t)(work_us * 1e3);
     const int64_t period = (int64_t)(1e9 / rate);
     int64_t next = now_ns(), worst = 0;
     const int64_t end = next + (int64_t)(seconds * 1e9);
@@ -177,6 +179,9 @@ static int probe(double rate, double seconds)
         while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) != 0 && !stop_flag) {
         }
         late = now_ns() - next;
+        while (now_ns() < next + late + work) {
+            /* the tick's work, spun (the run does its substeps here) */
+        }
         ++periods;
         if (late > worst) worst = late;
         if (late > period) {
@@ -191,7 +196,8 @@ static int probe(double rate, double seconds)
 
 int main(int argc, char **argv)
 {
-    double rate = 1000.0, watchdog_ms = 20.0, max_seconds = 3600.0, delay = RU(TORQUE_DELAY), probe_s = 0;
+    double rate = 1000.0, watchdog_ms = 20.0, max_seconds = 3600.0, delay = RU(TORQUE_DELAY);
+    double probe_s = 0, probe_work_us = 0;
     int substeps = 10, k, s, i, rt_priority = 0, cpu = -1;
     static char rt_note[512];
     const char *q0_file = NULL, *stats_file = "plant_stats.json";
@@ -209,6 +215,7 @@ int main(int argc, char **argv)
         else if (!strcmp(argv[i], "--max-seconds")) max_seconds = atof(argv[i + 1]);
         else if (!strcmp(argv[i], "--torque-delay")) delay = atof(argv[i + 1]);
         else if (!strcmp(argv[i], "--probe")) probe_s = atof(argv[i + 1]);
+        else if (!strcmp(argv[i], "--probe-work-us")) probe_work_us = atof(argv[i + 1]);
         else if (!strcmp(argv[i], "--torque-clip")) {
             if (parse_list(argv[i + 1], clip, RU(NA)) != 0) {
                 fprintf(stderr, "plant: --torque-clip wants %d comma-separated limits\n", RU(NA));
@@ -252,7 +259,11 @@ int main(int argc, char **argv)
     rt_setup(rt_priority, cpu, rt_note, sizeof rt_note);
     if (probe_s > 0) {
         signal(SIGTERM, on_signal);
-        return probe(rate, probe_s < 10 ? probe_s : 10);
+        if (!(probe_work_us >= 0) || probe_work_us * rate > 1e6) {
+            fprintf(stderr, "plant: --probe-work-us must be in [0, one period]\n");
+            return 2;
+        }
+        return probe(rate, probe_s < 10 ? probe_s : 10, probe_work_us);
     }
     printf("plant: %s\n", rt_note);
     fflush(stdout);

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import scdd
-from scdd.states import random_inputs, random_state  # noqa: F401 (used by the tests)
-from scdd.validate import omega_max, stable_step  # noqa: F401 (used by the tests)
+from scdd.runtime.states import random_inputs, random_state  # noqa: F401 (used by the tests)
+from scdd.verify.validate import omega_max, stable_step  # noqa: F401 (used by the tests)
 
 # the battery runs on every reference robot, and with many elastic DOF per chain (n_ek) on the
 # FIVE-BAR and the HEXA (the arm split into n_ek segments with bending springs)
@@ -68,7 +68,7 @@ class HalfWrittenFile:
 
 
 def write_state_log(path, m, st_cls, channel):
-    """Measured data ``m`` (scdd.measured) as a loop's LCM log of state messages of class
+    """Measured data ``m`` (scdd.analysis.measured) as a loop's LCM log of state messages of class
     ``st_cls`` (lcm-gen's) on ``channel``."""
     import lcm
 

@@ -6,8 +6,8 @@ import pytest
 from conftest import random_inputs, random_state
 # REL = 1e-9: round-off of factorizations with condition numbers below ~1e6 (the reason in
 # scdd/validate.py, which `scdd validate` shares)
-from scdd.validate import REL, rel
-from scdd.validate import n_states as _n_states
+from scdd.verify.validate import REL, rel
+from scdd.verify.validate import n_states as _n_states
 
 
 def test_methods_agree_on_random_states(case):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import scdd
-from scdd.robot import ERR_CLOSURE, ERR_NONFINITE_INPUT, ERR_SINGULAR, ERR_BAD_ARGUMENT
+from scdd.runtime.robot import ERR_CLOSURE, ERR_NONFINITE_INPUT, ERR_SINGULAR, ERR_BAD_ARGUMENT
 
 from conftest import random_inputs, random_state
 
@@ -38,9 +38,9 @@ def test_nonfinite_inputs_every_robot(case, where):
     for m in METHODS:
         rc, out = _raw_forward(r, m, q, qd, tau)
         assert rc == ERR_NONFINITE_INPUT and np.all(out == 0.0), m
-    with pytest.raises(scdd.ScddError, match="non-finite input"):
+    with pytest.raises(scdd.StatusError, match="non-finite input"):
         r.simulate(q, qd, tau, 1e-6, 3)
-    with pytest.raises(scdd.ScddError, match="non-finite input"):
+    with pytest.raises(scdd.StatusError, match="non-finite input"):
         r.forward(q, qd, tau)
 
 
@@ -55,7 +55,7 @@ def test_nonfinite_parameter_the_structure_leaves_unused(robot):
     rc, out = _raw_forward(robot, "scdd", q, qd, tau)
     assert rc == 0 and np.array_equal(out, ref)
     assert getattr(robot.lib, f"{robot.desc.name}_check_params")(robot.params) == ERR_NONFINITE_INPUT
-    with pytest.raises(scdd.ScddError, match="non-finite input"):
+    with pytest.raises(scdd.StatusError, match="non-finite input"):
         robot.forward(q, qd, tau)
 
 
@@ -70,12 +70,12 @@ def test_simulate_checks_the_parameters_as_forward_does(robot, bad):
     q, qd = random_state(robot, np.random.default_rng(48))
     q0, qd0 = q.copy(), qd.copy()
     robot.param(name)[k] = value
-    with pytest.raises(scdd.ScddError, match="simulate: parameters: non-finite input") as e:
+    with pytest.raises(scdd.StatusError, match="simulate: parameters: non-finite input") as e:
         robot.simulate(q, qd, np.zeros(2), 1e-4, 5)
     assert e.value.code == ERR_NONFINITE_INPUT
     assert np.array_equal(q, q0) and np.array_equal(qd, qd0)
     for call in (lambda: robot.forward(q, qd, np.zeros(2)), lambda: robot.energy(q, qd)):
-        with pytest.raises(scdd.ScddError, match="non-finite input"):
+        with pytest.raises(scdd.StatusError, match="non-finite input"):
             call()  # the reference: what the other entry points say of the same parameters
 
 
@@ -129,7 +129,7 @@ def test_nonfinite_torque(robot, method, bad):
     rc, out = _raw_forward(robot, method, q, qd, tau)
     assert rc == ERR_NONFINITE_INPUT
     assert np.all(out == 0.0)  # defined output, no NaN
-    with pytest.raises(scdd.ScddError, match="non-finite input") as e:
+    with pytest.raises(scdd.StatusError, match="non-finite input") as e:
         robot.forward(q, qd, tau, method=method)
     assert e.value.code == ERR_NONFINITE_INPUT
 
@@ -146,14 +146,14 @@ def test_nonfinite_state_or_parameter(robot, where):
     for m in METHODS:
         rc, out = _raw_forward(robot, m, q, qd, np.zeros(4))
         assert rc == ERR_NONFINITE_INPUT and np.all(out == 0.0)
-    with pytest.raises(scdd.ScddError):
+    with pytest.raises(scdd.StatusError):
         robot.energy(q, qd)
 
 
 def test_unreachable_closure(robot):
     # elbows 0.7 m apart with 0.3 m forearms: the tips cannot meet
     q_ae = np.array([math.pi, 0.0, 0.0, 0.0])
-    with pytest.raises(scdd.ScddError, match="closure cannot be satisfied") as e:
+    with pytest.raises(scdd.StatusError, match="closure cannot be satisfied") as e:
         robot.assemble(q_ae)
     assert e.value.code == ERR_CLOSURE
     q = robot.home.copy()
@@ -179,7 +179,7 @@ def test_singular_configuration(robot):
     for m in ("lda", "scdd_paper"):
         rc, out = _raw_forward(robot, m, q, qd, tau)
         assert rc == ERR_SINGULAR and np.all(out == 0.0), m
-    with pytest.raises(scdd.ScddError, match="singular"):
+    with pytest.raises(scdd.StatusError, match="singular"):
         robot.jacobian(q)
     assert robot.warnings & 1  # SCDD_WARN_PASSIVE_SINGULAR
     # the tree forms need only A of full rank, which the elastic arms keep: finite, and they agree
@@ -212,7 +212,7 @@ def test_simulation_error_keeps_the_last_good_state(robot):
     q, qd = random_state(robot, np.random.default_rng(43))
     tau = np.zeros((101, 4))
     tau[60, 0] = math.nan
-    with pytest.raises(scdd.ScddError, match="step 59"):
+    with pytest.raises(scdd.StatusError, match="step 59"):
         robot.simulate(q, qd, tau, 1e-5, 100)
 
 
@@ -225,7 +225,7 @@ def test_error_messages_cover_every_code(robot):
 def test_finite_inputs_whose_results_overflow(robot):
     """Velocities of 1e200 are finite but their energy and their tree velocities are not: a
     defined error and zero (energy) or untouched (assemble) outputs, no inf. Found by the fuzzer."""
-    from scdd.robot import ERR_NONFINITE_RESULT
+    from scdd.runtime.robot import ERR_NONFINITE_RESULT
 
     q, qd = random_state(robot, np.random.default_rng(48))
     fb = lambda a: robot.ffi.from_buffer("double[]", a)  # noqa: E731
@@ -237,7 +237,7 @@ def test_finite_inputs_whose_results_overflow(robot):
     v = np.full(robot.n_ae, 1.7e308)  # the passive velocities sum several of them: inf
     rc = robot.lib.five_bar_assemble(robot.params, robot.options, fb(y), fb(v), fb(q2), fb(qd2), robot.data)
     assert rc == ERR_NONFINITE_RESULT and np.array_equal(q2, q) and np.all(qd2 == 0.0)
-    with pytest.raises(scdd.ScddError, match="non-finite"):
+    with pytest.raises(scdd.StatusError, match="non-finite"):
         robot.energy(q, qd * 1e200)
 
 
@@ -246,11 +246,11 @@ def test_description_that_is_not_utf8(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_bytes(b"[robot]\nname = \"x\x8b\"\n")
     with pytest.raises(scdd.DescriptionError, match=r"bad.toml: not valid TOML: not UTF-8 text at byte 17"):
-        scdd.description.load(str(path))
+        scdd.model.description.load(str(path))
 
 
 def test_null_pointers(robot):
-    from scdd.robot import ERR_NULL
+    from scdd.runtime.robot import ERR_NULL
 
     q, qd = random_state(robot, np.random.default_rng(49))
     fb = lambda a: robot.ffi.from_buffer("double[]", np.ascontiguousarray(a, dtype=float))  # noqa: E731

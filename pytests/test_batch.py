@@ -19,7 +19,7 @@ def _states(r, n, seed):
 @pytest.mark.parametrize("c", BASE + [("five_bar", 4)], ids=case_id)
 @pytest.mark.parametrize("method", ["scdd", "lda", "kkt"])
 def test_batch_equals_loop(c, method):
-    """On the FIVE-BAR, SCDD runs in structure-of-arrays blocks of 4 (scdd.soa): 23 rows are five
+    """On the FIVE-BAR, SCDD runs in structure-of-arrays blocks of 4 (scdd.generator.soa): 23 rows are five
     blocks and three rows through forward."""
     r = get(*c)
     q, qd, tau = _states(r, 23, 1)
@@ -50,12 +50,12 @@ def test_batch_bad_row_is_named(robot):
     q, qd, tau = _states(robot, 8, 4)
     q[5, 0] = np.nan
     qd[6, 1] = np.inf
-    with pytest.raises(scdd.ScddError, match=r"row 5 of 8") as e:
+    with pytest.raises(scdd.StatusError, match=r"row 5 of 8") as e:
         robot.forward(q, qd, tau)
     assert e.value.row == 5
-    assert e.value.code == scdd.robot.ERR_NONFINITE_INPUT
+    assert e.value.code == scdd.runtime.robot.ERR_NONFINITE_INPUT
     st = e.value.status
-    assert list(np.flatnonzero(st)) == [5, 6] and st[5] == st[6] == scdd.robot.ERR_NONFINITE_INPUT
+    assert list(np.flatnonzero(st)) == [5, 6] and st[5] == st[6] == scdd.runtime.robot.ERR_NONFINITE_INPUT
 
 
 def test_batch_good_rows_still_computed(robot):
@@ -69,15 +69,15 @@ def test_batch_good_rows_still_computed(robot):
     rc = robot.lib.five_bar_forward_batch(robot.params, robot.options, 0, 4, fb(np.ascontiguousarray(q)),
                                           fb(np.ascontiguousarray(qd)), fb(np.ascontiguousarray(tau)), fb(out),
                                           ffi.cast("scdd_status *", ffi.from_buffer("int[]", st)), robot.data)
-    assert rc == scdd.robot.ERR_NONFINITE_INPUT
+    assert rc == scdd.runtime.robot.ERR_NONFINITE_INPUT
     assert list(st) == [0, 0, rc, 0]
     assert np.array_equal(out[[0, 1, 3]], ref[[0, 1, 3]]) and not out[2].any()
     assert robot.lib.five_bar_forward_batch(robot.params, robot.options, 0, -1, fb(out), fb(out), fb(out), fb(out),
                                             ffi.cast("scdd_status *", ffi.from_buffer("int[]", st)),
-                                            robot.data) == scdd.robot.ERR_BAD_ARGUMENT
+                                            robot.data) == scdd.runtime.robot.ERR_BAD_ARGUMENT
     assert robot.lib.five_bar_forward_batch(robot.params, robot.options, 0, 0, ffi.NULL, fb(out), fb(out), fb(out),
                                             ffi.cast("scdd_status *", ffi.from_buffer("int[]", st)),
-                                            robot.data) == scdd.robot.ERR_NULL
+                                            robot.data) == scdd.runtime.robot.ERR_NULL
 
 
 def test_batch_shapes_checked(robot):
@@ -94,7 +94,7 @@ def test_batch_empty(robot):
 
 
 def test_soa_blocks_are_generated_for_the_five_bar_only():
-    from scdd import soa
+    from scdd.generator import soa
 
     for name, has in (("five_bar", True), ("triglide", False), ("hexa", False)):
         text = (get(name).gen_dir / f"{name}.c").read_text()
@@ -115,9 +115,9 @@ def test_batch_nonfinite_parameter_named_in_a_block(robot):
     single = robot.lib.five_bar_forward(robot.params, robot.options, 0, fb(np.ascontiguousarray(q[0])),
                                         fb(np.ascontiguousarray(qd[0])), fb(np.ascontiguousarray(tau[0])),
                                         fb(np.zeros(robot.n_v)), robot.data)
-    assert rc == single == scdd.robot.ERR_NONFINITE_INPUT
+    assert rc == single == scdd.runtime.robot.ERR_NONFINITE_INPUT
     assert (st == rc).all() and not out.any()
-    with pytest.raises(scdd.ScddError, match="parameters"):
+    with pytest.raises(scdd.StatusError, match="parameters"):
         robot.forward(q, qd, tau)
 
 
@@ -133,11 +133,12 @@ def test_batch_float_build_equals_its_loop(robot):
 def test_batch_blocks_with_torque_ripple_equal_the_loop():
     """A robot with torque ripple (its free accelerations take the configuration too) keeps the
     block form exact."""
-    from scdd import description, effects
+    from scdd.model import description
+    from scdd.analysis import effects
 
     d = description.load("five_bar")
     p = effects.draw(d, "torque_ripple", np.random.default_rng(4))
-    r = scdd.robot.Robot(effects.describe(d, [("torque_ripple", p)]))
+    r = scdd.runtime.robot.Robot(effects.describe(d, [("torque_ripple", p)]))
     q, qd, tau = _states(r, 9, 3)
     one = np.array([r.forward(q[k], qd[k], tau[k]) for k in range(len(q))])
     assert np.array_equal(r.forward(q, qd, tau), one)
@@ -207,8 +208,8 @@ def test_batch_not_positive_definite_in_the_blocks(robot):
     robot.param("tip_mass")[0] = -0.15
     st, out, rc = _batch_c(robot, q, qd, tau)
     singles = [_single_c(robot, q[k], qd[k], tau[k]) for k in range(9)]
-    assert rc == scdd.robot.ERR_NOT_PD
-    assert [int(s) for s in st] == [r for r, _ in singles] == [scdd.robot.ERR_NOT_PD] * 9
+    assert rc == scdd.runtime.robot.ERR_NOT_PD
+    assert [int(s) for s in st] == [r for r, _ in singles] == [scdd.runtime.robot.ERR_NOT_PD] * 9
     assert not out.any()
 
 

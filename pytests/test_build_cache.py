@@ -6,9 +6,11 @@ import tomllib
 
 import numpy as np
 
-from scdd import build, description
+from scdd.runtime import build
+
+from scdd.model import description
 from scdd.resources import ROBOTS
-from scdd.robot import Robot
+from scdd.runtime.robot import Robot
 
 
 def _five_bar(replace=()):
@@ -81,7 +83,7 @@ def test_assemble_path_is_a_loop_of_assemble_calls():
     of assemble calls, each from the previous result: bit for bit; a row that does not close is named."""
     import pytest
 
-    from scdd.robot import ScddError
+    from scdd.runtime.robot import StatusError
 
     r = Robot(_five_bar())
     rng = np.random.default_rng(3)
@@ -95,6 +97,6 @@ def test_assemble_path_is_a_loop_of_assemble_calls():
         assert np.array_equal(q, Q[k]) and np.array_equal(qd, QD[k]), k
         guess = q
     Y[30] = np.nan
-    with pytest.raises(ScddError) as e:
+    with pytest.raises(StatusError) as e:
         r.assemble_path(Y, V)
     assert e.value.row == 30

@@ -1,4 +1,4 @@
-"""The bench's breakdown of a forward call by function (scdd.cgprof): self costs only (a call's
+"""The bench's breakdown of a forward call by function (scdd.bench.cgprof): self costs only (a call's
 inclusive cost is not counted twice), inlined lines given to the function they were written in,
 and the groups adding up to the whole per-call count that callgrind's summary gives."""
 import re
@@ -7,8 +7,8 @@ import subprocess
 
 import pytest
 
-from scdd import cgprof, timing
-from scdd import description as D
+from scdd.bench import cgprof, timing
+from scdd.model import description as D
 
 SRC = """static int helper(int x);
 static inline int small(int x)

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 import scdd
-from scdd import codegen, description, opcount
-from scdd.states import random_inputs, random_state
+from scdd.generator import codegen, opcount
+from scdd.model import description
+from scdd.runtime.states import random_inputs, random_state
 
 EPS = np.finfo(float).eps
 DENSE, ARTICULATED = 10 ** 6, 1  # articulated_min forcing either form on every chain
@@ -87,6 +88,6 @@ def test_articulated_form_reports_a_pivot_that_is_not_positive():
         tau = random_inputs(r, np.random.default_rng(2))
         last = d.chain_slices()[0].stop - 1
         r.p.rotor_inertia[last] = -10.0
-        with pytest.raises(scdd.ScddError) as e:
+        with pytest.raises(scdd.StatusError) as e:
             r.forward(q, qd, tau, method="scdd")
         assert e.value.code == -3  # SCDD_ERR_NOT_POSITIVE_DEFINITE

@@ -8,7 +8,7 @@ import pytest
 from conftest import HalfWrittenFile
 
 import scdd
-from scdd import description as D
+from scdd.model import description as D
 
 
 @pytest.fixture(scope="module")
@@ -127,13 +127,15 @@ def test_python_api_bad_counts():
 
 
 def _state_log(path, n=3, n_a=2, n_chains=2):
-    """A small LCM log of FIVE-BAR-sized state messages (the layout of scdd.lcmmsg), in the file
+    """A small LCM log of FIVE-BAR-sized state messages (the layout of scdd.logs.lcmmsg), in the file
     format lcm-logger writes (sync word, event number, time, channel and data lengths)."""
     import struct
 
     import numpy as np
 
-    from scdd import hil, lcmmsg
+    from scdd.loop import hil
+
+    from scdd.logs import lcmmsg
 
     dec = lcmmsg.Decoder(lcmmsg.state_members(n_a, n_chains))
     rec = np.zeros(n, dtype=dec.dtype)
@@ -215,7 +217,7 @@ def test_messages_show_numbers_not_numpy_reprs():
 
     import numpy as np
 
-    from scdd import effects, measured
+    from scdd.analysis import effects, measured
 
     desc = D.load("five_bar")
     t = np.arange(3000) * 1e-3
@@ -259,7 +261,9 @@ def test_a_full_disk_names_the_output_and_keeps_the_earlier_file(files, tmp_path
     temporary file is left."""
     import errno
 
-    from scdd import measured, outputs, synth
+    from scdd.analysis import measured, synth
+
+    from scdd import outputs
 
     _state_log(tmp_path / "run.lcmlog")
     (tmp_path / "d").mkdir()

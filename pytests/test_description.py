@@ -7,7 +7,7 @@ import tomllib
 import pytest
 
 import scdd
-from scdd import description as D
+from scdd.model import description as D
 
 FIVE_BAR = D.ROBOTS_DIR / "five_bar.toml"
 
@@ -187,7 +187,7 @@ def test_bending_segments_keep_tip_stiffness_mass_and_inertia(name, n_ek):
     and inertia about the rod's joint are those of the description for every n_ek."""
     import numpy as np
 
-    from scdd.kinematics import ChainModel, NumParams
+    from scdd.model.kinematics import ChainModel, NumParams
 
     d0 = D.load(name)
     d = d0.with_elastic_dof(n_ek)
@@ -274,7 +274,7 @@ def test_home_poses_are_away_from_singularities(capsys):
 def test_prefix_is_checked_before_anything_is_written(tmp_path, capsys):
     """--prefix becomes file names and symbols: a path separator or a non-identifier is refused
     (nothing is written outside -o, or at all)."""
-    from scdd import codegen
+    from scdd.generator import codegen
     from scdd.cli import main
 
     for bad in ("../evil", "a/b", "int", "9lives", "x" * 60):
@@ -298,7 +298,7 @@ def test_simulate_step_count_at_int_max():
     done = r.ffi.new("int *")
     rc = r.lib.five_bar_simulate(r.params, r.options, 0, 0, 1e-5, 2**31 - 1, 1, fb(tau), 2, fb(q.copy()),
                                  fb(qd.copy()), fb(oq), fb(oqd), r.data, done)
-    assert rc == scdd.robot.ERR_BAD_ARGUMENT and done[0] == 0
+    assert rc == scdd.runtime.robot.ERR_BAD_ARGUMENT and done[0] == 0
 
 
 def test_a_geometry_whose_loops_cannot_close_at_home_is_refused(tmp_path):

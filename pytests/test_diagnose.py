@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import scdd
-from scdd import diagnose, effects, measured, synth
+from scdd.analysis import diagnose, effects, measured, synth
 
 SEEDS = (1, 2, 3)
 TOL, TOL_STIFFNESS = 0.10, 0.20
@@ -150,7 +150,7 @@ def results():
 
 
 def _centre(robot):
-    d = scdd.description.load(robot)
+    d = scdd.model.description.load(robot)
     return [d.home[g] for g in d.idx_a]
 
 
@@ -276,17 +276,17 @@ def test_the_extended_description_is_what_was_identified(tmp_path):
     for png in ("residual_time.png", "residual_vs_signals.png", "residual_spectra.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     text = (out / "extended.toml").read_text()
-    nominal = scdd.description.load("five_bar")
+    nominal = scdd.model.description.load("five_bar")
     comments = [ln.strip() for ln in open(nominal.source) if ln.strip().startswith("#")]
     inline = [ln.split("#", 1)[1].strip() for ln in open(nominal.source) if "#" in ln and not ln.strip().startswith("#")]
     for c in comments:
         assert c in text, c
     for c in inline:
         assert c in text, c
-    ext = scdd.description.load(str(out / "extended.toml"))
+    ext = scdd.model.description.load(str(out / "extended.toml"))
     assert ext.chains[0].tip_mass == pytest.approx(nominal.chains[0].tip_mass + found["payload"]["mass"])
     assert ext.encoder_offset[1] == pytest.approx(found["encoder_offset"]["offset"])
-    r = scdd.robot.Robot(ext)  # scdd gen's code of it compiles under the warning flags
+    r = scdd.runtime.robot.Robot(ext)  # scdd gen's code of it compiles under the warning flags
     assert r.joints_from_encoders(np.zeros(2))[1] == pytest.approx(found["encoder_offset"]["offset"])
     assert "verdict: " in p.stdout
 
@@ -304,7 +304,7 @@ def test_lcm_log_gives_the_same_diagnosis(tmp_path):
     it through the log converter and reaches the CSV's result."""
     from conftest import write_state_log
 
-    from scdd import hil
+    from scdd.loop import hil
 
     m, _ = synth.synth("five_bar", "actuator_gain", {"gain": 0.8}, seed=4)
     _, _, _, pydir = hil.build("five_bar")
@@ -365,12 +365,12 @@ def test_not_a_number_field_and_unknown_file(tmp_path):
     path = tmp_path / "x.csv"
     path.write_text("t,tau_1,tau_2,q_1,q_2,F_1,F_2\n0,1,2,3,4,5,abc\n")
     with pytest.raises(measured.MeasuredDataError, match="data row 1, column 'F_2': not a number"):
-        measured.read_csv(path, scdd.description.load("five_bar"))
+        measured.read_csv(path, scdd.model.description.load("five_bar"))
     with pytest.raises(measured.MeasuredDataError, match="no such file"):
-        measured.read(tmp_path / "missing.csv", scdd.description.load("five_bar"))
+        measured.read(tmp_path / "missing.csv", scdd.model.description.load("five_bar"))
     (tmp_path / "junk.bin").write_bytes(b"\x00" * 64)
     with pytest.raises(measured.MeasuredDataError, match="neither a .csv file nor an LCM log"):
-        measured.read(tmp_path / "junk.bin", scdd.description.load("five_bar"))
+        measured.read(tmp_path / "junk.bin", scdd.model.description.load("five_bar"))
 
 
 def test_savitzky_golay_is_exact_on_polynomials():

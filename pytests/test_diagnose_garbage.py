@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from scdd import diagnose, measured, synth
+from scdd.analysis import diagnose, measured, synth
 
 ROBOT = "five_bar"
 
@@ -148,7 +148,7 @@ def test_the_loops_reference_move_is_insufficient_excitation(tmp_path):
     """The loop's own log of its reference move (one line, then rest: every joint turns one way):
     `insufficient_excitation` naming the friction parameters it cannot tell apart and what motion to
     record instead; exit code 4, no traceback, no extended.toml."""
-    from scdd import hil
+    from scdd.loop import hil
 
     run = tmp_path / "R"
     hil.run(ROBOT, duration=3.0, out=run, rate=1000.0, watchdog_ms=300.0, quiet=True, miss_budget=1.0)

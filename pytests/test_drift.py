@@ -2,8 +2,8 @@
 import numpy as np
 
 from conftest import random_state, stable_step
-from scdd.validate import closure_history as _closure_history
-from scdd.validate import drive as _drive
+from scdd.verify.validate import closure_history as _closure_history
+from scdd.verify.validate import drive as _drive
 
 
 def test_closure_drift(case):

@@ -6,8 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from scdd import codegen, embedded
-from scdd import description as D
+from scdd.generator import codegen
+
+from scdd.verify import embedded
+from scdd.model import description as D
 
 REPO = Path(__file__).resolve().parents[1]  # the checkout (its root CMakeLists.txt)
 
@@ -102,7 +104,7 @@ def test_cmake_build_and_c_tests(tmp_path):
     import subprocess
     import sys
 
-    from scdd.hil import lcm_root
+    from scdd.loop.hil import lcm_root
 
     b = tmp_path / "cmake"
     subprocess.run(["cmake", "-S", str(REPO), "-B", str(b), f"-DPython3_EXECUTABLE={sys.executable}",

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from conftest import omega_max, random_state
-from scdd.kinematics import ChainModel, NumParams
-from scdd.validate import energy_run as _energy_run
-from scdd.validate import no_damping as _no_damping
+from scdd.model.kinematics import ChainModel, NumParams
+from scdd.verify.validate import energy_run as _energy_run
+from scdd.verify.validate import no_damping as _no_damping
 
 
 def test_energy_is_conserved_within_the_rk4_bound(case):

@@ -12,8 +12,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from scdd import fixed_linalg
-from scdd.build import INCLUDE, LIB_SOURCES, WARN_FLAGS
+from scdd.generator import fixed_linalg
+from scdd.runtime.build import INCLUDE, LIB_SOURCES, WARN_FLAGS
 
 SIZES = list(range(1, fixed_linalg.UNROLL_MAX + 1)) + [fixed_linalg.UNROLL_MAX + 3]
 

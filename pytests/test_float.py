@@ -1,7 +1,7 @@
 """The float build (what a Cortex-M4F runs, -DSCDD_USE_FLOAT) against the double build: every entry
 point on random consistent states, the default stabilization rule, and 1e5-step runs. Both builds
 get the same inputs (rounded to float once), so the differences are float arithmetic alone; the
-bounds are derived in scdd.floatcheck.entry_errors (8 NT kappa eps_float, kappa estimated from the
+bounds are derived in scdd.verify.floatcheck.entry_errors (8 NT kappa eps_float, kappa estimated from the
 double build) and stated again below where they are not."""
 import math
 
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import scdd
-from scdd import floatcheck as fc
-from scdd.codegen import length_scale
-from scdd.states import random_state
+from scdd.verify import floatcheck as fc
+from scdd.generator.codegen import length_scale
+from scdd.runtime.states import random_state
 
 ROBOTS = ["five_bar", "triglide", "hexa"]
 
@@ -135,9 +135,9 @@ def test_float_assemble_refuses_a_pose_outside_the_workspace():
     q_ae = [3.113352060317993, -0.0003228012938052416, 1.1192200183868408, 0.00046459463192149997]
     for real in ("double", "float"):
         r = scdd.load("five_bar", real=real)
-        with pytest.raises(scdd.ScddError) as e:
+        with pytest.raises(scdd.StatusError) as e:
             r.assemble(q_ae)
-        assert e.value.code == scdd.robot.ERR_CLOSURE, real
+        assert e.value.code == scdd.runtime.robot.ERR_CLOSURE, real
 
 
 def test_compensation_state_is_clean_after_lda_and_reset():

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scdd import hil
+from scdd.logs import columns
+from scdd.loop import hil
 
 RATE = 1000.0
 
@@ -61,7 +62,7 @@ def test_tracking(run5):
 
 def test_log2csv_round_trip(run5, tmp_path):
     out, m = run5
-    n = hil.log2csv(out / "run.lcmlog", tmp_path / "run.csv")
+    n = columns.log2csv(out / "run.lcmlog", tmp_path / "run.csv")
     _, _, _, pydir = hil.build("five_bar")
     states, _, _ = hil.read_log(out / "run.lcmlog", "five_bar", pydir)
     with open(tmp_path / "run.csv") as f:
@@ -99,12 +100,12 @@ def _lcm_gen_classes(desc, folder):
 
 
 def test_layout_decoder_agrees_with_lcm_gen(tmp_path):
-    """scdd.lcmmsg decodes the loop's messages from their layout (size, fingerprint, members) without
+    """scdd.logs.lcmmsg decodes the loop's messages from their layout (size, fingerprint, members) without
     importing anything: on random messages encoded by lcm-gen's own classes it returns every member
     exactly, for all three robots; bytes of another robot's type, truncated or extended by a byte,
     or with one fingerprint bit flipped are not decoded."""
-    from scdd import description as D
-    from scdd import lcmmsg
+    from scdd.model import description as D
+    from scdd.logs import lcmmsg
 
     rng = np.random.default_rng(3)
     encoded = {}
@@ -197,8 +198,8 @@ def test_diagnose_of_a_planted_log_folder_imports_nothing(tmp_path):
     import sys
 
     from conftest import write_state_log
-    from scdd import description as D
-    from scdd import measured, synth
+    from scdd.model import description as D
+    from scdd.analysis import measured, synth
 
     m, _ = synth.synth("five_bar", "actuator_gain", {"gain": 0.8}, seed=4, duration=3.0)
     st_cls, _ = _lcm_gen_classes(D.load("five_bar"), tmp_path / "ref")
@@ -438,8 +439,8 @@ def test_corrupt_logs_are_errors_with_the_offset(run5, tmp_path):
     """The log reader checks every event header against the file before using it: a huge length is
     an error naming the byte offset (LCM's own reader crashed on it), one flipped sync byte costs one
     event and is reported, corruption beyond 0.1% of the file is refused."""
-    from scdd import lcmlog
-    from scdd.measured import MeasuredDataError
+    from scdd.logs import lcmlog
+    from scdd.analysis.measured import MeasuredDataError
 
     out, _ = run5
     good = (out / "run.lcmlog").read_bytes()
@@ -529,8 +530,8 @@ def test_lcm_log_mutation_fuzz(run5):
     lie inside the file, with their sync word, or raises MeasuredDataError; nothing else."""
     import random
 
-    from scdd import lcmlog
-    from scdd.measured import MeasuredDataError
+    from scdd.logs import lcmlog
+    from scdd.analysis.measured import MeasuredDataError
 
     out, _ = run5
     good = (out / "run.lcmlog").read_bytes()
@@ -574,7 +575,7 @@ def test_c_name_check_against_an_independent_rule():
     import random
     import re as re_
 
-    from scdd.description import C_KEYWORDS, c_name_problem
+    from scdd.model.description import C_KEYWORDS, c_name_problem
 
     rng = random.Random(3)
     alphabet = "aZ_9/.-é $\\\"'<>" + "".join(chr(c) for c in range(ord("a"), ord("e")))
@@ -602,7 +603,7 @@ def test_effect_parameters_syntax():
     """--param NAME=VALUE names the only effect's parameter; with several effects EFFECT.NAME (or a
     bare name that one effect alone has); numbers as in scdd synth, a joint name stays text. The
     plant's build depends on the baked effects (the controller's does not)."""
-    from scdd import description
+    from scdd.model import description
 
     desc = description.load("five_bar")
     assert hil.parse_params(["mass=0.5"], ["payload"], desc) == {"payload": {"mass": 0.5}}
@@ -648,7 +649,7 @@ def test_loop_with_an_effect_is_diagnosed(tmp_path, effect, params, check):
     """Loop -> log -> diagnose: the plant carries the effect (baked into its dynamics, or its
     encoders), the nominal controller tracks 8 s of sines, and the diagnosis of the LCM log names
     the effect with its parameters within 10 %."""
-    from scdd import diagnose
+    from scdd.analysis import diagnose
 
     out = tmp_path / effect
     truth = _hil_cli(out, "--effect", effect, *sum((["--param", p] for p in params), []), "--duration", "8")
@@ -673,7 +674,7 @@ def test_loop_with_an_effect_is_diagnosed(tmp_path, effect, params, check):
 def test_vibration_outside_the_model_is_unexplained(tmp_path):
     """An effect outside the model is a plant option (here a 20 Hz input on motor 1): the loop runs
     with it and the diagnosis calls it unexplained, an oscillation at its frequency."""
-    from scdd import diagnose
+    from scdd.analysis import diagnose
 
     out = tmp_path / "vib"
     truth = _hil_cli(out, "--effect", "vibration", "--param", "joint=th_a1", "--param", "frequency=20",
@@ -734,25 +735,87 @@ def test_a_run_over_its_budget_exits_nonzero_with_the_figures(tmp_path):
     assert f"{b['missed']} of {b['periods']} periods missed" in r.stderr
 
 
-@pytest.mark.parametrize("rate,missed,refused", [(10000.0, hil.PROBE_MIN_MISSES + 1, True),
-                                                 (10000.0, hil.PROBE_MIN_MISSES, False),
-                                                 (1000.0, hil.PROBE_MIN_MISSES, False),
-                                                 (1000.0, hil.PROBE_MIN_MISSES + 1, True)])
+@pytest.mark.parametrize("hogs", [0, 2])
+def test_10_khz_holds_its_budget_or_is_refused_before_it_starts(tmp_path, hogs):
+    """`scdd hil five_bar --rate 10000 --duration 5`, alone and beside two CPU hogs (busy loops, as
+    `yes > /dev/null` twice): either the run misses at most 0.1 % of its periods and loses no state
+    or command (exit 0), or the rate is refused before the loop starts (exit 2, the probe's figures,
+    no log). A run that starts and then misses its budget (exit 3) is what this host's probe must
+    foresee, and fails the test."""
+    import subprocess
+    import sys
+
+    hog = [subprocess.Popen(["sh", "-c", "while :; do :; done"]) for _ in range(hogs)]
+    try:
+        out = tmp_path / "run"
+        r = subprocess.run([sys.executable, "-m", "scdd", "hil", "five_bar", "--rate", "10000", "--duration", "5",
+                            "--out", str(out)], capture_output=True, text=True, timeout=600)
+    finally:
+        for h in hog:
+            h.kill()
+            h.wait()
+    assert "Traceback" not in r.stderr, r.stderr
+    if r.returncode == 2:
+        assert "10000 Hz cannot hold on this host within the budget" in r.stderr, r.stderr
+        assert not (out / "run.lcmlog").exists()
+        return
+    assert r.returncode == 0, r.stdout + r.stderr
+    b = json.loads((out / "metrics.json").read_text())["budget"]
+    assert b["missed"] <= 0.001 * b["periods"] and not any(b["lost"].values()), b
+    assert b["verdict"].startswith("within"), b
+
+
+# The thresholds by hand: a host within half the 0.1 % budget misses on average lam = 0.0005 n of
+# n periods. 10 kHz, n = 10000 (1 s), lam = 5: P(X >= 9) = 0.068, P(X >= 10) = 0.032; 1 kHz,
+# n = 1000 (1 s), lam = 0.5: P(X >= 2) = 0.090, P(X >= 3) = 0.014 (Poisson tails; refused below
+# p = 0.05).
+@pytest.mark.parametrize("rate,missed,refused", [(10000.0, 10, True), (10000.0, 9, False), (1000.0, 2, False),
+                                                 (1000.0, 3, True), (1000.0, 0, False)])
 def test_the_host_probe_refuses_a_rate_by_counted_misses(tmp_path, rate, missed, refused):
-    """The probe (an empty tick loop of the plant) refuses a rate only when it misses more than the
-    budget of its periods and more than PROBE_MIN_MISSES (at 10 kHz it counts 10000 periods, at
-    1 kHz 1000): a few late wake-ups of a virtual machine are no refusal, a host that misses more
-    than that is. A stand-in plant reports the counts."""
+    """The probe (the plant's tick loop with the run's work per tick spun, no messages) refuses a
+    rate when its misses are unlikely for a host within half the budget (the messages, controller
+    and logger it lacks add misses): two late wake-ups of a virtual machine in 1000 periods are no
+    refusal, ten in 10000 at 10 kHz are. A stand-in plant reports the counts and records the work
+    it was given."""
     n = int(round(rate * hil.probe_seconds(rate)))
     fake = tmp_path / "plant"
     fake.write_text("#!/bin/sh\n"
+                    f"echo \"$@\" > {tmp_path / 'argv'}\n"
                     f"echo '{{\"probe_periods\": {n}, \"probe_missed\": {missed}, \"probe_worst_us\": 900}}'\n")
     fake.chmod(0o755)
     if refused:
-        with pytest.raises(hil.HilRefused, match=f"missed {missed} of {n} periods"):
-            hil.probe_host(fake, rate, 80, 0, 0.001)
+        with pytest.raises(hil.HilRefused, match=f"with its 23.5 us of work per tick and no messages, missed {missed} "
+                                                 f"of {n} periods"):
+            hil.probe_host(fake, rate, 80, 0, 0.001, work=23.5e-6)
     else:
-        assert hil.probe_host(fake, rate, 80, 0, 0.001)["probe_missed"] == missed
+        assert hil.probe_host(fake, rate, 80, 0, 0.001, work=23.5e-6)["probe_missed"] == missed
+    assert (tmp_path / "argv").read_text().split()[-2:] == ["--probe-work-us", repr(23.5)]
+
+
+def test_the_host_probe_spins_the_work(tmp_path):
+    """The plant's probe spins the work per tick it is given: 300 periods at 1 kHz with 600 us each
+    take at least half of their 0.18 s of CPU (the rest for a preempted spin on a busy host; real-time
+    priority, as the runs), the same loop without work well under that; every period is counted
+    (a late one as the periods it skipped). A work of more than a period is refused (the launcher's
+    check_rate never asks for that)."""
+    import os
+    import subprocess
+
+    _, plant, _, _ = hil.build("five_bar")
+    cpu = {}
+    for work in (0.0, 600.0):
+        before = os.times()
+        r = subprocess.run([str(plant), "--rate", "1000", "--rt-priority", "50", "--probe", "0.3", "--probe-work-us",
+                            repr(work)], capture_output=True, text=True, timeout=30)
+        after = os.times()
+        assert r.returncode == 0, r.stderr
+        res = json.loads(r.stdout.strip().splitlines()[-1])
+        assert 300 <= res["probe_periods"] <= 302, res  # the duration's periods, late ones included
+        cpu[work] = (after.children_user - before.children_user) + (after.children_system - before.children_system)
+    assert cpu[600.0] >= 0.5 * 300 * 600e-6 and cpu[0.0] < 0.3 * 300 * 600e-6, cpu
+    r = subprocess.run([str(plant), "--rate", "1000", "--probe", "0.3", "--probe-work-us", "1500"],
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and "--probe-work-us" in r.stderr
 
 
 def test_a_pipe_a_device_or_a_huge_file_is_no_log(tmp_path, capsys):
@@ -761,8 +824,10 @@ def test_a_pipe_a_device_or_a_huge_file_is_no_log(tmp_path, capsys):
     refused at once (exit 2), naming the file (no loop is run)."""
     import os
 
-    from scdd import cli, lcmlog
-    from scdd.measured import MeasuredDataError
+    from scdd import cli
+
+    from scdd.logs import lcmlog
+    from scdd.analysis.measured import MeasuredDataError
 
     fifo = tmp_path / "pipe" / "run.lcmlog"
     fifo.parent.mkdir()
@@ -903,7 +968,7 @@ def test_the_triglide_under_another_name_runs(tmp_path):
     # the platform moves by about 4 cm; a controller with the rotary drives' gains (150 N/m) would let
     # the platform sag by centimetres under its weight
     assert m["tracking_error_rms"] < 1e-4, m["tracking_error_rms"]
-    assert hil.log2csv(tmp_path / "T" / "run.lcmlog", tmp_path / "t.csv") > 0.9 * m["ticks"]
+    assert columns.log2csv(tmp_path / "T" / "run.lcmlog", tmp_path / "t.csv") > 0.9 * m["ticks"]
     header = (tmp_path / "t.csv").read_text().splitlines()[0].split(",")
     assert header == ["t", "tau_1", "tau_2", "tau_3", "q_1", "q_2", "q_3", "x", "y", "z", "F_1", "F_2", "F_3"]
 
@@ -939,11 +1004,11 @@ def test_plant_only_outside_a_loopback_only_namespace_is_refused(tmp_path, monke
 
 
 def test_lcmmsg_encodes_what_lcm_gen_encodes(tmp_path):
-    """scdd.lcmmsg's encode (for a controller of one's own) gives the bytes of lcm-gen's own classes
+    """scdd.logs.lcmmsg's encode (for a controller of one's own) gives the bytes of lcm-gen's own classes
     for the same members, on every robot; decode inverts it; a missing, unknown or mis-sized member
     is a ValueError naming it."""
-    from scdd import description as D
-    from scdd import lcmmsg
+    from scdd.model import description as D
+    from scdd.logs import lcmmsg
 
     rng = np.random.default_rng(5)
     for name in ("five_bar", "triglide", "hexa"):
@@ -976,11 +1041,12 @@ def test_lcmmsg_encodes_what_lcm_gen_encodes(tmp_path):
 
 EXTERNAL_CONTROLLER = r'''
 """A controller of one's own, as a user would write it: PD of the FIVE-BAR's drives to 50 mrad
-from where the plant starts, over LCM with scdd.lcmmsg; it starts `scdd hil --controller external`
+from where the plant starts, over LCM with scdd.logs.lcmmsg; it starts `scdd hil --controller external`
 beside it (the same network namespace) and answers every state until the run ends."""
 import json, subprocess, sys
 import lcm
-from scdd import description, lcmmsg
+from scdd.model import description
+from scdd.logs import lcmmsg
 
 out, duration = sys.argv[1], sys.argv[2]
 state, command = lcmmsg.codecs(description.load("five_bar"))
@@ -1007,7 +1073,7 @@ sys.exit(p.returncode)
 
 
 def test_plant_only_driven_by_an_external_controller(tmp_path):
-    """--controller external: no controller process; a PD written here in Python (lcm + scdd.lcmmsg,
+    """--controller external: no controller process; a PD written here in Python (lcm + scdd.logs.lcmmsg,
     in this test's own network namespace) drives the plant for 1.5 s. The plant took its commands:
     every state after the first command carries, as the command in effect, exactly the one the
     controller sent with that sequence number, and no watchdog trip; the log holds the commands as
@@ -1017,7 +1083,7 @@ def test_plant_only_driven_by_an_external_controller(tmp_path):
     import subprocess
     import sys
 
-    from scdd import description as D
+    from scdd.model import description as D
 
     script = tmp_path / "controller.py"
     script.write_text(EXTERNAL_CONTROLLER)
@@ -1033,7 +1099,7 @@ def test_plant_only_driven_by_an_external_controller(tmp_path):
     got = json.loads((out / "sent.json").read_text())
     sent, target = got["sent"], got["target"]
     assert len(sent) > 0.9 * m["ticks"] and m["accepted_commands"] > 0.9 * len(sent), (len(sent), m)
-    states, commands, bad = hil.decode_log(out / "run.lcmlog", D.load("five_bar"))
+    states, commands, bad = columns.decode_log(out / "run.lcmlog", D.load("five_bar"))
     assert bad == 0 and len(commands) > 0.99 * len(sent)
     for c in commands:
         assert sent[c.seq] == dict(utime=c.utime, seq=c.seq, tau=c.tau)
@@ -1051,16 +1117,16 @@ def test_a_changed_reference_robot_in_a_log_folder_is_not_read_as_the_reference(
     OUT/five_bar.toml; a log folder whose robot is a reference robot's name, with a NAME.toml there
     that differs from it, is not read as the reference robot (the log is of the other one): a
     HilError naming the file and --robot. The reference robot's own text there is no such case."""
-    from scdd import description as D
+    from scdd.model import description as D
     from scdd.resources import ROBOTS
 
     text = (ROBOTS / "five_bar.toml").read_text()
     (tmp_path / "hil_config.json").write_text('{"robot": "five_bar"}')
     (tmp_path / "five_bar.toml").write_text(text)
-    assert hil.config_robot(tmp_path / "run.lcmlog").source == str(ROBOTS / "five_bar.toml")
+    assert columns.config_robot(tmp_path / "run.lcmlog").source == str(ROBOTS / "five_bar.toml")
     (tmp_path / "five_bar.toml").write_text(text.replace("stiffness = 5.464e6", "stiffness = 6e6"))
     with pytest.raises(hil.HilError, match=r"differs from the reference robot 'five_bar'.*--robot"):
-        hil.config_robot(tmp_path / "run.lcmlog")
+        columns.config_robot(tmp_path / "run.lcmlog")
     out = tmp_path / "out"
     out.mkdir()
     hil._keep_description(D.load(tmp_path / "five_bar.toml"), out)

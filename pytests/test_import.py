@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scdd import description as D
-from scdd import importer, peers
-from scdd.robot import Robot
-from scdd.states import random_inputs, random_state
+from scdd.model import description as D
+from scdd.model import importer
+from scdd.verify import peers
+from scdd.runtime.robot import Robot
+from scdd.runtime.states import random_inputs, random_state
 
 from conftest import get
 

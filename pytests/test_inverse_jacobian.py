@@ -4,8 +4,8 @@ import pytest
 
 import scdd
 from conftest import BASE, case_id, get, random_inputs, random_state
-from scdd.validate import ee_diff as _ee_diff
-from scdd.validate import jacobian_fd
+from scdd.verify.validate import ee_diff as _ee_diff
+from scdd.verify.validate import jacobian_fd
 
 
 @pytest.mark.parametrize("form", [17, 20])
@@ -129,10 +129,10 @@ def test_actuator_gain_scales_the_applied_input(robot, method):
 
 
 def test_actuation_table_reaches_the_generated_defaults(tmp_path):
-    text = scdd.description.resolve("five_bar").read_text() + "\n[actuation]\ngain = [0.8, 1.25]\ndelay = 0.004\n"
+    text = scdd.model.description.resolve("five_bar").read_text() + "\n[actuation]\ngain = [0.8, 1.25]\ndelay = 0.004\n"
     path = tmp_path / "five_bar.toml"
     path.write_text(text)
-    r = scdd.robot.Robot(scdd.description.load(str(path)))
+    r = scdd.runtime.robot.Robot(scdd.model.description.load(str(path)))
     assert [r.params.actuator_gain[g] for g in r.idx_a] == [0.8, 1.25]
     assert r.desc.torque_delay == 0.004
     assert "FIVE_BAR_TORQUE_DELAY SCDD_C(0.004)" in (r.gen_dir / "five_bar.h").read_text()
@@ -166,7 +166,7 @@ def test_inverse_batch_bad_row_named(robot):
     a = rng.uniform(-5, 5, (6, robot.n_ae))
     good = robot.inverse_batch(q, qd, a)
     qd[3, 0] = np.nan
-    with pytest.raises(scdd.ScddError, match="row 3 of 6") as e:
+    with pytest.raises(scdd.StatusError, match="row 3 of 6") as e:
         robot.inverse_batch(q, qd, a)
     assert e.value.row == 3 and list(np.flatnonzero(e.value.status)) == [3]
     with pytest.raises(ValueError, match=r"qdd_ae must have shape \(N, "):

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 import scdd
-from scdd import description as D
-from scdd.kinematics import ChainModel, NumParams
-from scdd.robot import ERR_NONFINITE_INPUT, Robot, ScddError
-from scdd.states import random_inputs, random_state
+from scdd.model import description as D
+from scdd.model.kinematics import ChainModel, NumParams
+from scdd.runtime.robot import ERR_NONFINITE_INPUT, Robot, StatusError
+from scdd.runtime.states import random_inputs, random_state
 
 EPS = 1e-3  # friction_eps default
 FRICTION = {"th_a1": (0.2, 0.07), "th_a2": (0.0, -0.04), "th_p2": (0.05, 0.03)}  # joint: (coulomb, asymmetry)
@@ -361,7 +361,7 @@ def test_calibration_functions(all_robot):
     assert "five_bar_joints_from_encoders" in header and "@param[in] enc [FIVE_BAR_NA]" in header
     for bad in (np.nan, np.inf):
         for fn in (r.joints_from_encoders, r.encoders_from_joints):
-            with pytest.raises(ScddError) as e:
+            with pytest.raises(StatusError) as e:
                 fn([0.1, bad])
             assert e.value.code == ERR_NONFINITE_INPUT
     with pytest.raises(ValueError):
@@ -377,7 +377,8 @@ def test_calibration_functions(all_robot):
 
 @pytest.mark.parametrize("cross", [False, True], ids=["host-double", "cortex-m4f-float"])
 def test_generated_code_follows_the_embedded_rules(tmp_path, cross):
-    from scdd import codegen, embedded
+    from scdd.generator import codegen
+    from scdd.verify import embedded
 
     if cross and not embedded.have_cross():
         pytest.skip("arm-none-eabi-gcc missing")

@@ -33,7 +33,7 @@ def _call(robot, f):
     robot.data.warnings = 0
     try:
         return f(), int(robot.warnings)
-    except scdd.ScddError as e:
+    except scdd.StatusError as e:
         assert "singular" in str(e), e
         return None, int(robot.warnings)
 

@@ -160,7 +160,7 @@ def test_output_paths_are_checked_before_the_work(tmp_path, capsys, monkeypatch,
 
 def test_float_json_into_a_new_folder_is_made(tmp_path, monkeypatch, capsys):
     """`scdd float --json missing/dir/x.json`: the folder is made (as for --out), the figures land there."""
-    from scdd import floatcheck
+    from scdd.verify import floatcheck
 
     monkeypatch.setattr(floatcheck, "report", lambda: ("# float\n", {"x": 1.0}))
     out = tmp_path / "missing" / "dir" / "x.json"
@@ -176,7 +176,7 @@ def test_a_description_file_name_cannot_add_build_rules(tmp_path, capsys):
     import shutil
     import subprocess
 
-    from scdd.description import ROBOTS_DIR
+    from scdd.model.description import ROBOTS_DIR
 
     for evil in ("ev\n$(shell touch PWNED)\n#.toml", "ev\nexecute_process(COMMAND touch PWNED)\n#.toml"):
         src = tmp_path / evil
@@ -196,7 +196,7 @@ def test_gen_n_ek_and_rigid_say_what_they_name(tmp_path, capsys):
     """scdd gen --n-ek N generates the model with N elastic coordinates per chain (as validate and
     export; it did not exist), and --n-ek and --rigid say the name the model's symbols get (the
     prefix changed without a word)."""
-    from scdd import description as D
+    from scdd.model import description as D
 
     rc = cli.main(["gen", "five_bar", "-o", str(tmp_path / "n2"), "--n-ek", "2"])
     out = capsys.readouterr().out
@@ -218,7 +218,7 @@ def test_gen_n_ek_and_rigid_say_what_they_name(tmp_path, capsys):
 def test_gen_takes_the_reference_robot_over_a_folder_of_its_name(tmp_path, capsys, monkeypatch):
     """`scdd gen hexa` in a folder that holds a `hexa/` folder (e.g. an earlier `-o hexa`) is the
     reference HEXA (it was "no such robot description file"); a file of that name is still the file."""
-    from scdd import description as D
+    from scdd.model import description as D
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "hexa").mkdir()

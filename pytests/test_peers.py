@@ -1,19 +1,19 @@
 """Cross-validation with a peer: Pinocchio's constrained forward dynamics (constraintDynamics) on
-the same robot built from the same description (scdd.peers.pinocchio_model)."""
+the same robot built from the same description (scdd.verify.peers.pinocchio_model)."""
 import numpy as np
 import pytest
 
 from conftest import random_inputs, random_state
 
 pytest.importorskip("pinocchio")
-from scdd import peers  # noqa: E402
+from scdd.verify import peers  # noqa: E402
 
 # Pinocchio solves the same constrained dynamics with its own algorithms (ABA-based, proximal
 # KKT with mu = 1e-14); both are exact up to round-off in well-conditioned factorizations, so
 # the accelerations agree to about 1e-15 relative at n_ek = 1 and 1e-11 at n_ek = 16 here. The
 # bound is the issue's 1e-8 relative: any difference in a mass, axis, placement, spring, armature,
 # gravity or closure shows at 1e-3 or more. (Shared with `scdd validate`.)
-from scdd.validate import MJ_REL, PEER_REL as REL  # noqa: E402
+from scdd.verify.validate import MJ_REL, PEER_REL as REL  # noqa: E402
 
 
 def _worst(r, peer_forward, n, seed):
@@ -55,7 +55,7 @@ def test_pinocchio_check_can_fail(robot):
 # MuJoCo enforces the closures as soft constraints: with impedance 0.9999 and a time constant
 # of two 1e-5 s steps (peers.MJ_SOLIMP, MJ_SOLREF) its constraint forces differ from the exact ones
 # by about 1e-4 relative, plus the tiny masses and inertias it needs on massless or axially thin
-# bodies (peers.MJ_MIN_*). Measured: 1e-6 to 2e-4 relative. Bound: MJ_REL = 1e-3 (scdd.validate).
+# bodies (peers.MJ_MIN_*). Measured: 1e-6 to 2e-4 relative. Bound: MJ_REL = 1e-3 (scdd.verify.validate).
 
 
 def test_accelerations_agree_with_mujoco(case):
@@ -96,8 +96,8 @@ def test_mjcf_escapes_free_text_names(tmp_path):
     the file."""
     import mujoco
 
-    from scdd import description as D
-    from scdd import peers
+    from scdd.model import description as D
+    from scdd.verify import peers
 
     text = (D.ROBOTS_DIR / "five_bar.toml").read_text().replace('name = "left"', 'name = "left <arm> & \\"1\\""')
     text = text.replace('chains = ["left", "right"]', 'chains = ["left <arm> & \\"1\\"", "right"]')

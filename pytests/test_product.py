@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scdd import codegen
-from scdd import description as D
-from scdd.build import STRICT_FLAGS
-from scdd.states import random_state
+from scdd.generator import codegen
+from scdd.model import description as D
+from scdd.runtime.build import STRICT_FLAGS
+from scdd.runtime.states import random_state
 
 REPO = Path(__file__).resolve().parents[1]  # the checkout (its root CMakeLists.txt)
 
@@ -274,7 +274,7 @@ def test_api_is_typed_and_names_the_slots(folders):
 
 
 def _m4f_float(desc, tmp, methods):
-    from scdd import embedded
+    from scdd.verify import embedded
 
     g = tmp / "gen"
     codegen.generate(desc, g, methods=methods)
@@ -303,14 +303,14 @@ def test_scdd_only_configuration_is_small(tmp_path):
     fb = lambda a: r.ffi.from_buffer("float[]", a)  # noqa: E731
     tau = np.zeros(r.n_ae, dtype=np.float32)
     rc = r.lib.hexa_forward(r.params, r.options, 2, fb(q), fb(qd), fb(tau), fb(out), r.data)
-    assert rc == scdd.robot.ERR_BAD_ARGUMENT and (out == 0).all()
+    assert rc == scdd.runtime.robot.ERR_BAD_ARGUMENT and (out == 0).all()
 
 
 def test_shared_kernels_equal_the_per_chain_ones():
     """The HEXA's six chains (one structure) share one kernel with their base placement applied
     after it; it must give what six per-chain kernels give, to round-off, for every kernel."""
     import scdd
-    from scdd.robot import Robot
+    from scdd.runtime.robot import Robot
 
     desc = D.load("hexa")
     shared, own = Robot(desc), Robot(desc, share_min=99)

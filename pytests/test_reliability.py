@@ -7,7 +7,9 @@ import json
 
 import pytest
 
-from scdd import hil, reliability
+from scdd.loop import hil
+
+from scdd.verify import reliability
 
 
 @pytest.fixture(scope="module")

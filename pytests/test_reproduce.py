@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from scdd import reproduce
+from scdd.verify import reproduce
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""The one table of the structs (scdd.schema): the generated structs, defaults, parameter check and
+"""The one table of the structs (scdd.generator.schema): the generated structs, defaults, parameter check and
 Python views all follow it."""
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import scdd
-from scdd import schema
+from scdd.generator import schema
 
 ROBOTS = ["five_bar", "triglide", "hexa"]
 
@@ -41,12 +41,12 @@ def test_parameter_check_covers_every_field(name):
             flat = v.reshape(-1)
             old = flat[-1].copy()
             flat[-1] = math.nan
-            assert check(r.params) == scdd.robot.ERR_NONFINITE_INPUT, f.name
+            assert check(r.params) == scdd.runtime.robot.ERR_NONFINITE_INPUT, f.name
             flat[-1] = old
         else:
             old = getattr(r.params, f.name)
             setattr(r.params, f.name, math.nan)
-            assert check(r.params) == scdd.robot.ERR_NONFINITE_INPUT, f.name
+            assert check(r.params) == scdd.runtime.robot.ERR_NONFINITE_INPUT, f.name
             setattr(r.params, f.name, old)
     assert check(r.params) == 0
 

@@ -8,9 +8,9 @@ import subprocess
 import numpy as np
 import pytest
 
-from scdd import codegen
-from scdd import description as D
-from scdd.build import INCLUDE, STRICT_FLAGS
+from scdd.generator import codegen
+from scdd.model import description as D
+from scdd.runtime.build import INCLUDE, STRICT_FLAGS
 
 ROBOTS = ["five_bar", "triglide", "hexa"]
 

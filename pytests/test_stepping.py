@@ -10,10 +10,12 @@ import subprocess
 import numpy as np
 import pytest
 
-from scdd import codegen, stepping, validate
-from scdd import description as D
-from scdd.build import STRICT_FLAGS
-from scdd.robot import ERR_OUTSIDE_MODEL, ERR_STEP_UNSTABLE, Robot, ScddError
+from scdd.generator import codegen
+
+from scdd.verify import stepping, validate
+from scdd.model import description as D
+from scdd.runtime.build import STRICT_FLAGS
+from scdd.runtime.robot import ERR_OUTSIDE_MODEL, ERR_STEP_UNSTABLE, Robot, StatusError
 
 DESC = D.load("five_bar")
 PERIOD, TICKS = 1e-3, 1000
@@ -43,7 +45,7 @@ def _grows(r, q0, h, n=3000):
     try:
         _, Q, QD = r.simulate(q, qd, np.zeros(r.n_ae), h, n, stride=n)
         e1 = sum(r.energy(Q[-1], QD[-1]))
-    except ScddError:
+    except StatusError:
         return True  # the result left the model (or overflowed): unstable
     return not abs(e1 - e0) <= abs(e0)
 

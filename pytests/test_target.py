@@ -6,8 +6,10 @@ import time
 
 import pytest
 
-from scdd import cli, target_run
-from scdd import description as D
+from scdd import cli
+
+from scdd.verify import target_run
+from scdd.model import description as D
 
 try:
     target_run.check_tools()

@@ -1,4 +1,4 @@
-"""The generator writes C one way: Jinja2 templates in c_templates/ (scdd.templating).
+"""The generator writes C one way: Jinja2 templates in generator/templates/ (scdd.generator.templating).
 
 - a name missing from a template's context fails the generation, naming the template and the name
   (StrictUndefined), instead of leaving a hole in the C;
@@ -15,8 +15,8 @@ import subprocess
 
 import pytest
 
-from scdd import codegen, templating
-from scdd import description as D
+from scdd.generator import codegen, templating
+from scdd.model import description as D
 from scdd.resources import INCLUDE, PACKAGE, TEMPLATES
 
 
@@ -44,9 +44,9 @@ def test_render_names_a_missing_template():
 # has two or more lines and holds a statement and a block (";" and "{"), or two statements (two
 # ";"), or a preprocessor line, is C written in Python. One statement (wrapped over lines or not),
 # one expression, and statement lists built line by line (the tape's bodies, one item a line) pass.
-# hil.py is excepted: its literal is the LCM message definition (lcm-gen's input language, not C)
+# loop/hil.py is excepted: its literal is the LCM message definition (lcm-gen's input language, not C)
 # of the simulated loop, another module's business.
-EXCEPT = {"hil.py"}
+EXCEPT = {"loop/hil.py"}
 
 
 def _c_literals(source: str):
@@ -75,9 +75,11 @@ def test_the_rule_finds_c_in_a_string():
 
 
 def test_no_module_writes_c_in_a_string():
-    found = [f"{f.name}:{ln}: {text!r}" for f in sorted(PACKAGE.glob("*.py")) if f.name not in EXCEPT
+    modules = {f.relative_to(PACKAGE).as_posix(): f for f in sorted(PACKAGE.rglob("*.py"))}
+    assert "generator/codegen.py" in modules and EXCEPT <= set(modules)  # the scan sees the subpackages
+    found = [f"{name}:{ln}: {text!r}" for name, f in modules.items() if name not in EXCEPT
              for ln, text in _c_literals(f.read_text())]
-    assert not found, "C in Python strings (write it in a template under c_templates/):\n" + "\n".join(found)
+    assert not found, "C in Python strings (write it in a template under generator/templates/):\n" + "\n".join(found)
 
 
 # ---- every template used --------------------------------------------------------------------
@@ -87,7 +89,7 @@ REF = re.compile(r"""\{%-?\s*(?:include|import|from)\s+["']([^"']+)["']""")
 def test_every_template_is_used_and_every_named_one_exists():
     files = {f.name for f in TEMPLATES.iterdir() if f.is_file()}
     named = set()
-    for f in PACKAGE.glob("*.py"):
+    for f in PACKAGE.rglob("*.py"):
         named |= set(re.findall(r"""["']([\w.]+\.j2)["']""", f.read_text()))
     assert named, "no module renders a template"
     assert named <= files, f"named but missing: {sorted(named - files)}"

@@ -1,4 +1,4 @@
-"""`scdd validate`: the numerical battery on one description (scdd.validate), its table, JSON and
+"""`scdd validate`: the numerical battery on one description (scdd.verify.validate), its table, JSON and
 exit codes; it passes on the reference robots and a modified copy, and its checks can fail."""
 import json
 import subprocess
@@ -8,8 +8,9 @@ import pytest
 
 import scdd
 from conftest import get
-from scdd import cli, validate
-from scdd import description as D
+from scdd import cli
+from scdd.verify import validate
+from scdd.model import description as D
 
 FAST = dict(states=4, steps=500, drift_steps=2000)
 FAST_ARGS = ["--states", "4", "--steps", "500", "--drift-steps", "2000"]
@@ -64,7 +65,7 @@ def test_the_checks_can_fail_against_a_perturbed_model(tmp_path):
     """The comparisons are not vacuous: with a 30 % heavier forearm and tool standing in for the
     other side (the reference L-D'A, the inverse dynamics, the peers' models), the agreement,
     round-trip and peer checks fail, while the checks of the robot on its own still pass."""
-    heavy = scdd.robot.Robot(D.load(str(_heavier(tmp_path))))
+    heavy = scdd.runtime.robot.Robot(D.load(str(_heavier(tmp_path))))
     rep = validate.run(get("five_bar"), reference=heavy, **FAST)
     print(rep.table())
     got = _by_name(rep)

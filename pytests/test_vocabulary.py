@@ -6,8 +6,12 @@ import re
 import numpy as np
 import pytest
 
-from scdd import cenums, codegen, vocabulary
-from scdd import description as D
+from scdd.runtime import cenums
+
+from scdd.generator import codegen
+
+from scdd import vocabulary
+from scdd.model import description as D
 from scdd.resources import INCLUDE
 
 HEADER = (INCLUDE / "scdd" / "scdd.h").read_text()
@@ -63,10 +67,10 @@ def test_robot_sizes_are_the_vocabulary(robot):
 
 
 def test_every_status_has_its_message(robot):
-    """The status enum of scdd.h, SCDD_ERROR_COUNT, the core's message table and scdd.cenums agree:
+    """The status enum of scdd.h, SCDD_ERROR_COUNT, the core's message table and scdd.runtime.cenums agree:
     codes 0, -1, ..., -(count - 1), each with its own message (a code added to the enum without a
     message, e.g. SCDD_ERR_STEP_UNSTABLE, would read past the table or say "unknown")."""
-    from scdd.cenums import STATUS
+    from scdd.runtime.cenums import STATUS
 
     count = int(re.search(r"#define SCDD_ERROR_COUNT (\d+)", HEADER).group(1))
     assert sorted(STATUS.values()) == list(range(-(count - 1), 1))

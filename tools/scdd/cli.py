@@ -7,8 +7,8 @@ import math
 import sys
 from pathlib import Path
 
-from . import codegen
-from . import description as _description
+from .generator import codegen
+from .model import description as _description
 from . import outputs
 
 
@@ -46,7 +46,7 @@ def _gen(a):
             return 2
     limits = None
     if not a.no_step_limits:
-        from . import stepping
+        from .verify import stepping
 
         limits = stepping.step_limits(desc)
     m = codegen.generate(desc, a.out, prefix=a.prefix, standalone=a.standalone, methods=methods,
@@ -69,26 +69,26 @@ def _gen(a):
 
 
 def _reproduce(a):
-    from . import reproduce
+    from .verify import reproduce
 
     reproduce.run(a.robot, a.out, h=a.step)
 
 
 def _timing(a):
-    from . import timing
+    from .bench import timing
 
     timing.run(a.robot, sweeps=a.sweeps, calls=a.calls)
 
 
 def _embedded(a):
-    from . import embedded
+    from .verify import embedded
 
     desc = _description.load(a.robot)
     if not (a.timeout > 0 and math.isfinite(a.timeout)):
         print(f"scdd embedded: --timeout must be a positive number of seconds, got {a.timeout}", file=sys.stderr)
         return 2
     if a.run:
-        from . import target_run
+        from .verify import target_run
 
         try:
             target_run.check_tools()
@@ -143,13 +143,13 @@ def _embedded(a):
 
 
 def _complexity(a):
-    from . import complexity
+    from .bench import complexity
 
     complexity.run(out=a.out, time_it=not a.no_time)
 
 
 def _hil(a):
-    from . import hil
+    from .loop import hil
 
     inject = []
     if a.kill_controller_at is not None:
@@ -174,30 +174,29 @@ def _hil(a):
 
 
 def _hilgen(a):
-    from . import hil
+    from .loop import hil
 
     hil.write_sources(_description.load(a.robot), a.out, force=a.force)
     print(f"scdd hilgen: {a.out}")
 
 
 def _log2csv(a):
-    from . import hil
+    from .errors import HilError, MeasuredDataError
+    from .logs import columns
+    from .logs.lcmlog import check_is_log
 
     if Path(a.out).resolve() == Path(a.log).resolve():
         print(f"scdd log2csv: the output {a.out} is the log itself: give another -o", file=sys.stderr)
         return 2
-    from .lcmlog import check_is_log
-    from .measured import MeasuredDataError
-
     try:
         check_is_log(a.log)
-        robot = hil.config_robot(a.log) if a.robot is None else a.robot
-    except (hil.HilError, MeasuredDataError) as e:  # bad input: the log, its hil_config.json
+        robot = columns.config_robot(a.log) if a.robot is None else a.robot
+    except (HilError, MeasuredDataError) as e:  # bad input: the log, its hil_config.json
         print(f"scdd log2csv: {e}", file=sys.stderr)
         return 2
     try:
-        n = hil.log2csv(a.log, a.out, robot)
-    except (hil.HilError, MeasuredDataError) as e:
+        n = columns.log2csv(a.log, a.out, robot)
+    except (HilError, MeasuredDataError) as e:
         print(f"scdd log2csv: {e}", file=sys.stderr)
         return 1
     print(f"scdd log2csv: {n} states -> {a.out}")
@@ -205,7 +204,7 @@ def _log2csv(a):
 
 
 def _export(a):
-    from . import peers
+    from .verify import peers
 
     desc = _description.load(a.robot)
     if a.n_ek != 1:
@@ -222,7 +221,7 @@ def _progress(msg):
 
 
 def _import(a):
-    from . import importer
+    from .model import importer
 
     src, out = Path(a.model), Path(a.out)
     urdf_only = {"--closure": a.closure, "--active": a.active, "--elastic": a.elastic,
@@ -258,7 +257,7 @@ def _import(a):
 
 
 def _bench(a):
-    from . import benchmark
+    from .bench import benchmark
 
     if a.batch:
         b = benchmark.batch(n=a.states, progress=_progress)
@@ -274,7 +273,7 @@ def _bench(a):
 
 
 def _float(a):
-    from . import floatcheck
+    from .verify import floatcheck
 
     md, figures = floatcheck.report()
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
@@ -291,7 +290,7 @@ def _check(a):
 
 
 def _validate(a):
-    from . import validate
+    from .verify import validate
 
     rep = validate.run(a.robot, states=a.states, n_ek=a.n_ek, seed=a.seed, steps=a.steps,
                        drift_steps=a.drift_steps, peers=not a.no_peers, progress=_progress)
@@ -303,7 +302,7 @@ def _validate(a):
 
 
 def _diagnose(a):
-    from . import diagnose
+    from .analysis import diagnose
 
     r = diagnose.diagnose(a.robot, a.data, out=a.out, plots=not a.no_plots)
     if r["effect"] in diagnose.STOPPED:  # nothing named, no extended.toml: a documented exit code
@@ -313,13 +312,14 @@ def _diagnose(a):
 
 
 def _effects_all():
-    from .effects import ALL
+    from .analysis.effects import ALL
 
     return ALL
 
 
 def _synth(a):
-    from . import effects, measured, outputs, synth
+    from .analysis import effects, measured, synth
+    from . import outputs
 
     names = [e for e in a.effect if e != "none"] or ["none"]
     m, truth = synth.synth(a.robot, effects.parse_params(names, a.param), seed=a.seed, duration=a.duration,
@@ -332,7 +332,7 @@ def _synth(a):
 
 
 def _fuzz(a):
-    from . import reliability
+    from .verify import reliability
 
     rep = reliability.fuzz(short=not a.long, seed=a.seed, quiet=False, out=a.out)
     print(f"scdd fuzz: no crash, no sanitizer report, no broken contract in {rep['seconds']:.0f} s"
@@ -340,7 +340,7 @@ def _fuzz(a):
 
 
 def _longrun(a):
-    from . import reliability
+    from .verify import reliability
 
     res = []
     for r in a.robots.split(","):
@@ -413,7 +413,7 @@ def _add_runs(sub):
     r = sub.add_parser("reproduce", help="the chapter's verification move (Figs. 2-4)")
     r.add_argument("robot", nargs="?", default="five_bar", help="a name in robots/ or a path to a .toml description")
     r.add_argument("--out", default="out/five_bar", help="folder for the CSV, summary.json and plots")
-    r.add_argument("--step", type=_pos_float, default=None, help="RK4 step, s (default: the robot's, see scdd/reproduce.py)")
+    r.add_argument("--step", type=_pos_float, default=None, help="RK4 step, s (default: the robot's, see scdd/verify/reproduce.py)")
     r.set_defaults(fn=_reproduce)
     t = sub.add_parser("timing", help="quick ns per call of each direct-dynamics method")
     t.add_argument("robot", nargs="?", default="five_bar", help="a name in robots/ or a path to a .toml description")
@@ -461,7 +461,7 @@ def _add_loop(sub):
                    help="CPU of the plant (default: the last one; the controller takes another one where there is one; "
                    "-1: no pinning)")
     h.add_argument("--effect", action="append",
-                   help="inject an effect into the plant (repeatable; scdd.effects: the menu's are baked into its "
+                   help="inject an effect into the plant (repeatable; scdd.analysis.effects: the menu's are baked into its "
                    "dynamics, torque_limit and vibration are plant options); the controller stays nominal and the "
                    "truth goes to OUT/truth.json")
     h.add_argument("--param", action="append",
@@ -638,7 +638,7 @@ def main(argv=None):
     a, extra = ap.parse_known_args(argv)
     if extra:  # the subcommand's own usage, not the top-level one
         sub.choices[a.cmd].error(f"unrecognized arguments: {' '.join(extra)}")
-    from .robot import ScddError
+    from .runtime.robot import StatusError
 
     if a.debug:  # no translation of errors into messages: the traceback shows where
         check_outputs(a)
@@ -653,7 +653,7 @@ def main(argv=None):
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
         print(f"scdd {a.cmd}: {where}{e.strerror or e}", file=sys.stderr)
         return 2
-    except ScddError as e:  # the dynamics refused a state the inputs led to
+    except StatusError as e:  # the dynamics refused a state the inputs led to
         print(f"scdd {a.cmd}: {e}", file=sys.stderr)
         return 1
     except ModuleNotFoundError as e:  # an optional dependency (pyproject extras) not installed
@@ -666,8 +666,8 @@ def main(argv=None):
         print(f"scdd {a.cmd}: interrupted", file=sys.stderr)
         return 130
     except ValueError as e:  # malformed measured data, unknown effect or parameter
-        from .measured import MeasuredDataError
-        from .diagnose import DiagnoseError
+        from .analysis.measured import MeasuredDataError
+        from .analysis.diagnose import DiagnoseError
 
         if not isinstance(e, (MeasuredDataError, DiagnoseError)) and a.cmd not in ("synth",):
             raise

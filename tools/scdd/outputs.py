@@ -34,6 +34,8 @@ import secrets
 import stat
 from pathlib import Path
 
+from .errors import OutputError  # noqa: F401 (raised here)
+
 
 def comment_safe(text) -> str:
     """``text`` (a file name, a path) as it may stand in a comment line of a generated file (C
@@ -42,10 +44,6 @@ def comment_safe(text) -> str:
     no ``*/`` that would close a C comment, no trailing backslash that would continue a ``#`` line."""
     out = "".join(c if " " <= c <= "~" else "?" for c in str(text)).replace("*/", "*?")
     return out[:-1] + "?" if out.endswith("\\") else out
-
-
-class OutputError(OSError):
-    """An output that is not written: a link, an existing file without --force, another robot's folder."""
 
 
 LINK = "is a symbolic link: scdd writes no file through a link (remove it, or choose another folder)"

@@ -9,8 +9,9 @@ generator package (``tools/scdd``):
 
 An installed package (``pip install``, or CMake's install into share/scdd/tools) carries the same
 folders in ``scdd/_csrc/`` (the wheel maps them there; see pyproject.toml). An editable install
-reads the checkout's own files. Inside the package: robots/ (the reference robots), c_templates/
-(the generator's templates), bench/ (benchmark harnesses), fuzz/ (fuzz drivers).
+reads the checkout's own files. Inside the package: model/robots/ (the reference robots),
+generator/templates/ (the generator's templates), bench/harness/ (benchmark harnesses),
+verify/fuzz/ (fuzz drivers).
 
 Builds are cached outside the package and the current folder (see ``cache_root``).
 """
@@ -38,10 +39,10 @@ LIB_SOURCES = sorted(LIB.glob("*.c"))
 FIRMWARE_SIM = C_ROOT / "firmware_sim"
 TARGET = FIRMWARE_SIM / "target"
 C_TESTS = C_ROOT / "pytests" / "c"
-ROBOTS = PACKAGE / "robots"
-TEMPLATES = PACKAGE / "c_templates"
-BENCH = PACKAGE / "bench"
-FUZZ = PACKAGE / "fuzz"
+ROBOTS = PACKAGE / "model" / "robots"
+TEMPLATES = PACKAGE / "generator" / "templates"
+BENCH = PACKAGE / "bench" / "harness"
+FUZZ = PACKAGE / "verify" / "fuzz"
 # the folder that holds the package (for PYTHONPATH of child processes)
 PYTHONPATH_ROOT = PACKAGE.parent
 

@@ -79,7 +79,7 @@ SIZES = (
 
 
 def sizes(desc) -> dict:
-    """{size name: value} of a robot description (scdd.description.Description)."""
+    """{size name: value} of a robot description (scdd.model.description.Description)."""
     return dict(n_q=desc.n_q, n_v=desc.n_v, n_j=desc.n_j, n_a=len(desc.idx_a), n_e=len(desc.idx_e),
                 n_p=len(desc.idx_p), n_d=len(desc.idx_d), n_ae=len(desc.idx_ae), n_c=desc.n_c,
                 n_chains=len(desc.chains))

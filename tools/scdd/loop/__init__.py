@@ -1,0 +1,1 @@
+"""The simulated real-time loop: plant and controller as separate processes over LCM (`scdd hil`)."""
