@@ -1,11 +1,14 @@
 """Bad numbers and bad configurations give defined error codes, never NaN or a crash."""
 import math
+import re
+import warnings
 
 import numpy as np
 import pytest
 
 import scdd
 from scdd.robot import ERR_CLOSURE, ERR_NONFINITE_INPUT, ERR_SINGULAR, ERR_BAD_ARGUMENT
+from scdd.robot import ERR_BAD_PARAMETER, WARN_CLOSURE_ERROR
 
 from conftest import random_inputs, random_state
 
@@ -295,3 +298,164 @@ def test_float_build_refuses_values_beyond_its_range():
         r.forward(q, qd, [1e-3, 1e50])
     with pytest.raises(ValueError, match="float build represents"):
         r.simulate(q, qd, [0.1, 0.0], 1e-50, 3)
+
+
+def _off_closure(robot, q, dth):
+    """q with the passive joint th_p1 turned by dth: the left chain's tip leaves the right's."""
+    q = np.array(q, dtype=float)
+    q[robot.joint_names.index("th_p1")] += dth
+    return q
+
+
+def _closure_bit(robot, f):
+    """SCDD_WARN_CLOSURE_ERROR after f(), the bit cleared before (it is sticky in C)."""
+    robot.data.warnings = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", scdd.ClosureWarning)
+        f()
+    return bool(robot.warnings & WARN_CLOSURE_ERROR)
+
+
+def test_a_state_off_its_closure_is_flagged(robot):
+    """forward (every method), inverse and jacobian set SCDD_WARN_CLOSURE_ERROR, and Python warns,
+    exactly when the configuration's closure error (the closure entry point's h(q)) passes
+    FIVE_BAR_VALID_CLOSURE, which is 0.1 % of the length scale the description gives (codegen):
+    th_p1 off by 0.2 rad (about 4 cm) warns, a closed state never does."""
+    from scdd.codegen import VALID_CLOSURE, length_scale
+
+    tol = robot.valid_closure
+    assert tol == pytest.approx(VALID_CLOSURE * length_scale(robot.desc), rel=1e-12)
+    q0, qd = robot.assemble(np.array([2.0, 0.0, 1.0, 0.0]), np.array([0.5, 0.0, -0.3, 0.0]))
+    tau, a = np.array([0.2, 0.0, -0.1, 0.0]), np.zeros(4)
+    calls = {**{m: (lambda q, m=m: robot.forward(q, qd, tau, method=m)) for m in METHODS},
+             "inverse": lambda q: robot.inverse(q, qd, a), "jacobian": lambda q: robot.jacobian(q)}
+    far = _off_closure(robot, q0, 0.2)
+    assert np.abs(robot.closure_error(far)[0]).max() > 0.02
+    for what, f in calls.items():
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # a closed state: no warning at all
+            robot.data.warnings = 0
+            f(q0)
+            assert robot.warnings == 0, what
+        with pytest.warns(scdd.ClosureWarning, match=r"closure error 0\.04\d+ m passes FIVE_BAR_VALID_CLOSURE"):
+            f(far)
+        assert robot.warnings & WARN_CLOSURE_ERROR, what
+        # the threshold: flagged exactly beyond the tolerance (a few states either side of it)
+        for dth in (0.2, 0.5, 0.9, 1.1, 2.0, 5.0):
+            q = _off_closure(robot, q0, dth * tol / 0.21)  # |dh/dth_p1| is about 0.21 m/rad here
+            err = float(np.abs(robot.closure_error(q)[0]).max())
+            assert _closure_bit(robot, lambda: f(q)) == (err > tol), (what, dth, err, tol)
+    # the C flag is sticky until the caller clears it; the batch flags its rows as forward does
+    robot.data.warnings = 0
+    with pytest.warns(scdd.ClosureWarning, match=r"row 1 of 2"):
+        robot.forward(np.array([q0, far]), np.array([qd, qd]), np.array([tau, tau]))
+
+
+def test_a_platform_robot_off_its_closure_is_flagged():
+    """The TRIGLIDE (a platform closure): its platform moved 1 cm off the chains' tips is flagged
+    on forward, inverse and jacobian; its assembled state is not."""
+    from conftest import get
+
+    r = get("triglide")
+    q, qd = random_state(r, np.random.default_rng(7))
+    off = q.copy()
+    off[r.n_j] += 0.01  # the platform's x
+    assert np.abs(r.closure_error(off)[0]).max() > 10 * r.valid_closure
+    for f in (lambda x: r.forward(x, qd, np.zeros(r.n_ae)), lambda x: r.inverse(x, qd, np.zeros(r.n_ae)),
+              lambda x: r.jacobian(x)):
+        assert not _closure_bit(r, lambda: f(q))
+        assert _closure_bit(r, lambda: f(off))
+
+
+@pytest.mark.parametrize("field, entry, value, allowed", [
+    ("stiffness", 1, -5.0, ">= 0"), ("damping", 4, -0.01, ">= 0"), ("mass", 0, -0.1, ">= 0"),
+    ("viscous", 2, -1e-3, ">= 0"), ("coulomb", 5, -0.1, ">= 0"), ("rotor_inertia", 0, -1e-6, ">= 0"),
+    ("tip_mass", 1, -0.5, ">= 0"), ("friction_eps", None, 0.0, "> 0"), ("actuator_gain", 3, 0.0, "> 0"),
+    ("inertia", 2, [1e-3, 1e-3, 3e-3, 0, 0, 0], "triangle inequality"),
+    ("inertia", 0, [1e-3, 1e-3, 1e-3, 2e-3, 0, 0], "positive semi-definite")])
+def test_a_parameter_outside_its_physical_range_is_refused_naming_it(robot, field, entry, value, allowed):
+    """<robot>_check_params_at returns SCDD_ERR_BAD_PARAMETER with the field (its number in the
+    generated table, FIVE_BAR_PARAM_*, named by five_bar_param_name) and the entry; check_params and
+    a failing forward return the same code; Python's setter refuses the value and keeps the old
+    one, and a value written through a view is refused by the next forward, both naming it."""
+    P = robot.desc.name
+    fn = lambda name: getattr(robot.lib, f"{P}_{name}")  # noqa: E731
+    fld, ent = robot.ffi.new("int *"), robot.ffi.new("int *")
+    assert fn("check_params_at")(robot.params, fld, ent) == 0 and (fld[0], ent[0]) == (-1, -1)
+    state = random_state(robot, np.random.default_rng(3))
+    old = np.array(getattr(robot.p, field), dtype=float)
+    who = (f"chain {robot.desc.chains[entry].name}" if field == "tip_mass" else
+           f"joint {robot.joint_names[entry]}" if entry is not None else "")
+    joint = "" if entry is None else rf"\[{entry}\] \({who}\)"
+    with pytest.raises(scdd.ParameterError, match=rf"parameter {field}{joint} = .*{re.escape(allowed)}") as e:
+        if entry is None:
+            setattr(robot.p, field, value)
+        else:
+            new = old.copy()
+            new[entry] = value
+            setattr(robot.p, field, new)
+    assert e.value.code == ERR_BAD_PARAMETER and e.value.field == field
+    assert np.array_equal(np.array(getattr(robot.p, field), dtype=float), old)  # nothing changed
+    if entry is None:
+        setattr(robot.params, field, value)
+    else:
+        robot.param(field)[entry] = value
+    assert fn("check_params_at")(robot.params, fld, ent) == ERR_BAD_PARAMETER
+    assert robot.ffi.string(fn("param_name")(fld[0])).decode() == field
+    assert ent[0] == (0 if entry is None else entry * (6 if field == "inertia" else 1))
+    assert fn("check_params")(robot.params) == ERR_BAD_PARAMETER
+    with pytest.raises(scdd.ParameterError, match=rf"forward: parameters: parameter {field}{joint}"):
+        robot.forward(*state, np.zeros(4))
+    rc, out = _raw_forward(robot, "scdd", *state, np.zeros(4))  # C: the parameter, where the call fails
+    assert rc in (0, ERR_BAD_PARAMETER) and (rc == 0 or np.all(out == 0.0))
+
+
+def test_the_parameter_table_names_every_field(robot):
+    """five_bar_param_name(k) for k < FIVE_BAR_PARAM_COUNT is the k-th field of the params struct
+    (scdd.schema order, as the Python views), "?" outside; a non-finite value is named by field and
+    entry too (SCDD_ERR_NONFINITE_INPUT)."""
+    P = robot.desc.name
+    names = [robot.ffi.string(getattr(robot.lib, f"{P}_param_name")(k)).decode() for k in range(len(robot.p.fields()))]
+    assert names == robot.p.fields()
+    assert robot.ffi.string(getattr(robot.lib, f"{P}_param_name")(len(names))).decode() == "?"
+    assert robot.ffi.string(getattr(robot.lib, f"{P}_param_name")(-1)).decode() == "?"
+    robot.param("joint_xyz")[3, 1] = math.inf
+    fld, ent = robot.ffi.new("int *"), robot.ffi.new("int *")
+    assert getattr(robot.lib, f"{P}_check_params_at")(robot.params, fld, ent) == ERR_NONFINITE_INPUT
+    assert (names[fld[0]], ent[0]) == ("joint_xyz", 3 * 3 + 1)
+    with pytest.raises(scdd.ParameterError, match=r"non-finite input: parameter joint_xyz\[3, 1\] \(joint th_a2\) = inf"):
+        robot.forward(robot.home, np.zeros(6), np.zeros(4))
+
+
+def test_physical_check_accepts_what_the_description_accepts():
+    """The C rule for inertias (second moments tr(I)/2 1 - I positive semi-definite) against the
+    description's (eigenvalues, triangle inequality): random inertias near the boundary get the
+    same verdict from both (inside 1e-9 of the trace either way); a point mass and a thin rod pass."""
+    from conftest import get
+
+    r = get("five_bar")
+    rng = np.random.default_rng(11)
+    P = r.desc.name
+    agree = 0
+    for k in range(300):
+        R, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        ev = rng.uniform(0.1, 1.0, 3)
+        ev[2] = ev[0] + ev[1] + rng.uniform(-0.3, 0.3) * (k % 3 != 0)  # on either side of the triangle
+        if k % 7 == 0:
+            ev[0] = rng.uniform(-0.05, 0.05)  # and of semi-definiteness
+        I = 1e-3 * R @ np.diag(ev) @ R.T
+        six = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
+        e = np.sort(np.linalg.eigvalsh(I))
+        margin = min(e[0], e[0] + e[1] - e[2]) / np.trace(I)
+        r.reset()
+        r.param("inertia")[1] = six
+        ok = getattr(r.lib, f"{P}_check_params")(r.params) == 0
+        # on the boundary (a thin rod's moments, margin 0 up to round-off) both accept
+        assert ok == (margin > -1e-9), (ev, margin)
+        agree += abs(margin) < 1e-9
+    assert agree > 50  # the boundary itself was tried
+    for six in ([0] * 6, [0.0, 2e-3, 2e-3, 0, 0, 0]):
+        r.reset()
+        r.param("inertia")[1] = six
+        assert getattr(r.lib, f"{P}_check_params")(r.params) == 0
+    r.reset()

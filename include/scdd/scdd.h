@@ -108,14 +108,20 @@ typedef enum {
     SCDD_ERR_BAD_ARGUMENT = -6,      /* unknown method, step size <= 0, bad size or count */
     SCDD_ERR_NONFINITE_RESULT = -7,  /* the result overflowed to NaN or infinity */
     SCDD_ERR_STEP_UNSTABLE = -8,     /* step above the robot's largest stable step (<ROBOT>_H_MAX_*) */
-    SCDD_ERR_OUTSIDE_MODEL = -9      /* a step's result left the model: closure error or spring
+    SCDD_ERR_OUTSIDE_MODEL = -9,     /* a step's result left the model: closure error or spring
                                       * deflection beyond the bounds of the description */
+    SCDD_ERR_BAD_PARAMETER = -10     /* a parameter outside its physical range (negative mass or
+                                      * stiffness, ...): <robot>_check_params_at names it */
 } scdd_status;
-#define SCDD_ERROR_COUNT 10
+#define SCDD_ERROR_COUNT 11
 
 /* warning bits recorded in a robot's data struct by the hot loop (never fatal) */
 #define SCDD_WARN_PASSIVE_SINGULAR 1u /* passive-joint closure Jacobian singular (rigid mode lost) */
 #define SCDD_WARN_PAPER_NOT_CONVERGED 2u /* chapter loop: last sweep still changed the result */
+/* the caller's configuration does not close: its closure error passes <ROBOT>_VALID_CLOSURE
+ * (forward, inverse, jacobian; the results are those of the model at that state, e.g. Baumgarte
+ * pulling it back, or of the configuration Newton closes it to: assemble it from q_ae first) */
+#define SCDD_WARN_CLOSURE_ERROR 4u
 
 /* Methods of direct dynamics and integrators (same numbering in every generated robot). */
 typedef enum {

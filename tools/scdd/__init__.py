@@ -6,6 +6,8 @@
 """
 from .description import DescriptionError, load as load_description
 from .robot import METHODS, INTEGRATORS, Robot, ScddError, load
+from .robot import ClosureWarning, ParameterError
 
-__all__ = ["load", "load_description", "Robot", "ScddError", "DescriptionError", "METHODS", "INTEGRATORS"]
+__all__ = ["load", "load_description", "Robot", "ScddError", "DescriptionError", "METHODS", "INTEGRATORS",
+           "ClosureWarning", "ParameterError"]
 __version__ = "0.1.0"

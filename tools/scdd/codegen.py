@@ -519,6 +519,7 @@ def header_context(desc: Description, P: str, U: str, kernel_protos, methods=ALL
                      "HOME_Q": _init(desc.home, real), "TORQUE_DELAY": repr(float(desc.torque_delay)),
                      "ENCODER_OFFSET": _init(encoder_offsets(desc), real), "LENGTH_SCALE": repr(length_scale(desc))},
             "has_method": {m: int(m in methods) for m in ALL_METHODS},
+            **param_checks(desc, U, methods),
             "struct_rows_macro": _struct_rows(desc, U, numeric=False, methods=methods, ab_k=ab_k),
             "struct_rows_number": _struct_rows(desc, U, numeric=True, methods=methods, ab_k=ab_k),
             "kernel_protos": list(kernel_protos)}
@@ -728,6 +729,48 @@ def _scdd_chains(desc: Description, forms) -> dict:
 def _defaults(desc: Description, P: str, methods=ALL_METHODS):
     schema.check_all_real([f for f in schema.PARAMS if f.present(desc, methods)])
     return schema.default_params_lines(desc, _sizes(desc), methods)
+
+
+def param_checks(desc: Description, U: str, methods=ALL_METHODS) -> dict:
+    """What <P>_check_params_at is generated from: the parameter fields of this build in struct order
+    (param_fields: name, offset into the struct as scdd_real, entries; the header's <U>_PARAM_* and
+    <P>_param_name) and the physical checks of scdd.schema.PHYSICAL, one a line (PARAM_PHYSICAL)."""
+    sizes = _sizes(desc)
+    fields, off, lines = [], 0, []
+    for f in schema.PARAMS:
+        if not f.present(desc, methods):
+            continue
+        dims = f.dims(sizes)
+        n = int(np.prod(dims)) if dims else 1
+        fields.append(dict(name=f.name, macro=f"{U}_PARAM_{f.name.upper()}", offset=off, n=n))
+        off += n
+        rule = schema.PHYSICAL.get(f.name)
+        if rule is None:
+            continue
+        m = f"{U}_PARAM_{f.name.upper()}"
+        if rule == "inertia":
+            rows = dims[0] if len(dims) == 2 else 1
+            x = (lambda k: f"p->{f.name}[{k}]") if len(dims) == 2 else (lambda k: f"p->{f.name}")
+            lines += [f"    for (k = 0; k < {rows}; ++k) {{" if len(dims) == 2 else "    k = 0;",
+                      f"        if (!param_inertia_ok({x('k')})) {{" if len(dims) == 2 else
+                      f"    if (!param_inertia_ok({x('k')})) {{",
+                      f"            return param_bad({m}, 6 * k, field, entry);" if len(dims) == 2 else
+                      f"        return param_bad({m}, 0, field, entry);",
+                      "        }" if len(dims) == 2 else "    }"]
+            if len(dims) == 2:
+                lines.append("    }")
+            continue
+        test = {"nonnegative": ">= SCDD_C(0.0)", "positive": "> SCDD_C(0.0)", "positive_active": "> SCDD_C(0.0)"}[rule]
+        if not dims:
+            lines += [f"    if (!(p->{f.name} {test})) {{", f"        return param_bad({m}, 0, field, entry);", "    }"]
+        elif rule == "positive_active":
+            for g in desc.idx_a:
+                lines += [f"    if (!(p->{f.name}[{g}] {test})) {{", f"        return param_bad({m}, {g}, field, entry);",
+                          "    }"]
+        else:
+            lines += [f"    for (k = 0; k < {n}; ++k) {{", f"        if (!(p->{f.name}[k] {test})) {{",
+                      f"            return param_bad({m}, k, field, entry);", "        }", "    }"]
+    return {"param_fields": fields, "PARAM_PHYSICAL": "\n".join(lines), "param_total": off}
 
 
 def _linalg_sizes(desc: Description, methods=ALL_METHODS):

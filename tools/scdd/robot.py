@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import json
 import math
+import re
+import warnings
 
 import numpy as np
 from cffi import FFI
@@ -14,6 +16,16 @@ from . import vocabulary
 from .cenums import INTEGRATORS, INVERSE_FORMS, METHODS, STATUS, WARNINGS
 
 WARN_PASSIVE_SINGULAR = WARNINGS["passive_singular"]
+WARN_CLOSURE_ERROR = WARNINGS["closure_error"]
+
+
+class ClosureWarning(UserWarning):
+    """forward, inverse or jacobian got a configuration whose closure error passes the tolerance
+    the description implies (<ROBOT>_VALID_CLOSURE, 0.1 % of the robot's length scale): the
+    results are those of that unclosed state (forward: Baumgarte pulling it back, or nothing;
+    inverse, jacobian: the configuration Newton closes it to). A warning, not an error, as the C
+    flag SCDD_WARN_CLOSURE_ERROR is; ``warnings.simplefilter("error", scdd.ClosureWarning)`` makes
+    it one."""
 
 
 def _real(a, what, one=False):
@@ -78,6 +90,16 @@ ERR_NULL, ERR_NONFINITE_INPUT, ERR_NOT_PD, ERR_SINGULAR, ERR_CLOSURE, ERR_BAD_AR
     STATUS[k] for k in ("null", "nonfinite_input", "not_positive_definite", "singular", "closure", "bad_argument",
                         "nonfinite_result"))
 ERR_STEP_UNSTABLE, ERR_OUTSIDE_MODEL = STATUS["step_unstable"], STATUS["outside_model"]
+ERR_BAD_PARAMETER = STATUS["bad_parameter"]
+
+
+class ParameterError(ScddError, ValueError):
+    """A parameter that is not finite or outside its physical range (<robot>_check_params_at):
+    ``field`` (the params struct's field), ``entry`` (its flat index), ``value``."""
+
+    def __init__(self, code: int, message: str, where: str, field: str = "", entry: int = -1, value=None):
+        super().__init__(code, message, where)
+        self.field, self.entry, self.value = field, entry, value
 
 
 class JointInfo(dict):
@@ -135,10 +157,20 @@ class ParamsView:
     def __setattr__(self, name, value):
         f = self._field(name)
         if not f.shape:
+            old = getattr(self._robot.params, name)
             setattr(self._robot.params, name, _real_scalar(value, f"parameter {name}"))
         else:
             view = self.__getattr__(name)
+            old = view.copy()
             view[...] = np.broadcast_to(_real(value, f"parameter {name}"), view.shape)
+        try:  # a value outside the field's range is refused and the old one kept
+            self._robot._check_params(f"robot.p.{name} = ...", only=name)
+        except ParameterError:
+            if not f.shape:
+                setattr(self._robot.params, name, old)
+            else:
+                view[...] = old
+            raise
 
     def __repr__(self):
         return "<params " + ", ".join(f"{k}={getattr(self, k)!r}" if not self._field(k).shape else
@@ -257,6 +289,69 @@ class Robot:
     def _check(self, rc, where):
         if rc != 0:
             raise ScddError(rc, self.ffi.string(self._error_message(rc)).decode(), where)
+
+    def _check_params(self, where, only=None):
+        """<robot>_check_params_at: ParameterError naming the field, the entry (and its joint or
+        chain), the value and what is allowed. ``only``: report only a problem of that field (a
+        setter must not refuse a value because another field is bad)."""
+        field, entry = self.ffi.new("int *"), self.ffi.new("int *")
+        rc = self._fn("check_params_at")(self.params, field, entry)
+        if rc == 0:
+            return
+        if field[0] < 0:
+            self._check(rc, where)
+        name = self.ffi.string(self._fn("param_name")(field[0])).decode()
+        if only is not None and name != only:
+            return
+        f = next(x for x in _schema.PARAMS if x.name == name)
+        dims, k = f.factors(self._sizes), int(entry[0])
+        rule = _schema.PHYSICAL.get(name, "finite") if rc == ERR_BAD_PARAMETER else "finite"
+        if not dims:
+            val, at = getattr(self.params, name), name
+        else:
+            idx = [int(i) for i in np.unravel_index(k, dims)]
+            if rule == "inertia":  # the whole inertia (a row of six) is what is wrong
+                idx = idx[:-1]
+            val = self.param(name)[tuple(idx)]
+            at = f"{name}[{', '.join(map(str, idx))}]" if idx else name
+            if idx and f.shape[0] == "NJ":
+                at += f" (joint {self.joint_names[idx[0]]})"
+            elif idx and f.shape[0] == "NCH":
+                at += f" (chain {self.desc.chains[idx[0]].name})"
+        shown = ", ".join(f"{float(v):.6g}" for v in np.ravel(val))
+        msg = f"parameter {at} = {'[' + shown + ']' if np.size(val) > 1 else shown}: {_schema.PHYSICAL_TEXT[rule]}"
+        if rc != ERR_BAD_PARAMETER:
+            msg = f"{self.ffi.string(self._error_message(rc)).decode().split(':')[0]}: {msg}"
+        raise ParameterError(rc, msg, where, field=name, entry=k, value=np.array(val, dtype=float))
+
+    def _closure_begin(self):
+        """Clear SCDD_WARN_CLOSURE_ERROR: the C bit is sticky, the Python warning is per call."""
+        self.data.warnings &= ~WARN_CLOSURE_ERROR
+
+    def _closure_end(self, where, q):
+        """ClosureWarning when the call set SCDD_WARN_CLOSURE_ERROR, with the closure error of
+        ``q`` (one configuration, or rows: the worst row) and the tolerance."""
+        if not self.data.warnings & WARN_CLOSURE_ERROR:
+            return
+        rows = np.atleast_2d(np.asarray(q, dtype=float))
+        errs = [float(np.max(np.abs(self.closure_error(r)[0]))) for r in rows]
+        k = int(np.argmax(errs))
+        tol = self.valid_closure
+        row = f" (row {k} of {len(rows)})" if np.ndim(q) == 2 else ""
+        warnings.warn(ClosureWarning(
+            f"{where}: the configuration q{row} does not close: its closure error {errs[k]:.3g} m passes "
+            f"{self._p.upper()}_VALID_CLOSURE = {tol:.3g} m (0.1 % of the robot's length scale); the results "
+            "are those of that state, not of a consistent one: assemble q from q_ae (Robot.assemble)"), stacklevel=3)
+
+    @property
+    def valid_closure(self):
+        """<ROBOT>_VALID_CLOSURE of the generated header, m: the closure error beyond which forward,
+        inverse and jacobian flag the configuration (and a step's result leaves the model)."""
+        if not hasattr(self, "_valid_closure"):
+            text = (self.gen_dir / f"{self._p}.h").read_text()
+            m = re.search(rf"#define {self._p.upper()}_VALID_CLOSURE SCDD_C\(([^)]+)\)", text)
+            self._valid_closure = float(m.group(1))
+        return self._valid_closure
 
     def _tau(self, tau):
         tau = _real(tau, "tau (actuated + elastic inputs)").ravel()
@@ -393,11 +488,14 @@ class Robot:
         tau, tb = self._tau(tau)
         self._loop_settings(sweeps, guess)
         out = np.zeros(self.n_v, dtype=self._dt)
-        # strict from Python: every parameter finite, also those this robot's structure leaves unused
-        self._check(self._fn("check_params")(self.params), "forward: parameters")
+        # strict from Python: every parameter finite and in its range, also those this robot's
+        # structure leaves unused
+        self._check_params("forward: parameters")
+        self._closure_begin()
         rc = self._fn("forward")(self.params, self.options, m, qb, qdb, tb,
                                  self.ffi.from_buffer(self._ct, out), self.data)
         self._check(rc, f"forward({method})")
+        self._closure_end(f"forward({method})", q)
         return out
 
     def _loop_settings(self, sweeps, guess):
@@ -438,11 +536,13 @@ class Robot:
         ta, tb = self._buf(tau, tau.size, "tau (actuated + elastic inputs)")
         out = np.zeros((n, self.n_v), dtype=self._dt)
         status = np.zeros(n, dtype=np.intc)
-        self._check(self._fn("check_params")(self.params), "forward: parameters")
+        self._check_params("forward: parameters")
+        self._closure_begin()
         rc = self._fn("forward_batch")(self.params, self.options, m, n, qb, qdb, tb,
                                        self.ffi.from_buffer(self._ct, out),
                                        self.ffi.cast("scdd_status *", self.ffi.from_buffer("int[]", status)), self.data)
         self._check_batch(rc, status, f"forward({method})")
+        self._closure_end(f"forward({method})", q)
         return out
 
     def _check_batch(self, rc, status, where):
@@ -481,9 +581,11 @@ class Robot:
         qd, qdb = self._buf(qd, self.n_v, "qd")
         a, ab = self._buf(qdd_ae, self.n_ae, "qdd_ae")
         out = np.zeros(self.n_ae, dtype=self._dt)
+        self._closure_begin()
         rc = self._fn("inverse")(self.params, self.options, int(form), qb, qdb, ab,
                                  self.ffi.from_buffer(self._ct, out), self.data)
         self._check(rc, f"inverse({form})")
+        self._closure_end(f"inverse({form})", q)
         return out
 
     def inverse_batch(self, q, qd, qdd_ae, form=17, with_w=False):
@@ -506,11 +608,13 @@ class Robot:
         out = np.zeros((n, self.n_ae), dtype=self._dt)
         W = np.zeros((n, self.n_v, self.n_ae), dtype=self._dt) if with_w else None
         status = np.zeros(n, dtype=np.intc)
+        self._closure_begin()
         rc = self._fn("inverse_batch")(self.params, self.options, int(form), n, qb, qdb, ab,
                                        self.ffi.from_buffer(self._ct, out),
                                        self.ffi.from_buffer(self._ct, W) if with_w else self.ffi.NULL,
                                        self.ffi.cast("scdd_status *", self.ffi.from_buffer("int[]", status)), self.data)
         self._check_batch(rc, status, f"inverse({form})")
+        self._closure_end(f"inverse({form})", q)
         return (out, W) if with_w else out
 
     def assemble(self, q_ae, qd_ae=None, guess=None):
@@ -561,9 +665,11 @@ class Robot:
         q, qb = self._buf(q, self.n_q, "q")
         G = np.zeros((self.n_ee, self.n_ae), dtype=self._dt)
         GpT = np.zeros((self.n_ae, self.n_ee), dtype=self._dt)
+        self._closure_begin()
         rc = self._fn("jacobian")(self.params, self.options, qb, self.ffi.from_buffer(self._ct, G),
                                   self.ffi.from_buffer(self._ct, GpT), self.data)
         self._check(rc, "jacobian")
+        self._closure_end("jacobian", q)
         return G, GpT
 
     def jacobian_G(self, q):
@@ -623,8 +729,9 @@ class Robot:
         q = self._buf(q0, self.n_q, "q0")[0].copy()
         qd = self._buf(qd0, self.n_v, "qd0")[0].copy()
         rows = n_steps // stride + 1
-        # strict from Python, as forward: every parameter finite, also those the structure leaves unused
-        self._check(self._fn("check_params")(self.params), "simulate: parameters")
+        # strict from Python, as forward: every parameter finite and in its range, also those the
+        # structure leaves unused
+        self._check_params("simulate: parameters")
         try:
             oq = np.zeros((rows, self.n_q), dtype=self._dt)
             oqd = np.zeros((rows, self.n_v), dtype=self._dt)

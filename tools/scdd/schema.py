@@ -129,6 +129,21 @@ PARAMS = (
           folded=True, when=_platform, default=lambda d: np.array(d.platform.attach, dtype=float)),
 )
 
+# the physical range of the parameters (<robot>_check_params_at; the rest need only be finite):
+# nonnegative >= 0, positive > 0, positive_active > 0 on the active joints (no other joint has a
+# drive), inertia: a rigid body's inertia about its centre of mass (the second moments
+# tr(I)/2 1 - I positive semi-definite: I positive semi-definite and its principal moments obeying
+# the triangle inequality, as the description requires)
+PHYSICAL = {"mass": "nonnegative", "inertia": "inertia", "rotor_inertia": "nonnegative", "stiffness": "nonnegative",
+            "damping": "nonnegative", "coulomb": "nonnegative", "viscous": "nonnegative", "tip_mass": "nonnegative",
+            "friction_eps": "positive", "actuator_gain": "positive_active", "platform_mass": "positive",
+            "platform_inertia": "inertia"}
+PHYSICAL_TEXT = {"nonnegative": "must be >= 0", "positive": "must be > 0", "positive_active": "must be > 0 (a drive's gain)",
+                 "inertia": "must be a rigid body's inertia [ixx, iyy, izz, ixy, ixz, iyz] about its centre of mass "
+                 "(positive semi-definite, principal moments obeying the triangle inequality)",
+                 "finite": "must be finite"}
+
+
 OPTIONS = (
     Field("baumgarte_alpha", (), "closure target -2 alpha e' - beta^2 e (0, 0: off)", "1/s"),
     Field("baumgarte_beta", (), "", "1/s"),
@@ -298,4 +313,4 @@ def view(robot, struct, fields, name: str):
     return np.frombuffer(buf, dtype=dtype).reshape(dims)
 
 
-__all__ = ["Field", "PARAMS", "OPTIONS", "DATA", "struct_rows", "default_params_lines", "check_all_real", "view"]
+__all__ = ["Field", "PARAMS", "PHYSICAL", "PHYSICAL_TEXT", "OPTIONS", "DATA", "struct_rows", "default_params_lines", "check_all_real", "view"]
