@@ -459,3 +459,29 @@ def test_physical_check_accepts_what_the_description_accepts():
         r.param("inertia")[1] = six
         assert getattr(r.lib, f"{P}_check_params")(r.params) == 0
     r.reset()
+
+
+def test_assemble_at_a_singular_pose_has_one_verdict_whatever_the_guess(robot):
+    """The FIVE-BAR's forearms collinear (a parallel singularity, the closure at a fold): assemble
+    returns SCDD_ERR_SINGULAR from the exact pose as the guess (the LU of Ad fails) and from the
+    home pose and random guesses too (Newton stops a round-off distance from the fold, where a
+    singular configuration closes as well as its result: it returned OK there), leaving the caller's
+    q and qd as they were; 2e-6 rad from the fold every guess gives OK and a closed state."""
+    q_sing = _aligned_forearms()
+    q_ae, qd_ae = q_sing[robot.idx_ae], np.array([1.0, 0.0, -0.5, 0.0])
+    rng = np.random.default_rng(5)
+    guesses = [q_sing, robot.home] + [q_sing + rng.normal(scale=s, size=6) for s in (1e-9, 1e-6, 1e-3, 1e-2, 0.1)]
+    fb = lambda a: robot.ffi.from_buffer("double[]", a)  # noqa: E731
+    for g in guesses:
+        with pytest.raises(scdd.ScddError, match="singular") as e:
+            robot.assemble(q_ae, qd_ae, guess=g)
+        assert e.value.code == ERR_SINGULAR
+        q, qd = np.array(g, dtype=float), np.full(6, 7.0)
+        rc = robot.lib.five_bar_assemble(robot.params, robot.options, fb(q_ae.copy()), fb(qd_ae.copy()), fb(q), fb(qd),
+                                         robot.data)
+        assert rc == ERR_SINGULAR and np.array_equal(q, g) and np.all(qd == 7.0)  # nothing lost
+    near = q_ae.copy()
+    near[0] -= 2e-6  # the left drive turned away from the fold, into the workspace
+    for g in guesses:  # OK, closed, on one of the fold's two branches (elbow 1e-3 rad either way)
+        q, qd = robot.assemble(near, qd_ae, guess=g)
+        assert np.abs(robot.closure_error(q)[0]).max() < 1e-12 and np.all(np.isfinite(qd))
