@@ -14,8 +14,7 @@ static const char *const scdd_messages[SCDD_ERROR_COUNT] = {
     "step above the robot's largest stable step (<ROBOT>_H_MAX_*): take more substeps",
     "the step left the model: closure error or spring deflection beyond the description's bounds "
     "(the step is too large for the springs: <ROBOT>_H_MAX_*)",
-    "a parameter outside its physical range: a negative mass, stiffness or damping, an inertia no body "
-    "has, friction_eps <= 0, ... (<robot>_check_params_at names the field)"
+    "a parameter outside its physical range (<robot>_check_params_at names it)"
 };
 
 const char *scdd_error_message(int code)

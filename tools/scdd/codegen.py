@@ -732,45 +732,26 @@ def _defaults(desc: Description, P: str, methods=ALL_METHODS):
 
 
 def param_checks(desc: Description, U: str, methods=ALL_METHODS) -> dict:
-    """What <P>_check_params_at is generated from: the parameter fields of this build in struct order
-    (param_fields: name, offset into the struct as scdd_real, entries; the header's <U>_PARAM_* and
-    <P>_param_name) and the physical checks of scdd.schema.PHYSICAL, one a line (PARAM_PHYSICAL)."""
+    """What <P>_check_params_at reads: the parameter fields of this build in struct order
+    (param_fields: name, header macro, offset into the struct as scdd_real, entries, the number of
+    its physical range in scdd.schema.PHYSICAL: 0 any finite value, 1 >= 0, 2 > 0, 3 > 0 on the
+    active joints, 4 an inertia) and the struct's size in scdd_real (param_total)."""
     sizes = _sizes(desc)
-    fields, off, lines = [], 0, []
+    rules = {None: 0, "nonnegative": 1, "positive": 2, "positive_active": 3, "inertia": 4}
+    fields, off = [], 0
     for f in schema.PARAMS:
         if not f.present(desc, methods):
             continue
         dims = f.dims(sizes)
         n = int(np.prod(dims)) if dims else 1
-        fields.append(dict(name=f.name, macro=f"{U}_PARAM_{f.name.upper()}", offset=off, n=n))
-        off += n
         rule = schema.PHYSICAL.get(f.name)
-        if rule is None:
-            continue
-        m = f"{U}_PARAM_{f.name.upper()}"
-        if rule == "inertia":
-            rows = dims[0] if len(dims) == 2 else 1
-            x = (lambda k: f"p->{f.name}[{k}]") if len(dims) == 2 else (lambda k: f"p->{f.name}")
-            lines += [f"    for (k = 0; k < {rows}; ++k) {{" if len(dims) == 2 else "    k = 0;",
-                      f"        if (!param_inertia_ok({x('k')})) {{" if len(dims) == 2 else
-                      f"    if (!param_inertia_ok({x('k')})) {{",
-                      f"            return param_bad({m}, 6 * k, field, entry);" if len(dims) == 2 else
-                      f"        return param_bad({m}, 0, field, entry);",
-                      "        }" if len(dims) == 2 else "    }"]
-            if len(dims) == 2:
-                lines.append("    }")
-            continue
-        test = {"nonnegative": ">= SCDD_C(0.0)", "positive": "> SCDD_C(0.0)", "positive_active": "> SCDD_C(0.0)"}[rule]
-        if not dims:
-            lines += [f"    if (!(p->{f.name} {test})) {{", f"        return param_bad({m}, 0, field, entry);", "    }"]
-        elif rule == "positive_active":
-            for g in desc.idx_a:
-                lines += [f"    if (!(p->{f.name}[{g}] {test})) {{", f"        return param_bad({m}, {g}, field, entry);",
-                          "    }"]
-        else:
-            lines += [f"    for (k = 0; k < {n}; ++k) {{", f"        if (!(p->{f.name}[k] {test})) {{",
-                      f"            return param_bad({m}, k, field, entry);", "        }", "    }"]
-    return {"param_fields": fields, "PARAM_PHYSICAL": "\n".join(lines), "param_total": off}
+        if rule == "positive_active" and dims != [desc.n_j]:
+            raise ValueError(f"{f.name}: a rule on the active joints needs one entry per joint")
+        fields.append(dict(name=f.name, macro=f"{U}_PARAM_{f.name.upper()}", offset=off, n=n, rule=rules[rule]))
+        off += n
+    if off >= 2**16:
+        raise ValueError(f"the parameters are {off} numbers: their offsets must fit an unsigned short")
+    return {"param_fields": fields, "param_total": off}
 
 
 def _linalg_sizes(desc: Description, methods=ALL_METHODS):
