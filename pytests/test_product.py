@@ -330,3 +330,40 @@ def test_shared_kernels_equal_the_per_chain_ones():
                     assert np.allclose(x, y, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(y).max())), (i, kernel, k)
         assert np.allclose(shared.forward(q, qd, np.zeros(shared.n_ae)), own.forward(q, qd, np.zeros(own.n_ae)),
                            rtol=1e-11, atol=1e-11)
+
+
+def _macro(header: str, name: str) -> str:
+    m = re.search(rf'^#define {name} "([^"]*)"$', header, re.M)
+    assert m, name
+    return m.group(1)
+
+
+def test_header_and_manifest_name_what_made_them(tmp_path):
+    """FIVE_BAR_GENERATOR_VERSION (scdd.__version__, what scdd --version prints), _GENERATOR_HASH (the
+    generator's fingerprint) and _DESCRIPTION_HASH are in the header and, the same, in manifest.json;
+    the description's hash is that of its content: the same file copied elsewhere keeps it, one
+    stiffness changed changes it, and so does n_ek."""
+    import scdd
+
+    src = D.load("five_bar").source
+    text = Path(src).read_text()
+    (tmp_path / "copy").mkdir()
+    (tmp_path / "copy" / "five_bar.toml").write_text(text)
+    changed = re.sub(r"stiffness = ([0-9.eE+-]+)", lambda m: f"stiffness = {float(m.group(1)) * 1.5!r}", text, count=1)
+    assert changed != text
+    (tmp_path / "changed").mkdir()
+    (tmp_path / "changed" / "five_bar.toml").write_text(changed)
+    made = {}
+    for what, desc in (("ref", D.load("five_bar")), ("copy", D.load(str(tmp_path / "copy" / "five_bar.toml"))),
+                       ("changed", D.load(str(tmp_path / "changed" / "five_bar.toml"))),
+                       ("n_ek", D.load("five_bar").with_elastic_dof(2))):
+        manifest = codegen.generate(desc, tmp_path / what / "gen", prefix="five_bar")
+        header = (tmp_path / what / "gen" / "five_bar.h").read_text()
+        got = {k: _macro(header, f"FIVE_BAR_{k.upper()}") for k in ("generator_version", "generator_hash",
+                                                                    "description_hash")}
+        assert got == {k: manifest[k] for k in got}, what  # the header and the manifest agree
+        assert got["generator_version"] == scdd.__version__
+        assert got["generator_hash"] == codegen.generator_fingerprint()
+        assert re.fullmatch(r"[0-9a-f]{16}", got["description_hash"])
+        made[what] = got["description_hash"]
+    assert made["copy"] == made["ref"] and made["changed"] != made["ref"] and made["n_ek"] != made["ref"]

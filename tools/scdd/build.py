@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -113,6 +114,9 @@ def _code_key(name: str, gen: Path, cmd) -> str:
         text = f.read_bytes()
         if f.parent == gen and f.name == f"{name}.c":
             text = _DEFAULTS_BODY(name).sub(b"\\1\\2", text, count=1)
+        if f.parent == gen and f.name in (f"{name}.h", "manifest.json"):
+            # the description's hash (a macro nothing compiles, and the manifest's copy) differs too
+            text = re.sub(rb'(_DESCRIPTION_HASH "|"description_hash": ")[0-9a-f]+"', rb'\1"', text)
         h.update(f.relative_to(gen).as_posix().encode() + b"\0" + text + b"\0")
     for a in cmd:
         # the temporary folder's name is no part of what is compiled

@@ -34,7 +34,6 @@ from .kinematics import ChainModel, ChainParams, SymParams, chain_classes, cross
 from . import vocabulary
 from .resources import TEMPLATES
 
-GENERATOR_VERSION = "1"
 # the Coriolis matrix kernel (for the skew-symmetry check only) grows as n^4: longer chains
 # get the passivity check qd^T (M' - 2C) qd = 0 instead, from the bias alone
 CORIOLIS_MAX_JOINTS = 8
@@ -960,7 +959,9 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
         _check_folder_owner(out, desc.name, P)  # before the work; again just before writing
     kernel_src, chain_protos, counts, forms, ab_k, pf_funcs, dyn = _kernels(desc, P, methods, share_min, articulated_min)
     ctx = {**context(desc, P, methods, forms, pf_funcs), **header_context(desc, P, U, chain_protos, methods, ab_k),
-           "kernels": kernel_src, "step": _step_context(desc, step_limits)}
+           "kernels": kernel_src, "step": _step_context(desc, step_limits),
+           "made": {"generator_version": generator_version(), "generator_hash": generator_fingerprint(),
+                    "description_hash": description_hash(desc)}}
     files = {f"{P}.h": templating.render("header.h.j2", ctx), f"{P}_kernels.h": templating.render("kernels.h.j2", ctx),
              f"{P}_kernels.c": templating.render("kernels.c.j2", ctx)}
     blocks = ("" if "scdd" not in methods else
@@ -975,7 +976,7 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
 
         for src in [INCLUDE / "scdd" / "scdd.h", *LIB_SOURCES]:
             files[f"scdd/{src.name}"] = src.read_bytes()
-    manifest = {"robot": desc.name, "prefix": P, "generator_version": GENERATOR_VERSION,
+    manifest = {"robot": desc.name, "prefix": P, **{k: ctx["made"][k] for k in ctx["made"]},
                 "sizes": _sizes(desc), "sources": sources, "methods": list(methods), "batch_blocks": bool(batch_blocks),
                 "chain_forms": forms,
                 "op_counts": counts}
@@ -1003,6 +1004,21 @@ def _check_folder_owner(out: Path, robot: str, prefix: str):
             errno.EEXIST, f"the folder holds the generated code of robot {old_robot!r} (prefix {old_prefix!r}): one "
             f"robot per folder (its CMakeLists.txt, Makefile and manifest.json would drop {old_prefix} from the "
             f"build); generate {prefix} into another folder, or remove this one first", str(out / "manifest.json"))
+
+
+def generator_version() -> str:
+    """scdd's version (scdd.__version__: what scdd --version prints and the wheel carries)."""
+    import importlib
+
+    return importlib.import_module(__package__.split(".")[0]).__version__
+
+
+def description_hash(desc: Description) -> str:
+    """SHA-256 (first 16 hex digits) of the description as the generator reads it: every value
+    (after with_elastic_dof and rigid), not the name of the file it came from."""
+    from dataclasses import replace
+
+    return hashlib.sha256(repr(replace(desc, source="")).encode()).hexdigest()[:16]
 
 
 def generator_fingerprint() -> str:
