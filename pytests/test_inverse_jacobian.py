@@ -172,3 +172,40 @@ def test_inverse_batch_bad_row_named(robot):
     with pytest.raises(ValueError, match=r"qdd_ae must have shape \(N, "):
         robot.inverse_batch(q, qd, a[:5])
     assert good.shape == (6, robot.n_ae)
+
+
+@pytest.mark.parametrize("c", BASE, ids=case_id)
+def test_tip_is_the_forward_kinematics(c):
+    """<robot>_tip (Robot.tip) against scdd.geometry's numpy kinematics of the description (an
+    independent implementation): at consistent random states the tip where the chains meet (its
+    three world coordinates) or the platform's pose at which geometry's closure equations vanish;
+    from the independent coordinates alone (the dependent ones a poor guess, or the home pose) the
+    same pose as at the assembled state; from coordinates no configuration closes at (the TRIGLIDE's
+    drives 5 m out), ScddError."""
+    from scdd.geometry import Geometry
+
+    r = get(*c)
+    geo = Geometry(r.desc)
+    corr = geo._corr(np.zeros(len(geo.params)))
+    rng = np.random.default_rng(21)
+    for _ in range(8):
+        q, _qd = random_state(r, rng)
+        x = r.tip(q)
+        if r.desc.platform is None:
+            i = r.desc.closure.chains[0]
+            ref = geo.chain_tip(i, q[None, r.slices[i]], corr)[0]
+        else:
+            ref = q[r.n_j:]
+            h, _ee = geo.closure(np.concatenate([q[:r.n_j], x])[None], corr)
+            assert np.abs(h).max() < 1e-12  # the pose closes the chains in the reference's kinematics
+        assert x.shape == ((3,) if r.desc.platform is None else (r.n_q - r.n_j,))
+        assert np.abs(x - ref).max() < 1e-12, (x, ref)
+        off = q.copy()
+        off[r.idx_d[:1]] += 0.02  # a poor guess of the dependent coordinates
+        assert np.abs(r.tip(off) - x).max() < 1e-10
+        assert np.abs(r.tip(q[r.idx_ae]) - x).max() < 1e-10  # the independent coordinates, home as the guess
+    if r.desc.joints[r.idx_a[0]].type == "prismatic":  # the TRIGLIDE's drives 5 m out: no closure
+        far = r.home.copy()
+        far[r.idx_a] += 5.0
+        with pytest.raises(scdd.ScddError, match="closure"):
+            r.tip(far)

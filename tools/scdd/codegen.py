@@ -961,7 +961,8 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     ctx = {**context(desc, P, methods, forms, pf_funcs), **header_context(desc, P, U, chain_protos, methods, ab_k),
            "kernels": kernel_src, "step": _step_context(desc, step_limits),
            "made": {"generator_version": generator_version(), "generator_hash": generator_fingerprint(),
-                    "description_hash": description_hash(desc)}}
+                    "description_hash": description_hash(desc)},
+           "pose": pose_context(desc)}
     files = {f"{P}.h": templating.render("header.h.j2", ctx), f"{P}_kernels.h": templating.render("kernels.h.j2", ctx),
              f"{P}_kernels.c": templating.render("kernels.c.j2", ctx)}
     blocks = ("" if "scdd" not in methods else
@@ -1004,6 +1005,17 @@ def _check_folder_owner(out: Path, robot: str, prefix: str):
             errno.EEXIST, f"the folder holds the generated code of robot {old_robot!r} (prefix {old_prefix!r}): one "
             f"robot per folder (its CMakeLists.txt, Makefile and manifest.json would drop {old_prefix} from the "
             f"build); generate {prefix} into another folder, or remove this one first", str(out / "manifest.json"))
+
+
+def pose_context(desc: Description) -> dict:
+    """What <P>_tip returns: the platform's pose (its position, and a free platform's quaternion w x y
+    z: n = its configuration's size) or the world position of the closure's first chain's tip (n = 3)."""
+    if desc.platform is not None:
+        return {"n": desc.n_q - desc.n_j, "chain": None,
+                "what": "the platform's position" + (" and quaternion w x y z" if desc.platform.type == "free" else "")
+                + ", world frame, m"}
+    return {"n": 3, "chain": desc.closure.chains[0],
+            "what": f"the tip of chain {desc.chains[desc.closure.chains[0]].name} (where the chains meet), world frame, m"}
 
 
 def generator_version() -> str:

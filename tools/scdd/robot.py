@@ -672,6 +672,24 @@ class Robot:
         self._closure_end("jacobian", q)
         return G, GpT
 
+    def tip(self, q):
+        """Forward kinematics (``<robot>_tip``): the end effector's pose of the configuration that
+        closes at ``q``'s independent coordinates, Newton on the others from ``q``. ``q``: a tree
+        configuration (n_q,), or the independent coordinates (n_ae,, ``input_names`` order) with
+        the home pose as the guess. Returns (n_pose,): the platform's position (and a free
+        platform's quaternion w x y z), or the world position of the tip where the chains meet, m."""
+        x = _real(q, "q (tree configuration, or independent coordinates)").ravel()
+        if x.size == self.n_ae and x.size != self.n_q:
+            full = self.home.copy()
+            full[self.idx_ae] = x
+            x = full
+        q, qb = self._buf(x, self.n_q, "q (tree configuration)")
+        n = 3 if self.desc.platform is None else self.n_q - self.n_j
+        out = np.zeros(n, dtype=self._dt)
+        rc = self._fn("tip")(self.params, self.options, qb, self.ffi.from_buffer(self._ct, out), self.data)
+        self._check(rc, "tip")
+        return out
+
     def jacobian_G(self, q):
         """G (n_ee, n_ae) of ``jacobian(q)``."""
         return self.jacobian(q)[0]
