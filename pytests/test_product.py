@@ -124,7 +124,8 @@ def test_two_robots_in_one_binary(folders, tmp_path):
                     if re.match(r"^[0-9a-f]+ [TDRB] ", ln)}
         api = {f"{name}_{e}" for e in ("default_params", "default_options", "check_params", "forward", "forward_batch",
                                        "inverse", "inverse_batch", "assemble", "jacobian", "closure", "energy", "step", "advance", "simulate",
-                                       "joints_from_encoders", "encoders_from_joints")}
+                                       "joints_from_encoders", "encoders_from_joints", "check_params_at", "param_name",
+                                       "tip")}
         kernels = {s for s in exported if re.fullmatch(rf"{name}_(chain\d+|platform)_[a-z]+", s)}
         assert exported == api | kernels, exported - api - kernels
 

@@ -277,8 +277,11 @@ def struct_rows(fields, sizes: dict, U: str | None, desc, methods, staged: bool 
 
 
 def default_params_lines(desc, sizes: dict, methods) -> list:
-    """The body of <P>_default_params from the PARAMS defaults: one assignment per entry."""
-    lines = []
+    """The body of <P>_default_params from the PARAMS defaults: every entry zero (one memset: the
+    fields are all scdd_real, and an IEEE 0.0 is all bits zero), then one assignment per entry that
+    is not +0.0 (most of a robot's defaults are zeros: the HEXA's stores took 2.9 kB of a Cortex-M4F
+    build)."""
+    lines = ["memset(p, 0, sizeof(*p));"]
     for f in PARAMS:
         if not f.present(desc, methods):
             continue
@@ -286,7 +289,9 @@ def default_params_lines(desc, sizes: dict, methods) -> list:
         dims = f.dims(sizes)
         v = v.reshape(dims) if dims else v.reshape(())
         for idx in np.ndindex(*dims) if dims else [()]:
-            lines.append(f"p->{f.name}{''.join(f'[{i}]' for i in idx)} = SCDD_C({float(v[idx])!r});")
+            x = float(v[idx])
+            if x != 0.0 or np.signbit(x):
+                lines.append(f"p->{f.name}{''.join(f'[{i}]' for i in idx)} = SCDD_C({x!r});")
     return lines
 
 
