@@ -78,15 +78,20 @@ def test_default_form_by_chain_length(tmp_path):
 
 
 def test_articulated_form_reports_a_pivot_that_is_not_positive():
-    """A negative inertia makes a pivot D_k of the articulated-body factorization negative: SCDD
-    reports SCDD_ERR_NOT_POSITIVE_DEFINITE as the dense form's Cholesky does, outputs zeroed."""
+    """A joint that moves no mass (its link's mass and inertia, its rotor inertia and the chain's tip
+    mass zero: each in its physical range) makes a pivot D_k of the articulated-body factorization
+    zero: SCDD reports SCDD_ERR_NOT_POSITIVE_DEFINITE as the dense form's Cholesky does, outputs
+    zeroed. (A negative inertia, which made the pivot negative, is refused as a parameter first.)"""
     d = _desc("five_bar", 4)
     for amin in (ARTICULATED, DENSE):
         r = scdd.Robot(d, articulated_min=amin)
         q, qd = random_state(r, np.random.default_rng(1))
         tau = random_inputs(r, np.random.default_rng(2))
         last = d.chain_slices()[0].stop - 1
-        r.p.rotor_inertia[last] = -10.0
+        with pytest.raises(scdd.ParameterError, match=r"rotor_inertia\[\d+\] \(joint th_p1\) = -10: must be >= 0"):
+            r.p.rotor_inertia = np.where(np.arange(r.n_j) == last, -10.0, r.p.rotor_inertia)
+        r.p.mass[last] = r.p.rotor_inertia[last] = r.p.tip_mass[0] = 0.0
+        r.p.inertia[last] = 0.0
         with pytest.raises(scdd.ScddError) as e:
             r.forward(q, qd, tau, method="scdd")
         assert e.value.code == -3  # SCDD_ERR_NOT_POSITIVE_DEFINITE
