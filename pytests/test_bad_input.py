@@ -345,10 +345,16 @@ def test_a_state_off_its_closure_is_flagged(robot):
             q = _off_closure(robot, q0, dth * tol / 0.21)  # |dh/dth_p1| is about 0.21 m/rad here
             err = float(np.abs(robot.closure_error(q)[0]).max())
             assert _closure_bit(robot, lambda: f(q)) == (err > tol), (what, dth, err, tol)
-    # the C flag is sticky until the caller clears it; the batch flags its rows as forward does
-    robot.data.warnings = 0
-    with pytest.warns(scdd.ClosureWarning, match=r"row 1 of 2"):
-        robot.forward(np.array([q0, far]), np.array([qd, qd]), np.array([tau, tau]))
+    # the batch flags its rows as forward does: row by row, and in the blocks of forward_batch
+    # (the Python library's build has them: 40 rows are blocks but for the last few)
+    for n, bad in ((2, 1), (40, 17)):
+        Q = np.repeat(q0[None], n, axis=0)
+        Q[bad] = far
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            robot.forward(np.repeat(q0[None], n, axis=0), np.repeat(qd[None], n, axis=0), np.repeat(tau[None], n, axis=0))
+        with pytest.warns(scdd.ClosureWarning, match=rf"row {bad} of {n}"):
+            robot.forward(Q, np.repeat(qd[None], n, axis=0), np.repeat(tau[None], n, axis=0))
 
 
 def test_a_platform_robot_off_its_closure_is_flagged():

@@ -200,11 +200,16 @@ def test_batch_nonfinite_result_in_a_block(robot):
 
 
 def test_batch_not_positive_definite_in_the_blocks(robot):
-    """A negative tip mass that makes the chain inertia indefinite: the blocks' factorizations run
-    to the end and flag the rows, forward redoes them: every row SCDD_ERR_NOT_POSITIVE_DEFINITE
-    and zeroed, as the single calls give it."""
+    """A joint that moves no mass (th_p1: its link's mass and inertia, its rotor inertia and the
+    chain's tip mass zero, each in its physical range) makes the chain inertia singular: the
+    blocks' factorizations run to the end and flag the rows, forward redoes them: every row
+    SCDD_ERR_NOT_POSITIVE_DEFINITE and zeroed, as the single calls give it. (A negative tip mass,
+    which made it indefinite, is now refused as a parameter: SCDD_ERR_BAD_PARAMETER.)"""
     q, qd, tau = _states(robot, 9, 13)
-    robot.param("tip_mass")[0] = -0.15
+    g = robot.joint_names.index("th_p1")
+    for name in ("mass", "rotor_inertia", "inertia"):
+        robot.param(name)[g] = 0.0
+    robot.param("tip_mass")[0] = 0.0
     st, out, rc = _batch_c(robot, q, qd, tau)
     singles = [_single_c(robot, q[k], qd[k], tau[k]) for k in range(9)]
     assert rc == scdd.robot.ERR_NOT_PD
