@@ -18,8 +18,8 @@ TOP_MODULES = {"__init__", "__main__", "cli", "errors", "outputs", "resources", 
 # the top-level modules below every part (cli is above them all)
 FOUNDATION = {"errors", "outputs", "resources", "vocabulary"}
 
-PUBLIC = ["DescriptionError", "INTEGRATORS", "METHODS", "Robot", "ScddError", "StatusError", "load",
-          "load_description"]
+PUBLIC = ["ClosureWarning", "DescriptionError", "INTEGRATORS", "METHODS", "ParameterError", "Robot", "ScddError",
+          "StatusError", "load", "load_description"]
 
 
 def module_name(path: Path, root: Path) -> str:
@@ -148,7 +148,8 @@ def test_the_package_is_in_parts():
 
 def test_every_error_derives_from_the_base():
     """Every exception class defined in the package's modules derives from scdd.ScddError, except
-    the private control-flow signals named here (never seen by a caller)."""
+    the private control-flow signals named here (never seen by a caller); warnings (ClosureWarning)
+    are not errors."""
     import importlib
 
     signals = {"scdd.analysis.diagnose._Verdict", "scdd.loop.hil._Stop"}
@@ -158,7 +159,7 @@ def test_every_error_derives_from_the_base():
             continue
         mod = importlib.import_module(name)
         for cname, cls in inspect.getmembers(mod, inspect.isclass):
-            if issubclass(cls, BaseException) and cls.__module__ == name:
+            if issubclass(cls, BaseException) and not issubclass(cls, Warning) and cls.__module__ == name:
                 found.add(f"{name}.{cname}")
                 if not issubclass(cls, errors.ScddError) and f"{name}.{cname}" not in signals:
                     stray.append(f"{name}.{cname}")

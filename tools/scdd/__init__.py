@@ -18,10 +18,10 @@ The package's parts, each importing only the ones listed before it (pytests/test
     bench/       benchmarks and operation-count tables
     cli          the command line (scdd ...)
 """
-from .errors import DescriptionError, ScddError, StatusError
+from .errors import ClosureWarning, DescriptionError, ParameterError, ScddError, StatusError
 from .model.description import load as load_description
 from .runtime.robot import INTEGRATORS, METHODS, Robot, load
 
 __all__ = ["load", "load_description", "Robot", "ScddError", "StatusError", "DescriptionError", "METHODS",
-           "INTEGRATORS"]
+           "INTEGRATORS", "ClosureWarning", "ParameterError"]
 __version__ = "0.1.0"

@@ -7,6 +7,7 @@ working where it did.
       DescriptionError (ValueError)       a robot description that cannot be used (file, field, what is allowed)
         ImportModelError                  an MJCF or URDF file that cannot become a description
       StatusError (RuntimeError)          an error code returned by the generated C (.code, .message, .where)
+        ParameterError (ValueError)       a parameter not finite or outside its physical range (.field, .entry)
       BuildError (RuntimeError)           the generated code did not compile
       TemplateContextError (ValueError)   a template read a name its context does not have
       OutputError (OSError)               an output that is not written (a link, an existing file without --force)
@@ -18,6 +19,9 @@ working where it did.
         HilBudgetError                    a run over its deadline budget (command line: exit 3)
       TargetError (RuntimeError)          a run on the emulated Cortex-M4F failed
       SanitizerFailure (RuntimeError)     a sanitizer report or a broken contract
+
+And one warning: ClosureWarning (UserWarning), a configuration whose closure error passes the
+description's tolerance (the C flag SCDD_WARN_CLOSURE_ERROR).
 
 The command line prints ``scdd CMD: message`` for each and exits with a code per kind (``scdd
 --help``); ``--debug`` shows the traceback."""
@@ -47,6 +51,15 @@ class StatusError(ScddError, RuntimeError):
 
     def __reduce__(self):  # picklable (it crosses process pools), extra attributes kept
         return (self.__class__, (self.code, self.message, self.where), self.__dict__)
+
+
+class ParameterError(StatusError, ValueError):
+    """A parameter that is not finite or outside its physical range (<robot>_check_params_at):
+    ``field`` (the params struct's field), ``entry`` (its flat index), ``value``."""
+
+    def __init__(self, code: int, message: str, where: str, field: str = "", entry: int = -1, value=None):
+        super().__init__(code, message, where)
+        self.field, self.entry, self.value = field, entry, value
 
 
 class BuildError(ScddError, RuntimeError):
@@ -98,3 +111,12 @@ class TargetError(ScddError, RuntimeError):
 
 class SanitizerFailure(ScddError, RuntimeError):
     """A sanitizer report or a broken contract; the message carries the program's output."""
+
+
+class ClosureWarning(UserWarning):
+    """forward, inverse or jacobian got a configuration whose closure error passes the tolerance
+    the description implies (<ROBOT>_VALID_CLOSURE, 0.1 % of the robot's length scale): the
+    results are those of that unclosed state (forward: Baumgarte pulling it back, or nothing;
+    inverse, jacobian: the configuration Newton closes it to). A warning, not an error, as the C
+    flag SCDD_WARN_CLOSURE_ERROR is; ``warnings.simplefilter("error", scdd.ClosureWarning)`` makes
+    it one."""

@@ -36,7 +36,6 @@ from ..model.kinematics import ChainModel, ChainParams, SymParams, chain_classes
 from .. import vocabulary
 from ..resources import INCLUDE, LIB_SOURCES, PACKAGE, TEMPLATES
 
-GENERATOR_VERSION = "1"
 # the Coriolis matrix kernel (for the skew-symmetry check only) grows as n^4: longer chains
 # get the passivity check qd^T (M' - 2C) qd = 0 instead, from the bias alone
 CORIOLIS_MAX_JOINTS = 8
@@ -521,6 +520,7 @@ def header_context(desc: Description, P: str, U: str, kernel_protos, methods=ALL
                      "HOME_Q": _init(desc.home, real), "TORQUE_DELAY": repr(float(desc.torque_delay)),
                      "ENCODER_OFFSET": _init(encoder_offsets(desc), real), "LENGTH_SCALE": repr(length_scale(desc))},
             "has_method": {m: int(m in methods) for m in ALL_METHODS},
+            **param_checks(desc, U, methods),
             "struct_rows_macro": _struct_rows(desc, U, numeric=False, methods=methods, ab_k=ab_k),
             "struct_rows_number": _struct_rows(desc, U, numeric=True, methods=methods, ab_k=ab_k),
             "kernel_protos": list(kernel_protos)}
@@ -730,6 +730,29 @@ def _scdd_chains(desc: Description, forms) -> dict:
 def _defaults(desc: Description, P: str, methods=ALL_METHODS):
     schema.check_all_real([f for f in schema.PARAMS if f.present(desc, methods)])
     return schema.default_params_lines(desc, _sizes(desc), methods)
+
+
+def param_checks(desc: Description, U: str, methods=ALL_METHODS) -> dict:
+    """What <P>_check_params_at reads: the parameter fields of this build in struct order
+    (param_fields: name, header macro, offset into the struct as scdd_real, entries, the number of
+    its physical range in scdd.generator.schema.PHYSICAL: 0 any finite value, 1 >= 0, 2 > 0, 3 > 0 on the
+    active joints, 4 an inertia) and the struct's size in scdd_real (param_total)."""
+    sizes = _sizes(desc)
+    rules = {None: 0, "nonnegative": 1, "positive": 2, "positive_active": 3, "inertia": 4}
+    fields, off = [], 0
+    for f in schema.PARAMS:
+        if not f.present(desc, methods):
+            continue
+        dims = f.dims(sizes)
+        n = int(np.prod(dims)) if dims else 1
+        rule = schema.PHYSICAL.get(f.name)
+        if rule == "positive_active" and dims != [desc.n_j]:
+            raise ValueError(f"{f.name}: a rule on the active joints needs one entry per joint")
+        fields.append(dict(name=f.name, macro=f"{U}_PARAM_{f.name.upper()}", offset=off, n=n, rule=rules[rule]))
+        off += n
+    if off >= 2**16:
+        raise ValueError(f"the parameters are {off} numbers: their offsets must fit an unsigned short")
+    return {"param_fields": fields, "param_total": off}
 
 
 def _linalg_sizes(desc: Description, methods=ALL_METHODS):
@@ -943,7 +966,10 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
         _check_folder_owner(out, desc.name, P)  # before the work; again just before writing
     kernel_src, chain_protos, counts, forms, ab_k, pf_funcs, dyn = _kernels(desc, P, methods, share_min, articulated_min)
     ctx = {**context(desc, P, methods, forms, pf_funcs), **header_context(desc, P, U, chain_protos, methods, ab_k),
-           "kernels": kernel_src, "step": _step_context(desc, step_limits)}
+           "kernels": kernel_src, "step": _step_context(desc, step_limits),
+           "made": {"generator_version": generator_version(), "generator_hash": generator_fingerprint(),
+                    "description_hash": description_hash(desc)},
+           "pose": pose_context(desc)}
     files = {f"{P}.h": templating.render("header.h.j2", ctx), f"{P}_kernels.h": templating.render("kernels.h.j2", ctx),
              f"{P}_kernels.c": templating.render("kernels.c.j2", ctx)}
     blocks = ("" if "scdd" not in methods else
@@ -956,7 +982,7 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     if standalone:
         for src in [INCLUDE / "scdd" / "scdd.h", *LIB_SOURCES]:
             files[f"scdd/{src.name}"] = src.read_bytes()
-    manifest = {"robot": desc.name, "prefix": P, "generator_version": GENERATOR_VERSION,
+    manifest = {"robot": desc.name, "prefix": P, **{k: ctx["made"][k] for k in ctx["made"]},
                 "sizes": _sizes(desc), "sources": sources, "methods": list(methods), "batch_blocks": bool(batch_blocks),
                 "chain_forms": forms,
                 "op_counts": counts}
@@ -984,6 +1010,32 @@ def _check_folder_owner(out: Path, robot: str, prefix: str):
             errno.EEXIST, f"the folder holds the generated code of robot {old_robot!r} (prefix {old_prefix!r}): one "
             f"robot per folder (its CMakeLists.txt, Makefile and manifest.json would drop {old_prefix} from the "
             f"build); generate {prefix} into another folder, or remove this one first", str(out / "manifest.json"))
+
+
+def pose_context(desc: Description) -> dict:
+    """What <P>_tip returns: the platform's pose (its position, and a free platform's quaternion w x y
+    z: n = its configuration's size) or the world position of the closure's first chain's tip (n = 3)."""
+    if desc.platform is not None:
+        return {"n": desc.n_q - desc.n_j, "chain": None,
+                "what": "the platform's position" + (" and quaternion w x y z" if desc.platform.type == "free" else "")
+                + ", world frame, m"}
+    return {"n": 3, "chain": desc.closure.chains[0],
+            "what": f"the tip of chain {desc.chains[desc.closure.chains[0]].name} (where the chains meet), world frame, m"}
+
+
+def generator_version() -> str:
+    """scdd's version (scdd.__version__: what scdd --version prints and the wheel carries)."""
+    import importlib
+
+    return importlib.import_module(__package__.split(".")[0]).__version__
+
+
+def description_hash(desc: Description) -> str:
+    """SHA-256 (first 16 hex digits) of the description as the generator reads it: every value
+    (after with_elastic_dof and rigid), not the name of the file it came from."""
+    from dataclasses import replace
+
+    return hashlib.sha256(repr(replace(desc, source="")).encode()).hexdigest()[:16]
 
 
 def generator_fingerprint() -> str:

@@ -129,6 +129,21 @@ PARAMS = (
           folded=True, when=_platform, default=lambda d: np.array(d.platform.attach, dtype=float)),
 )
 
+# the physical range of the parameters (<robot>_check_params_at; the rest need only be finite):
+# nonnegative >= 0, positive > 0, positive_active > 0 on the active joints (no other joint has a
+# drive), inertia: a rigid body's inertia about its centre of mass (the second moments
+# tr(I)/2 1 - I positive semi-definite: I positive semi-definite and its principal moments obeying
+# the triangle inequality, as the description requires)
+PHYSICAL = {"mass": "nonnegative", "inertia": "inertia", "rotor_inertia": "nonnegative", "stiffness": "nonnegative",
+            "damping": "nonnegative", "coulomb": "nonnegative", "viscous": "nonnegative", "tip_mass": "nonnegative",
+            "friction_eps": "positive", "actuator_gain": "positive_active", "platform_mass": "positive",
+            "platform_inertia": "inertia"}
+PHYSICAL_TEXT = {"nonnegative": "must be >= 0", "positive": "must be > 0", "positive_active": "must be > 0 (a drive's gain)",
+                 "inertia": "must be a rigid body's inertia [ixx, iyy, izz, ixy, ixz, iyz] about its centre of mass "
+                 "(positive semi-definite, principal moments obeying the triangle inequality)",
+                 "finite": "must be finite"}
+
+
 OPTIONS = (
     Field("baumgarte_alpha", (), "closure target -2 alpha e' - beta^2 e (0, 0: off)", "1/s"),
     Field("baumgarte_beta", (), "", "1/s"),
@@ -262,8 +277,11 @@ def struct_rows(fields, sizes: dict, U: str | None, desc, methods, staged: bool 
 
 
 def default_params_lines(desc, sizes: dict, methods) -> list:
-    """The body of <P>_default_params from the PARAMS defaults: one assignment per entry."""
-    lines = []
+    """The body of <P>_default_params from the PARAMS defaults: every entry zero (one memset: the
+    fields are all scdd_real, and an IEEE 0.0 is all bits zero), then one assignment per entry that
+    is not +0.0 (most of a robot's defaults are zeros: the HEXA's stores took 2.9 kB of a Cortex-M4F
+    build)."""
+    lines = ["memset(p, 0, sizeof(*p));"]
     for f in PARAMS:
         if not f.present(desc, methods):
             continue
@@ -271,7 +289,9 @@ def default_params_lines(desc, sizes: dict, methods) -> list:
         dims = f.dims(sizes)
         v = v.reshape(dims) if dims else v.reshape(())
         for idx in np.ndindex(*dims) if dims else [()]:
-            lines.append(f"p->{f.name}{''.join(f'[{i}]' for i in idx)} = SCDD_C({float(v[idx])!r});")
+            x = float(v[idx])
+            if x != 0.0 or np.signbit(x):
+                lines.append(f"p->{f.name}{''.join(f'[{i}]' for i in idx)} = SCDD_C({x!r});")
     return lines
 
 
@@ -298,4 +318,4 @@ def view(robot, struct, fields, name: str):
     return np.frombuffer(buf, dtype=dtype).reshape(dims)
 
 
-__all__ = ["Field", "PARAMS", "OPTIONS", "DATA", "struct_rows", "default_params_lines", "check_all_real", "view"]
+__all__ = ["Field", "PARAMS", "PHYSICAL", "PHYSICAL_TEXT", "OPTIONS", "DATA", "struct_rows", "default_params_lines", "check_all_real", "view"]

@@ -10,7 +10,8 @@ pytests/test_hil.py checks layout and fingerprint against the classes lcm-gen ge
 The same layout encodes: a controller of one's own (``scdd hil --controller external``, see
 docs/loop.md) needs only this module and the ``lcm`` package::
 
-    from scdd import description, lcmmsg
+    from scdd.logs import lcmmsg
+    from scdd.model import description
     state, command = lcmmsg.codecs(description.load("my_robot.toml"))
     s = state.decode(data)                                  # bytes of SCDD_STATE -> Message
     lc.publish(lcmmsg.CHANNEL_COMMAND, command.encode(utime=s.utime, seq=n, tau=[...]))

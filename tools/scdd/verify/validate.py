@@ -2,7 +2,7 @@
 (method agreement, inverse/forward round trip, the Jacobian G, energy, closure drift, peers) as
 functions that return a measured figure, its bound and the reason for the bound.
 
-    from scdd import validate
+    from scdd.verify import validate
     report = validate.run("five_bar", states=10)
     report.ok, report.table()
 
