@@ -4,6 +4,13 @@
 cmake_minimum_required(VERSION 3.16)
 project(scdd VERSION 0.1.0 LANGUAGES C)
 
+# Release (-O3 -DNDEBUG) unless a build type is given: the core and the generated code are built
+# with -Werror, and a build with no type has no -O at all
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "the build type (default Release)" FORCE)
+  message(STATUS "scdd: no CMAKE_BUILD_TYPE given, building Release")
+endif()
+
 option(SCDD_USE_FLOAT "scdd_real is float (single-precision FPU) instead of double" OFF)
 option(SCDD_BUILD_TESTS "build the C tests" ON)
 set(SCDD_ROBOTS five_bar triglide hexa CACHE STRING "reference robots generated into the build tree")
@@ -32,7 +39,9 @@ foreach(prec double float)
   target_include_directories(scdd_${prec} PUBLIC $<BUILD_INTERFACE:${SCDD_SRC}/include>
                              $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
   target_compile_options(scdd_${prec} PRIVATE ${SCDD_WARNINGS} -fstack-usage)
-  target_link_libraries(scdd_${prec} PUBLIC m)
+  if(NOT MSVC)
+    target_link_libraries(scdd_${prec} PUBLIC m)  # by name: find_library(m) misses a toolchain's own (newlib)
+  endif()
   set_target_properties(scdd_${prec} PROPERTIES EXPORT_NAME ${prec})
 endforeach()
 target_compile_definitions(scdd_float PUBLIC SCDD_USE_FLOAT)
@@ -123,11 +132,13 @@ if(SCDD_WITH_LCM)
   endforeach()
 endif()
 
-# install: the core (both precisions), its header, the generator, and a CMake package:
+# install: the core as sources and its header, the generator, and a CMake package that builds the
+# core with the consumer's compiler and flags (as CMSIS does), so one install serves the host and
+# any cross toolchain:
 #   cmake --install build --prefix P;  then in a project: find_package(scdd) with
 #   CMAKE_PREFIX_PATH=P and scdd_add_robot(<target> <description.toml> [FLOAT] [PREFIX name])
-install(TARGETS scdd_double scdd_float EXPORT scddTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(FILES ${SCDD_SRC}/include/scdd/scdd.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/scdd)
+install(FILES ${SCDD_CORE_SOURCES} DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd/src)
 # the generator (robots, templates inside), and the C it reads in scdd/_csrc/, as in a wheel
 install(DIRECTORY tools/scdd DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd/tools
         PATTERN "__pycache__" EXCLUDE PATTERN "*.pyc" EXCLUDE)
@@ -136,9 +147,16 @@ foreach(dir include lib firmware_sim pytests/c)
   install(DIRECTORY ${dir} DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd/tools/scdd/_csrc/${parent})
 endforeach()
 install(FILES LICENSE DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd)
-install(EXPORT scddTargets NAMESPACE scdd:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/scdd)
+# the emulated Cortex-M4F board (QEMU mps2-an386): startup, linker script, semihosting console
+install(FILES firmware_sim/target/startup.c firmware_sim/target/semihost.c firmware_sim/target/scdd_target.h
+        firmware_sim/target/mps2_an386.ld DESTINATION ${CMAKE_INSTALL_DATADIR}/scdd/board/mps2_an386)
 include(CMakePackageConfigHelpers)
+# no binaries in the package: it fits a consumer of any pointer size (an ARM toolchain's 32 bits)
 write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/scddConfigVersion.cmake
-                                 VERSION ${PROJECT_VERSION} COMPATIBILITY SameMajorVersion)
+                                 VERSION ${PROJECT_VERSION} COMPATIBILITY SameMajorVersion ARCH_INDEPENDENT)
+# the interpreter that built this install: scdd_add_robot's default while it can still run the generator
+get_filename_component(SCDD_INSTALL_PYTHON "${Python3_EXECUTABLE}" ABSOLUTE)  # not REALPATH: a venv's link
+file(CONFIGURE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/scddPython.cmake
+     CONTENT "set(SCDD_INSTALL_PYTHON \"@SCDD_INSTALL_PYTHON@\")\n" @ONLY)
 install(FILES cmake/scddConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/scddConfigVersion.cmake
-        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/scdd)
+        ${CMAKE_CURRENT_BINARY_DIR}/scddPython.cmake DESTINATION ${CMAKE_INSTALL_DATADIR}/cmake/scdd)
