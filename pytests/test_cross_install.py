@@ -8,6 +8,7 @@ takes the interpreter that built the install and says so. The generated robot is
 an installed generator file changes."""
 import os
 import re
+import shutil
 import struct
 import subprocess
 import sys
@@ -166,6 +167,29 @@ def test_robot_regenerated_when_the_generator_changes(consumer, installed):
         os.utime(f)
         assert "scdd gen" in _run(["cmake", "--build", str(build)]), f
         assert "scdd gen" not in _run(["cmake", "--build", str(build)])
+
+
+def test_neither_interpreter_runs_the_generator(installed, tmp_path):
+    """The install's interpreter gone (here: replaced by one without numpy) and the consumer's
+    python3 without numpy: configure stops naming both and the variable to set."""
+    _, prefix = installed
+    bare = tmp_path / "bare"
+    _run([sys.executable, "-m", "venv", "--without-pip", str(bare)])
+    copy = tmp_path / "prefix"
+    shutil.copytree(prefix, copy)
+    (copy / "share" / "cmake" / "scdd" / "scddPython.cmake").write_text(f'set(SCDD_INSTALL_PYTHON "{bare}/bin/python")\n')
+    proj = tmp_path / "proj"
+    proj.mkdir()
+    (proj / "CMakeLists.txt").write_text("cmake_minimum_required(VERSION 3.16)\nproject(x C)\nfind_package(scdd REQUIRED)\n"
+                                         "scdd_add_robot(fb ${SCDD_ROBOTS_DIR}/five_bar.toml)\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("SCDD_PYTHON_EXECUTABLE", "PYTHONPATH")}
+    env.update(VIRTUAL_ENV=str(bare), PATH=f"{bare / 'bin'}{os.pathsep}{env.get('PATH', '')}")
+    r = subprocess.run(["cmake", "-S", str(proj), "-B", str(proj / "b"), f"-DCMAKE_PREFIX_PATH={copy}"],
+                       capture_output=True, text=True, env=env)
+    err = " ".join(r.stderr.split())  # CMake wraps the message's lines
+    assert r.returncode != 0, r.stdout
+    assert "the interpreter that built the install" in err and f"{bare}/bin/python" in err, err
+    assert "SCDD_PYTHON_EXECUTABLE" in err and "numpy" in err, err
 
 
 def test_find_package_names_the_missing_language(installed, tmp_path):

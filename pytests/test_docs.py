@@ -37,6 +37,9 @@ SKIP = {
     ("measured-data.md", ".venv/bin/scdd synth five_bar --effect payload --effect encoder_offset --seed 1 -o data.csv   # or your own data"):
         "takes half a minute or more (8 s of data, a diagnosis with its plots); the README's data path "
         "runs a diagnosis, test_diagnose.py runs synth and diagnose on hundreds of datasets",
+    ("embedding.md", "cmake -S fw -B build/fw-host -DCMAKE_PREFIX_PATH=/opt/scdd"):
+        "needs an install and the page's three files of fw/: test_cross_install.py writes those files "
+        "from the page and runs this block, with its own install prefix for /opt/scdd",
     ("mujoco-pinocchio-urdf.md", ".venv/bin/scdd import model.xml -o robot.toml                    # MuJoCo XML (MJCF)"):
         "needs the user's own model.xml and model.urdf; test_import.py imports exported and hand-written models",
 }
