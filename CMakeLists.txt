@@ -54,7 +54,9 @@ add_library(scdd ALIAS ${SCDD_CORE})
 add_library(scdd::scdd ALIAS ${SCDD_CORE})
 
 # generated robots: build/gen/<robot>/, nothing generated in the source tree
-file(GLOB SCDD_GENERATOR_SOURCES ${SCDD_PKG}/*.py ${SCDD_PKG}/c_templates/*.j2 ${SCDD_PKG}/c_templates/*.c)
+# (recursive, and globbed again by every build: a module added, moved into a subpackage or removed)
+file(GLOB_RECURSE SCDD_GENERATOR_SOURCES LIST_DIRECTORIES false CONFIGURE_DEPENDS
+     ${SCDD_PKG}/*.py ${SCDD_PKG}/*.j2 ${SCDD_PKG}/*.c ${SCDD_PKG}/*.h)
 foreach(robot IN LISTS SCDD_ROBOTS)
   set(gen ${CMAKE_CURRENT_BINARY_DIR}/gen/${robot})
   set(srcs ${gen}/${robot}.c ${gen}/${robot}_kernels.c)

@@ -144,8 +144,10 @@ function(scdd_add_robot target description)
     message(FATAL_ERROR "scdd_add_robot(${target}): no robot description ${desc}")
   endif()
   _scdd_python(${target} python)
-  # the installed generator's own files: a new generator regenerates the robot
-  file(GLOB_RECURSE generator LIST_DIRECTORIES false
+  # the installed generator's own files: a new generator regenerates the robot. CONFIGURE_DEPENDS:
+  # a build first globs again and reconfigures when the list changed (a newer install that adds,
+  # moves or removes a module), so no rule depends on a file that is gone
+  file(GLOB_RECURSE generator LIST_DIRECTORIES false CONFIGURE_DEPENDS
        "${SCDD_DATA_DIR}/tools/*.py" "${SCDD_DATA_DIR}/tools/*.j2" "${SCDD_DATA_DIR}/tools/*.c"
        "${SCDD_DATA_DIR}/tools/*.h" "${SCDD_DATA_DIR}/tools/*.toml")
   list(FILTER generator EXCLUDE REGEX "/__pycache__/")

@@ -157,7 +157,8 @@ def test_default_python_is_the_installs_and_said(consumer, installed):
 @needs_target
 def test_robot_regenerated_when_the_generator_changes(consumer, installed):
     """A rebuild with nothing changed generates nothing; after an installed template or module
-    changes, the rebuild runs the generator again."""
+    changes, or a module is added, the rebuild runs the generator again; a module removed breaks
+    no rule."""
     cwd, _ = consumer
     _, prefix = installed
     build = cwd / "build" / "fw-host"
@@ -167,6 +168,16 @@ def test_robot_regenerated_when_the_generator_changes(consumer, installed):
         os.utime(f)
         assert "scdd gen" in _run(["cmake", "--build", str(build)]), f
         assert "scdd gen" not in _run(["cmake", "--build", str(build)])
+    # a newer install with a module more, then without it: the build notices both (no rule names
+    # the removed file: "No rule to make target")
+    probe = next(tools.rglob("codegen.py")).parent / "_test_probe.py"
+    probe.write_text("")
+    try:
+        assert "scdd gen" in _run(["cmake", "--build", str(build)])
+    finally:
+        probe.unlink()
+    _run(["cmake", "--build", str(build)])
+    assert "scdd gen" not in _run(["cmake", "--build", str(build)])
 
 
 def test_neither_interpreter_runs_the_generator(installed, tmp_path):
