@@ -142,6 +142,12 @@ def test_host_and_board_agree_with_python(consumer):
     assert head[:4] == b"\x7fELF" and head[4] == 1 and struct.unpack("<H", head[18:20])[0] == 40  # 32-bit ARM
     link = next((cwd / "build" / "fw-m4").rglob("fw.dir/link.txt")).read_text()
     assert "-mfloat-abi=hard" in link and re.search(r"(^|\s)-lm(\s|$)", link), link
+    # the robot needs libm (sinf, cosf: undefined in its library) and the link resolved them from
+    # newlib's; no heap or stdio reached the firmware
+    libm_used = {"sinf", "cosf", "sqrtf", "atan2f"} & set(_run(["arm-none-eabi-nm", "-u", str(elf.parent / "libfb.a")]).split())
+    defined = {ln.split()[-1] for ln in _run(["arm-none-eabi-nm", "--defined-only", str(elf)]).splitlines()}
+    assert libm_used and libm_used <= defined, libm_used
+    assert not {s for s in defined if target_run.HEAP.match(s)}, sorted(s for s in defined if target_run.HEAP.match(s))
 
 
 @needs_target
