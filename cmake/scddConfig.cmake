@@ -5,7 +5,8 @@
 #   scdd_add_robot(my_robot robots/my_robot.toml [FLOAT] [PREFIX name] [METHODS scdd lda ...] [N_EK n])
 #   target_link_libraries(firmware PRIVATE my_robot)
 # Targets: scdd::double, scdd::float (the core in each precision, static libraries of this project,
-# built only when something links them), scdd::scdd (= scdd::double).
+# built only when something links them), scdd::scdd (= scdd::float when SCDD_USE_FLOAT is on where
+# the package is first found, else scdd::double).
 get_filename_component(_scdd_prefix "${CMAKE_CURRENT_LIST_DIR}/../../.." ABSOLUTE)
 set(SCDD_DATA_DIR "${_scdd_prefix}/share/scdd")
 set(SCDD_INCLUDE_DIR "${_scdd_prefix}/include")
@@ -37,7 +38,13 @@ if(NOT TARGET scdd::double)  # once per build, however many directories call fin
     add_library(scdd::${_scdd_prec} ALIAS scdd_core_${_scdd_prec})
   endforeach()
   target_compile_definitions(scdd_core_float PUBLIC SCDD_USE_FLOAT)
-  add_library(scdd::scdd ALIAS scdd_core_double)
+  # scdd::scdd: the precision SCDD_USE_FLOAT asks for (a generated folder's option) when the package
+  # is found, double by default
+  if(SCDD_USE_FLOAT)
+    add_library(scdd::scdd ALIAS scdd_core_float)
+  else()
+    add_library(scdd::scdd ALIAS scdd_core_double)
+  endif()
 endif()
 
 # the generator runs at build time: check once per interpreter, at configure time, that it can

@@ -186,6 +186,21 @@ def test_robot_regenerated_when_the_generator_changes(consumer, installed):
     assert "scdd gen" not in _run(["cmake", "--build", str(build)])
 
 
+def test_generated_folder_with_the_installed_core_takes_float(installed, tmp_path):
+    """A generated folder without its own core (scdd gen without --standalone) configured with
+    -DSCDD_USE_FLOAT=ON against the install: the robot is float and links the float core (it was
+    double, the option silently ignored: scdd::scdd was always the double core)."""
+    _, prefix = installed
+    _run([sys.executable, "-m", "scdd", "gen", "five_bar", "-o", str(tmp_path / "fb"), "--methods", "scdd"])
+    assert not (tmp_path / "fb" / "scdd").exists()
+    b = tmp_path / "b"
+    _run(["cmake", "-S", str(tmp_path / "fb"), "-B", str(b), "-DSCDD_USE_FLOAT=ON", f"-DCMAKE_PREFIX_PATH={prefix}"])
+    _run(["cmake", "--build", str(b), "--target", "five_bar"])
+    undefined = set(_run(["nm", "-u", str(b / "libfive_bar.a")]).split())
+    core = {s for s in undefined if s.startswith("scdd_")}
+    assert core and all(s.endswith("_f32") for s in core), sorted(core)
+
+
 def test_neither_interpreter_runs_the_generator(installed, tmp_path):
     """The install's interpreter gone (here: replaced by one without numpy) and the consumer's
     python3 without numpy: configure stops naming both and the variable to set."""
