@@ -52,12 +52,12 @@ endif()
 # Sets ${result} to 1 when it can, else to the reason.
 function(_scdd_python_runs python result)
   string(MAKE_C_IDENTIFIER "${python}" key)
-  if(DEFINED _SCDD_PYTHON_OK_${key})
-    set(${result} 1 PARENT_SCOPE)
+  if(NOT EXISTS "${python}")  # before the cached verdict: an interpreter removed since
+    set(${result} "no such file" PARENT_SCOPE)
     return()
   endif()
-  if(NOT EXISTS "${python}")
-    set(${result} "no such file" PARENT_SCOPE)
+  if(DEFINED _SCDD_PYTHON_OK_${key})
+    set(${result} 1 PARENT_SCOPE)
     return()
   endif()
   execute_process(
