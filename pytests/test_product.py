@@ -339,6 +339,26 @@ def _macro(header: str, name: str) -> str:
     return m.group(1)
 
 
+@pytest.mark.parametrize("methods", [("scdd",), ("scdd", "lda"), ("lda", "kkt"), None])
+def test_header_documents_exactly_the_methods_compiled_in(tmp_path, methods):
+    """The forward's doc names the methods the build carries (HAS_* 1) and no other as callable: a
+    `--methods scdd` HEXA header documented _SCDD_PAPER, _LDA and _KKT beside HEXA_HAS_LDA 0. The
+    ones left out are named only as returning SCDD_ERR_BAD_ARGUMENT."""
+    from scdd import vocabulary
+
+    codegen.generate(D.load("hexa"), tmp_path, methods=methods)
+    header = (tmp_path / "hexa.h").read_text()
+    doc = re.search(r"@param\[in\] method (.*?)\n \* @param", header, re.S).group(1)
+    doc = " ".join(ln.strip(" *") for ln in doc.splitlines())
+    callable_part, _, refused = doc.partition("this build carries no other:")
+    carried = set(methods or vocabulary.METHOD_NAMES)
+    for m in vocabulary.METHODS:
+        has = int(re.search(rf"^#define HEXA_HAS_{m.name.upper()} ([01])$", header, re.M).group(1))
+        assert has == (m.name in carried)
+        assert (re.search(rf"\b{m.c_name}\b", callable_part) is not None) == bool(has), (m.name, doc)
+        assert (re.search(rf"\b{m.c_name}\b", refused) is not None) == (not has), (m.name, doc)
+
+
 def test_header_and_manifest_name_what_made_them(tmp_path):
     """FIVE_BAR_GENERATOR_VERSION (scdd.__version__, what scdd --version prints), _GENERATOR_HASH (the
     generator's fingerprint) and _DESCRIPTION_HASH are in the header and, the same, in manifest.json;

@@ -507,6 +507,15 @@ def _init(values, fmt=str) -> str:
     return "{" + ", ".join(fmt(v) for v in values) + "}"
 
 
+def _method_doc(methods) -> str:
+    """The forward's doc of its method argument: exactly the methods this build carries."""
+    terms = [m for m in vocabulary.METHODS if m.name in methods]
+    names = [f"{m.c_name}{' (default)' if m.name == 'scdd' else ''}" for m in terms]
+    listed = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " or " + names[-1]
+    left = [m.c_name for m in vocabulary.METHODS if m.name not in methods]
+    return listed + (f" (this build carries no other: {', '.join(left)} return SCDD_ERR_BAD_ARGUMENT)" if left else "")
+
+
 def header_context(desc: Description, P: str, U: str, kernel_protos, methods=ALL_METHODS, ab_k: int = 0) -> dict:
     """What header.h.j2, kernels.h.j2 and cdef.h.j2 read beyond the robot's context: the sizes (with
     their docs, as macros and as numbers), joints and input slots, the initializers, the methods
@@ -520,6 +529,7 @@ def header_context(desc: Description, P: str, U: str, kernel_protos, methods=ALL
                      "HOME_Q": _init(desc.home, real), "TORQUE_DELAY": repr(float(desc.torque_delay)),
                      "ENCODER_OFFSET": _init(encoder_offsets(desc), real), "LENGTH_SCALE": repr(length_scale(desc))},
             "has_method": {m: int(m in methods) for m in ALL_METHODS},
+            "method_doc": _method_doc(methods),
             **param_checks(desc, U, methods),
             "struct_rows_macro": _struct_rows(desc, U, numeric=False, methods=methods, ab_k=ab_k),
             "struct_rows_number": _struct_rows(desc, U, numeric=True, methods=methods, ab_k=ab_k),
@@ -868,6 +878,13 @@ VALID_DEFLECTION_ANGLE = 0.1   # a rotary spring: 0.1 rad (sin q = q within 0.2 
 VALID_CLOSURE = 1e-3           # closure error: 0.1 % of the length scale (Baumgarte keeps it ~1e-15 m)
 
 
+def _unused(params, body) -> list:
+    """The parameters of a kernel that its body never names (a (void) cast each keeps the compiler
+    quiet about them; a parameter the body uses gets none)."""
+    text = "\n".join(map(str, body))
+    return [v for v in params if not re.search(rf"\b{re.escape(v)}\b", text)]
+
+
 def _step_context(desc: Description, limits: dict | None) -> dict:
     """What the header's stepping macros and sim.c.j2's validity check read."""
     L = length_scale(desc)
@@ -966,7 +983,8 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
         _check_folder_owner(out, desc.name, P)  # before the work; again just before writing
     kernel_src, chain_protos, counts, forms, ab_k, pf_funcs, dyn = _kernels(desc, P, methods, share_min, articulated_min)
     ctx = {**context(desc, P, methods, forms, pf_funcs), **header_context(desc, P, U, chain_protos, methods, ab_k),
-           "kernels": kernel_src, "step": _step_context(desc, step_limits),
+           "kernels": [dict(f, voids=_unused(f["voids"], f["body"])) for f in kernel_src],
+           "step": _step_context(desc, step_limits),
            "made": {"generator_version": generator_version(), "generator_hash": generator_fingerprint(),
                     "description_hash": description_hash(desc)},
            "pose": pose_context(desc)}
