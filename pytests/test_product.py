@@ -125,9 +125,13 @@ def test_two_robots_in_one_binary(folders, tmp_path):
         api = {f"{name}_{e}" for e in ("default_params", "default_options", "check_params", "forward", "forward_batch",
                                        "inverse", "inverse_batch", "assemble", "jacobian", "closure", "energy", "step", "advance", "simulate",
                                        "joints_from_encoders", "encoders_from_joints", "check_params_at", "param_name",
-                                       "tip")}
+                                       "tip", "defaults")}
         kernels = {s for s in exported if re.fullmatch(rf"{name}_(chain\d+|platform)_[a-z]+", s)}
         assert exported == api | kernels, exported - api - kernels
+        # a firmware's folder carries no analysis-only kernel (the Coriolis matrices: nothing calls them)
+        assert not [s for s in kernels if s.endswith("_coriolis")], kernels
+        # the defaults are a constant object in flash (read-only data), not code
+        assert re.search(rf"^[0-9a-f]+ R {name}_defaults$", _run(["nm", "-g", "--defined-only", str(lib)]), re.M)
 
 
 @pytest.fixture(scope="module")

@@ -67,8 +67,9 @@ def _sizes(desc: Description):
 SHARE_MIN_CHAINS = 3
 
 
-def _kernel_bodies(desc: Description, i: int, n: int):
-    """The per-chain kernels as (name, outputs from a ChainModel) builders and their uses."""
+def _kernel_bodies(desc: Description, i: int, n: int, coriolis: bool = True):
+    """The per-chain kernels as (name, outputs from a ChainModel) builders and their uses; the
+    Coriolis matrix only with ``coriolis`` (and up to CORIOLIS_MAX_JOINTS)."""
     dims = desc.closure.dims
     passive = [k for k, j in enumerate(desc.chains[i].joints) if j.role == "passive"]
     kp = passive[-1] if passive else n - 1
@@ -126,7 +127,7 @@ def _kernel_bodies(desc: Description, i: int, n: int):
                         ("qd",)),
            "energy": (f"(p,q[{n}],qd[{n}])->(e[2]: kinetic, potential)", f"const scdd_real qd[{n}], scdd_real e[2]",
                       energy, ("qd",))}
-    if n > CORIOLIS_MAX_JOINTS:
+    if n > CORIOLIS_MAX_JOINTS or not coriolis:
         del sig["coriolis"]
     return sig
 
@@ -201,7 +202,7 @@ def _to_world(desc: Description, i: int, n: int, name: str):
     return lines_b, lines_a, counts
 
 
-def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN_CHAINS):
+def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN_CHAINS, coriolis: bool = True):
     """Chain i's kernels (functions for kernels.c.j2: doc, head, voids, body), their prototypes and
     operation counts, and its dynamics
     kernel as data for the batch blocks (scdd.generator.soa; None for a chain of a shared class). A chain in
@@ -214,7 +215,7 @@ def _chain_kernels(desc: Description, P: str, i: int, share_min: int = SHARE_MIN
     funcs, counts, dyn = [], {}, None
     pp = f"const {P}_params *p, const scdd_real q[{n}]"
     g0 = desc.chain_slices()[i].start
-    for name, (sig_doc, tail, body_fn, uses) in _kernel_bodies(desc, i, n).items():
+    for name, (sig_doc, tail, body_fn, uses) in _kernel_bodies(desc, i, n, coriolis).items():
         fname = f"{P}_chain{i}_{name}"
         public_tail = tail.replace("{J}", str(nx * n)).replace("{R}", str(nx))
         if not shared:
@@ -918,13 +919,13 @@ def _product_files(ctx: dict) -> dict:
             f"test/{P}_consistency.c": templating.render("consistency_test.c.j2", ctx)}
 
 
-def _kernels(desc: Description, P: str, methods, share_min: int, articulated_min):
+def _kernels(desc: Description, P: str, methods, share_min: int, articulated_min, coriolis: bool = False):
     """Every kernel of the robot: (chain and platform sources, their prototypes, op counts, the
     chains' forms, the articulated scratch size ab_k, the platform's source, the chains' dynamics
     kernels as data for scdd.generator.soa)."""
     chain_src, chain_protos, counts, dyn = [], [], {}, []
     for i in range(len(desc.chains)):
-        src, protos, cnt, d = _chain_kernels(desc, P, i, share_min)
+        src, protos, cnt, d = _chain_kernels(desc, P, i, share_min, coriolis)
         dyn.append(d)
         chain_src += src
         chain_protos += protos
@@ -948,7 +949,8 @@ def _kernels(desc: Description, P: str, methods, share_min: int, articulated_min
 
 def generate(desc: Description, outdir, prefix: str | None = None, standalone: bool = False,
              methods=None, share_min: int = SHARE_MIN_CHAINS, batch_blocks: bool = False,
-             articulated_min: int | None = None, force: bool = True, step_limits: dict | None = None) -> dict:
+             articulated_min: int | None = None, force: bool = True, step_limits: dict | None = None,
+             coriolis: bool = False) -> dict:
     """Write the robot's C folder: sources, header, build files, example and consistency test;
     with ``standalone`` also the core in scdd/ (the same files in every robot's folder, built once).
     ``methods``: the direct-dynamics methods to carry (default all of ALL_METHODS); the data struct
@@ -968,6 +970,9 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     ``step_limits``: scdd.verify.stepping.step_limits of the robot, for the header's largest-stable-step
     macros (<U>_H_MAX_*, used by <P>_advance); None (scdd.load's builds): the macros are 0, not
     computed, and advance checks no step size.
+    ``coriolis``: also the per-chain Coriolis matrices (<P>_chain<i>_coriolis), for analysis
+    (scdd.load's builds: Robot.chain(i, "coriolis"), the skew-symmetry checks); nothing in the
+    generated dynamics calls them, so a firmware's folder (scdd gen) goes without.
     Returns the manifest (files, sizes, methods, chain forms, operation counts)."""
     methods = check_methods(methods)
     if prefix is not None:
@@ -981,7 +986,8 @@ def generate(desc: Description, outdir, prefix: str | None = None, standalone: b
     out = Path(outdir)
     if out.exists() or out.is_symlink():
         _check_folder_owner(out, desc.name, P)  # before the work; again just before writing
-    kernel_src, chain_protos, counts, forms, ab_k, pf_funcs, dyn = _kernels(desc, P, methods, share_min, articulated_min)
+    kernel_src, chain_protos, counts, forms, ab_k, pf_funcs, dyn = _kernels(desc, P, methods, share_min, articulated_min,
+                                                                            coriolis)
     ctx = {**context(desc, P, methods, forms, pf_funcs), **header_context(desc, P, U, chain_protos, methods, ab_k),
            "kernels": [dict(f, voids=_unused(f["voids"], f["body"])) for f in kernel_src],
            "step": _step_context(desc, step_limits),

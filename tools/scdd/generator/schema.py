@@ -277,22 +277,39 @@ def struct_rows(fields, sizes: dict, U: str | None, desc, methods, staged: bool 
 
 
 def default_params_lines(desc, sizes: dict, methods) -> list:
-    """The body of <P>_default_params from the PARAMS defaults: every entry zero (one memset: the
-    fields are all scdd_real, and an IEEE 0.0 is all bits zero), then one assignment per entry that
-    is not +0.0 (most of a robot's defaults are zeros: the HEXA's stores took 2.9 kB of a Cortex-M4F
-    build)."""
-    lines = ["memset(p, 0, sizeof(*p));"]
+    """The designated initializers of the constant <P>_defaults (in flash), from the PARAMS
+    defaults: one ``.field = {...},`` line per field that has an entry other than +0.0 (the fields
+    left out are zero, as C fills them); nested braces follow the field's dimensions."""
+    def literal(x):
+        return "0" if x == 0.0 and not np.signbit(x) else f"SCDD_C({x!r})"
+
+    def braces(v):
+        return literal(float(v)) if v.ndim == 0 else "{" + ", ".join(braces(r) for r in v) + "}"
+
+    lines = []
     for f in PARAMS:
         if not f.present(desc, methods):
             continue
         v = np.asarray(f.default(desc), dtype=float)
         dims = f.dims(sizes)
         v = v.reshape(dims) if dims else v.reshape(())
-        for idx in np.ndindex(*dims) if dims else [()]:
-            x = float(v[idx])
-            if x != 0.0 or np.signbit(x):
-                lines.append(f"p->{f.name}{''.join(f'[{i}]' for i in idx)} = SCDD_C({x!r});")
+        if any(x != 0.0 or np.signbit(x) for x in v.ravel()):
+            lines.append(_wrap_list(f".{f.name} = {braces(v)},"))
     return lines
+
+
+def _wrap_list(line: str, width: int = 106, indent: int = 8) -> str:
+    """A long initializer broken after its commas (continuation lines indented ``indent``, the
+    template indents the first by 4)."""
+    out, cur = [], ""
+    for piece in line.split(", "):
+        item = piece if not cur else ", " + piece
+        if cur and len(cur) + len(item) > width:
+            out.append(cur + ",")
+            cur = " " * indent + piece
+        else:
+            cur += item
+    return "\n".join(out + [cur])
 
 
 def check_all_real(fields) -> None:

@@ -76,7 +76,7 @@ def build(desc: Description, root: Path | None = None, real: str = "double",
     shutil.rmtree(tmp, ignore_errors=True)
     # the Python library runs forward over many states: the block form of SCDD (scdd.generator.soa)
     codegen.generate(desc, tmp / "gen", methods=methods, share_min=share_min, batch_blocks=True,
-                     articulated_min=articulated_min)
+                     articulated_min=articulated_min, coriolis=True)
     cc = os.environ.get("CC", "cc")
     srcs = [str(p) for p in sorted((tmp / "gen").glob("*.c"))] + [str(p) for p in LIB_SOURCES]
     cmd = [cc, *STRICT_FLAGS, "-O2", "-fPIC", "-shared",
