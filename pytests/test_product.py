@@ -95,6 +95,16 @@ def test_folder_builds_with_its_makefile(folders, tmp_path):
     assert (d / "build-double" / "libfive_bar.a").is_file() and (d / "build-float" / "libfive_bar.a").is_file()
 
 
+def test_makefile_without_the_core_says_how_to_get_it(tmp_path):
+    """A folder generated without --standalone has no scdd/: its Makefile said "No rule to make
+    target 'build-double/five_bar.o'"; it now names the missing core and the two ways to get it,
+    and `make clean` still works."""
+    codegen.generate(D.load("five_bar"), tmp_path / "g")
+    r = subprocess.run(["make", "-C", str(tmp_path / "g"), "check"], capture_output=True, text=True)
+    assert r.returncode != 0 and "is not in this folder" in r.stderr and "--standalone" in r.stderr, r.stderr
+    assert subprocess.run(["make", "-C", str(tmp_path / "g"), "clean"], capture_output=True).returncode == 0
+
+
 @pytest.mark.parametrize("flt", [False, True], ids=["double", "float"])
 def test_folder_builds_with_its_cmakelists(folders, tmp_path, flt):
     b = tmp_path / "b"
