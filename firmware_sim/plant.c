@@ -47,6 +47,35 @@ static scdd_real tau_b[RU(NAE)];
 static double clip[RU(NA)]; /* --torque-clip; 0: none */
 static int vib_k = -1;      /* --vibration: motor, amplitude, frequency, phase */
 static double vib_amp = 0, vib_freq = 0, vib_phase = 0;
+/* --sensors SEED,ENCODER_NOISE,TIP_NOISE,GAUGE_NOISE with --encoder-quantum (per actuated joint)
+ * and --gauge-offset (per chain): the description's [sensors]; without them the sensors are ideal */
+static int sensors_on = 0;
+static double enc_noise = 0, tip_noise = 0, gauge_noise = 0;
+static double enc_quantum[RU(NA)], gauge_offset[RU(NCH)];
+static uint64_t rng_state = 0x9e3779b97f4a7c15ULL;
+
+/* splitmix64: the sensors' noise, reproducible from --sensors' seed */
+static uint64_t rng_next(void)
+{
+    uint64_t z = (rng_state += 0x9e3779b97f4a7c15ULL);
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+    return z ^ (z >> 31);
+}
+
+/* a standard normal draw (Box-Muller, one of the pair) */
+static double gauss(void)
+{
+    const double u1 = ((double)(rng_next() >> 11) + 1.0) * (1.0 / 9007199254740993.0); /* in (0, 1] */
+    const double u2 = (double)(rng_next() >> 11) * (1.0 / 9007199254740992.0);
+    return sqrt(-2.0 * log(u1)) * cos(2.0 * M_PI * u2);
+}
+
+/* an encoder reading as the drive's encoder gives it: white noise of enc_noise quanta, quantized */
+static double encoder_reading(double exact, double quantum)
+{
+    return floor((exact + enc_noise * quantum * gauss()) / quantum + 0.5) * quantum;
+}
 
 static MSG(state) st;
 static MSG(command) cmd;
@@ -227,6 +256,35 @@ int main(int argc, char **argv)
                     return 2;
                 }
             }
+        } else if (!strcmp(argv[i], "--sensors")) {
+            double v[4];
+            if (parse_list(argv[i + 1], v, 4) != 0 || v[0] < 0 || v[0] != floor(v[0]) || v[1] < 0 || v[2] < 0 ||
+                v[3] < 0) {
+                fprintf(stderr, "plant: --sensors wants SEED,ENCODER_NOISE,TIP_NOISE,GAUGE_NOISE (seed an integer >= 0, "
+                                "noises >= 0)\n");
+                return 2;
+            }
+            sensors_on = 1;
+            rng_state += (uint64_t)v[0] * 0x2545f4914f6cdd1dULL;
+            enc_noise = v[1];
+            tip_noise = v[2];
+            gauge_noise = v[3];
+        } else if (!strcmp(argv[i], "--encoder-quantum")) {
+            if (parse_list(argv[i + 1], enc_quantum, RU(NA)) != 0) {
+                fprintf(stderr, "plant: --encoder-quantum wants %d comma-separated quanta\n", RU(NA));
+                return 2;
+            }
+            for (k = 0; k < RU(NA); ++k) {
+                if (!(enc_quantum[k] > 0)) {
+                    fprintf(stderr, "plant: --encoder-quantum quanta must be > 0\n");
+                    return 2;
+                }
+            }
+        } else if (!strcmp(argv[i], "--gauge-offset")) {
+            if (parse_list(argv[i + 1], gauge_offset, RU(NCH)) != 0) {
+                fprintf(stderr, "plant: --gauge-offset wants %d comma-separated offsets (N)\n", RU(NCH));
+                return 2;
+            }
         } else if (!strcmp(argv[i], "--vibration")) {
             double v[4];
             if (parse_list(argv[i + 1], v, 4) != 0 || v[0] < 0 || v[0] >= RU(NA) || v[0] != floor(v[0]) ||
@@ -241,6 +299,12 @@ int main(int argc, char **argv)
             vib_phase = v[3];
         } else {
             fprintf(stderr, "plant: unknown option %s\n", argv[i]);
+            return 2;
+        }
+    }
+    for (k = 0; sensors_on && k < RU(NA); ++k) {
+        if (!(enc_quantum[k] > 0)) {
+            fprintf(stderr, "plant: --sensors needs --encoder-quantum (one quantum > 0 per actuated joint)\n");
             return 2;
         }
     }
@@ -355,7 +419,7 @@ int main(int argc, char **argv)
             scdd_real qa[RU(NA)], enc[RU(NA)];
             for (k = 0; k < RU(NA); ++k) qa[k] = q[idx_a_tree[k]];
             if (ROBOT(encoders_from_joints)(qa, enc) != SCDD_OK) st.status |= STATUS_DYN_ERROR;
-            for (k = 0; k < RU(NA); ++k) st.q_a[k] = enc[k];
+            for (k = 0; k < RU(NA); ++k) st.q_a[k] = sensors_on ? encoder_reading(enc[k], enc_quantum[k]) : enc[k];
         }
         for (k = 0; k < RU(NA); ++k) {
             st.qd_a[k] = qd[idx_a_tree[k]];
@@ -374,6 +438,10 @@ int main(int argc, char **argv)
         for (k = 0; k < 3; ++k) st.tip[k] = d.tip[0][k];
 #endif
         for (k = 0; k < RU(NCH); ++k) st.arm_force[k] = gauge_k[k] * q[idx_axial[k]];
+        if (sensors_on) {
+            for (k = 0; k < 3; ++k) st.tip[k] += tip_noise * gauss();
+            for (k = 0; k < RU(NCH); ++k) st.arm_force[k] += gauge_offset[k] + gauge_noise * gauss();
+        }
         st.compute_us = (double)(now_ns() - start) * 1e-3;
         if (tick < MAX_TICKS) compute_us[tick] = (float)st.compute_us;
         {

@@ -140,7 +140,7 @@ def test_vibration_at_150_hz_is_unexplained():
     assert r["data"]["spectral"]["band_hz"][1] == pytest.approx(m.rate / 2)
     lo = r["data"]["left_out"]
     assert lo["filter_edges"] + lo["between_used"] + r["data"]["used"] == len(m) and "filters' margins" in lo["reason"]
-    text = diagnose.summary(r, __import__("scdd").description.load(ROBOT))
+    text = diagnose.summary(r, __import__("scdd").load_description(ROBOT))
     assert "(the Nyquist frequency)" in text and "left out:" in text
 
 

@@ -19,7 +19,9 @@ def run5(tmp_path_factory):
     out = tmp_path_factory.mktemp("hil5")
     # the watchdog is tested below; here it is long so that a stall of this shared machine (up to
     # ~0.1 s is seen) does not zero the torques in the middle of the move
-    m = hil.run("five_bar", duration=5.0, out=out, rate=RATE, watchdog_ms=300.0, quiet=True, miss_budget=None)
+    # exact sensors: the tracking and log tests below compare with the model itself
+    m = hil.run("five_bar", duration=5.0, out=out, rate=RATE, watchdog_ms=300.0, quiet=True, miss_budget=None,
+                ideal_sensors=True)
     return out, m
 
 
@@ -1132,3 +1134,49 @@ def test_a_changed_reference_robot_in_a_log_folder_is_not_read_as_the_reference(
     hil._keep_description(D.load(tmp_path / "five_bar.toml"), out)
     assert (out / "five_bar.toml").read_text() == (tmp_path / "five_bar.toml").read_text()
     assert hil._keep_description(D.load("five_bar"), out / "none") is None
+
+
+def _sensor_columns(folder):
+    cols = columns.log_columns(folder / "run.lcmlog", hil._description.load("five_bar"))
+    return {k: np.asarray(v) for k, v in cols.items()}
+
+
+def test_the_plant_measures_as_its_description_says(run5, tmp_path):
+    """The loop's plant measures with the description's [sensors] (defaults: a 20-bit encoder with
+    white noise of one quantum, the tip with 1e-5 m, the gauges with 0.5 N of white noise): its
+    encoder readings are whole quanta of 2 pi / 2^20, and the white noise of tip and gauges shows in
+    the second difference of their 1 kHz samples (the motion's own second difference is below 1e-6
+    of a gauge's newton and 1e-7 m, so sd(second difference) / sqrt(6) is the noise, to 20 %).
+    With --ideal-sensors (run5's loop is the same with exact sensors) none of it: readings between
+    quanta, second differences far below the noise. truth.json says which."""
+    out = tmp_path / "real"
+    hil.run("five_bar", duration=2.0, out=out, rate=RATE, watchdog_ms=300.0, quiet=True, miss_budget=None, seed=4)
+    truth = json.loads((out / "truth.json").read_text())
+    s = hil._description.load("five_bar").sensors
+    assert truth["sensors"]["encoder_quantum"] == pytest.approx([2 * math.pi / 2**20] * 2, rel=1e-15)
+    assert truth["sensors"]["gauge_noise"] == s.gauge_noise == 0.5 and truth["sensors"]["tip_noise"] == 1e-5
+    real = _sensor_columns(out)
+    quantum = 2 * math.pi / 2**20
+    frac = lambda x: np.abs(x / quantum - np.round(x / quantum))  # noqa: E731
+    noise = lambda x: np.std(np.diff(x[200:], 2)) / math.sqrt(6)  # noqa: E731 (after the first 0.2 s)
+    assert frac(real["q_1"]).max() < 1e-6 and frac(real["q_2"]).max() < 1e-6
+    for k in ("F_1", "F_2"):
+        assert noise(real[k]) == pytest.approx(0.5, rel=0.2), k
+    assert noise(real["x"]) == pytest.approx(1e-5, rel=0.2) and noise(real["y"]) == pytest.approx(1e-5, rel=0.2)
+    ideal_dir, _ = run5
+    assert json.loads((ideal_dir / "truth.json").read_text())["sensors"] == "ideal"
+    ideal = _sensor_columns(ideal_dir)
+    assert np.median(frac(ideal["q_1"])) > 0.01  # exact joint angles fall between the quanta
+    assert noise(ideal["F_1"]) < 0.01 and noise(ideal["x"]) < 1e-7
+
+
+@pytest.mark.parametrize("table,field", [("encoder_bits = 4", "sensors.encoder_bits"),
+                                         ("gauge_noise = -1.0", "sensors.gauge_noise"),
+                                         ("linear_encoder_resolution = 0.0", "sensors.linear_encoder_resolution"),
+                                         ("gauge_offset = [1.0, 2.0, 3.0]", "sensors.gauge_offset"),
+                                         ("thermometer = 1", "sensors.thermometer")])
+def test_a_sensors_table_out_of_range_names_the_field(tmp_path, table, field):
+    text = hil._description.resolve("five_bar").read_text() + f"\n[sensors]\n{table}\n"
+    (tmp_path / "s.toml").write_text(text)
+    with pytest.raises(hil._description.DescriptionError, match=field.replace(".", r"\.")):
+        hil._description.load(str(tmp_path / "s.toml"))

@@ -164,7 +164,7 @@ def _hil(a):
         hil.run(a.robot, duration=a.duration, out=a.out, rate=a.rate, trajectory=a.trajectory,
                 watchdog_ms=a.watchdog_ms, inject=inject, rt_priority=a.rt_priority, cpu=a.cpu, force=a.force,
                 effects=effects, params=params, seed=a.seed, miss_budget="auto" if a.miss_budget is None else a.miss_budget,
-                controller=a.controller)
+                controller=a.controller, ideal_sensors=a.ideal_sensors)
     except hil.HilError as e:
         print(f"scdd hil: {e}", file=sys.stderr)
         # 2: refused before it ran (the rate cannot hold, an argument it cannot run with); 3: ran, over its
@@ -449,6 +449,9 @@ def _add_loop(sub):
                    help="scdd: the loop's PD + feedforward process; external: plant-only, no controller is started and "
                    "one's own drives the plant over LCM (docs/loop.md), in this process's network namespace, which must "
                    "hold nothing but lo")
+    h.add_argument("--ideal-sensors", action="store_true",
+                   help="exact encoders, tip and gauges; default: as the description's [sensors] say (quantized noisy "
+                   "encoders, noisy tip and gauges, gauge offsets; defaults a typical drive's), in truth.json")
     h.add_argument("--watchdog-ms", type=_pos_float, default=20.0, help="command age that trips safe mode")
     h.add_argument("--kill-controller-at", type=_nonneg_float, default=None, help="fault injection, s")
     h.add_argument("--stall-plant-at", type=_nonneg_float, default=None,

@@ -6,11 +6,11 @@ multi-sine trajectory of the actuated joints at the sample rate; the commands ar
 sample (zero-order hold). What is recorded is what a real logger sees:
 
 - the commanded inputs, exactly;
-- encoder positions: quantized (20 bit per turn for revolute joints, 0.1 um for prismatic ones)
-  after white noise of one quantum;
-- the tip (point closures) or platform centre with noise ``TIP_NOISE``;
-- each chain's arm force from its strain gauge: the description's nominal stiffness times the
-  true elongation, plus noise ``FORCE_NOISE``.
+- the sensors of the description's [sensors] table (scdd.model.description.Sensors; the defaults
+  a typical drive's, as the loop's plant measures): encoder positions quantized (20 bit per turn
+  for revolute joints, 0.1 um for prismatic ones) after white noise of one quantum; the tip (point
+  closures) or platform centre with noise 1e-5 m; each chain's arm force from its strain gauge, the
+  description's nominal stiffness times the true elongation, plus noise 0.5 N and its offset.
 
 ``noise_scale`` multiplies every noise (the tests use 10 for a noisy dataset)."""
 from __future__ import annotations
@@ -26,10 +26,6 @@ from .effects import ALL as EFFECTS_ALL, MENU as EFFECTS, apply, payload_target,
 from .measured import Measured
 from ..runtime.robot import Robot
 
-ENCODER_BITS = 20
-PRISMATIC_QUANTUM = 1e-7  # m
-TIP_NOISE = 1e-5  # m
-FORCE_NOISE = 0.5  # N
 # PD gains of the revolute drives (N m/rad, N m s/rad) and of linear drives (N/m, N s/m): stiff
 # enough to track, damped within the sample rate (kd T / inertia well below 1)
 GAINS = {"five_bar": (200.0, 6.0), "hexa": (80.0, 1.0)}
@@ -166,8 +162,9 @@ def _closed_loop(plant, desc, by, t, Qa, Qad, ff, pd, pos_a, q0, rate, noise_sca
     joints = desc.joints
     n_a = len(desc.idx_a)
     kp, kd = pd
-    prism = np.array([joints[g].type == "prismatic" for g in desc.idx_a])
-    quantum = np.where(prism, PRISMATIC_QUANTUM, 2 * np.pi / 2**ENCODER_BITS)
+    sensors = desc.sensors
+    quantum = np.array(sensors.encoder_quantum(desc))
+    gauge_offset = np.array(sensors.offsets(desc))
     T = 1.0 / rate
     h = T / SUBSTEPS
     delay = by.get("torque_delay", {}).get("delay", 0.0)
@@ -192,14 +189,16 @@ def _closed_loop(plant, desc, by, t, Qa, Qad, ff, pd, pos_a, q0, rate, noise_sca
     table = np.zeros((SUBSTEPS + 1, plant.n_ae))
     for k in range(N):
         qa_true = q[desc.idx_a] - enc_off  # what the encoders read: joint = reading + offset
-        qm = np.round((qa_true + noise_scale * quantum * rng.standard_normal(n_a)) / quantum) * quantum
+        qm = np.round((qa_true + noise_scale * sensors.encoder_noise * quantum * rng.standard_normal(n_a))
+                      / quantum) * quantum
         if q_prev is not None:
             v_est = alpha * v_est + (1 - alpha) * (qm - q_prev) / T
         q_prev = qm
         cmd = ff[k] + kp * (Qa[k] - qm) + kd * (Qad[k] - v_est)
         out_tau[k], out_q[k] = cmd, qm
-        out_ee[k] = end_effector(plant, q) + noise_scale * TIP_NOISE * rng.standard_normal(ndim)
-        out_F[k] = k_nom * q[desc.idx_e] + noise_scale * FORCE_NOISE * rng.standard_normal(len(desc.idx_e))
+        out_ee[k] = end_effector(plant, q) + noise_scale * sensors.tip_noise * rng.standard_normal(ndim)
+        out_F[k] = (k_nom * q[desc.idx_e] + gauge_offset
+                    + noise_scale * sensors.gauge_noise * rng.standard_normal(len(desc.idx_e)))
         if k == N - 1:
             break
         # zero-order hold, late by the hidden delay: the command of sample floor((t - d) / T)

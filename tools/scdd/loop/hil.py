@@ -413,7 +413,7 @@ def draw_effects(desc, effects, params=None, seed=0):
 
 def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, trajectory=None,
         watchdog_ms=20.0, inject=(), quiet=False, q0=None, sanitize=False, rt_priority=RT_PRIORITY, cpu=None,
-        force=False, effects=(), params=None, seed=0, miss_budget="auto", controller="scdd"):
+        force=False, effects=(), params=None, seed=0, miss_budget="auto", controller="scdd", ideal_sensors=False):
     """Run the loop; returns the metrics dict (also written to out/metrics.json). ``robot_name``: a
     reference robot or a path to any valid description (its file is kept as out/NAME.toml, which
     log2csv and diagnose of the log read). ``trajectory``: "reference", "sines" (robots with a
@@ -434,6 +434,9 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     ``miss_budget``: the fraction of periods the run may miss (HilBudgetError beyond it, or when a
     state or command was lost; metrics["budget"]); None: not checked; "auto": MISS_BUDGET, or None
     with fault injections (``inject``) or without real-time scheduling (rt_priority 0).
+    ``ideal_sensors``: the state's encoders, tip and gauges exact; by default they measure as the
+    description's [sensors] say (scdd.model.description.Sensors: quantized noisy encoders, a noisy
+    tip, noisy gauges with their offsets; the noise drawn with ``seed``), written to truth.json.
     A rate whose dynamics cannot fit the period (see WORK_FRACTION) is a HilRefused before the run."""
     if controller not in CONTROLLERS:
         raise HilUsageError(f"controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
@@ -482,7 +485,8 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     old = {sig: signal.signal(sig, on_stop) for sig in (signal.SIGTERM, signal.SIGINT)} if _in_main_thread() else {}
     try:
         return _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watchdog_ms, inject, quiet, q0,
-                           sanitize, rt_priority, cpu, force, effects, params, seed, miss_budget, controller)
+                           sanitize, rt_priority, cpu, force, effects, params, seed, miss_budget, controller,
+                           ideal_sensors)
     except _Stop as e:
         raise HilError(f"stopped ({e}) outside the loop, while preparing or reporting the run: nothing it started "
                        f"runs on") from None
@@ -549,7 +553,8 @@ def _keep_description(desc, out):
 
 
 def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watchdog_ms, inject, quiet, q0,
-                sanitize, rt_priority, cpu, force, effects, params, seed, miss_budget, controller="scdd"):
+                sanitize, rt_priority, cpu, force, effects, params, seed, miss_budget, controller="scdd",
+                ideal_sensors=False):
     if (out / "run.lcmlog").exists() and not force:
         raise HilError(f"{out} holds the log of an earlier run (run.lcmlog): give another --out, or --force to "
                        f"replace it")
@@ -574,10 +579,11 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
     nq, nv, na = rigid.n_q, rigid.n_v, rigid.n_ae
     ff = [rigid.inverse(r[:nq], r[nq:nq + nv], r[nq + nv:nq + nv + na]) for r in table[::20]]
     tau_limit = max(50.0, 10.0 * float(np.abs(ff).max()))
-    plant_opts = _plant_options(desc, rigid, table, outside)
+    plant_opts = _plant_options(desc, rigid, table, outside) + ([] if ideal_sensors else sensor_options(desc, seed))
     truth = dict(robot=desc.name, effects=[dict(effect=e, parameters=p) for e, p in drawn],
                  effect="+".join(e for e, _ in drawn) or "none", seed=seed, duration=duration, rate=rate,
                  trajectory=trajectory, controller=controller, plant_options=plant_opts,
+                 sensors="ideal" if ideal_sensors else desc.sensors.as_dict(desc),
                  note="encoder readings = joint - offset; the command acts torque_delay late; outside-the-model "
                       "effects are plant options")
     cfg = _loop_config(out, folder, plant, ctrl, pydir, desc, truth, duration=duration, rate=rate, sub=sub,
@@ -678,6 +684,15 @@ def _plant_options(desc, rigid, table, outside):
         plant_opts += ["--vibration", ",".join([str(names_a.index(v["joint"])), repr(float(v["amplitude"])),
                                                 repr(float(v["frequency"])), repr(float(v["phase"]))])]
     return plant_opts
+
+
+def sensor_options(desc, seed) -> list:
+    """The plant's options for the description's [sensors] (its noise drawn from ``seed``)."""
+    s = desc.sensors
+    return ["--sensors", ",".join([str(int(seed) % (1 << 31)), repr(float(s.encoder_noise)), repr(float(s.tip_noise)),
+                                   repr(float(s.gauge_noise))]),
+            "--encoder-quantum", ",".join(repr(float(x)) for x in s.encoder_quantum(desc)),
+            "--gauge-offset", ",".join(repr(float(x)) for x in s.offsets(desc))]
 
 
 def _print_metrics(metrics, desc, duration, rate, sub, out):

@@ -114,6 +114,35 @@ class Closure:
 
 
 @dataclass(frozen=True)
+class Sensors:
+    """[sensors]: what the loop's plant and `scdd synth` measure, as a typical drive's sensors do
+    (the defaults). Encoders: white noise of ``encoder_noise`` quanta, then quantized to 2 pi /
+    2^``encoder_bits`` rad (revolute) or ``linear_encoder_resolution`` m (prismatic); the tip or
+    platform centre with white noise ``tip_noise`` (m); each chain's strain gauge with white noise
+    ``gauge_noise`` (N) and an offset ``gauge_offset`` (N, one per chain). Zero noise and offsets with
+    a resolution that rounds nothing are ideal sensors (`scdd hil --ideal-sensors`)."""
+    encoder_bits: int = 20
+    linear_encoder_resolution: float = 1e-7
+    encoder_noise: float = 1.0
+    tip_noise: float = 1e-5
+    gauge_noise: float = 0.5
+    gauge_offset: tuple = ()  # per chain; () is 0 for every chain
+
+    def encoder_quantum(self, desc) -> list:
+        """The encoders' quantum per actuated joint (tree order): rad or m."""
+        return [self.linear_encoder_resolution if desc.joints[g].type == "prismatic"
+                else 2.0 * math.pi / 2.0 ** self.encoder_bits for g in desc.idx_a]
+
+    def offsets(self, desc) -> list:
+        return list(self.gauge_offset) if self.gauge_offset else [0.0] * len(desc.chains)
+
+    def as_dict(self, desc) -> dict:
+        return {"encoder_bits": self.encoder_bits, "linear_encoder_resolution": self.linear_encoder_resolution,
+                "encoder_noise": self.encoder_noise, "tip_noise": self.tip_noise, "gauge_noise": self.gauge_noise,
+                "gauge_offset": self.offsets(desc), "encoder_quantum": self.encoder_quantum(desc)}
+
+
+@dataclass(frozen=True)
 class Description:
     name: str
     source: str
@@ -130,6 +159,7 @@ class Description:
     torque_delay: float = 0.0
     # [calibration]: joint coordinate = encoder reading + offset, per actuated joint (tree order)
     encoder_offset: tuple = ()
+    sensors: Sensors = Sensors()
 
     @property
     def has_ripple(self) -> bool:
@@ -564,7 +594,7 @@ def parse(data: dict, source: str = "<string>") -> Description:
     """Build a validated :class:`Description` from a parsed TOML document."""
     ctx = _Ctx(source)
     ctx.table(data, "", {"robot", "chain", "closure", "home", "platform", "actuation",
-                           "calibration"}, ("robot", "chain", "closure"))
+                           "calibration", "sensors"}, ("robot", "chain", "closure"))
     robot = ctx.table(data["robot"], "robot", {"name", "summary", "gravity"}, ("name",))
     name = ctx.string(robot, "name", "robot")
     problem = c_name_problem(name)
@@ -674,7 +704,26 @@ def _parse_actuation(ctx, data, desc):
             ctx.fail(f"actuation.gain[{k}]", f"must be > 0 (applied = gain x commanded), got {v}")
     delay = ctx.number(act, "delay", "actuation", 0.0, minimum=0.0)
     return replace(desc, actuator_gain=tuple(gain), torque_delay=float(delay),
-                   encoder_offset=_calibration(ctx, data, desc))
+                   encoder_offset=_calibration(ctx, data, desc), sensors=_sensors(ctx, data, desc))
+
+
+def _sensors(ctx, data, desc) -> Sensors:
+    """[sensors] (see Sensors; every field optional, the defaults a typical drive's)."""
+    s = data.get("sensors", {})
+    fld = "sensors"
+    ctx.table(s, fld, {"encoder_bits", "linear_encoder_resolution", "encoder_noise", "tip_noise", "gauge_noise",
+                       "gauge_offset"})
+    d = Sensors()
+    bits = s.get("encoder_bits", d.encoder_bits)
+    if isinstance(bits, bool) or not isinstance(bits, int) or not 8 <= bits <= 32:
+        ctx.fail(f"{fld}.encoder_bits", f"must be an integer from 8 to 32 (counts per turn 2^bits), got {bits!r}")
+    res = ctx.number(s, "linear_encoder_resolution", fld, d.linear_encoder_resolution, minimum=0.0, strict=True)
+    noise = {k: ctx.number(s, k, fld, getattr(d, k), minimum=0.0) for k in ("encoder_noise", "tip_noise", "gauge_noise")}
+    off = s.get("gauge_offset", 0.0)
+    if isinstance(off, (int, float)) and not isinstance(off, bool):
+        off = [off] * len(desc.chains)
+    off = ctx.vector({"gauge_offset": off}, "gauge_offset", fld, len(desc.chains))
+    return Sensors(encoder_bits=int(bits), linear_encoder_resolution=res, gauge_offset=tuple(off), **noise)
 
 
 def _parse_home(ctx, data, desc):
