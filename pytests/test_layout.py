@@ -31,7 +31,7 @@ def test_the_checkout_reads_its_own_c():
 # Functions over 80 lines that are still to be split (their modules were being changed by other
 # work when the rest were split). This list must only shrink: a function leaves it when it is
 # split, and none joins it (split the new one along the steps it narrates instead).
-LONG_FUNCTIONS_ALLOWED = {"diagnose._diagnose", "diagnose.Engine.fit"}
+LONG_FUNCTIONS_ALLOWED = set()
 MAX_FUNCTION_LINES = 80  # def line to last line, docstring included
 
 

@@ -48,6 +48,7 @@ import math
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -491,112 +492,25 @@ class Engine:
         lin = [e for e in effects if e in self.blocks]
         has_gain, has_delay, has_rip = ("actuator_gain" in effects, "torque_delay" in effects,
                                         "torque_ripple" in effects)
+        search = _Search(self, lin, has_gain, rows)
         rip = None
-
-        qr_cache = {}
-
-        def chi(delay, rip_idx):
-            """chi^2 of the fit at this delay (and ripple periods): the blocks that do not depend on
-            the delay are factored once (QR); the gain's column, which does, is a rank-one update."""
-            bl = [self.blocks[e] for e in lin] + ([self.ripple.block(rip_idx)] if rip_idx is not None else [])
-            key = None if rip_idx is None else tuple(rip_idx)
-            w = self.sigma
-            if key not in qr_cache:
-                if bl:
-                    X = (np.concatenate([b.X for b in bl], -1)[rows] / w[:, None]).reshape(-1, sum(b.p for b in bl))
-                    nrm = np.linalg.norm(X, axis=0)
-                    X = X[:, nrm > 1e-12 * (nrm.max() + 1e-300)]  # a column that is zero here spans nothing
-                    Q = _span(X)  # and one that repeats others adds nothing (rank-safe)
-                else:
-                    Q = np.zeros(((rows.size * self.n_ae), 0))
-                qr_cache[key] = Q
-            Q = qr_cache[key]
-            r = (self.res0(delay)[rows] / w).reshape(-1)
-            r = r - Q @ (Q.T @ r)
-            c2 = float(r @ r)
-            if has_gain:
-                g = (self.gain_block(delay).X[rows, :, 0] / w).reshape(-1)
-                g = g - Q @ (Q.T @ g)
-                gg = float(g @ g)
-                if gg > 0:
-                    c2 -= float(g @ r) ** 2 / gg
-            full = bl + ([self.gain_block(delay)] if has_gain else [])
-            return c2, full
-
-        def best_delay(rip_idx):
-            grid = np.arange(0.0, DELAY_MAX + 1e-12, 1e-3)
-            vals = [chi(dd, rip_idx)[0] for dd in grid]
-            k = int(np.argmin(vals))
-            a, b = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
-            g = (math.sqrt(5) - 1) / 2
-            c, dd = b - g * (b - a), a + g * (b - a)
-            fc, fd = chi(c, rip_idx)[0], chi(dd, rip_idx)[0]
-            for _ in range(24):
-                if fc < fd:
-                    b, dd, fd = dd, c, fc
-                    c = b - g * (b - a)
-                    fc = chi(c, rip_idx)[0]
-                else:
-                    a, c, fc = c, dd, fd
-                    dd = a + g * (b - a)
-                    fd = chi(dd, rip_idx)[0]
-            return 0.5 * (a + b)
-
-        def best_ripple(delay, start):
-            """Periods per motor: the exact profile of chi^2 over the searched grid, that motor's two
-            columns fitted jointly with every other effect (their columns projected out, all grid
-            values at once), motor by motor, twice."""
-            idx = list(start)
-            w = self.sigma
-            r0 = (self.res0(delay)[rows] / w).reshape(-1)
-            for sweep in range(2):
-                for a in range(len(idx)):
-                    others = [self.blocks[e] for e in lin] + ([self.gain_block(delay)] if has_gain else [])
-                    mine = [b for b in range(len(idx)) if b != a and (sweep or b < a)]
-                    if mine:
-                        others.append(self.ripple.block(idx, only=mine))
-                    pa = self.ripple.pos_a[a]
-                    nb = self.ripple.nbase[a]
-                    Ca = self.ripple.cols[a][rows, :nb] / w[pa]  # (n, nN, 2), nonzero in row pa only
-                    r = r0.copy()
-                    if others:
-                        X = (np.concatenate([b.X for b in others], -1)[rows] / w[:, None])
-                        Q = _span(X.reshape(-1, X.shape[-1]))  # rank-safe: dependent columns span nothing
-                        r = r - Q @ (Q.T @ r)
-                        Qa = Q.reshape(X.shape[0], X.shape[1], -1)[:, pa, :]  # row pa of the basis
-                        proj = np.einsum("nj,nkc->jkc", Qa, Ca)  # Q^T C
-                        Cp = np.zeros((X.shape[0], X.shape[1]) + Ca.shape[1:])
-                        Cp[:, pa] = Ca
-                        Cp -= np.einsum("nrj,jkc->nrkc", Q.reshape(X.shape[0], X.shape[1], -1), proj)
-                    else:
-                        Cp = np.zeros((Ca.shape[0], self.n_ae) + Ca.shape[1:])
-                        Cp[:, pa] = Ca
-                    Cf = Cp.reshape(-1, *Ca.shape[1:])
-                    b = np.einsum("mkc,m->kc", Cf, r)
-                    G = np.einsum("mkc,mkd->kcd", Cf, Cf)
-                    red = _reductions(G, b)
-                    idx[a] = int(np.argmax(red))
-                    if not self.ripple.integer[a]:  # a linear motor's pitch is any number: refine
-                        idx[a] = self.ripple.refine(a, idx[a], r.reshape(-1, self.n_ae)[:, pa], rows, w[pa])
-            return idx
-
         delay = 0.0
         if has_rip:
-            rip = best_ripple(0.0, [0] * len(self.ripple.grids))
+            rip = search.best_ripple(0.0, [0] * len(self.ripple.grids))
         if has_delay:
-            delay = best_delay(rip)
+            delay = search.best_delay(rip)
             if has_rip:
-                rip = best_ripple(delay, rip)
-                delay = best_delay(rip)
-        _, bl = chi(delay, rip)
+                rip = search.best_ripple(delay, rip)
+                delay = search.best_delay(rip)
+        _, bl = search.chi(delay, rip)
         theta, chi2, C, _ = self._solve(bl, self.res0(delay), rows, cov=cov)
         X = np.concatenate([b.X for b in bl], -1) if bl else np.zeros(self.base.shape + (0,))
         res = self.res0(delay) + (X @ theta if bl else 0.0)
         if cov and has_delay:
             # the delay's variance from the curvature of chi^2 (in noise units, per correlation time)
             s = 2e-4
-            fp = chi(delay + s, rip)[0]
-            fm = chi(max(delay - s, 0.0), rip)[0]
+            fp = search.chi(delay + s, rip)[0]
+            fm = search.chi(max(delay - s, 0.0), rip)[0]
             curv = max((fp - 2 * chi2 + fm) / s**2, 1e-30)
             C2 = np.zeros((C.shape[0] + 1,) * 2)
             C2[:-1, :-1] = C
@@ -609,6 +523,105 @@ class Engine:
 
     def score(self, f, n_eff):
         return f.chi2 / self.tau + f.p * math.log(n_eff)
+
+
+class _Search:
+    """The searches of one joint fit (Engine.fit) of the linear effects ``lin`` (and the gain with
+    ``has_gain``) on ``rows``: the delay and the ripple periods. The blocks that do not depend on
+    the delay are factored once per choice of ripple periods (their orthonormal basis)."""
+
+    def __init__(self, eng, lin, has_gain, rows):
+        self.eng, self.lin, self.has_gain, self.rows = eng, lin, has_gain, rows
+        self.qr_cache = {}
+
+    def chi(self, delay, rip_idx):
+        """chi^2 of the fit at this delay (and ripple periods): the blocks that do not depend on
+        the delay are factored once (QR); the gain's column, which does, is a rank-one update."""
+        eng, rows, has_gain = self.eng, self.rows, self.has_gain
+        bl = [eng.blocks[e] for e in self.lin] + ([eng.ripple.block(rip_idx)] if rip_idx is not None else [])
+        key = None if rip_idx is None else tuple(rip_idx)
+        w = eng.sigma
+        if key not in self.qr_cache:
+            if bl:
+                X = (np.concatenate([b.X for b in bl], -1)[rows] / w[:, None]).reshape(-1, sum(b.p for b in bl))
+                nrm = np.linalg.norm(X, axis=0)
+                X = X[:, nrm > 1e-12 * (nrm.max() + 1e-300)]  # a column that is zero here spans nothing
+                Q = _span(X)  # and one that repeats others adds nothing (rank-safe)
+            else:
+                Q = np.zeros(((rows.size * eng.n_ae), 0))
+            self.qr_cache[key] = Q
+        Q = self.qr_cache[key]
+        r = (eng.res0(delay)[rows] / w).reshape(-1)
+        r = r - Q @ (Q.T @ r)
+        c2 = float(r @ r)
+        if has_gain:
+            g = (eng.gain_block(delay).X[rows, :, 0] / w).reshape(-1)
+            g = g - Q @ (Q.T @ g)
+            gg = float(g @ g)
+            if gg > 0:
+                c2 -= float(g @ r) ** 2 / gg
+        full = bl + ([eng.gain_block(delay)] if has_gain else [])
+        return c2, full
+
+    def best_delay(self, rip_idx):
+        """The delay of least chi^2: a grid of 1 ms steps over the searched range, then a golden-
+        section search between the best grid value's neighbours."""
+        grid = np.arange(0.0, DELAY_MAX + 1e-12, 1e-3)
+        vals = [self.chi(dd, rip_idx)[0] for dd in grid]
+        k = int(np.argmin(vals))
+        a, b = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+        g = (math.sqrt(5) - 1) / 2
+        c, dd = b - g * (b - a), a + g * (b - a)
+        fc, fd = self.chi(c, rip_idx)[0], self.chi(dd, rip_idx)[0]
+        for _ in range(24):
+            if fc < fd:
+                b, dd, fd = dd, c, fc
+                c = b - g * (b - a)
+                fc = self.chi(c, rip_idx)[0]
+            else:
+                a, c, fc = c, dd, fd
+                dd = a + g * (b - a)
+                fd = self.chi(dd, rip_idx)[0]
+        return 0.5 * (a + b)
+
+    def best_ripple(self, delay, start):
+        """Periods per motor: the exact profile of chi^2 over the searched grid, that motor's two
+        columns fitted jointly with every other effect (their columns projected out, all grid
+        values at once), motor by motor, twice."""
+        eng, rows, ripple = self.eng, self.rows, self.eng.ripple
+        idx = list(start)
+        w = eng.sigma
+        r0 = (eng.res0(delay)[rows] / w).reshape(-1)
+        for sweep in range(2):
+            for a in range(len(idx)):
+                others = [eng.blocks[e] for e in self.lin] + ([eng.gain_block(delay)] if self.has_gain else [])
+                mine = [b for b in range(len(idx)) if b != a and (sweep or b < a)]
+                if mine:
+                    others.append(ripple.block(idx, only=mine))
+                pa = ripple.pos_a[a]
+                nb = ripple.nbase[a]
+                Ca = ripple.cols[a][rows, :nb] / w[pa]  # (n, nN, 2), nonzero in row pa only
+                r = r0.copy()
+                if others:
+                    X = (np.concatenate([b.X for b in others], -1)[rows] / w[:, None])
+                    Q = _span(X.reshape(-1, X.shape[-1]))  # rank-safe: dependent columns span nothing
+                    r = r - Q @ (Q.T @ r)
+                    Qa = Q.reshape(X.shape[0], X.shape[1], -1)[:, pa, :]  # row pa of the basis
+                    proj = np.einsum("nj,nkc->jkc", Qa, Ca)  # Q^T C
+                    Cp = np.zeros((X.shape[0], X.shape[1]) + Ca.shape[1:])
+                    Cp[:, pa] = Ca
+                    Cp -= np.einsum("nrj,jkc->nrkc", Q.reshape(X.shape[0], X.shape[1], -1), proj)
+                else:
+                    Cp = np.zeros((Ca.shape[0], eng.n_ae) + Ca.shape[1:])
+                    Cp[:, pa] = Ca
+                Cf = Cp.reshape(-1, *Ca.shape[1:])
+                b = np.einsum("mkc,m->kc", Cf, r)
+                G = np.einsum("mkc,mkd->kcd", Cf, Cf)
+                red = _reductions(G, b)
+                idx[a] = int(np.argmax(red))
+                if not ripple.integer[a]:  # a linear motor's pitch is any number: refine
+                    idx[a] = ripple.refine(a, idx[a], r.reshape(-1, eng.n_ae)[:, pa], rows, w[pa])
+        return idx
 
 
 def _wald_threshold(p):
@@ -1057,6 +1070,73 @@ def _stopped(v, ctx, out, quiet, t0):
 
 def _diagnose(robot_name, data, out, quiet, plots, t0, ctx):
     say = lambda msg: _progress(quiet, f"{msg} ({time.perf_counter() - t0:.1f} s)")  # noqa: E731
+    desc, m, notes = _load_checked(robot_name, data, ctx)
+    sens = sensor_noise(m)
+    robot = Robot(desc)
+    # ---- kinematic channel
+    kin_effects, kin_out = [], None
+    if m.ee is None:
+        notes.append("the tip (platform) channel is missing: kinematic errors (encoder offsets, base positions, "
+                     "link lengths) cannot be checked; the dynamic diagnosis assumes the nominal geometry")
+    else:
+        say("kinematic channel")
+        kin_effects, kin_out = _kinematic_channel(desc, robot, m, sens, say)
+    # ---- the corrected geometry for the dynamics
+    geo = _corrected_geometry(desc, robot, m, kin_effects)
+    # ---- dynamic channel
+    say("states and inverse model")
+    d = _dynamic_states(desc, geo, m, sens, say, ctx)
+    # ---- does the torque cause the motion, and does the motion excite the menu?
+    checks = _check_data(desc, d)
+    chosen, final, table, par_eng, chi_nom = _dynamic_selection(geo.desc_k, robot, d, say)
+    dyn_effects = []
+    for e in chosen:
+        par, unc, _, _, _ = _dyn_parameters(geo.desc_k, final, e, par_eng)
+        drop = d.eng.fit([x for x in chosen if x != e], d.fit).chi2
+        dyn_effects.append(dict(effect=e, parameters=par, uncertainty=unc,
+                                share=float((drop - final.chi2) / chi_nom), channel="dynamic"))
+    say("selection")
+    # ---- the extended description and the gain with it on the held-out part
+    found = kin_effects + dyn_effects
+    found.sort(key=lambda e: -e["share"])
+    out = Path(out) if out else None
+    x = _extended_model(desc, robot, geo, m, d, found)
+
+    def metric(res):
+        return float(np.sqrt(np.mean((res[d.test] / d.sigma) ** 2)))
+
+    before, after = metric(x.res_before), metric(x.res_after)
+    # every named effect is withheld when the extended model does not beat nominal on the held-out part
+    worse = []
+    if dyn_effects and not after < before:
+        worse.append(f"dynamic channel {after:.3g} after, {before:.3g} before")
+    if kin_effects and not kin_out["error_after"] < kin_out["error_before"]:
+        worse.append(f"tip channel {kin_out['error_after']:.3g} after, {kin_out['error_before']:.3g} before")
+    if worse:
+        raise _Verdict("inconsistent", f"data inconsistent with {desc.name}: the extended model "
+                       f"({', '.join(e['effect'] for e in found)}) does not beat the nominal one on the held-out data "
+                       f"(RMS in noise levels: {'; '.join(worse)}): what fits the first {FIT_FRACTION:.0%} does not "
+                       "hold on the rest", dict(held_out=worse, withheld=[e["effect"] for e in found]))
+    if out:
+        out.mkdir(parents=True, exist_ok=True)
+        outputs.write_text(out / "extended.toml", x.ext_text)
+    result = _result(desc, robot, m, sens, d, found, table, kin_out, x, before, after, chi_nom, checks, notes, t0)
+    if out:
+        outputs.write_text(out / "diagnosis.json", json.dumps(result, indent=1))
+        outputs.write_text(out / "report.txt", summary(result, desc))
+        if plots:
+            say("plots")
+            _plots(out, d.prep, x.res_before, x.res_after, d.n_fit, desc, "+".join(result["verdict"]) or "none")
+        result["seconds"] = time.perf_counter() - t0
+        outputs.write_text(out / "diagnosis.json", json.dumps(result, indent=1))
+    if not quiet:
+        print(summary(result, desc))
+    return result
+
+
+def _load_checked(robot_name, data, ctx):
+    """The description and the data, checked against each other before any cause (the channels
+    are the robot's and none is constant): (desc, measured, notes)."""
     desc = _description.load(robot_name)
     if len(desc.idx_e) not in (0, len(desc.chains)) or any(
             sum(j.role == "elastic" for j in c.joints) > 1 for c in desc.chains):
@@ -1071,63 +1151,66 @@ def _diagnose(robot_name, data, out, quiet, plots, t0, ctx):
     if problems:
         raise _Verdict("inconsistent", f"data inconsistent with {desc.name}: " + "; ".join(problems),
                        dict(channels=problems))
-    sens = sensor_noise(m)
-    robot = Robot(desc)
-    # ---- kinematic channel
-    kin_effects, kin_out = [], None
-    if m.ee is None:
-        notes.append("the tip (platform) channel is missing: kinematic errors (encoder offsets, base positions, "
-                     "link lengths) cannot be checked; the dynamic diagnosis assumes the nominal geometry")
-    else:
-        say("kinematic channel")
-        K = Kinematic(desc, robot, m, sens)
-        n_eff_k = K.fit_rows.size * K.geo.ee_dims
+    return desc, m, notes
 
-        def kjudge(f, g):
-            _, _, t, C = K.parameters(f, g)
-            return _wald(t, C), _wald_threshold(t.size), True
 
-        kcv_cache = {}
+def _kinematic_channel(desc, robot, m, sens, say):
+    """The tip channel (the module's step 2): the geometric effects selected, their parameters and
+    the channel's report, (kin_effects, kin_out)."""
+    K = Kinematic(desc, robot, m, sens)
+    n_eff_k = K.fit_rows.size * K.geo.ee_dims
 
-        def kcv(groups):
-            key = tuple(sorted(groups))
-            if key not in kcv_cache:
-                kcv_cache[key] = _kcv(list(key))
-            return kcv_cache[key]
+    def kjudge(f, g):
+        _, _, t, C = K.parameters(f, g)
+        return _wald(t, C), _wald_threshold(t.size), True
 
-        def _kcv(groups):
-            h = K.fit_rows.size // 2
-            a, b = K.fit_rows[:h], K.fit_rows[h:]
-            tot = 0.0
-            for x, y in ((a, b), (b, a)):  # one Gauss-Newton step on x from the groups' own fit
-                f = K.fit(groups, x, about=groups)
-                tot += float(np.mean((f["res"][y] / K.sigma[y]) ** 2))
-            return math.sqrt(0.5 * tot)
+    kcv_cache = {}
 
-        kchosen, kf, ktable = _select(
-            K.geo.groups, lambda g, cov=False, final=False: K.fit(g, K.fit_rows, cov=cov, about=g if final else None),
-            lambda f: f["chi2"] + len(f["cols"]) * math.log(n_eff_k), kjudge, kcv, say, "kinematic",
-            refine=lambda g: K.fit(g, K.fit_rows, about=g))
-        kf = K.fit(kchosen, K.fit_rows, cov=True, about=kchosen)
-        chi0 = K.fit([], K.fit_rows)["chi2"]
-        for g in kchosen:
-            par, unc, _, _ = K.parameters(kf, g)
-            rest = [x for x in kchosen if x != g]
-            drop = K.fit(rest, K.fit_rows, about=rest)["chi2"]
-            kin_effects.append(dict(effect=K.geo.params[K.groups[g][0]].kind, parameters=par, uncertainty=unc,
-                                    share=float((drop - kf["chi2"]) / chi0), channel="tip"))
+    def kcv(groups):
+        key = tuple(sorted(groups))
+        if key not in kcv_cache:
+            kcv_cache[key] = _kcv(list(key))
+        return kcv_cache[key]
 
-        def kmetric(res):
-            return float(np.sqrt(np.mean((res[K.test_rows] / K.sigma[K.test_rows]) ** 2)))
+    def _kcv(groups):
+        h = K.fit_rows.size // 2
+        a, b = K.fit_rows[:h], K.fit_rows[h:]
+        tot = 0.0
+        for x, y in ((a, b), (b, a)):  # one Gauss-Newton step on x from the groups' own fit
+            f = K.fit(groups, x, about=groups)
+            tot += float(np.mean((f["res"][y] / K.sigma[y]) ** 2))
+        return math.sqrt(0.5 * tot)
 
-        kin_out = dict(error_before=kmetric(K.res0), error_after=kmetric(kf["res"]),
-                       gain=_gain(kmetric(K.res0), kmetric(kf["res"])) if kin_effects else 0.0,
-                       misfit_before=float(np.sqrt(np.mean((K.res0 / K.sigma) ** 2))),
-                       rms_before_m=float(np.sqrt(np.mean(K.res0**2))), rms_after_m=float(np.sqrt(np.mean(kf["res"]**2))),
-                       noise_level_m=[float(x) for x in sens["ee"]], samples=int(K.n),
-                       candidates=sorted(ktable.values(), key=lambda c: c["score_change"]))
-        kin_out["unexplained"] = _unexplained_kin(K, kf)
-    # ---- the corrected geometry for the dynamics
+    kchosen, kf, ktable = _select(
+        K.geo.groups, lambda g, cov=False, final=False: K.fit(g, K.fit_rows, cov=cov, about=g if final else None),
+        lambda f: f["chi2"] + len(f["cols"]) * math.log(n_eff_k), kjudge, kcv, say, "kinematic",
+        refine=lambda g: K.fit(g, K.fit_rows, about=g))
+    kf = K.fit(kchosen, K.fit_rows, cov=True, about=kchosen)
+    chi0 = K.fit([], K.fit_rows)["chi2"]
+    kin_effects = []
+    for g in kchosen:
+        par, unc, _, _ = K.parameters(kf, g)
+        rest = [x for x in kchosen if x != g]
+        drop = K.fit(rest, K.fit_rows, about=rest)["chi2"]
+        kin_effects.append(dict(effect=K.geo.params[K.groups[g][0]].kind, parameters=par, uncertainty=unc,
+                                share=float((drop - kf["chi2"]) / chi0), channel="tip"))
+
+    def kmetric(res):
+        return float(np.sqrt(np.mean((res[K.test_rows] / K.sigma[K.test_rows]) ** 2)))
+
+    kin_out = dict(error_before=kmetric(K.res0), error_after=kmetric(kf["res"]),
+                   gain=_gain(kmetric(K.res0), kmetric(kf["res"])) if kin_effects else 0.0,
+                   misfit_before=float(np.sqrt(np.mean((K.res0 / K.sigma) ** 2))),
+                   rms_before_m=float(np.sqrt(np.mean(K.res0**2))), rms_after_m=float(np.sqrt(np.mean(kf["res"]**2))),
+                   noise_level_m=[float(x) for x in sens["ee"]], samples=int(K.n),
+                   candidates=sorted(ktable.values(), key=lambda c: c["score_change"]))
+    kin_out["unexplained"] = _unexplained_kin(K, kf)
+    return kin_effects, kin_out
+
+
+def _corrected_geometry(desc, robot, m, kin_effects):
+    """The geometry the kinematic channel found, for the dynamics: the encoder offsets (added to
+    the readings) and the structural corrections (a corrected description and its robot)."""
     geo_eff = [(e["effect"], e["parameters"]) for e in kin_effects]
     offsets = np.zeros(len(desc.idx_a))
     names_a = [desc.joints[g].name for g in desc.idx_a]
@@ -1138,34 +1221,41 @@ def _diagnose(robot_name, data, out, quiet, plots, t0, ctx):
     desc_k = _effects.describe(desc, struct) if struct else desc
     robot_k = Robot(desc_k) if struct else robot
     m_k = m if not offsets.any() else _measured.Measured(m.source, m.t, m.tau, m.q + offsets, m.ee, m.F)
-    # ---- dynamic channel
-    say("states and inverse model")
-    k_gauge = [desc.joints[g].stiffness for g in desc.idx_e]
-    prep = Prepared(robot_k, m_k, k_gauge)
+    return SimpleNamespace(offsets=offsets, struct=struct, desc_k=desc_k, robot_k=robot_k, m_k=m_k)
+
+
+def _dynamic_states(desc, geo, m, sens, say, ctx):
+    """The dynamic channel's states, regressors and noise (the module's steps 1 and 3), the fitting
+    and held-out rows and the fitting engine; stops with ``insufficient_excitation`` when the
+    joints stand still in too much of the data."""
+    robot_k, m_k = geo.robot_k, geo.m_k
+    d = SimpleNamespace()
+    d.k_gauge = [desc.joints[g].stiffness for g in desc.idx_e]
+    d.prep = prep = Prepared(robot_k, m_k, d.k_gauge)
     # the residual's noise: the sensors' noise carried through the pipeline (module step 1)
     rng = np.random.default_rng(12345)
     qn = m_k.q + sens["q"] * rng.standard_normal(m_k.q.shape)
     Fn = m_k.F + sens["F"] * rng.standard_normal(m_k.F.shape) if m_k.F is not None else None
-    prep_n = Prepared(robot_k, _measured.Measured(m.source, m.t, m.tau, qn, m.ee, Fn), k_gauge)
+    d.prep_n = prep_n = Prepared(robot_k, _measured.Measured(m.source, m.t, m.tau, qn, m.ee, Fn), d.k_gauge)
     # the measured velocity's sign is uncertain within its noise: Coulomb friction is evaluated with
     # its smoothing widened to it (the expected sign given the measurement), in every model here
-    eps_eff = _friction_eps(prep, prep_n)
-    robot_k.params.friction_eps = eps_eff
-    base_raw, W = prep.needed_raw(with_w=True)
-    base, blocks = _blocks(prep, base_raw, W, say)
-    ripple = Ripple(prep)
-    noise_raw = prep_n.needed_raw()
-    noise = prep.smooth(noise_raw) - base  # the applied inputs are the same in both
+    d.eps_eff = _friction_eps(prep, prep_n)
+    robot_k.params.friction_eps = d.eps_eff
+    d.base_raw, W = prep.needed_raw(with_w=True)
+    d.base, d.blocks = _blocks(prep, d.base_raw, W, say)
+    d.ripple = Ripple(prep)
+    d.noise_raw = prep_n.needed_raw()
+    noise = prep.smooth(d.noise_raw) - d.base  # the applied inputs are the same in both
     # where a joint's velocity is within three noise levels of zero (a robot at rest, not a quick
     # reversal) the sign of its Coulomb friction is not resolved by the encoders: those samples
     # (and the filter window around them) are left out of fits and metrics
-    keep = _resolved(prep, prep_n)
-    sigma = np.sqrt(np.mean(noise[keep] ** 2, axis=0)) + 1e-300
-    tau_n = _corr_time(noise[keep] / sigma)
+    d.keep = keep = _resolved(prep, prep_n)
+    d.sigma = np.sqrt(np.mean(noise[keep] ** 2, axis=0)) + 1e-300
+    d.tau_n = _corr_time(noise[keep] / d.sigma)
     say("noise levels")
-    n_fit = int(FIT_FRACTION * prep.n)
+    d.n_fit = n_fit = int(FIT_FRACTION * prep.n)
     fit, test = np.arange(n_fit), np.arange(n_fit, prep.n)
-    fit, test = fit[keep[fit]], test[keep[test]]
+    d.fit, d.test = fit, test = fit[keep[fit]], test[keep[test]]
     ctx["data"] = dict(used=prep.n, fit=int(fit.size), held_out=int(test.size), left_out=_left_out(prep, keep))
     if fit.size < 0.25 * n_fit or test.size < 0.15 * (prep.n - n_fit):
         raise _Verdict("insufficient_excitation", f"insufficient excitation: the joints stand still in "
@@ -1173,10 +1263,15 @@ def _diagnose(robot_name, data, out, quiet, plots, t0, ctx):
                        "of zero, where a friction's sign is not resolved): no effect can be identified from it; record "
                        f"a motion that keeps every joint moving, reversing at several speeds (`scdd hil {desc.name} "
                        "--trajectory sines`, or a multi-sine like `scdd synth`'s)", dict(at_rest=float(1 - keep.mean())))
-    eng = Engine(prep, base, blocks, ripple, sigma, tau_n)
-    # ---- does the torque cause the motion, and does the motion excite the menu?
-    cause_problems, cause_table = _check_cause(prep, base, sigma, blocks)
-    exc_problems, exc_table = _check_excitation(eng, fit)
+    d.eng = Engine(prep, d.base, d.blocks, d.ripple, d.sigma, d.tau_n)
+    return d
+
+
+def _check_data(desc, d):
+    """Does the torque cause the motion, and does the motion excite the menu? The checks' table, or
+    the verdict that stops the diagnosis."""
+    cause_problems, cause_table = _check_cause(d.prep, d.base, d.sigma, d.blocks)
+    exc_problems, exc_table = _check_excitation(d.eng, d.fit)
     checks = dict(cause=cause_table, excitation=exc_table, vif_max=VIF_MAX, cause_min=CAUSE_MIN)
     if cause_problems:
         raise _Verdict("inconsistent", f"data inconsistent with {desc.name}: " + "; ".join(cause_problems), checks)
@@ -1187,8 +1282,18 @@ def _diagnose(robot_name, data, out, quiet, plots, t0, ctx):
                        f"speeds and accelerations over the workspace (`scdd hil {desc.name} --trajectory sines`, or a "
                        "multi-sine like `scdd synth`'s); a single move one way makes a Coulomb friction and its "
                        "asymmetry the same column", checks)
+    return checks
+
+
+def _dynamic_selection(desc_k, robot, d, say):
+    """The dynamic effects selected (the module's step 4), once more at the noise level of the
+    fitted model when it carries the sensors' noise with more weight, and the bilinear pair
+    relinearized: (chosen, final fit, candidate table, the engine of the parameters, nominal
+    chi^2). Updates d's noise level, correlation time and engine."""
+    prep, prep_n, fit, keep, base = d.prep, d.prep_n, d.fit, d.keep, d.base
+    eng, sigma, tau_n = d.eng, d.sigma, d.tau_n
     n_eff = fit.size * robot.n_ae / tau_n
-    cands = [e for e in _effects.DYNAMIC if e in blocks or e in ("actuator_gain", "torque_delay", "torque_ripple")]
+    cands = [e for e in _effects.DYNAMIC if e in d.blocks or e in ("actuator_gain", "torque_delay", "torque_ripple")]
 
     # the scale of each row's inputs: the applied commands (actuated rows), the needed spring
     # forces (elastic rows)
@@ -1226,116 +1331,92 @@ def _diagnose(robot_name, data, out, quiet, plots, t0, ctx):
     if any(e in chosen for e in NOISE_CARRIERS):
         # the noise level is that of the model being fitted: friction, a heavier tool or a stiffer
         # spring carry the encoders' and gauges' noise with more weight than the nominal model
-        r1, _ = _fitted_robot(desc_k, eng, eng.fit(chosen, fit), eps_eff)
+        r1, _ = _fitted_robot(desc_k, eng, eng.fit(chosen, fit), d.eps_eff)
         noise1 = prep.smooth(prep_n.needed_raw(r1) - prep.needed_raw(r1))
         sigma1 = np.sqrt(np.mean(noise1[keep] ** 2, axis=0)) + 1e-300
         if np.max(sigma1 / sigma) > 1.1:
             say("noise levels of the fitted model")
             sigma, tau_n = sigma1, _corr_time(noise1[keep] / sigma1)
             n_eff = fit.size * robot.n_ae / tau_n
-            eng = Engine(prep, base, blocks, ripple, sigma, tau_n)
+            eng = Engine(prep, base, d.blocks, d.ripple, sigma, tau_n)
             cv_cache.clear()
             chosen, final, table = _select(cands, lambda s, cov=False, final=False: eng.fit(s, fit, cov=cov),
                                            lambda f: eng.score(f, n_eff), djudge, dcv, say, "dynamic")
+    d.eng, d.sigma, d.tau_n = eng, sigma, tau_n
     chi_nom = eng.fit([], fit).chi2
     par_eng = eng
     if all(e in chosen for e in BILINEAR):
         say("relinearizing " + " x ".join(BILINEAR))
         for _ in range(2):
-            par_eng = _relinearize(prep, desc_k, par_eng, chosen, par_eng.fit(chosen, fit), eps_eff)
+            par_eng = _relinearize(prep, desc_k, par_eng, chosen, par_eng.fit(chosen, fit), d.eps_eff)
         final = par_eng.fit(chosen, fit, cov=True)
-    dyn_effects = []
-    for e in chosen:
-        par, unc, _, _, _ = _dyn_parameters(desc_k, final, e, par_eng)
-        drop = eng.fit([x for x in chosen if x != e], fit).chi2
-        dyn_effects.append(dict(effect=e, parameters=par, uncertainty=unc,
-                                share=float((drop - final.chi2) / chi_nom), channel="dynamic"))
-    say("selection")
-    # ---- the extended description and the gain with it on the held-out part
-    found = kin_effects + dyn_effects
-    found.sort(key=lambda e: -e["share"])
-    ext_text = extended_toml(desc, [(e["effect"], e["parameters"]) for e in found])
-    out = Path(out) if out else None
+    return chosen, final, table, par_eng, chi_nom
+
+
+def _extended_model(desc, robot, geo, m, d, found):
+    """The extended description of the named effects (its text, written once the held-out data
+    confirm it), the residuals before (the nominal model on the data as measured) and after (the
+    extended model), and where a misfit stays unexplained in the dynamic channel."""
     import tomllib
 
+    prep, prep_n, robot_k = d.prep, d.prep_n, geo.robot_k
+    x = SimpleNamespace()
+    x.ext_text = extended_toml(desc, [(e["effect"], e["parameters"]) for e in found])
     # written below, once the held-out data confirm it (the file is this text: loading either is the same)
-    ext_desc = _description.parse(tomllib.loads(ext_text), desc.source)
+    x.ext_desc = ext_desc = _description.parse(tomllib.loads(x.ext_text), desc.source)
     ext = Robot(ext_desc) if found else robot_k
-    ext.params.friction_eps = eps_eff  # evaluated on measured velocities like the fits (the file keeps its own)
+    ext.params.friction_eps = d.eps_eff  # evaluated on measured velocities like the fits (the file keeps its own)
     # the states are the corrected ones already (geometry and calibration as in ext_desc)
-    raw_x = prep.needed_raw(ext) if ext is not robot_k else base_raw
-    raw_xn = prep_n.needed_raw(ext) if ext is not robot_k else noise_raw
-    needed_x = prep.smooth(raw_x) if ext is not robot_k else base
-    res_after = prep.residual(needed_x, ext_desc.torque_delay)
+    raw_x = prep.needed_raw(ext) if ext is not robot_k else d.base_raw
+    raw_xn = prep_n.needed_raw(ext) if ext is not robot_k else d.noise_raw
+    needed_x = prep.smooth(raw_x) if ext is not robot_k else d.base
+    x.res_after = prep.residual(needed_x, ext_desc.torque_delay)
     # the extended model's own noise level: the same second draw of sensor noise through it (a
     # stiffer spring or a heavier tool carries the gauge and encoder noise with more weight)
-    sigma_x = sigma if ext is robot_k else np.sqrt(np.mean((prep.smooth(raw_xn) - needed_x)[keep] ** 2, axis=0)) + 1e-300
-    dyn_unexp = _unexplained_dyn(prep, res_after, prep.residual(base), sigma_x, tau_n, fit, desc)
+    sigma_x = d.sigma if ext is robot_k else np.sqrt(np.mean((prep.smooth(raw_xn) - needed_x)[d.keep] ** 2,
+                                                             axis=0)) + 1e-300
+    x.dyn_unexp = _unexplained_dyn(prep, x.res_after, prep.residual(d.base), sigma_x, d.tau_n, d.fit, desc)
     f_motion = _motion_band(m)
-    spectral = dict(band_hz=[f_motion, 0.5 * m.rate], samples=int(raw_x.shape[0]), searched=dyn_unexp is None,
-                    rule=SPECTRAL_RULE)
-    if dyn_unexp is None:  # narrow-band misfit above the motion band, which the main filter hides
-        dyn_unexp = _unexplained_spectral(prep, raw_x, raw_xn, ext_desc.torque_delay, desc, f_motion)
+    x.spectral = dict(band_hz=[f_motion, 0.5 * m.rate], samples=int(raw_x.shape[0]), searched=x.dyn_unexp is None,
+                      rule=SPECTRAL_RULE)
+    if x.dyn_unexp is None:  # narrow-band misfit above the motion band, which the main filter hides
+        x.dyn_unexp = _unexplained_spectral(prep, raw_x, raw_xn, ext_desc.torque_delay, desc, f_motion)
     # before: the nominal model on the data as measured (command units, like after)
-    if struct or offsets.any():
-        robot.params.friction_eps = eps_eff
-        prep_0 = Prepared(robot, m, k_gauge)
-        res_before = prep_0.residual(prep_0.needed())
+    if geo.struct or geo.offsets.any():
+        robot.params.friction_eps = d.eps_eff
+        prep_0 = Prepared(robot, m, d.k_gauge)
+        x.res_before = prep_0.residual(prep_0.needed())
     else:
-        res_before = prep.residual(base)
+        x.res_before = prep.residual(d.base)
+    return x
 
-    def metric(res):
-        return float(np.sqrt(np.mean((res[test] / sigma) ** 2)))
 
-    before, after = metric(res_before), metric(res_after)
-    # every named effect is withheld when the extended model does not beat nominal on the held-out part
-    worse = []
-    if dyn_effects and not after < before:
-        worse.append(f"dynamic channel {after:.3g} after, {before:.3g} before")
-    if kin_effects and not kin_out["error_after"] < kin_out["error_before"]:
-        worse.append(f"tip channel {kin_out['error_after']:.3g} after, {kin_out['error_before']:.3g} before")
-    if worse:
-        raise _Verdict("inconsistent", f"data inconsistent with {desc.name}: the extended model "
-                       f"({', '.join(e['effect'] for e in found)}) does not beat the nominal one on the held-out data "
-                       f"(RMS in noise levels: {'; '.join(worse)}): what fits the first {FIT_FRACTION:.0%} does not "
-                       "hold on the rest", dict(held_out=worse, withheld=[e["effect"] for e in found]))
-    if out:
-        out.mkdir(parents=True, exist_ok=True)
-        outputs.write_text(out / "extended.toml", ext_text)
-    unexplained = [u for u in (dyn_unexp, kin_out["unexplained"] if kin_out else None) if u]
+def _result(desc, robot, m, sens, d, found, table, kin_out, x, before, after, chi_nom, checks, notes, t0):
+    """The diagnosis dict (diagnosis.json)."""
+    unexplained = [u for u in (x.dyn_unexp, kin_out["unexplained"] if kin_out else None) if u]
     verdict = [e["effect"] for e in found] + (["unexplained"] if unexplained else [])
     effect = found[0]["effect"] if found else ("unexplained" if unexplained else "none")
     gain = _gain(before, after) if found else 0.0
     candidates = sorted(table.values(), key=lambda c: c["score_change"])
-    evidence = _evidence(found, candidates, unexplained, before, chi_nom, fit.size * robot.n_ae, kin_out)
+    evidence = _evidence(found, candidates, unexplained, before, chi_nom, d.fit.size * robot.n_ae, kin_out)
     confidence = _confidence([candidates, kin_out["candidates"] if kin_out else []])
-    result = dict(effect=effect, verdict=verdict, effects=found,
-                  parameters=found[0]["parameters"] if found else {},
-                  uncertainty=found[0]["uncertainty"] if found else {},
-                  confidence=confidence, evidence=evidence, unexplained=unexplained,
-                  candidates=candidates, kinematic=kin_out, notes=notes,
-                  metric=METRIC, error_before=before, error_after=after, gain=gain,
-                  gain_rms=1.0 - after / before if found else 0.0,
-                  data=dict(source=m.source, samples=len(m), rate_hz=m.rate, used=prep.n, fit=int(fit.size),
-                            held_out=int(test.size), window_samples=prep.window, correlation_time=tau_n,
-                            left_out=_left_out(prep, keep), spectral=spectral),
-                  checks=checks,
-                  noise_level=dict(zip([desc.joints[g].name for g in robot.idx_ae], map(float, sigma))),
-                  sensor_noise=dict(encoders=[float(x) for x in sens["q"]],
-                                    gauges=[float(x) for x in sens["F"]] if sens["F"] is not None else None,
-                                    tip=[float(x) for x in sens["ee"]] if sens["ee"] is not None else None),
-                  seconds=time.perf_counter() - t0)
-    if out:
-        outputs.write_text(out / "diagnosis.json", json.dumps(result, indent=1))
-        outputs.write_text(out / "report.txt", summary(result, desc))
-        if plots:
-            say("plots")
-            _plots(out, prep, res_before, res_after, n_fit, desc, "+".join(verdict) or "none")
-        result["seconds"] = time.perf_counter() - t0
-        outputs.write_text(out / "diagnosis.json", json.dumps(result, indent=1))
-    if not quiet:
-        print(summary(result, desc))
-    return result
+    prep, fit, test = d.prep, d.fit, d.test
+    return dict(effect=effect, verdict=verdict, effects=found,
+                parameters=found[0]["parameters"] if found else {},
+                uncertainty=found[0]["uncertainty"] if found else {},
+                confidence=confidence, evidence=evidence, unexplained=unexplained,
+                candidates=candidates, kinematic=kin_out, notes=notes,
+                metric=METRIC, error_before=before, error_after=after, gain=gain,
+                gain_rms=1.0 - after / before if found else 0.0,
+                data=dict(source=m.source, samples=len(m), rate_hz=m.rate, used=prep.n, fit=int(fit.size),
+                          held_out=int(test.size), window_samples=prep.window, correlation_time=d.tau_n,
+                          left_out=_left_out(prep, d.keep), spectral=x.spectral),
+                checks=checks,
+                noise_level=dict(zip([desc.joints[g].name for g in robot.idx_ae], map(float, d.sigma))),
+                sensor_noise=dict(encoders=[float(v) for v in sens["q"]],
+                                  gauges=[float(v) for v in sens["F"]] if sens["F"] is not None else None,
+                                  tip=[float(v) for v in sens["ee"]] if sens["ee"] is not None else None),
+                seconds=time.perf_counter() - t0)
 
 
 # ---- unexplained misfit ----------------------------------------------------------------------------
