@@ -113,12 +113,9 @@ def synth(robot_name, effect="none", params=None, seed=0, duration=8.0, rate=100
     home_a = np.array([desc.home[g] for g in desc.idx_a])
     Qa = Qa + home_a
     # feedforward: the nominal rigid model along the desired motion (at the sample times)
-    ff = np.zeros((t.size, n_a))
-    guess = np.array(rigid.home)
-    for k in range(t.size):
-        q, qd = rigid.assemble(Qa[k], Qad[k], guess=guess)
-        guess = q
-        ff[k] = rigid.inverse(q, qd, Qadd[k])
+    # (each sample's closure solved from the previous one's, all samples' inverse in one C call)
+    Q_ff, QD_ff = rigid.assemble_path(Qa, Qad, guess=np.array(rigid.home))
+    ff = rigid.inverse_batch(Q_ff, QD_ff, Qadd)
     pos_a = [list(plant.idx_ae).index(g) for g in desc.idx_a]
     q0 = _plant_start(plant, Qa[0], pos_a)
     gains = gains or GAINS.get(desc.name, GAINS["five_bar"])
@@ -190,8 +187,10 @@ def _closed_loop(plant, desc, by, t, Qa, Qad, ff, pd, pos_a, q0, rate, noise_sca
     q_prev = None
     alpha = math.exp(-2 * math.pi * 100.0 * T)  # velocity estimate: first-order low pass at 100 Hz
     table = np.zeros((SUBSTEPS + 1, plant.n_ae))
+    idx_a, idx_e = list(desc.idx_a), list(desc.idx_e)
+    steps = np.minimum(np.arange(SUBSTEPS + 1), SUBSTEPS - 1e-6)  # the last row belongs to this sample period
     for k in range(N):
-        qa_true = q[desc.idx_a] - enc_off  # what the encoders read: joint = reading + offset
+        qa_true = q[idx_a] - enc_off  # what the encoders read: joint = reading + offset
         qm = np.round((qa_true + noise_scale * quantum * rng.standard_normal(n_a)) / quantum) * quantum
         if q_prev is not None:
             v_est = alpha * v_est + (1 - alpha) * (qm - q_prev) / T
@@ -199,16 +198,15 @@ def _closed_loop(plant, desc, by, t, Qa, Qad, ff, pd, pos_a, q0, rate, noise_sca
         cmd = ff[k] + kp * (Qa[k] - qm) + kd * (Qad[k] - v_est)
         out_tau[k], out_q[k] = cmd, qm
         out_ee[k] = end_effector(plant, q) + noise_scale * TIP_NOISE * rng.standard_normal(ndim)
-        out_F[k] = k_nom * q[desc.idx_e] + noise_scale * FORCE_NOISE * rng.standard_normal(len(desc.idx_e))
+        out_F[k] = k_nom * q[idx_e] + noise_scale * FORCE_NOISE * rng.standard_normal(len(idx_e))
         if k == N - 1:
             break
-        # zero-order hold, late by the hidden delay: the command of sample floor((t - d) / T)
-        for j in range(SUBSTEPS + 1):
-            ts = t[k] + min(j, SUBSTEPS - 1e-6) * h  # the last row belongs to this sample period
-            src = int(math.floor((ts - delay) / T + 1e-9))
-            row = out_tau[min(max(src, 0), k)]
-            table[j, pos_a] = row if limit is None else np.clip(row, -limit, limit)
-            if vib:
+        # zero-order hold, late by the hidden delay: the command of sample floor((t - d) / T), at
+        # every substep boundary at once
+        src = np.clip(np.floor((t[k] + steps * h - delay) / T + 1e-9).astype(int), 0, k)
+        table[:, pos_a] = out_tau[src] if limit is None else np.clip(out_tau[src], -limit, limit)
+        if vib:
+            for j in range(SUBSTEPS + 1):
                 table[j, vib_k] += vib["amplitude"] * math.sin(2 * math.pi * vib["frequency"] * (t[k] + j * h)
                                                               + vib["phase"])
         _, Q, QD = plant.simulate(q, qd, table, h, SUBSTEPS, stride=SUBSTEPS)
