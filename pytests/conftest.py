@@ -1,7 +1,14 @@
 import errno
 import os
 
-import numpy as np
+# One BLAS thread per test process, set before numpy loads OpenBLAS: the suite runs two pytest
+# workers (and the diagnosis battery two processes) on two cores, and OpenBLAS's own threads on top
+# of them spin against each other (a HEXA diagnosis took 17 to 32 s with them, 11 to 12 s without,
+# on the same loaded host; the results agree to rounding). A value the caller set is kept.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402 (after the thread count above)
 import pytest
 
 import scdd
