@@ -451,6 +451,7 @@ class Engine:
         self.sigma, self.tau = sigma, tau
         self.n_ae = prep.robot.n_ae
         self.gain_cache = {}
+        self._fits, self._searches = {}, {}  # fits and searches by (effects, rows[, cov]): see fit
 
     def res0(self, delay):
         return self.base - self.prep.target(delay)
@@ -488,11 +489,28 @@ class Engine:
         return theta / D, float(e @ e), C, None
 
     def fit(self, effects, rows, cov=False):
-        """Fit the set ``effects`` jointly on ``rows``; delay and ripple periods by search."""
-        lin = [e for e in effects if e in self.blocks]
-        has_gain, has_delay, has_rip = ("actuator_gain" in effects, "torque_delay" in effects,
-                                        "torque_ripple" in effects)
-        search = _Search(self, lin, has_gain, rows)
+        """Fit the set ``effects`` jointly on ``rows``; delay and ripple periods by search. The
+        selection asks for the same fit more than once (a set's fit with and without its
+        covariance, the nominal fit at every step): each is computed once per engine (its blocks
+        and noise levels are fixed), the search shared by the fits with and without covariance.
+        A fit is not changed by its users."""
+        key = (tuple(effects), np.asarray(rows).tobytes())
+        if key + (bool(cov),) not in self._fits:
+            if key in self._searches:  # the delay and periods found; the factors are recomputed
+                search, (delay, rip) = self._new_search(effects, rows), self._searches[key]
+            else:
+                search, delay, rip = self._search(effects, rows)
+                self._searches[key] = (delay, rip)
+            self._fits[key + (bool(cov),)] = self._fit(effects, rows, cov, search, delay, rip)
+        return self._fits[key + (bool(cov),)]
+
+    def _new_search(self, effects, rows):
+        return _Search(self, [e for e in effects if e in self.blocks], "actuator_gain" in effects, rows)
+
+    def _search(self, effects, rows):
+        """(search, delay, ripple periods) of the set ``effects`` on ``rows``."""
+        has_delay, has_rip = "torque_delay" in effects, "torque_ripple" in effects
+        search = self._new_search(effects, rows)
         rip = None
         delay = 0.0
         if has_rip:
@@ -502,6 +520,11 @@ class Engine:
             if has_rip:
                 rip = search.best_ripple(delay, rip)
                 delay = search.best_delay(rip)
+        return search, delay, rip
+
+    def _fit(self, effects, rows, cov, search, delay, rip):
+        """The joint fit at the searched delay and ripple periods (``cov``: with the covariance)."""
+        has_delay = "torque_delay" in effects
         _, bl = search.chi(delay, rip)
         theta, chi2, C, _ = self._solve(bl, self.res0(delay), rows, cov=cov)
         X = np.concatenate([b.X for b in bl], -1) if bl else np.zeros(self.base.shape + (0,))
@@ -607,16 +630,17 @@ class _Search:
                     Q = _span(X.reshape(-1, X.shape[-1]))  # rank-safe: dependent columns span nothing
                     r = r - Q @ (Q.T @ r)
                     Qa = Q.reshape(X.shape[0], X.shape[1], -1)[:, pa, :]  # row pa of the basis
-                    proj = np.einsum("nj,nkc->jkc", Qa, Ca)  # Q^T C
-                    Cp = np.zeros((X.shape[0], X.shape[1]) + Ca.shape[1:])
-                    Cp[:, pa] = Ca
-                    Cp -= np.einsum("nrj,jkc->nrkc", Q.reshape(X.shape[0], X.shape[1], -1), proj)
+                    proj = Qa.T @ Ca.reshape(Ca.shape[0], -1)  # Q^T C, (basis, nN * 2)
+                    # C minus its projection on the basis (one matrix product for all grid values)
+                    Cp = -(Q @ proj).reshape((X.shape[0], X.shape[1]) + Ca.shape[1:])
+                    Cp[:, pa] += Ca
                 else:
                     Cp = np.zeros((Ca.shape[0], eng.n_ae) + Ca.shape[1:])
                     Cp[:, pa] = Ca
                 Cf = Cp.reshape(-1, *Ca.shape[1:])
-                b = np.einsum("mkc,m->kc", Cf, r)
-                G = np.einsum("mkc,mkd->kcd", Cf, Cf)
+                b = (r @ Cf.reshape(r.size, -1)).reshape(Ca.shape[1:])  # Cp^T r per grid value
+                T = Cf.transpose(1, 2, 0)
+                G = T @ T.transpose(0, 2, 1)  # Cp^T Cp per grid value, (nN, 2, 2)
                 red = _reductions(G, b)
                 idx[a] = int(np.argmax(red))
                 if not ripple.integer[a]:  # a linear motor's pitch is any number: refine
