@@ -136,25 +136,38 @@ class Geometry:
                 tip[p.chain] += v * np.asarray(p.vec)
         return base, xyz, tip, enc
 
-    def chain_tip(self, i, Qc, corr):
-        """Tip (N, 3) of chain i for its joint coordinates Qc (N, n_i)."""
+    def chain_tip(self, i, Qc, corr, frames=None):
+        """Tip (N, 3) of chain i for its joint coordinates Qc (N, n_i); ``frames``: chain_frames(i, Qc)
+        if known (the rotations do not depend on the corrections, which move origins only)."""
         base, xyz, tip, _ = corr
         ch = self.desc.chains[i]
         N = Qc.shape[0]
-        R = np.broadcast_to(rpy_matrix(ch.base_rpy), (N, 3, 3))
+        Rs, axes, R = self.chain_frames(i, Qc) if frames is None else frames
         ol = np.broadcast_to(np.asarray(ch.base_xyz, float) + base[i], (N, 3))
         for k, j in enumerate(ch.joints):
             x = np.asarray(j.xyz, float) + xyz[i].get(k, 0.0)
-            o = ol + R @ x
+            o = ol + Rs[k] @ x
+            ol = o if j.type == "revolute" else o + axes[k] * Qc[:, k:k + 1]
+        return ol + R @ (np.asarray(ch.tip, float) + tip[i])
+
+    def chain_frames(self, i, Qc):
+        """The rotations along chain i at joint coordinates Qc (N, n_i): each joint's parent frame
+        (N, 3, 3), each prismatic joint's axis in the world (N, 3) (None for a revolute one), and the
+        last link's frame."""
+        ch = self.desc.chains[i]
+        N = Qc.shape[0]
+        R = np.broadcast_to(rpy_matrix(ch.base_rpy), (N, 3, 3))
+        Rs, axes = [], []
+        for k, j in enumerate(ch.joints):
+            Rs.append(R)
             Rj = R @ rpy_matrix(j.rpy) if any(j.rpy) else R
             if j.type == "revolute":
                 R = Rj @ _rot(j.axis, Qc[:, k])
-                ol = o
+                axes.append(None)
             else:
-                a = Rj @ np.asarray(j.axis, float)
+                axes.append(Rj @ np.asarray(j.axis, float))
                 R = Rj
-                ol = o + a * Qc[:, k:k + 1]
-        return ol + R @ (np.asarray(ch.tip, float) + tip[i])
+        return Rs, axes, R
 
     def _tips(self, Q, corr, only=None):
         enc = corr[3]
@@ -162,24 +175,32 @@ class Geometry:
         return {i: self.chain_tip(i, Qj[:, s], corr) for i, s in enumerate(self.slices)
                 if only is None or i in only}
 
-    def closure(self, Q, corr, tips=None):
-        """Closure equations (N, n_c) and end effector (N, ee_dims)."""
+    def closure(self, Q, corr, tips=None, attach=None):
+        """Closure equations (N, n_c) and end effector (N, ee_dims); ``attach``:
+        attachment_points(Q) if known (they do not depend on the corrections)."""
         d = self.desc
         tips = tips or self._tips(Q, corr)
         cl = d.closure
         if cl.type == "platform":
             p = Q[:, self.n_j:self.n_j + 3]
-            R = _quat_matrix(Q[:, self.n_j + 3:self.n_j + 7]) if self.free else None
-            rows = []
-            for b, ci in enumerate(cl.chains):
-                att = np.asarray(d.platform.attach[b], float)
-                w = p + (R @ att if R is not None else att)
-                rows.append(tips[ci] - w)
+            ws = self.attachment_points(Q) if attach is None else attach
+            rows = [tips[ci] - w for ci, w in zip(cl.chains, ws)]
             return np.concatenate(rows, axis=1), p[:, :self.ee_dims]
         dims = list(cl.dims)
         ref = tips[cl.chains[0]]
         rows = [ref[:, dims] - tips[ci][:, dims] for ci in cl.chains[1:]]
         return np.concatenate(rows, axis=1), ref[:, :self.ee_dims]
+
+    def attachment_points(self, Q):
+        """The platform's attachment points in the world (N, 3) at Q, in the closure's chain order."""
+        d = self.desc
+        p = Q[:, self.n_j:self.n_j + 3]
+        R = _quat_matrix(Q[:, self.n_j + 3:self.n_j + 7]) if self.free else None
+        ws = []
+        for b, ci in enumerate(d.closure.chains):
+            att = np.asarray(d.platform.attach[b], float)
+            ws.append(p + (R @ att if R is not None else att))
+        return ws
 
     def _move(self, Q, dv):
         """Q with the dependent coordinates moved by dv (N, n_d)."""
@@ -235,7 +256,12 @@ class Geometry:
     def sensitivity(self, Q, theta=None):
         """d ee / d theta (N, ee_dims, n_theta) at closed configurations Q, through the closure."""
         corr = self._corr(theta)
-        tips = self._tips(Q, corr)
+        # the chains' rotations and the platform's attachment points at Q, computed once: only the
+        # encoder offsets change the joint coordinates, the other corrections move origins
+        Qj = Q[:, :self.n_j] + corr[3]
+        frames = {i: self.chain_frames(i, Qj[:, s]) for i, s in enumerate(self.slices)}
+        tips = {i: self.chain_tip(i, Qj[:, s], corr, frames[i]) for i, s in enumerate(self.slices)}
+        attach = self.attachment_points(Q) if self.desc.closure.type == "platform" else None
         c0, e0, Cd, Ed = self.jac_dep(Q, corr, tips)
         nth = len(self.params)
         Ct = np.zeros(c0.shape + (nth,))
@@ -246,8 +272,11 @@ class Geometry:
             th[k] += H
             c2 = self._corr(th)
             t2 = dict(tips)
-            t2.update(self._tips(Q, c2, only={p.chain}))
-            c1, e1 = self.closure(Q, c2, t2)
+            if p.kind == "encoder_offset":
+                t2.update(self._tips(Q, c2, only={p.chain}))
+            else:
+                t2[p.chain] = self.chain_tip(p.chain, Qj[:, self.slices[p.chain]], c2, frames[p.chain])
+            c1, e1 = self.closure(Q, c2, t2, attach)
             Ct[..., k] = (c1 - c0) / H
             Et[..., k] = (e1 - e0) / H
         # C_d dd + C_t dt = 0  ->  dd = -C_d^+ C_t dt
