@@ -109,8 +109,11 @@ def parameter_errors(effect, truth, found, centre=None):
 
 @pytest.fixture(scope="module")
 def results():
+    # the longest first (a HEXA's synthesis and diagnosis take about three FIVE-BAR ones, a
+    # TRIGLIDE's two): the two processes then end together, on short FIVE-BAR jobs
+    order = sorted(_jobs(), key=lambda job: -{"hexa": 3, "triglide": 2}.get(job[1], 1))
     with ProcessPoolExecutor(2) as ex:
-        ran = {job: (truth, r) for job, truth, r in ex.map(_run, _jobs())}
+        ran = {job: (truth, r) for job, truth, r in ex.map(_run, order)}
     failed = {job: r for job, (truth, r) in ran.items() if truth is None}
     for job, tb in failed.items():
         print(f"\n{job} raised:\n{tb}")
