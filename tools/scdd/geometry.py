@@ -150,15 +150,22 @@ class Geometry:
             ol = o if j.type == "revolute" else o + axes[k] * Qc[:, k:k + 1]
         return ol + R @ (np.asarray(ch.tip, float) + tip[i])
 
-    def chain_frames(self, i, Qc):
+    def chain_frames(self, i, Qc, prefix=None):
         """The rotations along chain i at joint coordinates Qc (N, n_i): each joint's parent frame
         (N, 3, 3), each prismatic joint's axis in the world (N, 3) (None for a revolute one), and the
-        last link's frame."""
+        last link's frame. ``prefix``: (frames, k), the chain's frames at coordinates equal to Qc in
+        its first k joints: those are taken from it (a joint's parent frame depends on the joints
+        before it only)."""
         ch = self.desc.chains[i]
         N = Qc.shape[0]
-        R = np.broadcast_to(rpy_matrix(ch.base_rpy), (N, 3, 3))
-        Rs, axes = [], []
-        for k, j in enumerate(ch.joints):
+        if prefix is None:
+            R = np.broadcast_to(rpy_matrix(ch.base_rpy), (N, 3, 3))
+            Rs, axes, k0 = [], [], 0
+        else:
+            (Rs0, axes0, _), k0 = prefix
+            R, Rs, axes = Rs0[k0], list(Rs0[:k0]), list(axes0[:k0])
+        for k in range(k0, len(ch.joints)):
+            j = ch.joints[k]
             Rs.append(R)
             Rj = R @ rpy_matrix(j.rpy) if any(j.rpy) else R
             if j.type == "revolute":
@@ -221,8 +228,16 @@ class Geometry:
         out += [set()] * self.pf_dof
         return out
 
-    def jac_dep(self, Q, corr, tips):
-        """d(closure, ee)/d(dependent) by forward differences: (N, n_c, n_d), (N, ee, n_d)."""
+    def _frames_tips(self, Q, corr):
+        """Every chain's frames (chain_frames) and tip at Q: ({i: frames}, {i: tip}), the tips as _tips."""
+        Qj = Q[:, :self.n_j] + corr[3]
+        frames = {i: self.chain_frames(i, Qj[:, s]) for i, s in enumerate(self.slices)}
+        return frames, {i: self.chain_tip(i, Qj[:, s], corr, frames[i]) for i, s in enumerate(self.slices)}
+
+    def jac_dep(self, Q, corr, tips, frames=None):
+        """d(closure, ee)/d(dependent) by forward differences: (N, n_c, n_d), (N, ee, n_d). ``frames``:
+        the chains' frames at Q (_frames_tips) if known: a passive joint's step then recomputes its
+        chain from that joint on."""
         c0, e0 = self.closure(Q, corr, tips)
         Cd = np.zeros(c0.shape + (self.n_d,))
         Ed = np.zeros(e0.shape + (self.n_d,))
@@ -231,7 +246,13 @@ class Geometry:
             dv[:, k] = H
             Qp = self._move(Q, dv)
             t2 = dict(tips)
-            t2.update(self._tips(Qp, corr, only=chains))
+            if frames is not None and k < len(self.idx_d):
+                (i,) = chains
+                s = self.slices[i]
+                Qc = (Qp[:, :self.n_j] + corr[3])[:, s]
+                t2[i] = self.chain_tip(i, Qc, corr, self.chain_frames(i, Qc, (frames[i], self.idx_d[k] - s.start)))
+            else:
+                t2.update(self._tips(Qp, corr, only=chains))
             c1, e1 = self.closure(Qp, corr, t2)
             Cd[..., k] = (c1 - c0) / H
             Ed[..., k] = (e1 - e0) / H
@@ -241,8 +262,8 @@ class Geometry:
         """Q (N, n_q) with its dependent coordinates closing the loops for the corrections theta."""
         corr = self._corr(theta)
         for _ in range(iters):
-            tips = self._tips(Q, corr)
-            c0, _, Cd, _ = self.jac_dep(Q, corr, tips)
+            frames, tips = self._frames_tips(Q, corr)
+            c0, _, Cd, _ = self.jac_dep(Q, corr, tips, frames)
             if np.max(np.abs(c0)) < tol:
                 break
             dv = -_batched_lstsq(Cd, c0)
@@ -259,10 +280,9 @@ class Geometry:
         # the chains' rotations and the platform's attachment points at Q, computed once: only the
         # encoder offsets change the joint coordinates, the other corrections move origins
         Qj = Q[:, :self.n_j] + corr[3]
-        frames = {i: self.chain_frames(i, Qj[:, s]) for i, s in enumerate(self.slices)}
-        tips = {i: self.chain_tip(i, Qj[:, s], corr, frames[i]) for i, s in enumerate(self.slices)}
+        frames, tips = self._frames_tips(Q, corr)
         attach = self.attachment_points(Q) if self.desc.closure.type == "platform" else None
-        c0, e0, Cd, Ed = self.jac_dep(Q, corr, tips)
+        c0, e0, Cd, Ed = self.jac_dep(Q, corr, tips, frames)
         nth = len(self.params)
         Ct = np.zeros(c0.shape + (nth,))
         Et = np.zeros(e0.shape + (nth,))
