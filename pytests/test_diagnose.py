@@ -19,6 +19,7 @@ import pytest
 
 import scdd
 from scdd import diagnose, effects, measured, synth
+from scdd import geometry
 
 SEEDS = (1, 2, 3)
 TOL, TOL_STIFFNESS = 0.10, 0.20
@@ -386,3 +387,50 @@ def test_savitzky_golay_is_exact_on_polynomials():
     for d, ref in ((0, x), (1, xd), (2, xdd)):
         got = measured.savgol(x, 21, 4, d, h)
         assert np.allclose(got, ref[10:-10], rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("name", ["five_bar", "triglide", "hexa"])
+def test_the_sensitivity_is_the_plain_forward_difference(name):
+    """Geometry.sensitivity and solve reuse the chains' rotations (and the platform's attachment
+    points) where only origins move: across the corrections other than encoder offsets, and from a
+    passive joint's step on in its chain. Against the plain forward differences (every chain tip
+    and the closure recomputed for each step, as the sensitivity is defined in scdd.geometry), bit
+    for bit: the same arithmetic, so equality is the bound. From an unclosed start, at corrections
+    of every kind."""
+    d = scdd.description.load(name)
+    g = geometry.Geometry(d)
+    rng = np.random.default_rng(7)
+    Q = np.repeat(np.asarray(d.home, float)[None], 50, axis=0)
+    Q[:, list(d.idx_a)] += 0.02 * rng.standard_normal((50, len(d.idx_a)))
+    theta = 1e-3 * rng.standard_normal(len(g.params))
+    Q0 = g.solve(Q, theta)
+    Q1 = Q0.copy()
+    Q1[:, list(d.idx_p)] += 1e-3 * rng.standard_normal((50, len(d.idx_p)))  # unclosed
+
+    def plain_solve(Q):
+        corr = g._corr(theta)
+        for _ in range(8):
+            c0, _, Cd, _ = g.jac_dep(Q, corr, g._tips(Q, corr))  # without frames: every tip anew
+            if np.max(np.abs(c0)) < 1e-12:
+                break
+            Q = g._move(Q, -geometry._batched_lstsq(Cd, c0))
+        return Q
+
+    corr = g._corr(theta)
+    tips = g._tips(Q0, corr)
+    _, _, Cd, Ed = g.jac_dep(Q0, corr, tips)
+    c0, e0 = g.closure(Q0, corr, tips)
+    Ct, Et = np.zeros(c0.shape + (len(g.params),)), np.zeros(e0.shape + (len(g.params),))
+    for k, p in enumerate(g.params):
+        th = theta.copy()
+        th[k] += geometry.H
+        c2 = g._corr(th)
+        t2 = dict(tips)
+        t2.update(g._tips(Q0, c2, only={p.chain}))
+        c1, e1 = g.closure(Q0, c2, t2)
+        Ct[..., k], Et[..., k] = (c1 - c0) / geometry.H, (e1 - e0) / geometry.H
+    plain = Et - Ed @ geometry._batched_lstsq(Cd, Ct)
+    assert np.max(np.abs(plain)) > 0
+    assert np.array_equal(g.sensitivity(Q0, theta), plain)
+    assert np.array_equal(g.solve(Q1, theta), plain_solve(Q1))
+    assert not np.array_equal(plain_solve(Q1), Q1)  # the solve did something
