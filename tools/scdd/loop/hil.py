@@ -422,21 +422,18 @@ def run(robot_name="five_bar", duration=5.0, out="out/hil", rate=1000.0, traject
     ``controller``: "scdd" (the loop's PD + feedforward process) or "external" (plant-only: no
     controller is started, a controller of one's own drives the plant over LCM, see docs/loop.md;
     the run then stays in this process's network namespace, which must hold nothing but loopback:
-    HilUsageError otherwise). ``q0``: the
-    plant's start configuration instead of the move's static equilibrium (fault injection).
-    ``effects``: effect names of scdd.analysis.effects.ALL injected into the plant (the controller stays
-    nominal), their parameters from ``params`` ({effect: {name: value}}) or drawn with ``seed``;
+    HilUsageError otherwise). ``q0``: the plant's start instead of the move's static equilibrium.
+    ``effects``: effect names of scdd.analysis.effects.ALL injected into the plant (the controller
+    stays nominal), parameters from ``params`` ({effect: {name: value}}) or drawn with ``seed``;
     the truth goes to out/truth.json (and hil_config.json).
     ``rt_priority``: SCHED_FIFO priority of the plant (controller 10 below, logger 20 below; 0: all
     SCHED_OTHER), granted where the process may; ``cpu``: the CPU of the plant (default the last
-    one; the controller takes another one, see controller_cpu; -1: no pinning). metrics["rt"] says
-    what each process got.
+    one; the controller takes another one, see controller_cpu; -1: no pinning); metrics["rt"].
     ``miss_budget``: the fraction of periods the run may miss (HilBudgetError beyond it, or when a
     state or command was lost; metrics["budget"]); None: not checked; "auto": MISS_BUDGET, or None
     with fault injections (``inject``) or without real-time scheduling (rt_priority 0).
-    ``ideal_sensors``: the state's encoders, tip and gauges exact; by default they measure as the
-    description's [sensors] say (scdd.model.description.Sensors: quantized noisy encoders, a noisy
-    tip, noisy gauges with their offsets; the noise drawn with ``seed``), written to truth.json.
+    ``ideal_sensors``: exact encoders, tip and gauges, instead of the description's [sensors]
+    (sensor_options; the noise drawn with ``seed``; truth.json says which).
     A rate whose dynamics cannot fit the period (see WORK_FRACTION) is a HilRefused before the run."""
     if controller not in CONTROLLERS:
         raise HilUsageError(f"controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
