@@ -6,6 +6,7 @@ exit code 4, no traceback); and a vibration above the old 100 Hz limit of the sp
 Each garbage dataset is one nominal FIVE-BAR dataset of `scdd synth` (3 s) with one thing broken;
 the same dataset unbroken is the control: it passes every check and names nothing."""
 import json
+import re
 import subprocess
 import sys
 
@@ -145,9 +146,11 @@ def test_vibration_at_150_hz_is_unexplained():
 
 
 def test_the_loops_reference_move_is_insufficient_excitation(tmp_path):
-    """The loop's own log of its reference move (one line, then rest: every joint turns one way):
-    `insufficient_excitation` naming the friction parameters it cannot tell apart and what motion to
-    record instead; exit code 4, no traceback, no extended.toml."""
+    """The loop's own log of its reference move (one line, then rest: every joint turns one way),
+    with the plant's realistic sensors (encoder quanta and noise: the median velocity is then that of
+    the noise, which the rest detection took for a drive that never turns and so reported no rest):
+    `insufficient_excitation` saying how much of the data stands still and what motion to record
+    instead; exit code 4, no traceback, no extended.toml."""
     from scdd.loop import hil
 
     run = tmp_path / "R"
@@ -157,7 +160,10 @@ def test_the_loops_reference_move_is_insufficient_excitation(tmp_path):
                         "--no-plots"], capture_output=True, text=True, timeout=300)
     assert p.returncode == 4, p.stdout + p.stderr
     assert "scdd diagnose: insufficient excitation: " in p.stderr and "Traceback" not in p.stderr, p.stderr
-    assert "coulomb[th_a1]" in p.stderr and "--trajectory sines" in p.stderr, p.stderr
+    # with the plant's realistic sensors the drives' standing still is what the diagnosis sees first
+    # (the move is 0.3 s of the 3 s: at least 80% of the data at rest, the filters' margins aside)
+    still = re.search(r"the joints stand still in (\d+)% of the data", p.stderr)
+    assert still and int(still.group(1)) >= 80 and "--trajectory sines" in p.stderr, p.stderr
     d = json.loads((out / "diagnosis.json").read_text())
     assert d["verdict"] == ["insufficient_excitation"] and d["effects"] == []
     assert not (out / "extended.toml").exists()

@@ -1509,8 +1509,12 @@ def _resolved(prep, prep_n, z=3.0):
     gv = list(d.idx_a)  # the drives: at rest, the robot is (the passive joints only pass through zero)
     sv = np.std(prep_n._QD[:, gv] - prep._QD[:, gv], axis=0)
     v = np.abs(prep._QD[:, gv])
-    moving = np.median(v, axis=0) > 10 * z * sv  # a joint that barely turns (a universal joint's second
-    if not moving.any():                          # axis) has no resolvable friction sign anywhere
+    # a drive that barely turns has no resolvable friction sign anywhere; one that moves in 1% of the
+    # data does (the 99th percentile: the loop's reference move, 0.3 s of motion and then rest, is a
+    # drive at rest most of the time, which the median took for one that never turns once the
+    # encoders are noisy: 1.2e-3 rad/s median against 10 z x 1.6e-3 of velocity noise)
+    moving = np.quantile(v, 0.99, axis=0) > 10 * z * sv
+    if not moving.any():
         return np.ones(prep.n, bool)
     amb = (v[:, moving] < z * sv[moving]).astype(float)
     hw = prep._w.size // 2
