@@ -169,6 +169,23 @@ static int parse_list(const char *text, double *x, int n)
     return 0;
 }
 
+/* an option's n comma-separated numbers, each > 0; 0 on success, else the message and -1 */
+static int parse_positive(const char *opt, const char *text, double *x, int n, const char *what)
+{
+    int k;
+    if (parse_list(text, x, n) != 0) {
+        fprintf(stderr, "plant: %s wants %d comma-separated %s\n", opt, n, what);
+        return -1;
+    }
+    for (k = 0; k < n; ++k) {
+        if (!(x[k] > 0)) {
+            fprintf(stderr, "plant: %s %s must be > 0\n", opt, what);
+            return -1;
+        }
+    }
+    return 0;
+}
+
 /* the applied input at simulated time t (s) of tick `tick`: the delayed command, clipped, plus the
  * vibration; into tau_out (NAE, elastic entries zero) */
 static void applied_input(double t, long tick, double rate, double delay, scdd_real *tau_out)
@@ -246,16 +263,7 @@ int main(int argc, char **argv)
         else if (!strcmp(argv[i], "--probe")) probe_s = atof(argv[i + 1]);
         else if (!strcmp(argv[i], "--probe-work-us")) probe_work_us = atof(argv[i + 1]);
         else if (!strcmp(argv[i], "--torque-clip")) {
-            if (parse_list(argv[i + 1], clip, RU(NA)) != 0) {
-                fprintf(stderr, "plant: --torque-clip wants %d comma-separated limits\n", RU(NA));
-                return 2;
-            }
-            for (k = 0; k < RU(NA); ++k) {
-                if (!(clip[k] > 0)) {
-                    fprintf(stderr, "plant: --torque-clip limits must be > 0\n");
-                    return 2;
-                }
-            }
+            if (parse_positive(argv[i], argv[i + 1], clip, RU(NA), "limits") != 0) return 2;
         } else if (!strcmp(argv[i], "--sensors")) {
             double v[4];
             if (parse_list(argv[i + 1], v, 4) != 0 || v[0] < 0 || v[0] != floor(v[0]) || v[1] < 0 || v[2] < 0 ||
@@ -270,16 +278,7 @@ int main(int argc, char **argv)
             tip_noise = v[2];
             gauge_noise = v[3];
         } else if (!strcmp(argv[i], "--encoder-quantum")) {
-            if (parse_list(argv[i + 1], enc_quantum, RU(NA)) != 0) {
-                fprintf(stderr, "plant: --encoder-quantum wants %d comma-separated quanta\n", RU(NA));
-                return 2;
-            }
-            for (k = 0; k < RU(NA); ++k) {
-                if (!(enc_quantum[k] > 0)) {
-                    fprintf(stderr, "plant: --encoder-quantum quanta must be > 0\n");
-                    return 2;
-                }
-            }
+            if (parse_positive(argv[i], argv[i + 1], enc_quantum, RU(NA), "quanta") != 0) return 2;
         } else if (!strcmp(argv[i], "--gauge-offset")) {
             if (parse_list(argv[i + 1], gauge_offset, RU(NCH)) != 0) {
                 fprintf(stderr, "plant: --gauge-offset wants %d comma-separated offsets (N)\n", RU(NCH));
