@@ -767,17 +767,17 @@ def test_10_khz_holds_its_budget_or_is_refused_before_it_starts(tmp_path, hogs):
     assert b["verdict"].startswith("within"), b
 
 
-# The thresholds by hand: a host within half the 0.1 % budget misses on average lam = 0.0005 n of
-# n periods. 10 kHz, n = 10000 (1 s), lam = 5: P(X >= 9) = 0.068, P(X >= 10) = 0.032; 1 kHz,
-# n = 1000 (1 s), lam = 0.5: P(X >= 2) = 0.090, P(X >= 3) = 0.014 (Poisson tails; refused below
-# p = 0.05).
-@pytest.mark.parametrize("rate,missed,refused", [(10000.0, 10, True), (10000.0, 9, False), (1000.0, 2, False),
-                                                 (1000.0, 3, True), (1000.0, 0, False)])
+# The thresholds by hand: a host within a quarter of the 0.1 % budget misses on average
+# lam = 0.00025 n of n periods. 10 kHz, n = 10000 (1 s), lam = 2.5: P(X >= 5) = 0.109,
+# P(X >= 6) = 0.042; 1 kHz, n = 1000 (1 s), lam = 0.25: P(X >= 1) = 0.221, P(X >= 2) = 0.026
+# (Poisson tails; refused below p = 0.05).
+@pytest.mark.parametrize("rate,missed,refused", [(10000.0, 6, True), (10000.0, 5, False), (1000.0, 1, False),
+                                                 (1000.0, 2, True), (1000.0, 0, False)])
 def test_the_host_probe_refuses_a_rate_by_counted_misses(tmp_path, rate, missed, refused):
     """The probe (the plant's tick loop with the run's work per tick spun, no messages) refuses a
-    rate when its misses are unlikely for a host within half the budget (the messages, controller
-    and logger it lacks add misses): two late wake-ups of a virtual machine in 1000 periods are no
-    refusal, ten in 10000 at 10 kHz are. A stand-in plant reports the counts and records the work
+    rate when its misses are unlikely for a host within a quarter of the budget (the messages and
+    the logger it lacks add misses): one late wake-up of a virtual machine in 1000 periods is no
+    refusal, six in 10000 at 10 kHz are. A stand-in plant reports the counts and records the work
     it was given."""
     n = int(round(rate * hil.probe_seconds(rate)))
     fake = tmp_path / "plant"
@@ -792,6 +792,29 @@ def test_the_host_probe_refuses_a_rate_by_counted_misses(tmp_path, rate, missed,
     else:
         assert hil.probe_host(fake, rate, 80, 0, 0.001, work=23.5e-6)["probe_missed"] == missed
     assert (tmp_path / "argv").read_text().split()[-2:] == ["--probe-work-us", repr(23.5)]
+
+
+def test_the_probe_also_asks_the_controllers_cpu(tmp_path, monkeypatch):
+    """A 10 kHz run whose plant probe passed skipped 0.17% of its states (the controller, woken late
+    on its own CPU, answered after the next state): the probe also runs on the controller's CPU, at
+    the controller's priority and without the plant's work, and refuses when that CPU misses. A
+    stand-in plant misses only when probed on CPU 0."""
+    fake = tmp_path / "plant"
+    fake.write_text("#!/bin/sh\n"
+                    f"echo \"$@\" >> {tmp_path / 'argv'}\n"
+                    "case \"$*\" in *'--cpu 0 '*) m=7;; *) m=0;; esac\n"
+                    "echo \"{\\\"probe_periods\\\": 10000, \\\"probe_missed\\\": $m, \\\"probe_worst_us\\\": 900}\"\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(hil, "controller_cpu", lambda cpu: 0 if cpu == 1 else 1)
+    with pytest.raises(hil.HilRefused, match=r"the controller's tick loop at its priority and CPU \(0\), with its 0 us"):
+        hil.probe_loop(fake, 10000.0, 80, 1, 0.001, 12e-6)
+    calls = (tmp_path / "argv").read_text().splitlines()
+    assert len(calls) == 2 and "--rt-priority 80 --cpu 1 " in calls[0] and "--rt-priority 70 --cpu 0 " in calls[1]
+    assert calls[0].split()[-1] == repr(12.0) and calls[1].split()[-1] == repr(0.0)
+    # an external controller, or one on the plant's CPU, is not probed apart
+    assert hil.probe_loop(fake, 10000.0, 80, 1, 0.001, 12e-6, "external")["controller"] is None
+    monkeypatch.setattr(hil, "controller_cpu", lambda cpu: cpu)
+    assert hil.probe_loop(fake, 10000.0, 80, 1, 0.001, 12e-6)["controller"] is None
 
 
 def test_the_host_probe_spins_the_work(tmp_path):

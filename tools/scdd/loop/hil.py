@@ -563,8 +563,8 @@ def _run_locked(robot_name, desc, out, lock_fd, duration, rate, trajectory, watc
     sub = substeps_for(elastic, rate)
     work = check_rate(elastic, rate, sub)  # before anything is built or started
     folder, plant, ctrl, pydir = build(robot_name, sanitize=sanitize, effects=menu)
-    probe = (probe_host(plant, rate, rt_priority, cpu, miss_budget, work) if miss_budget is not None and rt_priority
-             else None)
+    probe = (probe_loop(plant, rate, rt_priority, cpu, miss_budget, work, controller)
+             if miss_budget is not None and rt_priority else None)
     # two rows per tick: at the state's time (PD) and half a tick later (feedforward, see controller.c)
     # the controller's static table holds up to 59000 ticks; a longer run holds the move's end
     table, rigid = trajectory_table(desc, min(duration + 0.5, 59000 / rate), 2 * rate, trajectory, seed)
@@ -751,16 +751,19 @@ def step_seconds(robot, h, n=2000, repeats=3):
 
 # the host probe: the run's tick loop with its measured work per tick spun and no messages, for
 # PROBE_SECONDS, or PROBE_PERIODS periods where that is longer (up to PROBE_SECONDS_MAX: 1 s at
-# 10 kHz), at the run's rate, priority and CPU. It refuses the rate when its misses make it unlikely
-# (below PROBE_ALPHA) that the run stays within PROBE_MARGIN of its budget: the probe has no
-# messages, no controller and no logger, which add misses it cannot see, so it asks for half the
-# budget. Misses are counted as a Poisson process (a host's stalls are rare and independent at
-# these rates): at 1 kHz (1000 periods, 0.1 % budget) three misses refuse, at 10 kHz (10000
-# periods) ten; the run's own budget, checked at its end, judges the run
+# 10 kHz), at the run's rate and priority, on the plant's CPU and on the controller's (a controller
+# woken late skips a state, which the budget counts as a plant's miss is). It refuses the rate when
+# the misses on either CPU make it unlikely (below PROBE_ALPHA) that the run stays within
+# PROBE_MARGIN of its budget: the probe has no messages and no logger, which add misses it cannot
+# see (measured: a 10 kHz run whose plant probe passed missed 0.094% of its periods and skipped
+# 0.17% of its states), so it asks for a quarter of the budget. Misses are counted as a Poisson
+# process (a host's stalls are rare and independent at these rates): at 1 kHz (1000 periods, 0.1 %
+# budget) two misses refuse, at 10 kHz (10000 periods) six; the run's own budget, checked at its
+# end, judges the run
 PROBE_SECONDS = 0.5
 PROBE_SECONDS_MAX = 1.0
 PROBE_PERIODS = 10_000
-PROBE_MARGIN = 0.5
+PROBE_MARGIN = 0.25
 PROBE_ALPHA = 0.05
 
 
@@ -781,7 +784,18 @@ def probe_refuses(missed: int, periods: int, miss_budget: float) -> bool:
     return 1.0 - below < PROBE_ALPHA
 
 
-def probe_host(plant, rate, rt_priority, cpu, miss_budget, work=0.0):
+def probe_loop(plant, rate, rt_priority, cpu, miss_budget, work, controller="scdd"):
+    """The host probe (probe_host) on the plant's CPU with the run's work, and, where the loop's
+    controller runs on a CPU of its own, on that one at the controller's priority: {"plant": figures,
+    "controller": figures or None}."""
+    res = {"plant": probe_host(plant, rate, rt_priority, cpu, miss_budget, work), "controller": None}
+    ccpu = controller_cpu(cpu)
+    if controller == "scdd" and ccpu != cpu and rt_priority > 10:
+        res["controller"] = probe_host(plant, rate, rt_priority - 10, ccpu, miss_budget, 0.0, "the controller's")
+    return res
+
+
+def probe_host(plant, rate, rt_priority, cpu, miss_budget, work=0.0, whose="the plant's"):
     """HilRefused when this host misses more periods than the budget allows (probe_refuses) for the
     run's tick loop with ``work`` seconds of work per tick (the plant's --probe: the loop at the rate,
     priority and CPU of the run, the work spun, no messages, for probe_seconds(rate)). Returns the
@@ -797,12 +811,12 @@ def probe_host(plant, rate, rt_priority, cpu, miss_budget, work=0.0):
     res["probe_work_us"] = work * 1e6
     if probe_refuses(missed, n, miss_budget):
         raise HilRefused(
-            f"{rate:g} Hz cannot hold on this host within the budget ({100 * miss_budget:.3g}% of the periods): the "
-            f"tick loop at the run's priority and CPU, with its {work * 1e6:.3g} us of work per tick and no messages, "
-            f"missed {missed} of {n} periods in {probe_seconds(rate):g} s ({100 * missed / n:.3g}%, the latest "
-            f"wake-up {res['probe_worst_us'] / 1e3:.3g} ms after its deadline), more than a host within half the "
-            f"budget misses (Poisson, p < {PROBE_ALPHA:g}): the host's wake-up latency; lower --rate, unload the "
-            f"machine, or give --miss-budget")
+            f"{rate:g} Hz cannot hold on this host within the budget ({100 * miss_budget:.3g}% of the periods): "
+            f"{whose} tick loop at its priority and CPU ({cpu}), with its {work * 1e6:.3g} us of work per tick and no "
+            f"messages, missed {missed} of {n} periods in {probe_seconds(rate):g} s ({100 * missed / n:.3g}%, the "
+            f"latest wake-up {res['probe_worst_us'] / 1e3:.3g} ms after its deadline), more than a host within a "
+            f"quarter of the budget misses (Poisson, p < {PROBE_ALPHA:g}): the host's wake-up latency; lower --rate, "
+            f"unload the machine, or give --miss-budget")
     return res
 
 
