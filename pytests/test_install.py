@@ -91,7 +91,7 @@ def test_installed_package_outside_the_checkout(tmp_path):
     assert out.strip() == "[]", out
 
     # the binding: a reference robot by name, and a user's robot file
-    shutil.copy(installed / "robots" / "five_bar.toml", work / "my_robot.toml")
+    shutil.copy(installed / "model" / "robots" / "five_bar.toml", work / "my_robot.toml")
     text = (work / "my_robot.toml").read_text()
     (work / "my_robot.toml").write_text(text.replace('name = "five_bar"', 'name = "my_robot"', 1))
     out = _run([py, "-c", textwrap.dedent("""
