@@ -5,9 +5,11 @@
 setup:
 	@scripts/setup.sh
 
+# the loop's demonstration with --miss-budget 1: the host's missed periods are reported, not fatal
+# (a busy machine misses more than the default 0.1%); a lost state or command still fails it
 run: setup
 	.venv/bin/scdd reproduce five_bar --out out/five_bar
-	.venv/bin/scdd hil five_bar --duration 3 --out out/hil --force
+	.venv/bin/scdd hil five_bar --duration 3 --out out/hil --force --miss-budget 1
 
 test: setup
 	.venv/bin/python -m pytest -q -n 2 --dist loadfile pytests
