@@ -520,8 +520,10 @@ def test_sines_trajectory_on_two_robots_in_one_process(tmp_path):
     loaded shared machine does, costs ticks but not periods: the plant realigns and counts them),
     and every tick logged."""
     for name in ("five_bar", "triglide"):
+        # exact sensors: the bound is the model's tracking (a quantum of encoder noise in the PD adds
+        # about 2e-5 m)
         m = hil.run(name, duration=2.0, out=tmp_path / name, rate=RATE, watchdog_ms=300.0, quiet=True, miss_budget=None,
-                    trajectory="sines")
+                    trajectory="sines", ideal_sensors=True)
         assert m["ticks"] + m["deadline_misses"] > 1900 and m["logged_states"] == m["ticks"], (name, m)
         assert m["tracking_error_rms"] < 1e-5, (name, m["tracking_error_rms"])
 
@@ -1168,8 +1170,9 @@ def test_the_plant_measures_as_its_description_says(run5, tmp_path):
     """The loop's plant measures with the description's [sensors] (defaults: a 20-bit encoder with
     white noise of one quantum, the tip with 1e-5 m, the gauges with 0.5 N of white noise): its
     encoder readings are whole quanta of 2 pi / 2^20, and the white noise of tip and gauges shows in
-    the second difference of their 1 kHz samples (the motion's own second difference is below 1e-6
-    of a gauge's newton and 1e-7 m, so sd(second difference) / sqrt(6) is the noise, to 20 %).
+    the second difference of their 1 kHz samples (the motion's own second difference is below 1e-3
+    of a gauge's newton and 1e-6 m: the reference move's accelerations, up to about 0.5 m/s^2, times
+    1 ms^2; so sd(second difference) / sqrt(6) is the noise, to 20 %).
     With --ideal-sensors (run5's loop is the same with exact sensors) none of it: readings between
     quanta, second differences far below the noise. truth.json says which."""
     out = tmp_path / "real"
@@ -1190,7 +1193,7 @@ def test_the_plant_measures_as_its_description_says(run5, tmp_path):
     assert json.loads((ideal_dir / "truth.json").read_text())["sensors"] == "ideal"
     ideal = _sensor_columns(ideal_dir)
     assert np.median(frac(ideal["q_1"])) > 0.01  # exact joint angles fall between the quanta
-    assert noise(ideal["F_1"]) < 0.01 and noise(ideal["x"]) < 1e-7
+    assert noise(ideal["F_1"]) < 0.01 and noise(ideal["x"]) < 1e-6
 
 
 @pytest.mark.parametrize("table,field", [("encoder_bits = 4", "sensors.encoder_bits"),

@@ -99,10 +99,10 @@ def build(desc: Description, root: Path | None = None, real: str = "double",
 
 
 # Descriptions that differ only in parameter values (a fitted payload, a drawn friction, a stiffness
-# factor) generate the same C but for the body of <robot>_default_params: the parameters are read
+# factor) generate the same C but for the initializer of <robot>_defaults: the parameters are read
 # from the params struct at run time (schema.PARAMS), only their structural zeros fold into the
-# code. Such builds share one compiled library, keyed by the generated files with that body left
-# out and the compile command; the Python side sets every parameter from its own description
+# code. Such builds share one compiled library, keyed by the generated files with that initializer
+# left out and the compile command; the Python side sets every parameter from its own description
 # (Robot.reset). Double builds only: a float build's defaults are float literals, which a double
 # value rounded to float may not equal in the last bit.
 def _code_key(name: str, gen: Path, cmd) -> str:
@@ -110,7 +110,7 @@ def _code_key(name: str, gen: Path, cmd) -> str:
     for f in sorted(p for p in gen.rglob("*") if p.is_file()):
         text = f.read_bytes()
         if f.parent == gen and f.name == f"{name}.c":
-            text = _DEFAULTS_BODY(name).sub(b"\\1\\2", text, count=1)
+            text = _DEFAULTS_INIT(name).sub(b"\\1\\2", text, count=1)
         if f.parent == gen and f.name in (f"{name}.h", "manifest.json"):
             # the description's hash (a macro nothing compiles, and the manifest's copy) differs too
             text = re.sub(rb'(_DESCRIPTION_HASH "|"description_hash": ")[0-9a-f]+"', rb'\1"', text)
@@ -122,12 +122,11 @@ def _code_key(name: str, gen: Path, cmd) -> str:
     return h.hexdigest()[:24]
 
 
-def _DEFAULTS_BODY(name: str):
+def _DEFAULTS_INIT(name: str):
     import re
 
     n = re.escape(name.encode())
-    return re.compile(rb"(\nvoid " + n + rb"_default_params\(" + n
-                      + rb"_params \*p\)\n\{\n).*?(\n\}\n)", re.S)
+    return re.compile(rb"(\nconst " + n + rb"_params " + n + rb"_defaults = \{\n).*?(\n\};\n)", re.S)
 
 
 def _link(src: Path, dst: Path) -> bool:
