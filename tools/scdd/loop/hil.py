@@ -39,7 +39,7 @@ from .. import outputs as _outputs
 from ..runtime.build import INCLUDE, LIB_SOURCES
 from ..resources import FIRMWARE_SIM, PYTHONPATH_ROOT, cache_dir
 from ..runtime.robot import Robot
-from ..runtime.trajectory import chain_ik, elastic_state_from_rigid, line, static_equilibrium
+from ..runtime.trajectory import MOVES, chain_ik, elastic_state_from_rigid, line, quintic, static_equilibrium
 
 FW = FIRMWARE_SIM
 CHANNEL_STATE = _lcmmsg.CHANNEL_STATE  # "SCDD_STATE" (docs/loop.md: the channels and the tick protocol)
@@ -227,8 +227,6 @@ def substeps_for(robot: Robot, rate: float, wh: float = 0.25) -> int:
 def default_trajectory(desc) -> str:
     """The trajectory of a run that names none: the robot's reference move (scdd reproduce) where
     it has one, else the multisine excitation (a description of one's own)."""
-    from ..runtime.trajectory import MOVES
-
     return "reference" if desc.name in MOVES else "multisine"
 
 
@@ -271,8 +269,6 @@ def trajectory_table(robot_name, duration, rate, kind="reference", seed=0):
     ``robot_name``: a name, a path or a Description. ``kind``: "reference" (the move of scdd
     reproduce), "sines" (about its middle) or "multisine" (scdd.analysis.synth's excitation about the home
     pose, drawn with ``seed``: any robot); the first two only for a robot with a reference move."""
-    from ..runtime.trajectory import MOVES
-
     desc = robot_name if isinstance(robot_name, _description.Description) else _description.load(robot_name)
     rigid = Robot(desc.rigid())
     if kind not in TRAJECTORIES:
@@ -302,8 +298,6 @@ def trajectory_table(robot_name, duration, rate, kind="reference", seed=0):
         # sines about the middle of the move, faded in over the first 0.5 s (a quintic ramp), so
         # that the move starts at rest: the plant starts from a static equilibrium, which a robot
         # with no gravity in its plane (the FIVE-BAR) has only for zero inputs
-        from ..runtime.trajectory import quintic
-
         amp = (pE - pA) / 4
         f = np.array([1.3, 1.9, 2.3][:len(pA)])
         w = 2 * np.pi * f
